@@ -1,0 +1,74 @@
+# dsmp — set-up, the demo pipeline, tests and benchmarks.
+# `make demo` and `make test` do all the set-up themselves (a project virtual environment).
+
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+DSMP   := $(BIN)/dsmp
+STAMP  := $(VENV)/.installed-stamp
+OUT    := out
+SEED   := 1
+SOURCES := $(wildcard dsmp/*.py dsmp/*/*.py)
+
+.PHONY: setup demo test lint bench clean sample-data help
+.DELETE_ON_ERROR:
+
+help:
+	@echo "make demo    set up, then run the pipeline on sample_data/ into $(OUT)/"
+	@echo "make test    set up, then lint and run the test suite"
+	@echo "make bench   set up, then run the benchmarks (bench/results.json)"
+	@echo "make clean   remove $(OUT)/ and the virtual environment"
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $@
+
+setup: $(STAMP)
+
+# ---- the demo pipeline: ingest -> fit -> inspect, one rule per file ------------------------
+TASKS := katana_brick hoap3_grasp
+demo: $(foreach t,$(TASKS),$(OUT)/$(t)/summary.txt)
+	@for t in $(TASKS); do echo; cat $(OUT)/$$t/summary.txt; done
+
+# per-task options: the HOAP-3 recordings are in millimetres and use the paper's axis-angle
+INGEST_katana_brick := --length-unit m
+INGEST_hoap3_grasp  := --length-unit mm
+FIT_katana_brick    := --orientation rotvec
+FIT_hoap3_grasp     := --orientation axis-angle
+
+$(OUT)/%/dataset.h5: $(STAMP) $(SOURCES)
+	@mkdir -p $(@D)
+	$(DSMP) ingest $(sort $(wildcard sample_data/$*/*.csv)) $(INGEST_$*) -o $@
+
+$(OUT)/%/model.h5: $(OUT)/%/dataset.h5
+	$(DSMP) fit $< $(FIT_$*) --seed $(SEED) -o $@
+
+$(OUT)/%/summary.txt: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5
+	$(DSMP) inspect $(OUT)/$*/dataset.h5 > $@.tmp
+	$(DSMP) inspect $(OUT)/$*/model.h5 >> $@.tmp
+	$(DSMP) validate $(OUT)/$*/dataset.h5 $(OUT)/$*/model.h5 >> $@.tmp
+	mv $@.tmp $@
+
+# the CSVs of a task are inputs of its dataset
+$(OUT)/katana_brick/dataset.h5: $(wildcard sample_data/katana_brick/*.csv)
+$(OUT)/hoap3_grasp/dataset.h5: $(wildcard sample_data/hoap3_grasp/*.csv)
+
+.PRECIOUS: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5
+
+sample-data: $(STAMP)
+	$(BIN)/python sample_data/generate.py
+
+# ---- checks ---------------------------------------------------------------------------------
+lint: $(STAMP)
+	$(BIN)/ruff check dsmp tests bench sample_data
+
+test: $(STAMP) lint
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/python bench/run.py --output bench/results.json
+
+clean:
+	rm -rf $(OUT) $(VENV)

@@ -1,0 +1,235 @@
+"""The ``dsmp`` command line: parse, call the library, write.  Nothing numerical lives here."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from dsmp import __version__
+from dsmp.errors import DsmpError
+
+
+def _sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="dsmp")
+def cli() -> None:
+    """Learn robot motions from demonstrations as dynamical systems (GMM/GMR).
+
+    Pipeline: ingest (CSV -> dataset.h5), fit (-> model.h5), inspect, validate.
+    """
+
+
+@cli.command()
+@click.argument("csv_files", nargs=-1, required=True, metavar="DEMO.csv...")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="Dataset file to write (HDF5).")
+@click.option("--length-unit", default="m", show_default=True,
+              help="Unit of the position columns: m, cm or mm.")
+@click.option("--angle-unit", default="rad", show_default=True,
+              help="Unit of the 'phi' column: rad or deg.")
+@click.option("--time-unit", default="s", show_default=True, help="Unit of 't': s or ms.")
+@click.option("--window", default=0.15, show_default=True, type=float,
+              help="Derivative window in seconds (local polynomial fit).")
+@click.option("--order", default=2, show_default=True, type=int,
+              help="Degree of the local polynomial.")
+@click.option("--trim", default="both", show_default=True,
+              type=click.Choice(["none", "head", "tail", "both"]),
+              help="Cut the motionless head and/or tail of each demonstration.")
+@click.option("--still-speed", default=0.01, show_default=True, type=float,
+              help="Below this speed (m/s) the end effector counts as still.")
+@click.option("--still-angular-speed", default=0.2, show_default=True, type=float,
+              help="Below this angular speed (rad/s) the end effector counts as still.")
+@click.option("--axis-hold-angle", default=3.0, show_default=True, type=float,
+              help="Degrees below which the axis-angle axis is held (it is undefined at 0).")
+def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit: str,
+           time_unit: str, window: float, order: int, trim: str, still_speed: float,
+           still_angular_speed: float, axis_hold_angle: float) -> None:
+    """Read demonstration CSVs into one dataset (poses in the target's frame).
+
+    Example: dsmp ingest sample_data/katana_brick/*.csv -o out/katana_brick/dataset.h5
+    """
+    from dsmp.demonstrations import IngestOptions, check_consistent, process_demonstration
+    from dsmp.formats.dataset import Dataset, write_dataset
+    from dsmp.formats.demo_csv import read_demo_csv
+    from dsmp.formats.hdf5 import check_output_path
+
+    check_output_path(output, list(csv_files))
+    if window <= 0 or order < 1 or order > 5:
+        raise DsmpError("--window must be positive and --order between 1 and 5")
+    if still_speed < 0 or still_angular_speed < 0 or axis_hold_angle < 0:
+        raise DsmpError("--still-speed, --still-angular-speed and --axis-hold-angle must be >= 0")
+    options = IngestOptions(
+        window=window, order=order, trim=trim, still_speed=still_speed,
+        still_angular_speed=still_angular_speed, axis_hold_angle=math.radians(axis_hold_angle),
+    )
+    files = [read_demo_csv(p, length_unit, angle_unit, time_unit) for p in csv_files]
+    raws = [raw for f in files for raw in f.demonstrations]
+    check_consistent(raws)
+    demos = [
+        process_demonstration(raw, f"demo_{i + 1:03d}", options) for i, raw in enumerate(raws)
+    ]
+    first = raws[0]
+    provenance: dict[str, Any] = {
+        "command": "ingest",
+        "output": Path(output).name,
+        "inputs": [{"file": Path(f.path).name, "sha256": f.sha256,
+                    "demos": len(f.demonstrations)} for f in files],
+        "options": {
+            "length_unit": length_unit, "angle_unit": angle_unit, "time_unit": time_unit,
+            "window_s": window, "order": order, "trim": trim, "still_speed": still_speed,
+            "still_angular_speed": still_angular_speed, "axis_hold_angle_deg": axis_hold_angle,
+            "derivative": "local-polynomial (Savitzky-Golay)",
+        },
+    }
+    dataset = Dataset(
+        demos=demos,
+        position_dim=0 if first.position is None else first.position.shape[1],
+        has_orientation=first.quaternion is not None,
+        provenance=provenance,
+    )
+    write_dataset(output, dataset, order, window)
+    click.echo(f"wrote {output}: {len(demos)} demonstrations, {dataset.n_samples} samples",
+               err=True)
+
+
+def _components(value: str) -> int | None:
+    if value == "auto":
+        return None
+    try:
+        k = int(value)
+    except ValueError:
+        raise DsmpError(f"--components must be a positive integer or 'auto', got '{value}'") \
+            from None
+    if k < 1:
+        raise DsmpError(f"--components must be at least 1, got {k}")
+    return k
+
+
+@cli.command()
+@click.argument("dataset_file", metavar="DATASET.h5")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="Model file to write (HDF5).")
+@click.option("--components", default="auto", show_default=True,
+              help="Number of Gaussians K, or 'auto' to choose by BIC.")
+@click.option("--min-components", default=1, show_default=True, type=int,
+              help="Smallest K tried by --components auto.")
+@click.option("--max-components", default=10, show_default=True, type=int,
+              help="Largest K tried by --components auto.")
+@click.option("--init", "init", default="mesh", show_default=True,
+              type=click.Choice(["mesh", "kmeans++"]),
+              help="k-means seeding: uniform mesh over the phase (the paper) or k-means++.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Random seed.")
+@click.option("--reg-covar", default=1e-3, show_default=True, type=float,
+              help="Covariance regularisation, relative to each dimension's data variance.")
+@click.option("--orientation", default="rotvec", show_default=True,
+              type=click.Choice(["rotvec", "axis-angle"]),
+              help="State of the orientation DS.")
+@click.option("--only", "which", default="both", show_default=True,
+              type=click.Choice(["both", "position", "orientation"]),
+              help="Fit only one of the two DS.")
+def fit(dataset_file: str, output: str, components: str, min_components: int,
+        max_components: int, init: str, seed: int, reg_covar: float, orientation: str,
+        which: str) -> None:
+    """Learn the position and orientation DS (GMM + GMR) of a dataset.
+
+    Example: dsmp fit out/katana_brick/dataset.h5 -o out/katana_brick/model.h5 --seed 1
+    """
+    from dsmp.formats.dataset import read_dataset
+    from dsmp.formats.hdf5 import check_output_path
+    from dsmp.formats.model import write_model
+    from dsmp.learn.fit import FitOptions, fit_policy
+
+    check_output_path(output, [dataset_file])
+    k = _components(components)
+    if not 1 <= min_components <= max_components:
+        raise DsmpError("need 1 <= --min-components <= --max-components")
+    if not (reg_covar > 0 and math.isfinite(reg_covar)):
+        raise DsmpError(f"--reg-covar must be a positive number, got {reg_covar}")
+    dataset = read_dataset(dataset_file)
+    options = FitOptions(
+        components=k, min_components=min_components, max_components=max_components, init=init,
+        seed=seed, reg_covar=reg_covar, orientation=orientation, which=which,
+    )
+    policy = fit_policy(dataset, options)
+    policy.provenance = {
+        "command": "fit",
+        "dataset": {"file": Path(dataset_file).name, "sha256": _sha256(dataset_file)},
+        "dataset_inputs": dataset.provenance.get("inputs", []),
+        "fit_options": policy.provenance["fit_options"],
+    }
+    write_model(output, policy)
+    parts = [f"{ds.name} K={ds.gmr.n_components}" for ds in policy.systems]
+    click.echo(f"wrote {output}: {', '.join(parts)}", err=True)
+
+
+@cli.command()
+@click.argument("file", metavar="FILE.h5")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON instead of text.")
+def inspect(file: str, as_json: bool) -> None:
+    """Summarise a dataset or model file.
+
+    Example: dsmp inspect out/katana_brick/model.h5
+    """
+    from dsmp.summary import render_text, summarise
+
+    summary = summarise(file)
+    if as_json:
+        click.echo(json.dumps(summary, indent=2, sort_keys=True))
+    else:
+        click.echo(render_text(summary))
+
+
+@cli.command()
+@click.argument("files", nargs=-1, required=True, metavar="FILE...")
+def validate(files: tuple[str, ...]) -> None:
+    """Check files against their schemas in schemas/ (HDF5 files and demonstration CSVs).
+
+    Example: dsmp validate out/katana_brick/dataset.h5 out/katana_brick/model.h5
+    """
+    from dsmp.validate import validate_file
+
+    for name in files:
+        kind = validate_file(name)
+        click.echo(f"{name}: valid {kind}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: user mistakes become one ``error:`` line and a non-zero exit."""
+    try:
+        cli.main(args=argv, prog_name="dsmp", standalone_mode=False)
+    except DsmpError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(1)
+    except click.exceptions.NoArgsIsHelpError as exc:
+        click.echo(exc.ctx.get_help() if exc.ctx else str(exc))
+        sys.exit(2)
+    except click.UsageError as exc:
+        command = exc.ctx.command_path if exc.ctx else "dsmp"
+        message = exc.format_message().replace("\n", " ")
+        click.echo(f"error: {message} (see '{command} --help')", err=True)
+        sys.exit(2)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    except click.Abort:
+        click.echo("error: aborted", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        click.echo(f"error: {exc.format_message()}", err=True)
+        sys.exit(exc.exit_code)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,173 @@
+"""From recorded poses to the DS training data (ingest's numerics, no file handling).
+
+For each demonstration: express the end-effector pose in the target's frame (attractor at
+the origin), keep quaternion signs continuous, form the rotation vector and the paper's
+axis-angle pair, differentiate with smoothed finite differences, and trim the motionless head
+and tail.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dsmp.derivatives import local_polynomial_derivative, window_samples
+from dsmp.errors import DsmpError
+from dsmp.formats.demo_csv import RawDemonstration
+from dsmp.frames import orientation_in_target_frame, position_in_target_frame
+from dsmp.rotations import (
+    Array,
+    angular_velocity,
+    make_continuous,
+    quat_to_rotvec,
+    rotvec_to_axis_angle,
+)
+
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+FALLBACK_AXIS = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class IngestOptions:
+    """How ingest derives velocities and trims; all recorded in the dataset file."""
+
+    window: float = 0.15  # s, derivative window
+    order: int = 2  # polynomial degree of the local fit
+    trim: str = "both"  # none | head | tail | both
+    still_speed: float = 0.01  # m/s
+    still_angular_speed: float = 0.2  # rad/s
+    trim_window: float = 0.3  # s, smoothing window of the speeds used for trimming
+    axis_hold_angle: float = math.radians(3.0)  # rad, below it the axis-angle axis is held
+
+
+@dataclass
+class Demonstration:
+    """One demonstration in the target frame, SI units, ready for fitting."""
+
+    name: str
+    source: str
+    source_demo_id: str
+    t: Array  # (N,), starts at 0
+    position: Array | None = None  # (N, d) target frame
+    velocity: Array | None = None
+    quaternion: Array | None = None  # (N, 4) relative orientation, continuous, ends near +1
+    rotvec: Array | None = None  # (N, 3)
+    rotvec_velocity: Array | None = None
+    axis_angle: Array | None = None  # (N, 4) [s; phi]
+    axis_angle_velocity: Array | None = None
+    angular_velocity: Array | None = None  # (N, 3) target frame
+    world_position: Array | None = None
+    world_quaternion: Array | None = None
+    target_position: Array | None = None
+    target_quaternion: Array | None = None
+    window_samples: int = 0
+    trimmed: tuple[int, int] = (0, 0)  # samples removed at head and tail
+    meta: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.t)
+
+
+def process_demonstration(
+    raw: RawDemonstration, name: str, options: IngestOptions
+) -> Demonstration:
+    """Target frame, continuity, derivatives and trimming for one recorded demonstration."""
+    t = raw.t - raw.t[0]
+    dt = float(np.median(np.diff(t)))
+    win = window_samples(options.window, dt, options.order)
+    demo = Demonstration(
+        name=name, source=raw.source, source_demo_id=raw.demo_id, t=t, window_samples=win
+    )
+
+    # the target: columns if given, else the final sample (DESIGN: attractor = final pose)
+    tq = raw.target_quaternion
+    if raw.quaternion is not None:
+        world_q = make_continuous(raw.quaternion)
+        if tq is None:
+            tq = np.repeat(world_q[-1:], len(t), axis=0)
+        demo.world_quaternion = world_q
+        demo.target_quaternion = tq
+    elif tq is not None:
+        demo.target_quaternion = tq
+    if raw.position is not None:
+        tp = raw.target_position
+        if tp is None:
+            tp = np.repeat(raw.position[-1:], len(t), axis=0)
+        demo.world_position = raw.position
+        demo.target_position = tp
+        demo.position = position_in_target_frame(raw.position, tp, tq)
+        demo.velocity = local_polynomial_derivative(t, demo.position, win, options.order)
+
+    if raw.quaternion is not None:
+        q_rel = make_continuous(orientation_in_target_frame(demo.world_quaternion, tq), IDENTITY)
+        demo.quaternion = q_rel
+        demo.rotvec = quat_to_rotvec(q_rel)
+        demo.rotvec_velocity = local_polynomial_derivative(t, demo.rotvec, win, options.order)
+        q_dot = local_polynomial_derivative(t, q_rel, win, options.order)
+        demo.angular_velocity = angular_velocity(q_rel, q_dot)
+        demo.axis_angle = rotvec_to_axis_angle(demo.rotvec, options.axis_hold_angle, FALLBACK_AXIS)
+        demo.axis_angle_velocity = local_polynomial_derivative(
+            t, demo.axis_angle, win, options.order
+        )
+
+    if options.trim != "none":
+        _trim(demo, options, dt, raw)
+    return demo
+
+
+def _trim(demo: Demonstration, options: IngestOptions, dt: float, raw: RawDemonstration) -> None:
+    """Cut the motionless head and/or tail (speeds below both thresholds)."""
+    # linear local fits over a wide window: robust to tracker noise, also at the ends
+    win = window_samples(options.trim_window, dt, 1)
+    moving = np.zeros(demo.n_samples, dtype=bool)
+    if demo.position is not None:
+        v = local_polynomial_derivative(demo.t, demo.position, win, 1)
+        moving |= np.linalg.norm(v, axis=1) > options.still_speed
+    if demo.rotvec is not None:
+        w = local_polynomial_derivative(demo.t, demo.rotvec, win, 1)
+        moving |= np.linalg.norm(w, axis=1) > options.still_angular_speed
+    if not moving.any():
+        raise DsmpError(
+            f"demo '{raw.demo_id}' never moves faster than the still thresholds "
+            f"({options.still_speed:g} m/s, {options.still_angular_speed:g} rad/s); "
+            "lower --still-speed/--still-angular-speed or use --trim none",
+            raw.source,
+        )
+    n = demo.n_samples
+    first = int(np.argmax(moving))
+    last = n - 1 - int(np.argmax(moving[::-1]))
+    start = max(first - 1, 0) if options.trim in ("head", "both") else 0
+    stop = min(last + 2, n) if options.trim in ("tail", "both") else n
+    if stop - start < 5:
+        raise DsmpError(
+            f"demo '{raw.demo_id}' keeps only {stop - start} samples after trimming; "
+            "use --trim none or lower the still thresholds",
+            raw.source,
+        )
+    for name in (
+        "position", "velocity", "quaternion", "rotvec", "rotvec_velocity", "axis_angle",
+        "axis_angle_velocity", "angular_velocity", "world_position", "world_quaternion",
+        "target_position", "target_quaternion",
+    ):
+        value = getattr(demo, name)
+        if value is not None:
+            setattr(demo, name, value[start:stop])
+    demo.t = demo.t[start:stop] - demo.t[start]
+    demo.trimmed = (start, n - stop)
+
+
+def check_consistent(raws: list[RawDemonstration]) -> None:
+    """All demonstrations of one data set must share the same columns."""
+    first = raws[0]
+    for raw in raws[1:]:
+        if set(raw.columns) - {"demo"} != set(first.columns) - {"demo"}:
+            a = ",".join(c for c in first.columns if c != "demo")
+            b = ",".join(c for c in raw.columns if c != "demo")
+            raise DsmpError(
+                f"columns differ from {first.source} ({b} vs {a}); one data set needs one "
+                "column layout: ingest them separately",
+                raw.source,
+            )

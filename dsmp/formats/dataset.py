@@ -1,0 +1,154 @@
+"""``dataset.h5``: demonstrations in the target frame (schema: ``schemas/dataset.schema.json``).
+
+Layout::
+
+    /                      attrs: format="dsmp-dataset", format_version, dsmp_version, created,
+                                  provenance (JSON: inputs with SHA-256, options),
+                                  position_dim (0, 2 or 3), has_orientation,
+                                  orientation_columns, n_demos,
+                                  derivative_method, derivative_window, derivative_order
+    /demos/<name>/         attrs: source, source_demo_id, n_samples, window_samples,
+                                  trimmed_head, trimmed_tail
+        t                  (N,)     s, from 0
+        position           (N, d)   m, end effector in the target frame
+        velocity           (N, d)   m/s
+        quaternion         (N, 4)   relative orientation [w, x, y, z], sign-continuous
+        rotvec             (N, 3)   rad, rotation vector of the relative orientation
+        rotvec_velocity    (N, 3)
+        axis_angle         (N, 4)   [s; phi], unit axis and angle (rad)
+        axis_angle_velocity(N, 4)
+        angular_velocity   (N, 3)   rad/s, target frame
+        world_position, world_quaternion, target_position, target_quaternion   (world frame)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from dsmp.demonstrations import Demonstration
+from dsmp.derivatives import METHOD_NAME
+from dsmp.errors import DsmpError
+from dsmp.formats.hdf5 import (
+    atomic_output,
+    open_dsmp,
+    provenance_of,
+    read_array,
+    stamp_root,
+    write_array,
+)
+
+FORMAT = "dsmp-dataset"
+FORMAT_VERSION = 1
+ARRAYS = (
+    "position", "velocity", "quaternion", "rotvec", "rotvec_velocity", "axis_angle",
+    "axis_angle_velocity", "angular_velocity", "world_position", "world_quaternion",
+    "target_position", "target_quaternion",
+)
+WIDTH = {
+    "quaternion": 4, "rotvec": 3, "rotvec_velocity": 3, "axis_angle": 4,
+    "axis_angle_velocity": 4, "angular_velocity": 3, "world_quaternion": 4,
+    "target_quaternion": 4,
+}
+
+
+@dataclass
+class Dataset:
+    """A set of demonstrations of one task, as stored in ``dataset.h5``."""
+
+    demos: list[Demonstration]
+    position_dim: int
+    has_orientation: bool
+    provenance: dict[str, Any]
+    path: str = ""
+
+    @property
+    def n_samples(self) -> int:
+        return sum(d.n_samples for d in self.demos)
+
+    def stacked(self, state: str, velocity: str) -> np.ndarray:
+        """``[state; velocity]`` rows of all demonstrations, shape ``(M, 2 d)``."""
+        return np.concatenate(
+            [np.hstack([getattr(d, state), getattr(d, velocity)]) for d in self.demos]
+        )
+
+
+def write_dataset(path: str | Path, dataset: Dataset, derivative_order: int,
+                  window_seconds: float) -> None:
+    """Write ``dataset`` atomically to ``path``."""
+    with atomic_output(path) as tmp, h5py.File(tmp, "w") as f:
+        stamp_root(f, FORMAT, FORMAT_VERSION, dataset.provenance)
+        f.attrs["position_dim"] = np.int64(dataset.position_dim)
+        f.attrs["has_orientation"] = bool(dataset.has_orientation)
+        f.attrs["n_demos"] = np.int64(len(dataset.demos))
+        f.attrs["derivative_method"] = METHOD_NAME
+        f.attrs["derivative_window"] = float(window_seconds)
+        f.attrs["derivative_order"] = np.int64(derivative_order)
+        demos = f.create_group("demos")
+        for demo in dataset.demos:
+            g = demos.create_group(demo.name)
+            g.attrs["source"] = Path(demo.source).name
+            g.attrs["source_demo_id"] = demo.source_demo_id
+            g.attrs["n_samples"] = np.int64(demo.n_samples)
+            g.attrs["window_samples"] = np.int64(demo.window_samples)
+            g.attrs["trimmed_head"] = np.int64(demo.trimmed[0])
+            g.attrs["trimmed_tail"] = np.int64(demo.trimmed[1])
+            write_array(g, "t", demo.t)
+            for name in ARRAYS:
+                value = getattr(demo, name)
+                if value is not None:
+                    write_array(g, name, value)
+
+
+def read_dataset(path: str | Path) -> Dataset:
+    """Load and check a dataset file; raise :class:`DsmpError` naming what is wrong."""
+    with open_dsmp(path, FORMAT, FORMAT_VERSION) as f:
+        try:
+            position_dim = int(f.attrs["position_dim"])
+            has_orientation = bool(f.attrs["has_orientation"])
+        except KeyError as exc:
+            raise DsmpError(f"missing root attribute {exc}; the file is damaged", path) from None
+        if position_dim not in (0, 2, 3):
+            raise DsmpError(f"position_dim {position_dim} is not 0, 2 or 3", path)
+        if "demos" not in f or len(f["demos"]) == 0:
+            raise DsmpError("holds no demonstrations ('/demos' is empty or missing)", path)
+        demos = []
+        for name in sorted(f["demos"]):
+            g = f["demos"][name]
+            t = read_array(g, "t", path)
+            n = len(t)
+            demo = Demonstration(
+                name=name,
+                source=str(g.attrs.get("source", "")),
+                source_demo_id=str(g.attrs.get("source_demo_id", "")),
+                t=t,
+                window_samples=int(g.attrs.get("window_samples", 0)),
+                trimmed=(int(g.attrs.get("trimmed_head", 0)), int(g.attrs.get("trimmed_tail", 0))),
+            )
+            for key in ARRAYS:
+                if key in g:
+                    value = read_array(g, key, path)
+                    width = WIDTH.get(key, position_dim)
+                    if value.shape != (n, width):
+                        raise DsmpError(
+                            f"'/demos/{name}/{key}' has shape {value.shape}, expected "
+                            f"({n}, {width})",
+                            path,
+                        )
+                    setattr(demo, key, value)
+            if position_dim and demo.position is None:
+                raise DsmpError(f"'/demos/{name}' has no position", path)
+            if has_orientation and demo.rotvec is None:
+                raise DsmpError(f"'/demos/{name}' has no orientation", path)
+            demos.append(demo)
+        return Dataset(
+            demos=demos,
+            position_dim=position_dim,
+            has_orientation=has_orientation,
+            provenance=provenance_of(f),
+            path=str(path),
+        )

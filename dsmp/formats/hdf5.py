@@ -1,0 +1,199 @@
+"""Shared HDF5 plumbing: atomic writes, format checks, and a structural description.
+
+Every dsmp HDF5 file carries root attributes ``format`` (``dsmp-dataset``, ``dsmp-model``),
+``format_version``, ``dsmp_version`` and ``created``.  :func:`describe` turns a file's tree
+(attributes, groups, dataset shapes and dtypes) into plain JSON, which ``schemas/*.schema.json``
+validate.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from dsmp import __version__
+from dsmp.errors import DsmpError
+
+
+def check_output_path(path: str | Path, inputs: list[str] | None = None) -> Path:
+    """Fail early (before any work) if ``path`` cannot be written."""
+    out = Path(path)
+    parent = out.parent if str(out.parent) != "" else Path(".")
+    if not parent.exists():
+        raise DsmpError(
+            f"output directory '{parent}' does not exist; create it first (mkdir -p {parent})",
+            out,
+        )
+    if not parent.is_dir():
+        raise DsmpError(f"'{parent}' is not a directory", out)
+    if out.is_dir():
+        raise DsmpError("is a directory; give a file name for the output", out)
+    for name in inputs or []:
+        with contextlib.suppress(OSError):
+            if out.exists() and os.path.samefile(name, out):
+                raise DsmpError("the output would overwrite an input file; choose another", out)
+    return out
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it over ``path`` only on success."""
+    out = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent or ".")
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, out)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp_path.unlink()
+        raise
+
+
+def stamp_root(f: h5py.File, fmt: str, version: int, provenance: dict[str, Any]) -> None:
+    """Write the root attributes every dsmp file carries."""
+    f.attrs["format"] = fmt
+    f.attrs["format_version"] = np.int64(version)
+    f.attrs["dsmp_version"] = __version__
+    f.attrs["created"] = datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+    f.attrs["provenance"] = json.dumps(provenance, sort_keys=True)
+
+
+def file_format(path: str | Path) -> str:
+    """The ``format`` attribute of a dsmp HDF5 file, with clear errors otherwise."""
+    with open_hdf5(path) as f:
+        return _format_of(f, path)
+
+
+def _format_of(f: h5py.File, path: str | Path) -> str:
+    fmt = f.attrs.get("format")
+    if isinstance(fmt, bytes):
+        fmt = fmt.decode()
+    if not isinstance(fmt, str) or not fmt.startswith("dsmp-"):
+        raise DsmpError(
+            "an HDF5 file but not a dsmp file (no 'format' attribute); "
+            "give a file written by dsmp ingest or dsmp fit",
+            path,
+        )
+    return fmt
+
+
+def open_hdf5(path: str | Path) -> h5py.File:
+    """Open an HDF5 file read-only, turning OS and format errors into one clear line."""
+    p = Path(path)
+    if not p.exists():
+        raise DsmpError("no such file", path)
+    if p.is_dir():
+        raise DsmpError("is a directory, not an HDF5 file", path)
+    try:
+        return h5py.File(p, "r")
+    except OSError:
+        raise DsmpError(
+            "not an HDF5 file (or truncated); give a file written by dsmp", path
+        ) from None
+
+
+def open_dsmp(path: str | Path, fmt: str, supported_version: int) -> h5py.File:
+    """Open a dsmp file of format ``fmt``, checking format and version."""
+    f = open_hdf5(path)
+    try:
+        actual = _format_of(f, path)
+        if actual != fmt:
+            made_by = {"dsmp-dataset": "dsmp ingest", "dsmp-model": "dsmp fit"}
+            raise DsmpError(
+                f"is a {actual} file, expected {fmt} (written by {made_by.get(fmt, 'dsmp')})",
+                path,
+            )
+        version = f.attrs.get("format_version")
+        if version is None:
+            raise DsmpError("no 'format_version' attribute; the file is damaged", path)
+        if int(version) > supported_version:
+            raise DsmpError(
+                f"format_version {int(version)} is newer than this dsmp {__version__} reads "
+                f"({supported_version}); upgrade dsmp",
+                path,
+            )
+        if int(version) < 1:
+            raise DsmpError(f"invalid format_version {int(version)}", path)
+    except BaseException:
+        f.close()
+        raise
+    return f
+
+
+def provenance_of(f: h5py.File) -> dict[str, Any]:
+    """The root ``provenance`` JSON attribute as a dict (empty if absent or unreadable)."""
+    raw = f.attrs.get("provenance", "{}")
+    try:
+        value = json.loads(raw)
+    except (TypeError, ValueError):
+        return {}
+    return value if isinstance(value, dict) else {}
+
+
+def _attr_value(value: Any) -> Any:
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def describe(path: str | Path) -> dict[str, Any]:
+    """JSON-able tree of the file: ``{"attrs": ..., "groups": ..., "datasets": ...}``."""
+
+    def walk(group: h5py.Group) -> dict[str, Any]:
+        node: dict[str, Any] = {
+            "attrs": {k: _attr_value(v) for k, v in group.attrs.items()},
+            "groups": {},
+            "datasets": {},
+        }
+        for name, item in group.items():
+            if isinstance(item, h5py.Group):
+                node["groups"][name] = walk(item)
+            else:
+                node["datasets"][name] = {
+                    "shape": list(item.shape),
+                    "dtype": str(item.dtype),
+                    "attrs": {k: _attr_value(v) for k, v in item.attrs.items()},
+                }
+        return node
+
+    with open_hdf5(path) as f:
+        return walk(f)
+
+
+def read_array(group: h5py.Group, name: str, path: str | Path) -> np.ndarray:
+    """Read dataset ``name`` as float64, with a clear error if it is missing or non-finite."""
+    if name not in group:
+        raise DsmpError(f"missing dataset '{group.name.rstrip('/')}/{name}'; the file is damaged",
+                        path)
+    try:
+        value = np.asarray(group[name][()], dtype=float)
+    except (TypeError, ValueError, OSError):
+        raise DsmpError(f"dataset '{group.name}/{name}' is not numeric", path) from None
+    if not np.all(np.isfinite(value)):
+        raise DsmpError(f"dataset '{group.name}/{name}' holds NaN or infinite values", path)
+    return value
+
+
+def write_array(group: h5py.Group, name: str, value: np.ndarray) -> None:
+    """Write a float64 array, compressed when large (deterministic: no timestamps in chunks)."""
+    value = np.asarray(value, dtype=np.float64)
+    if value.size >= 1024:
+        group.create_dataset(name, data=value, compression="gzip", compression_opts=4,
+                             shuffle=True)
+    else:
+        group.create_dataset(name, data=value)

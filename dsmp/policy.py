@@ -1,0 +1,117 @@
+"""The learned motion policy: a position DS and an orientation DS (paper Eq. 8).
+
+``x_dot = f_x(x)`` and ``o_dot = f_o(o)``, each a GMR over its own state, coupled only through
+the inverse kinematics.  State spaces:
+
+* ``cartesian``: ``x`` in the target frame (m), attractor at the origin;
+* ``rotvec``: rotation vector of the end-effector's orientation relative to the target (rad),
+  attractor at the origin (the identity);
+* ``axis-angle``: the paper's ``[s; phi]``; its attractor is ``[s*; 0]`` where ``s*`` is the
+  normalised mean of the demonstrations' final (held) axes — at ``phi = 0`` any axis is the
+  identity, so ``s*`` only fixes where in the degenerate set the DS is anchored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dsmp.learn.gmr import GaussianMixtureRegression
+from dsmp.rotations import Array
+
+REPRESENTATIONS = ("cartesian", "rotvec", "axis-angle")
+VARIABLES = {
+    "cartesian": (["x", "y", "z"], ["x_dot", "y_dot", "z_dot"]),
+    "cartesian2": (["x", "y"], ["x_dot", "y_dot"]),
+    "rotvec": (["rx", "ry", "rz"], ["rx_dot", "ry_dot", "rz_dot"]),
+    "axis-angle": (["sx", "sy", "sz", "phi"], ["sx_dot", "sy_dot", "sz_dot", "phi_dot"]),
+}
+
+
+@dataclass
+class DynamicalSystem:
+    """One learned DS ``xi_dot = f(xi)``: a GMR plus what it was learned from."""
+
+    name: str  # "position" | "orientation"
+    representation: str
+    gmr: GaussianMixtureRegression
+    attractor: Array
+    bounding_box: Array  # (2, d): min and max of the demonstrated states
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def dim(self) -> int:
+        return self.gmr.in_dim
+
+    def velocity(self, state: Array) -> Array:
+        """``f(state)`` (Eq. 7)."""
+        return self.gmr.predict(state)
+
+    def velocity_and_covariance(self, state: Array) -> tuple[Array, Array]:
+        """``f(state)`` and the conditional covariance of the velocity."""
+        return self.gmr.predict_with_covariance(state)
+
+    def velocity_batch(self, states: Array) -> Array:
+        return self.gmr.predict_batch(states)  # type: ignore[return-value]
+
+    def integrate(self, x0: Array, dt: float, steps: int, method: str = "euler") -> Array:
+        """Roll the DS out from ``x0``: ``(steps + 1, d)`` states (explicit Euler or RK4)."""
+        return integrate(self.velocity, x0, dt, steps, method)
+
+
+def integrate(f: Any, x0: Array, dt: float, steps: int, method: str = "euler") -> Array:
+    """Integrate ``x_dot = f(x)`` with a fixed step."""
+    if method not in ("euler", "rk4"):
+        raise ValueError(f"unknown integration method {method!r}")
+    out = np.empty((steps + 1, len(x0)))
+    x = np.array(x0, dtype=float)
+    out[0] = x
+    for i in range(steps):
+        if method == "euler":
+            x = x + dt * f(x)
+        else:
+            k1 = f(x)
+            k2 = f(x + 0.5 * dt * k1)
+            k3 = f(x + 0.5 * dt * k2)
+            k4 = f(x + dt * k3)
+            x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        out[i + 1] = x
+    return out
+
+
+@dataclass
+class Policy:
+    """The position and orientation DS of one task (either may be absent)."""
+
+    position: DynamicalSystem | None
+    orientation: DynamicalSystem | None
+    provenance: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def systems(self) -> list[DynamicalSystem]:
+        return [ds for ds in (self.position, self.orientation) if ds is not None]
+
+    @property
+    def state_dim(self) -> int:
+        return sum(ds.dim for ds in self.systems)
+
+    def split(self, state: Array) -> list[Array]:
+        """Cut a concatenated state ``[position; orientation]`` into the DS' states."""
+        cuts = np.cumsum([ds.dim for ds in self.systems])[:-1]
+        return np.split(np.asarray(state, float), cuts, axis=-1)
+
+    def velocity(self, state: Array) -> Array:
+        """Concatenated ``[f_x(x); f_o(o)]``."""
+        return np.concatenate(
+            [ds.velocity(s) for ds, s in zip(self.systems, self.split(state), strict=True)]
+        )
+
+    def integrate(self, x0: Array, dt: float, steps: int, method: str = "euler") -> Array:
+        """Roll both DS out from the concatenated state ``x0`` (they are uncoupled, Eq. 8)."""
+        parts = [
+            ds.integrate(s, dt, steps, method)
+            for ds, s in zip(self.systems, self.split(x0), strict=True)
+        ]
+        return np.hstack(parts)

@@ -1,0 +1,154 @@
+"""Unit quaternions (scalar first, ``[w, x, y, z]``), rotation vectors and axis-angle pairs.
+
+All functions are vectorised over leading axes.  Conventions:
+
+* ``q = [cos(phi/2), sin(phi/2) s]`` rotates by ``phi`` about the unit axis ``s``;
+* ``q_a ⊗ q_b`` composes: first ``q_b`` then ``q_a`` when acting on vectors;
+* the rotation vector is ``r = phi s`` (``log`` of the rotation), axis-angle is ``[s; phi]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+_SMALL_ANGLE = 1e-8
+
+
+def quat_normalize(q: Array) -> Array:
+    """Return ``q / |q|`` along the last axis."""
+    q = np.asarray(q, dtype=float)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def quat_conjugate(q: Array) -> Array:
+    """Inverse of a unit quaternion: ``[w, -v]``."""
+    q = np.asarray(q, dtype=float)
+    out = q.copy()
+    out[..., 1:] *= -1.0
+    return out
+
+
+def quat_multiply(a: Array, b: Array) -> Array:
+    """Hamilton product ``a ⊗ b``."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
+
+
+def quat_to_matrix(q: Array) -> Array:
+    """Rotation matrix ``R(q)`` with ``R v = q ⊗ [0, v] ⊗ q*``."""
+    w, x, y, z = np.moveaxis(quat_normalize(q), -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=-2,
+    )
+
+
+def quat_rotate(q: Array, v: Array) -> Array:
+    """Rotate vectors ``v`` by quaternions ``q``: ``R(q) v``."""
+    return np.einsum("...ij,...j->...i", quat_to_matrix(q), np.asarray(v, dtype=float))
+
+
+def make_continuous(q: Array, reference: Array | None = None) -> Array:
+    """Flip signs along axis 0 so that consecutive quaternions have a positive dot product.
+
+    ``q`` and ``-q`` are the same rotation; a sign jump would look like a full turn to a
+    finite difference.  If ``reference`` is given, the sequence is anchored so that its last
+    element has a non-negative dot product with it.
+    """
+    q = np.array(q, dtype=float, copy=True)
+    if len(q) == 0:
+        return q
+    dots = np.einsum("ij,ij->i", q[1:], q[:-1])
+    flips = np.concatenate([[1.0], np.cumprod(np.where(dots < 0.0, -1.0, 1.0))])
+    q *= flips[:, None]
+    if reference is not None and float(np.dot(q[-1], reference)) < 0.0:
+        q *= -1.0
+    return q
+
+
+def quat_to_rotvec(q: Array) -> Array:
+    """Rotation vector ``r = 2 atan2(|v|, w) v/|v|`` of ``q = [w, v]``.
+
+    No sign canonicalisation is done: for a sign-continuous sequence ending near ``+1`` the
+    result is continuous, with angles up to ``2 pi`` when the path goes past a half turn.
+    """
+    q = np.asarray(q, dtype=float)
+    w = q[..., 0]
+    v = q[..., 1:]
+    n = np.linalg.norm(v, axis=-1)
+    angle = 2.0 * np.arctan2(n, w)
+    # angle / n -> 2 / w as n -> 0 (w -> +-1 for a unit quaternion)
+    small = n < _SMALL_ANGLE
+    scale = np.where(small, 2.0 / np.where(small, w, 1.0), angle / np.where(small, 1.0, n))
+    return v * scale[..., None]
+
+
+def rotvec_to_quat(r: Array) -> Array:
+    """Unit quaternion ``[cos(|r|/2), sin(|r|/2) r/|r|]`` of a rotation vector."""
+    r = np.asarray(r, dtype=float)
+    angle = np.linalg.norm(r, axis=-1)
+    small = angle < _SMALL_ANGLE
+    # sin(a/2)/a -> 1/2 - a^2/48
+    k = np.where(small, 0.5 - angle**2 / 48.0, np.sin(angle / 2.0) / np.where(small, 1.0, angle))
+    return np.concatenate([np.cos(angle / 2.0)[..., None], r * k[..., None]], axis=-1)
+
+
+def axis_angle_to_quat(s: Array, phi: Array) -> Array:
+    """Quaternion of a rotation by ``phi`` about unit axis ``s`` (``s`` normalised here)."""
+    s = np.asarray(s, dtype=float)
+    phi = np.asarray(phi, dtype=float)
+    s = s / np.linalg.norm(s, axis=-1, keepdims=True)
+    return np.concatenate([np.cos(phi / 2.0)[..., None], np.sin(phi / 2.0)[..., None] * s], -1)
+
+
+def rotvec_to_axis_angle(r: Array, hold_below: float, fallback_axis: Array) -> Array:
+    """Axis-angle ``[s; phi]`` (shape ``(N, 4)``) of a sequence of rotation vectors.
+
+    The axis of a rotation by a tiny angle is undefined (pure noise for tracked data), so
+    wherever ``phi < hold_below`` the axis is held at the nearest earlier well-defined axis
+    (or the nearest later one at the start of the sequence, or ``fallback_axis`` when no
+    sample is well defined).
+    """
+    r = np.asarray(r, dtype=float)
+    phi = np.linalg.norm(r, axis=-1)
+    defined = phi >= max(hold_below, _SMALL_ANGLE)
+    axes = np.empty_like(r)
+    axes[defined] = r[defined] / phi[defined, None]
+    if not defined.any():
+        axes[:] = np.asarray(fallback_axis, dtype=float)
+    else:
+        idx = np.where(defined, np.arange(len(r)), -1)
+        idx = np.maximum.accumulate(idx)
+        first = int(np.argmax(defined))
+        idx[idx < 0] = first
+        axes = axes[idx]
+    return np.concatenate([axes, phi[:, None]], axis=-1)
+
+
+def angular_velocity(q: Array, q_dot: Array) -> Array:
+    """Angular velocity in the fixed frame, ``omega = 2 vec(q_dot ⊗ q*)``."""
+    return 2.0 * quat_multiply(q_dot, quat_conjugate(q))[..., 1:]
+
+
+def rotation_angle(q: Array) -> Array:
+    """Angle in ``[0, pi]`` of the rotation ``q`` (sign-invariant)."""
+    q = np.asarray(q, dtype=float)
+    return 2.0 * np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), np.abs(q[..., 0]))

@@ -1,0 +1,159 @@
+"""Readable summaries of dataset and model files (``dsmp inspect``)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dsmp.errors import DsmpError
+from dsmp.formats import dataset as dataset_format
+from dsmp.formats import model as model_format
+from dsmp.formats.hdf5 import file_format
+
+BYTES_PER_FLOAT = 8
+
+
+def summarise(path: str | Path) -> dict[str, Any]:
+    """A JSON-able summary of a dsmp dataset or model file."""
+    fmt = file_format(path)
+    if fmt == dataset_format.FORMAT:
+        return dataset_summary(path)
+    if fmt == model_format.FORMAT:
+        return model_summary(path)
+    raise DsmpError(f"dsmp inspect does not know the format '{fmt}'", path)
+
+
+def _demo_floats(dataset: dataset_format.Dataset) -> int:
+    """Floats needed to store the demonstrations as ``[state; velocity]`` samples."""
+    per_sample = 2 * dataset.position_dim + (6 if dataset.has_orientation else 0)
+    return dataset.n_samples * per_sample
+
+
+def dataset_summary(path: str | Path) -> dict[str, Any]:
+    ds = dataset_format.read_dataset(path)
+    demos = []
+    for d in ds.demos:
+        entry: dict[str, Any] = {
+            "name": d.name,
+            "source": d.source,
+            "source_demo_id": d.source_demo_id,
+            "samples": d.n_samples,
+            "duration_s": round(float(d.t[-1]), 6),
+            "trimmed_head": d.trimmed[0],
+            "trimmed_tail": d.trimmed[1],
+        }
+        if d.position is not None:
+            speed = np.linalg.norm(d.velocity, axis=1)  # smoothed: noise adds no length
+            entry["path_length_m"] = round(float(np.trapezoid(speed, d.t)), 6)
+            entry["start_distance_m"] = round(float(np.linalg.norm(d.position[0])), 6)
+            entry["end_distance_m"] = round(float(np.linalg.norm(d.position[-1])), 6)
+            entry["peak_speed_m_s"] = round(float(np.linalg.norm(d.velocity, axis=1).max()), 6)
+        if d.rotvec is not None:
+            entry["start_angle_deg"] = round(math.degrees(float(np.linalg.norm(d.rotvec[0]))), 4)
+            entry["end_angle_deg"] = round(math.degrees(float(np.linalg.norm(d.rotvec[-1]))), 4)
+        demos.append(entry)
+    return {
+        "file": str(path),
+        "format": dataset_format.FORMAT,
+        "position_dim": ds.position_dim,
+        "has_orientation": ds.has_orientation,
+        "n_demos": len(ds.demos),
+        "n_samples": ds.n_samples,
+        "file_bytes": Path(path).stat().st_size,
+        "demonstration_bytes": _demo_floats(ds) * BYTES_PER_FLOAT,
+        "inputs": ds.provenance.get("inputs", []),
+        "options": ds.provenance.get("options", {}),
+        "demos": demos,
+    }
+
+
+def model_summary(path: str | Path) -> dict[str, Any]:
+    policy = model_format.read_model(path)
+    systems = {}
+    parameter_floats = 0
+    demo_floats = 0
+    for ds in policy.systems:
+        k, dim = ds.gmr.n_components, 2 * ds.dim
+        floats = k + k * dim + k * dim * (dim + 1) // 2  # priors, means, unique covariances
+        parameter_floats += floats
+        demo_floats += int(ds.info.get("n_samples", 0)) * dim
+        entry: dict[str, Any] = {
+            "representation": ds.representation,
+            "state_dim": ds.dim,
+            "n_components": k,
+            "n_samples": int(ds.info.get("n_samples", 0)),
+            "log_likelihood": round(float(ds.info.get("log_likelihood", float("nan"))), 6),
+            "bic": round(float(ds.info.get("bic", float("nan"))), 6),
+            "init": ds.info.get("init"),
+            "seed": int(ds.info.get("seed", 0)),
+            "reg_covar": float(ds.info.get("reg_covar", float("nan"))),
+            "converged": bool(ds.info.get("converged", False)),
+            "stability": ds.info.get("stability", "none"),
+            "attractor": [round(float(v), 9) for v in ds.attractor],
+            "bounding_box": [[round(float(v), 9) for v in row] for row in ds.bounding_box],
+            "parameter_bytes": floats * BYTES_PER_FLOAT,
+        }
+        if ds.info.get("bic_curve"):
+            entry["bic_curve"] = [[int(a), round(float(b), 6)] for a, b in ds.info["bic_curve"]]
+        systems[ds.name] = entry
+    return {
+        "file": str(path),
+        "format": model_format.FORMAT,
+        "systems": systems,
+        "file_bytes": Path(path).stat().st_size,
+        "parameter_bytes": parameter_floats * BYTES_PER_FLOAT,
+        "demonstration_bytes": demo_floats * BYTES_PER_FLOAT,
+        "compression_ratio": round(demo_floats / parameter_floats, 3) if parameter_floats else 0,
+        "provenance": policy.provenance,
+    }
+
+
+def render_text(summary: dict[str, Any]) -> str:
+    """The summary as a few readable lines."""
+    lines = [f"{summary['file']}: {summary['format']}, {summary['file_bytes']} bytes on disk"]
+    if summary["format"] == dataset_format.FORMAT:
+        dims = []
+        if summary["position_dim"]:
+            dims.append(f"{summary['position_dim']}-D position")
+        if summary["has_orientation"]:
+            dims.append("orientation")
+        lines.append(
+            f"  {summary['n_demos']} demonstrations, {summary['n_samples']} samples, "
+            f"{' + '.join(dims)} in the target frame"
+        )
+        header = f"  {'demo':<10} {'source':<22} {'samples':>7} {'dur s':>7} {'path m':>8} " \
+                 f"{'start m':>8} {'end mm':>7} {'start deg':>9} {'end deg':>8}"
+        lines.append(header)
+        for d in summary["demos"]:
+            def fmt(key: str, scale: float = 1.0, width: int = 8, prec: int = 3,
+                    d: dict[str, Any] = d) -> str:
+                return f"{d[key] * scale:>{width}.{prec}f}" if key in d else " " * width
+            src = f"{d['source']}#{d['source_demo_id']}"
+            lines.append(
+                f"  {d['name']:<10} {src[-22:]:<22} {d['samples']:>7} {d['duration_s']:>7.2f} "
+                f"{fmt('path_length_m')} {fmt('start_distance_m')} "
+                f"{fmt('end_distance_m', 1000, 7, 2)} {fmt('start_angle_deg', 1, 9, 1)} "
+                f"{fmt('end_angle_deg', 1, 8, 2)}"
+            )
+        lines.append(f"  demonstrations as [state; velocity] floats: "
+                     f"{summary['demonstration_bytes']} bytes")
+    else:
+        for name, s in summary["systems"].items():
+            lines.append(
+                f"  {name}: {s['representation']} ({s['state_dim']}-D), K = {s['n_components']}, "
+                f"{s['n_samples']} samples, log-likelihood {s['log_likelihood']:.1f}, "
+                f"BIC {s['bic']:.1f}, init {s['init']}, seed {s['seed']}, "
+                f"reg_covar {s['reg_covar']:g}, stability {s['stability']}"
+            )
+            if "bic_curve" in s:
+                curve = ", ".join(f"{k}:{b:.0f}" for k, b in s["bic_curve"])
+                lines.append(f"    BIC by K: {curve}")
+        lines.append(
+            f"  parameters {summary['parameter_bytes']} bytes vs demonstrations "
+            f"{summary['demonstration_bytes']} bytes "
+            f"({summary['compression_ratio']:.1f}x smaller)"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,87 @@
+"""``dsmp validate``: check a file against its schema in ``schemas/``.
+
+HDF5 files are validated through their structural description
+(:func:`dsmp.formats.hdf5.describe`) and then fully loaded (shapes, SPD covariances, priors);
+a CSV's header is validated against ``demo-csv.schema.json`` and its rows are parsed.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import cache
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+
+from dsmp.errors import DsmpError
+
+SCHEMAS = {
+    "dsmp-dataset": "dataset.schema.json",
+    "dsmp-model": "model.schema.json",
+    "demo-csv": "demo-csv.schema.json",
+}
+
+
+def schema_dir() -> Path:
+    """Schemas ship inside the wheel (``dsmp/schemas``) and sit at the repository root."""
+    packaged = Path(str(resources.files("dsmp"))) / "schemas"
+    if packaged.is_dir():
+        return packaged
+    return Path(__file__).resolve().parent.parent / "schemas"
+
+
+@cache
+def load_schema(name: str) -> dict[str, Any]:
+    with open(schema_dir() / name, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def check(instance: Any, schema_name: str, path: str | Path) -> None:
+    """Raise :class:`DsmpError` with the first schema violation, if any."""
+    validator = jsonschema.Draft202012Validator(load_schema(schema_name))
+    errors = sorted(validator.iter_errors(instance), key=lambda e: list(e.absolute_path))
+    if errors:
+        err = errors[0]
+        where = "/".join(str(p) for p in err.absolute_path) or "(root)"
+        raise DsmpError(f"does not match {schema_name} at {where}: {err.message}", path)
+
+
+def csv_header(path: str | Path) -> list[str]:
+    """The header row of a CSV, lower-cased, as the reader sees it."""
+    raw = Path(path).read_bytes()
+    if raw.startswith(b"\xef\xbb\xbf"):
+        raw = raw[3:]
+    for line in raw.decode("utf-8", errors="replace").splitlines():
+        if line.strip():
+            return [c.strip().strip('"').lower() for c in line.split(",")]
+    return []
+
+
+def validate_file(path: str | Path) -> str:
+    """Validate one file; return its kind, raise :class:`DsmpError` if invalid."""
+    from dsmp.formats.hdf5 import describe, file_format
+
+    p = Path(path)
+    if not p.exists():
+        raise DsmpError("no such file", path)
+    if p.suffix.lower() == ".csv":
+        from dsmp.formats.demo_csv import read_demo_csv
+
+        check({"columns": csv_header(p)}, SCHEMAS["demo-csv"], path)
+        read_demo_csv(p)
+        return "demo-csv"
+    fmt = file_format(p)
+    if fmt not in SCHEMAS:
+        raise DsmpError(f"no schema for format '{fmt}'", path)
+    check(describe(p), SCHEMAS[fmt], path)
+    if fmt == "dsmp-dataset":
+        from dsmp.formats.dataset import read_dataset
+
+        read_dataset(p)
+    else:
+        from dsmp.formats.model import read_model
+
+        read_model(p)
+    return fmt
