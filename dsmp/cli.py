@@ -52,7 +52,7 @@ def cli() -> None:
               help="Below this speed (m/s) the end effector counts as still.")
 @click.option("--still-angular-speed", default=0.2, show_default=True, type=float,
               help="Below this angular speed (rad/s) the end effector counts as still.")
-@click.option("--axis-hold-angle", default=3.0, show_default=True, type=float,
+@click.option("--axis-hold-angle", default=5.0, show_default=True, type=float,
               help="Degrees below which the axis-angle axis is held (it is undefined at 0).")
 def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit: str,
            time_unit: str, window: float, order: int, trim: str, still_speed: float,

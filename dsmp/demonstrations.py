@@ -39,7 +39,7 @@ class IngestOptions:
     still_speed: float = 0.01  # m/s
     still_angular_speed: float = 0.2  # rad/s
     trim_window: float = 0.3  # s, smoothing window of the speeds used for trimming
-    axis_hold_angle: float = math.radians(3.0)  # rad, below it the axis-angle axis is held
+    axis_hold_angle: float = math.radians(5.0)  # rad, below it the axis-angle axis is held
 
 
 @dataclass
@@ -108,14 +108,32 @@ def process_demonstration(
         demo.rotvec_velocity = local_polynomial_derivative(t, demo.rotvec, win, options.order)
         q_dot = local_polynomial_derivative(t, q_rel, win, options.order)
         demo.angular_velocity = angular_velocity(q_rel, q_dot)
-        demo.axis_angle = rotvec_to_axis_angle(demo.rotvec, options.axis_hold_angle, FALLBACK_AXIS)
-        demo.axis_angle_velocity = local_polynomial_derivative(
-            t, demo.axis_angle, win, options.order
+        demo.axis_angle, demo.axis_angle_velocity = _axis_angle(
+            t, demo.rotvec, demo.rotvec_velocity, win, options
         )
 
     if options.trim != "none":
         _trim(demo, options, dt, raw)
     return demo
+
+
+def _axis_angle(
+    t: Array, rotvec: Array, rotvec_velocity: Array, win: int, options: IngestOptions
+) -> tuple[Array, Array]:
+    """The paper's ``[s; phi]`` and its derivative, from the locally smoothed rotation vector.
+
+    The axis of a small noisy rotation is mostly noise, so ``s`` comes from the smoothed
+    ``r`` and is held where ``phi < axis_hold_angle``.  With ``r = phi s``:
+    ``phi_dot = s . r_dot`` and ``s_dot = (I - s s^T) r_dot / phi`` (zero where held).
+    """
+    smooth = local_polynomial_derivative(t, rotvec, win, options.order, deriv=0)
+    axis_angle = rotvec_to_axis_angle(smooth, options.axis_hold_angle, FALLBACK_AXIS)
+    s, phi = axis_angle[:, :3], axis_angle[:, 3]
+    phi_dot = np.einsum("ij,ij->i", s, rotvec_velocity)
+    held = phi < max(options.axis_hold_angle, 1e-9)
+    tangential = rotvec_velocity - phi_dot[:, None] * s
+    s_dot = np.where(held[:, None], 0.0, tangential / np.where(held, 1.0, phi)[:, None])
+    return axis_angle, np.hstack([s_dot, phi_dot[:, None]])
 
 
 def _trim(demo: Demonstration, options: IngestOptions, dt: float, raw: RawDemonstration) -> None:

@@ -15,7 +15,7 @@ Layout::
         quaternion         (N, 4)   relative orientation [w, x, y, z], sign-continuous
         rotvec             (N, 3)   rad, rotation vector of the relative orientation
         rotvec_velocity    (N, 3)
-        axis_angle         (N, 4)   [s; phi], unit axis and angle (rad)
+        axis_angle         (N, 4)   [s; phi] of the smoothed rotvec, axis held near phi = 0
         axis_angle_velocity(N, 4)
         angular_velocity   (N, 3)   rad/s, target frame
         world_position, world_quaternion, target_position, target_quaternion   (world frame)

@@ -42,7 +42,8 @@ def _phase(dataset: Dataset) -> np.ndarray:
     return np.concatenate([d.t / d.t[-1] for d in dataset.demos])
 
 
-def _fit_one(data: np.ndarray, phase: np.ndarray, options: FitOptions, label: str) -> FitResult:
+def _fit_one(data: np.ndarray, phase: np.ndarray, options: FitOptions, label: str,
+             path: str) -> FitResult:
     kwargs: dict[str, Any] = dict(
         phase=phase, init=options.init, seed=options.seed, reg_covar=options.reg_covar,
         max_iter=options.max_iter, tol=options.tol,
@@ -54,7 +55,7 @@ def _fit_one(data: np.ndarray, phase: np.ndarray, options: FitOptions, label: st
             )
         return fit_gmm(data, options.components, **kwargs)
     except DsmpError as exc:
-        raise DsmpError(f"{label} model: {exc.message}", exc.path) from None
+        raise DsmpError(f"{label} model: {exc.message}", exc.path or path or None) from None
 
 
 def _system(name: str, representation: str, variables: tuple[list[str], list[str]],
@@ -105,7 +106,7 @@ def fit_policy(dataset: Dataset, options: FitOptions) -> Policy:
     if want_pos and dataset.position_dim:
         data = dataset.stacked("position", "velocity")
         d = dataset.position_dim
-        result = _fit_one(data, phase, options, "position")
+        result = _fit_one(data, phase, options, "position", dataset.path)
         names = VARIABLES["cartesian" if d == 3 else "cartesian2"]
         position = _system("position", "cartesian", names, data[:, :d], data, result,
                            np.zeros(d))
@@ -120,7 +121,7 @@ def fit_policy(dataset: Dataset, options: FitOptions) -> Policy:
             norm = np.linalg.norm(mean_axis)
             axis = mean_axis / norm if norm > 1e-9 else final_axes[0]
             attractor = np.concatenate([axis, [0.0]])
-        result = _fit_one(data, phase, options, "orientation")
+        result = _fit_one(data, phase, options, "orientation", dataset.path)
         d = data.shape[1] // 2
         orientation = _system("orientation", options.orientation,
                               VARIABLES[options.orientation], data[:, :d], data, result,

@@ -1,0 +1,54 @@
+"""Shared fixtures: the sample tasks ingested and fitted once per test session."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dsmp.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLE = ROOT / "sample_data"
+TASKS = {
+    "katana_brick": (sorted((SAMPLE / "katana_brick").glob("*.csv")), ["--length-unit", "m"],
+                     ["--orientation", "rotvec"]),
+    "hoap3_grasp": ([SAMPLE / "hoap3_grasp" / "demos.csv"], ["--length-unit", "mm"],
+                    ["--orientation", "axis-angle"]),
+}
+
+
+def run_cli(argv: list[str]) -> int:
+    """Run ``dsmp`` in-process; return its exit code (0 when it returns normally)."""
+    try:
+        main([str(a) for a in argv])
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    return 0
+
+
+@pytest.fixture(scope="session")
+def sample_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Path]]:
+    """``{task: {"dataset": path, "model": path}}`` for both sample tasks (seed 1)."""
+    out: dict[str, dict[str, Path]] = {}
+    base = tmp_path_factory.mktemp("sample")
+    for task, (csvs, ingest_opts, fit_opts) in TASKS.items():
+        dataset = base / f"{task}-dataset.h5"
+        model = base / f"{task}-model.h5"
+        assert run_cli(["ingest", *csvs, *ingest_opts, "-o", dataset]) == 0
+        assert run_cli(["fit", dataset, *fit_opts, "--seed", "1", "-o", model]) == 0
+        out[task] = {"dataset": dataset, "model": model}
+    return out
+
+
+def random_mixture(rng: np.random.Generator, k: int, dim: int) -> tuple[np.ndarray, ...]:
+    """Random priors, means and well-conditioned SPD covariances."""
+    priors = rng.uniform(0.2, 1.0, k)
+    priors /= priors.sum()
+    means = rng.normal(0.0, 1.0, (k, dim))
+    covs = np.empty((k, dim, dim))
+    for i in range(k):
+        a = rng.normal(0.0, 1.0, (dim, dim))
+        covs[i] = a @ a.T / dim + 0.1 * np.eye(dim)
+    return priors, means, covs

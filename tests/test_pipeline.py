@@ -1,0 +1,273 @@
+"""ingest -> fit on the sample tasks and on synthetic CSVs: content, schemas, determinism."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from conftest import SAMPLE, TASKS, run_cli
+
+from dsmp.formats.dataset import read_dataset
+from dsmp.formats.hdf5 import describe
+from dsmp.formats.model import read_model
+from dsmp.rotations import quat_multiply, quat_rotate, rotation_angle, rotvec_to_quat
+from dsmp.summary import model_summary
+from dsmp.validate import check, validate_file
+
+
+def write_csv(path: Path, header: list[str], rows: np.ndarray) -> Path:
+    lines = [",".join(header)] + [",".join(f"{v:.9g}" for v in row) for row in rows]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def synthetic_demo(seed: int, n: int = 120, dt: float = 0.02) -> dict[str, np.ndarray]:
+    """A smooth curved approach to a target pose, world frame, with its target."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * dt
+    s = t / t[-1]
+    ease = 10 * s**3 - 15 * s**4 + 6 * s**5
+    start = np.array([0.2, -0.1, 0.15]) + 0.02 * rng.normal(size=3)
+    rel = (1 - ease)[:, None] * start + 0.05 * np.sin(np.pi * ease)[:, None] * [0, 0, 1]
+    rel_rv = (1 - ease)[:, None] * np.array([0.3, -0.5, 0.8])
+    target_p = np.array([0.4, 0.1, 0.2])
+    target_q = rotvec_to_quat(np.array([0.0, 0.2, 0.4]))
+    pos = target_p + quat_rotate(np.broadcast_to(target_q, (n, 4)), rel)
+    quat = quat_multiply(np.broadcast_to(target_q, (n, 4)), rotvec_to_quat(rel_rv))
+    return {"t": t, "pos": pos, "quat": quat, "target_p": target_p, "target_q": target_q,
+            "rel": rel, "rel_rv": rel_rv}
+
+
+FULL_HEADER = ["t", "x", "y", "z", "qw", "qx", "qy", "qz", "target_x", "target_y", "target_z",
+               "target_qw", "target_qx", "target_qy", "target_qz"]
+
+
+def full_rows(d: dict[str, np.ndarray]) -> np.ndarray:
+    n = len(d["t"])
+    return np.hstack([d["t"][:, None], d["pos"], d["quat"], np.tile(d["target_p"], (n, 1)),
+                      np.tile(d["target_q"], (n, 1))])
+
+
+# ---- the sample tasks -------------------------------------------------------------------------
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_sample_files_match_their_schemas(sample_files, task: str) -> None:
+    files = sample_files[task]
+    assert validate_file(files["dataset"]) == "dsmp-dataset"
+    assert validate_file(files["model"]) == "dsmp-model"
+    check(describe(files["model"]), "model.schema.json", files["model"])
+    for csv in TASKS[task][0]:
+        assert validate_file(csv) == "demo-csv"
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_dataset_is_in_the_target_frame(sample_files, task: str) -> None:
+    dataset = read_dataset(sample_files[task]["dataset"])
+    assert len(dataset.demos) == 4 and dataset.position_dim == 3 and dataset.has_orientation
+    for demo in dataset.demos:
+        assert np.linalg.norm(demo.position[-1]) < 0.006  # ends at the target (noise, trim)
+        assert np.linalg.norm(demo.position[0]) > 0.05
+        assert np.degrees(rotation_angle(demo.quaternion[-1])) < 5
+        assert demo.quaternion[-1, 0] > 0  # anchored at +identity
+        dots = np.einsum("ij,ij->i", demo.quaternion[1:], demo.quaternion[:-1])
+        assert dots.min() > 0.99  # sign-continuous
+        np.testing.assert_allclose(np.linalg.norm(demo.axis_angle[:, :3], axis=1), 1, atol=1e-9)
+        assert demo.trimmed[0] > 0 and demo.trimmed[1] > 0  # the still head and tail
+        assert np.all(np.diff(demo.t) > 0) and demo.t[0] == 0
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_provenance_records_inputs_and_options(sample_files, task: str) -> None:
+    dataset = read_dataset(sample_files[task]["dataset"])
+    recorded = {i["file"]: i["sha256"] for i in dataset.provenance["inputs"]}
+    for csv in TASKS[task][0]:
+        assert recorded[csv.name] == hashlib.sha256(csv.read_bytes()).hexdigest()
+    assert dataset.provenance["options"]["window_s"] == 0.15
+    policy = read_model(sample_files[task]["model"])
+    digest = hashlib.sha256(Path(sample_files[task]["dataset"]).read_bytes()).hexdigest()
+    assert policy.provenance["dataset"]["sha256"] == digest
+    assert policy.provenance["fit_options"]["seed"] == 1
+    for ds in policy.systems:
+        assert ds.info["reg_covar"] > 0 and len(ds.info["reg_diagonal"]) == 2 * ds.dim
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_position_rollout_follows_each_demonstration(sample_files, task: str) -> None:
+    """The position DS rolled out from each demo's start stays near that demo's path."""
+    dataset = read_dataset(sample_files[task]["dataset"])
+    policy = read_model(sample_files[task]["model"])
+    report = []
+    for demo in dataset.demos:
+        dt = float(np.median(np.diff(demo.t)))
+        path = policy.position.integrate(demo.position[0], dt, len(demo.t) - 1)
+        length = np.trapezoid(np.linalg.norm(demo.velocity, axis=1), demo.t)
+        # distance from each rollout point to the demonstrated path, and time-aligned
+        gaps = np.linalg.norm(path[:, None, :] - demo.position[None, :, :], axis=2).min(axis=1)
+        aligned = np.linalg.norm(path - demo.position, axis=1)
+        report.append((demo.name, gaps.mean() / length, aligned.mean() / length))
+    message = "; ".join(f"{n}: path gap {a:.1%}, time-aligned {b:.1%} of path length"
+                        for n, a, b in report)
+    assert max(a for _, a, _ in report) < 0.04, message
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_gmr_explains_the_demonstrated_velocities(sample_files, task: str) -> None:
+    dataset = read_dataset(sample_files[task]["dataset"])
+    policy = read_model(sample_files[task]["model"])
+    states = np.concatenate([d.position for d in dataset.demos])
+    velocities = np.concatenate([d.velocity for d in dataset.demos])
+    predicted = policy.position.velocity_batch(states)
+    r2 = 1 - ((predicted - velocities) ** 2).sum() / ((velocities - velocities.mean(0)) ** 2).sum()
+    # the demonstrated velocities carry tracker noise (worst at 50 Hz on the short HOAP-3 paths)
+    assert r2 > 0.75, f"R^2 of the position GMR on its training data: {r2:.3f}"
+
+
+def test_model_is_much_smaller_than_the_demonstrations(sample_files) -> None:
+    summary = model_summary(sample_files["katana_brick"]["model"])
+    assert summary["parameter_bytes"] * 5 < summary["demonstration_bytes"], summary
+
+
+def test_ingest_and_fit_are_deterministic(tmp_path: Path) -> None:
+    csvs, ingest_opts, _ = TASKS["katana_brick"]
+    arrays = []
+    for run in range(2):
+        dataset, model = tmp_path / f"d{run}.h5", tmp_path / f"m{run}.h5"
+        assert run_cli(["ingest", *csvs, "-o", dataset, *ingest_opts]) == 0
+        assert run_cli(["fit", dataset, "--components", "auto", "--max-components", "4",
+                        "--init", "kmeans++", "--seed", "7", "-o", model]) == 0
+        found = {}
+        for path in (dataset, model):
+            with h5py.File(path) as f:
+                f.visititems(lambda name, obj, found=found, path=path: found.__setitem__(
+                    f"{path.stem[0]}/{name}", obj[()]) if isinstance(obj, h5py.Dataset) else None)
+        arrays.append(found)
+    assert arrays[0].keys() == arrays[1].keys() and len(arrays[0]) > 20
+    for key in arrays[0]:
+        np.testing.assert_array_equal(arrays[0][key], arrays[1][key], err_msg=key)
+
+
+def test_seeds_change_kmeanspp_fits(tmp_path: Path, sample_files) -> None:
+    dataset = sample_files["katana_brick"]["dataset"]
+    means = []
+    for seed in (1, 2):
+        model = tmp_path / f"m{seed}.h5"
+        assert run_cli(["fit", dataset, "--components", "6", "--init", "kmeans++",
+                        "--seed", seed, "-o", model]) == 0
+        means.append(read_model(model).position.gmr.means)
+    assert not np.array_equal(means[0], means[1])
+
+
+# ---- synthetic CSVs: units, frames, layouts ---------------------------------------------------
+def test_target_frame_and_units(tmp_path: Path) -> None:
+    d = synthetic_demo(0)
+    rows = full_rows(d)
+    write_csv(tmp_path / "m.csv", FULL_HEADER, rows)
+    mm = rows.copy()
+    mm[:, [1, 2, 3, 8, 9, 10]] *= 1000
+    write_csv(tmp_path / "mm.csv", FULL_HEADER, mm)
+    for name, unit in (("m", "m"), ("mm", "mm")):
+        assert run_cli(["ingest", tmp_path / f"{name}.csv", "--length-unit", unit, "--trim",
+                        "none", "-o", tmp_path / f"{name}.h5"]) == 0
+    a = read_dataset(tmp_path / "m.h5").demos[0]
+    b = read_dataset(tmp_path / "mm.h5").demos[0]
+    np.testing.assert_allclose(a.position, d["rel"], atol=1e-8)
+    np.testing.assert_allclose(a.rotvec, d["rel_rv"], atol=1e-8)
+    np.testing.assert_allclose(b.position, a.position, atol=1e-8)
+    np.testing.assert_allclose(b.velocity, a.velocity, atol=1e-6)
+
+
+def test_without_target_columns_the_final_sample_is_the_target(tmp_path: Path) -> None:
+    d = synthetic_demo(1)
+    write_csv(tmp_path / "a.csv", FULL_HEADER[:8], full_rows(d)[:, :8])
+    assert run_cli(["ingest", tmp_path / "a.csv", "--trim", "none", "-o", tmp_path / "a.h5"]) == 0
+    demo = read_dataset(tmp_path / "a.h5").demos[0]
+    np.testing.assert_allclose(demo.position[-1], 0, atol=1e-12)
+    np.testing.assert_allclose(demo.rotvec[-1], 0, atol=1e-12)
+    np.testing.assert_allclose(demo.position, d["rel"] - d["rel"][-1], atol=1e-8)
+
+
+def test_moving_target_is_followed_sample_by_sample(tmp_path: Path) -> None:
+    d = synthetic_demo(2)
+    rows = full_rows(d)
+    shift = np.outer(d["t"], [0.05, -0.02, 0.01])
+    rows[:, 1:4] += shift  # the object slides and the hand follows it
+    rows[:, 8:11] += shift
+    write_csv(tmp_path / "a.csv", FULL_HEADER, rows)
+    assert run_cli(["ingest", tmp_path / "a.csv", "--trim", "none", "-o", tmp_path / "a.h5"]) == 0
+    demo = read_dataset(tmp_path / "a.h5").demos[0]
+    np.testing.assert_allclose(demo.position, d["rel"], atol=1e-8)
+
+
+def test_axis_angle_and_quaternion_inputs_agree(tmp_path: Path) -> None:
+    d = synthetic_demo(3)
+    rows = full_rows(d)
+    write_csv(tmp_path / "q.csv", FULL_HEADER, rows)
+    q = d["quat"] * np.sign(d["quat"][:, :1])
+    phi = rotation_angle(q)
+    axis = q[:, 1:] / np.linalg.norm(q[:, 1:], axis=1, keepdims=True)
+    aa_header = [*FULL_HEADER[:4], "sx", "sy", "sz", "phi", *FULL_HEADER[8:]]
+    aa_rows = np.hstack([rows[:, :4], axis, np.degrees(phi)[:, None], rows[:, 8:]])
+    write_csv(tmp_path / "aa.csv", aa_header, aa_rows)
+    assert run_cli(["ingest", tmp_path / "q.csv", "-o", tmp_path / "q.h5"]) == 0
+    assert run_cli(["ingest", tmp_path / "aa.csv", "--angle-unit", "deg",
+                    "-o", tmp_path / "aa.h5"]) == 0
+    a = read_dataset(tmp_path / "q.h5").demos[0]
+    b = read_dataset(tmp_path / "aa.h5").demos[0]
+    np.testing.assert_allclose(b.rotvec, a.rotvec, atol=1e-6)
+    np.testing.assert_allclose(b.quaternion, a.quaternion, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("columns", "position_dim", "has_orientation"),
+    [([0, 1, 2, 3], 3, False), ([0, 4, 5, 6, 7], 0, True), ([0, 1, 2], 2, False)],
+    ids=["position-only", "orientation-only", "planar"],
+)
+def test_partial_layouts_ingest_and_fit(tmp_path: Path, columns, position_dim,
+                                        has_orientation) -> None:
+    csvs = []
+    for seed in range(3):
+        d = synthetic_demo(10 + seed)
+        rows = full_rows(d)
+        csvs.append(write_csv(tmp_path / f"d{seed}.csv", [FULL_HEADER[c] for c in columns],
+                              rows[:, columns]))
+    assert run_cli(["ingest", *csvs, "-o", tmp_path / "d.h5"]) == 0
+    dataset = read_dataset(tmp_path / "d.h5")
+    assert dataset.position_dim == position_dim and dataset.has_orientation == has_orientation
+    assert run_cli(["fit", tmp_path / "d.h5", "--max-components", "3",
+                    "-o", tmp_path / "m.h5"]) == 0
+    policy = read_model(tmp_path / "m.h5")
+    assert (policy.position is not None) == bool(position_dim)
+    assert (policy.orientation is not None) == has_orientation
+    assert validate_file(tmp_path / "m.h5") == "dsmp-model"
+    assert run_cli(["fit", tmp_path / "d.h5", "--orientation", "axis-angle",
+                    "--components", "2", "-o", tmp_path / "m2.h5"]) == 0
+
+
+def test_fit_only_one_system(tmp_path: Path, sample_files) -> None:
+    dataset = sample_files["hoap3_grasp"]["dataset"]
+    assert run_cli(["fit", dataset, "--only", "position", "--components", "3",
+                    "-o", tmp_path / "p.h5"]) == 0
+    policy = read_model(tmp_path / "p.h5")
+    assert policy.orientation is None and policy.position.gmr.n_components == 3
+
+
+def test_axis_angle_model_has_a_documented_attractor(sample_files) -> None:
+    policy = read_model(sample_files["hoap3_grasp"]["model"])
+    ds = policy.orientation
+    assert ds.representation == "axis-angle" and ds.dim == 4
+    assert ds.attractor[3] == 0.0
+    assert abs(np.linalg.norm(ds.attractor[:3]) - 1.0) < 1e-12
+
+
+def test_inspect_json_is_stable(sample_files, capsys) -> None:
+    outputs = []
+    for _ in range(2):
+        assert run_cli(["inspect", "--json", sample_files["katana_brick"]["model"]]) == 0
+        outputs.append(capsys.readouterr().out)
+    assert outputs[0] == outputs[1]
+    summary = json.loads(outputs[0])
+    assert set(summary["systems"]) == {"position", "orientation"}
+    assert SAMPLE.exists()
