@@ -13,6 +13,7 @@ import click
 
 from dsmp import __version__
 from dsmp.errors import DsmpError
+from dsmp.formats.demo_csv import ANGLE_UNITS, LENGTH_UNITS, TIME_UNITS
 
 
 def _sha256(path: str | Path) -> str:
@@ -37,10 +38,11 @@ def cli() -> None:
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="Dataset file to write (HDF5).")
 @click.option("--length-unit", default="m", show_default=True,
-              help="Unit of the position columns: m, cm or mm.")
+              type=click.Choice(list(LENGTH_UNITS)), help="Unit of the position columns.")
 @click.option("--angle-unit", default="rad", show_default=True,
-              help="Unit of the 'phi' column: rad or deg.")
-@click.option("--time-unit", default="s", show_default=True, help="Unit of 't': s or ms.")
+              type=click.Choice(list(ANGLE_UNITS)), help="Unit of the 'phi' column.")
+@click.option("--time-unit", default="s", show_default=True,
+              type=click.Choice(list(TIME_UNITS)), help="Unit of the 't' column.")
 @click.option("--window", default=0.15, show_default=True, type=float,
               help="Derivative window in seconds (local polynomial fit).")
 @click.option("--order", default=2, show_default=True, type=int,
@@ -218,6 +220,10 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(2)
     except click.UsageError as exc:
         command = exc.ctx.command_path if exc.ctx else "dsmp"
+        args = sys.argv[1:] if argv is None else argv
+        if command == "dsmp":  # an option error inside a subcommand is raised at group level
+            named = [a for a in args if a in cli.commands]  # type: ignore[attr-defined]
+            command = f"dsmp {named[0]}" if named else command
         message = exc.format_message().replace("\n", " ")
         click.echo(f"error: {message} (see '{command} --help')", err=True)
         sys.exit(2)

@@ -1,0 +1,165 @@
+"""dsmp benchmarks: every figure is a ratio against a peer measured in the same run.
+
+* GMR, one query and a batch of 10,000, against the ``gmr`` package (K = 4, 8, 16; 2-D, 3-D
+  and 4-D states);
+* fit time of the sample tasks (``dsmp fit`` numerics), against scikit-learn's
+  ``GaussianMixture`` with its default initialisation at the same K.
+
+Writes a JSON file and prints a Markdown table.  Times are medians of repeated runs on this
+machine; only the ratios travel between machines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import time
+import timeit
+from pathlib import Path
+
+import gmr
+import numpy as np
+from sklearn.mixture import GaussianMixture
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))
+
+from conftest import TASKS, random_mixture  # noqa: E402
+
+from dsmp.cli import main as dsmp_main  # noqa: E402
+from dsmp.formats.dataset import read_dataset  # noqa: E402
+from dsmp.learn.fit import FitOptions, fit_policy  # noqa: E402
+from dsmp.learn.gmr import GaussianMixtureRegression  # noqa: E402
+
+
+def per_call(fn, min_time: float = 0.2, repeat: int = 7) -> float:
+    """Median seconds per call of ``fn`` over ``repeat`` timing runs."""
+    timer = timeit.Timer(fn)
+    number, _ = timer.autorange()
+    number = max(1, int(number * min_time / 0.2))
+    return statistics.median(t / number for t in timer.repeat(repeat=repeat, number=number))
+
+
+def bench_gmr(quick: bool) -> list[dict]:
+    rows = []
+    rng = np.random.default_rng(0)
+    for d in (2, 3, 4):
+        for k in (4, 8, 16):
+            priors, means, covs = random_mixture(rng, k, 2 * d)
+            ours = GaussianMixtureRegression(priors, means, covs, in_dim=d)
+            peer = gmr.GMM(n_components=k, priors=priors, means=means, covariances=covs)
+            idx = np.arange(d)
+            x = rng.normal(size=d)
+            xs = rng.normal(size=(10_000, d))
+            one_x = x[None, :]
+            np.testing.assert_allclose(ours.predict(x), peer.predict(idx, one_x)[0], atol=1e-9)
+            single_ours = per_call(lambda x=x, ours=ours: ours.predict(x))
+            single_peer = per_call(lambda p=peer, i=idx, q=one_x: p.predict(i, q))
+            cov_ours = per_call(lambda x=x, ours=ours: ours.predict_with_covariance(x))
+            cov_peer = per_call(lambda p=peer, i=idx, x=x: p.condition(i, x).to_mvn())
+            if quick:
+                xs = xs[:1000]
+            batch_ours = per_call(lambda o=ours, xs=xs: o.predict_batch(xs), repeat=3)
+            batch_peer = per_call(lambda p=peer, i=idx, xs=xs: p.predict(i, xs), repeat=3)
+            rows.append({
+                "state_dim": d, "K": k,
+                "single_us": single_ours * 1e6, "single_gmr_us": single_peer * 1e6,
+                "single_speedup": single_peer / single_ours,
+                "single_cov_us": cov_ours * 1e6, "single_cov_gmr_us": cov_peer * 1e6,
+                "single_cov_speedup": cov_peer / cov_ours,
+                "batch_n": len(xs), "batch_ms": batch_ours * 1e3,
+                "batch_gmr_ms": batch_peer * 1e3, "batch_speedup": batch_peer / batch_ours,
+            })
+            print(f"  GMR d={d} K={k:2d}: single {single_ours * 1e6:6.1f} us "
+                  f"({single_peer / single_ours:5.1f}x gmr), batch {batch_ours * 1e3:6.2f} ms "
+                  f"({batch_peer / batch_ours:4.1f}x gmr)", file=sys.stderr)
+    return rows
+
+
+def bench_fit(workdir: Path, quick: bool) -> list[dict]:
+    rows = []
+    for task, (csvs, ingest_opts, fit_opts) in TASKS.items():
+        dataset_path = workdir / f"{task}.h5"
+        try:
+            dsmp_main(["ingest", *map(str, csvs), *ingest_opts, "-o", str(dataset_path)])
+        except SystemExit as exc:
+            if exc.code:
+                raise
+        dataset = read_dataset(dataset_path)
+        orientation = fit_opts[1]
+        data = dataset.stacked("position", "velocity")
+        for components in (None, 8):
+            options = FitOptions(components=components, orientation=orientation, seed=1)
+            times = []
+            for _ in range(1 if quick else 3):
+                start = time.perf_counter()
+                policy = fit_policy(dataset, options)
+                times.append(time.perf_counter() - start)
+            fit_s = statistics.median(times)
+            k = policy.position.gmr.n_components
+            row = {"task": task, "components": "auto (BIC 1-10)" if components is None else k,
+                   "samples": dataset.n_samples, "fit_s": fit_s}
+            if components is not None:  # the peer: sklearn's default k-means init, same K
+                peer_times = []
+                for _ in range(1 if quick else 3):
+                    start = time.perf_counter()
+                    GaussianMixture(k, covariance_type="full", random_state=1,
+                                    reg_covar=1e-6).fit(data)
+                    peer_times.append(time.perf_counter() - start)
+                peer = statistics.median(peer_times)
+                # ours fits two DS (position and orientation); compare per DS
+                row.update({"sklearn_default_s_per_ds": peer, "ratio_vs_sklearn_per_ds":
+                            (fit_s / len(policy.systems)) / peer})
+            rows.append(row)
+            print(f"  fit {task} K={row['components']}: {fit_s:.3f} s", file=sys.stderr)
+    return rows
+
+
+def markdown(results: dict) -> str:
+    lines = ["| GMR state dim | K | one query (us) | vs `gmr` | with covariance (us) | vs `gmr` "
+             "| batch 10k (ms) | vs `gmr` |", "|---|---|---|---|---|---|---|---|"]
+    for r in results["gmr"]:
+        lines.append(
+            f"| {r['state_dim']} | {r['K']} | {r['single_us']:.1f} | {r['single_speedup']:.0f}x "
+            f"| {r['single_cov_us']:.1f} | {r['single_cov_speedup']:.0f}x | {r['batch_ms']:.2f} "
+            f"| {r['batch_speedup']:.1f}x |")
+    lines += ["", "| fit | K | samples | time (s, both DS) | per DS vs sklearn default init |",
+              "|---|---|---|---|---|"]
+    for r in results["fit"]:
+        ratio = f"{r['ratio_vs_sklearn_per_ds']:.2f}x the time" if "ratio_vs_sklearn_per_ds" in r \
+            else "–"
+        lines.append(f"| {r['task']} | {r['components']} | {r['samples']} | {r['fit_s']:.2f} | "
+                     f"{ratio} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--output", default=str(ROOT / "bench" / "results.json"))
+    parser.add_argument("--quick", action="store_true", help="fewer repeats, smaller batches")
+    args = parser.parse_args()
+    workdir = ROOT / "bench" / "results"
+    workdir.mkdir(parents=True, exist_ok=True)
+    print("benchmarking GMR ...", file=sys.stderr)
+    gmr_rows = bench_gmr(args.quick)
+    print("benchmarking fit ...", file=sys.stderr)
+    fit_rows = bench_fit(workdir, args.quick)
+    results = {
+        "machine": {"python": platform.python_version(), "processor": platform.machine(),
+                    "numpy": np.__version__, "gmr": getattr(gmr, "__version__", "?")},
+        "command": "make bench",
+        "gmr": gmr_rows,
+        "fit": fit_rows,
+    }
+    out = Path(args.output)
+    tmp = out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+    tmp.replace(out)
+    print(markdown(results))
+
+
+if __name__ == "__main__":
+    main()
