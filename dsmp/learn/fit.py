@@ -35,6 +35,8 @@ class FitOptions:
     which: str = "both"
     max_iter: int = 500
     tol: float = 1e-6
+    stability: str = "none"  # none | local | global (dsmp.learn.stability)
+    lyapunov: str = "wsaqf"  # for global: identity | quadratic | wsaqf
 
 
 def _phase(dataset: Dataset) -> np.ndarray:
