@@ -47,9 +47,10 @@ def cli() -> None:
               help="Derivative window in seconds (local polynomial fit).")
 @click.option("--order", default=2, show_default=True, type=int,
               help="Degree of the local polynomial.")
-@click.option("--trim", default="both", show_default=True,
+@click.option("--trim", default="head", show_default=True,
               type=click.Choice(["none", "head", "tail", "both"]),
-              help="Cut the motionless head and/or tail of each demonstration.")
+              help="Cut the motionless head and/or tail of each demonstration (the still "
+                   "tail at the target teaches the DS that the velocity vanishes there).")
 @click.option("--still-speed", default=0.01, show_default=True, type=float,
               help="Below this speed (m/s) the end effector counts as still.")
 @click.option("--still-angular-speed", default=0.2, show_default=True, type=float,
@@ -142,9 +143,24 @@ def _components(value: str) -> int | None:
 @click.option("--only", "which", default="both", show_default=True,
               type=click.Choice(["both", "position", "orientation"]),
               help="Fit only one of the two DS.")
+@click.option("--stability", default="global", show_default=True,
+              type=click.Choice(["none", "local", "global"]),
+              help="none: Eq. 7 alone; local: f(0) = 0 and a Hurwitz Jacobian there; global: "
+                   "convergence from everywhere with a Lyapunov certificate.")
+@click.option("--lyapunov", default="quadratic", show_default=True,
+              type=click.Choice(["identity", "quadratic", "wsaqf"]),
+              help="Lyapunov candidate of --stability global.")
+@click.option("--lyapunov-terms", default=3, show_default=True, type=int,
+              help="Asymmetric terms of a wsaqf Lyapunov function.")
+@click.option("--decay-rate", default=None, type=float,
+              help="Minimum decay rate alpha (1/s) near the attractor "
+                   "[default: 3 / median demonstration duration].")
+@click.option("--local-radius", default=0.1, show_default=True, type=float,
+              help="Radius of the local repair, in standard deviations of the states.")
 def fit(dataset_file: str, output: str, components: str, min_components: int,
         max_components: int, init: str, seed: int, reg_covar: float, orientation: str,
-        which: str) -> None:
+        which: str, stability: str, lyapunov: str, lyapunov_terms: int,
+        decay_rate: float | None, local_radius: float) -> None:
     """Learn the position and orientation DS (GMM + GMR) of a dataset.
 
     Example: dsmp fit out/katana_brick/dataset.h5 -o out/katana_brick/model.h5 --seed 1
@@ -160,10 +176,14 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
         raise DsmpError("need 1 <= --min-components <= --max-components")
     if not (reg_covar > 0 and math.isfinite(reg_covar)):
         raise DsmpError(f"--reg-covar must be a positive number, got {reg_covar}")
+    if lyapunov_terms < 0 or not (local_radius > 0 and math.isfinite(local_radius)):
+        raise DsmpError("--lyapunov-terms must be >= 0 and --local-radius positive")
     dataset = read_dataset(dataset_file)
     options = FitOptions(
         components=k, min_components=min_components, max_components=max_components, init=init,
         seed=seed, reg_covar=reg_covar, orientation=orientation, which=which,
+        stability=stability, lyapunov=lyapunov, lyapunov_terms=lyapunov_terms,
+        decay_rate=decay_rate, local_radius=local_radius,
     )
     policy = fit_policy(dataset, options)
     policy.provenance = {
@@ -173,7 +193,7 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
         "fit_options": policy.provenance["fit_options"],
     }
     write_model(output, policy)
-    parts = [f"{ds.name} K={ds.gmr.n_components}" for ds in policy.systems]
+    parts = [f"{ds.name} K={ds.gmr.n_components} ({ds.stability})" for ds in policy.systems]
     click.echo(f"wrote {output}: {', '.join(parts)}", err=True)
 
 
@@ -192,6 +212,55 @@ def inspect(file: str, as_json: bool) -> None:
         click.echo(json.dumps(summary, indent=2, sort_keys=True))
     else:
         click.echo(render_text(summary))
+
+
+@cli.command()
+@click.option("--model", "model_file", required=True, metavar="MODEL.h5",
+              help="Model whose DS to roll out.")
+@click.option("--region", "factor", default=2.0, show_default=True, type=float,
+              help="Scale of the demonstrations' bounding box the starts fill.")
+@click.option("--starts", default=200, show_default=True, type=int, help="Number of starts.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the starts.")
+@click.option("--time-budget", default=None, type=float,
+              help="Seconds per rollout [default: 10 x median demonstration duration].")
+@click.option("--format", "fmt", default="table", show_default=True,
+              type=click.Choice(["table", "json"]), help="Output format.")
+@click.option("-o", "--output", default=None, type=click.Path(dir_okay=False),
+              help="Write the JSON here instead of printing.")
+def evaluate(model_file: str, factor: float, starts: int, seed: int,
+             time_budget: float | None, fmt: str, output: str | None) -> None:
+    """Region of applicability: the fraction of starts in the scaled box that reach the target.
+
+    Example: dsmp evaluate --model out/katana_brick/model.h5 --region 2.0
+    """
+    from dsmp.formats.hdf5 import atomic_output, check_output_path
+    from dsmp.formats.model import read_model
+    from dsmp.region import region_of_applicability
+
+    if output:
+        check_output_path(output, [model_file])
+    if not (factor > 0 and math.isfinite(factor)) or starts < 1:
+        raise DsmpError("--region must be positive and --starts at least 1")
+    if time_budget is not None and not time_budget > 0:
+        raise DsmpError("--time-budget must be positive")
+    policy = read_model(model_file)
+    results = [region_of_applicability(ds, factor, starts, seed, time_budget=time_budget)
+               for ds in policy.systems]
+    report = {"model": Path(model_file).name, "region": results}
+    text = json.dumps(report, indent=2, sort_keys=True)
+    if output:
+        with atomic_output(output) as tmp:
+            tmp.write_text(text + "\n", encoding="utf-8")
+    if fmt == "json" and not output:
+        click.echo(text)
+    elif fmt == "table":
+        click.echo(f"{'system':<12} {'state':<10} {'stability':<9} {'region':>6} {'starts':>6} "
+                   f"{'reached':>8} {'median final':>12} {'max final':>10} {'tolerance':>9}")
+        for r in results:
+            fd = r["final_distance"]
+            click.echo(f"{r['system']:<12} {r['representation']:<10} {r['stability']:<9} "
+                       f"{r['factor']:>5.1f}x {r['starts']:>6} {r['reached_fraction']:>8.1%} "
+                       f"{fd['median']:>12.3g} {fd['max']:>10.3g} {r['tolerance']:>9.3g}")
 
 
 @cli.command()

@@ -35,7 +35,7 @@ class IngestOptions:
 
     window: float = 0.15  # s, derivative window
     order: int = 2  # polynomial degree of the local fit
-    trim: str = "both"  # none | head | tail | both
+    trim: str = "head"  # none | head | tail | both
     still_speed: float = 0.01  # m/s
     still_angular_speed: float = 0.2  # rad/s
     trim_window: float = 0.3  # s, smoothing window of the speeds used for trimming

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from dsmp.learn.gmr import GaussianMixtureRegression
+from dsmp.learn.stability import StableField
 from dsmp.rotations import Array
 
 REPRESENTATIONS = ("cartesian", "rotvec", "axis-angle")
@@ -32,7 +33,11 @@ VARIABLES = {
 
 @dataclass
 class DynamicalSystem:
-    """One learned DS ``xi_dot = f(xi)``: a GMR plus what it was learned from."""
+    """One learned DS ``xi_dot = f(xi)``: a GMR, its stability repair, what it was learned from.
+
+    ``field`` is what the DS outputs: the GMR of Eq. 7 (``stability none``) or its repaired
+    version (:mod:`dsmp.learn.stability`); the covariance is always the GMR's.
+    """
 
     name: str  # "position" | "orientation"
     representation: str
@@ -40,21 +45,41 @@ class DynamicalSystem:
     attractor: Array
     bounding_box: Array  # (2, d): min and max of the demonstrated states
     info: dict[str, Any] = field(default_factory=dict)
+    field: StableField | None = None
+
+    def __post_init__(self) -> None:
+        if self.field is None:
+            self.field = StableField(self.gmr)
 
     @property
     def dim(self) -> int:
         return self.gmr.in_dim
 
+    @property
+    def stability(self) -> str:
+        assert self.field is not None
+        return self.field.mode
+
     def velocity(self, state: Array) -> Array:
-        """``f(state)`` (Eq. 7)."""
-        return self.gmr.predict(state)
+        """``f(state)`` (Eq. 7, repaired by the stability mode)."""
+        return self.field.velocity(state)  # type: ignore[union-attr]
 
     def velocity_and_covariance(self, state: Array) -> tuple[Array, Array]:
         """``f(state)`` and the conditional covariance of the velocity."""
-        return self.gmr.predict_with_covariance(state)
+        return self.field.velocity_and_covariance(state)  # type: ignore[union-attr]
 
     def velocity_batch(self, states: Array) -> Array:
-        return self.gmr.predict_batch(states)  # type: ignore[return-value]
+        return self.field.velocity_batch(states)  # type: ignore[union-attr]
+
+    def integrate_batch(self, x0: Array, dt: float, steps: int) -> Array:
+        """Explicit Euler from many starts at once: ``(steps + 1, N, d)``."""
+        x = np.array(np.atleast_2d(x0), dtype=float)
+        out = np.empty((steps + 1, *x.shape))
+        out[0] = x
+        for i in range(steps):
+            x = x + dt * self.velocity_batch(x)
+            out[i + 1] = x
+        return out
 
     def integrate(self, x0: Array, dt: float, steps: int, method: str = "euler") -> Array:
         """Roll the DS out from ``x0``: ``(steps + 1, d)`` states (explicit Euler or RK4)."""

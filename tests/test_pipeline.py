@@ -75,7 +75,7 @@ def test_dataset_is_in_the_target_frame(sample_files, task: str) -> None:
         dots = np.einsum("ij,ij->i", demo.quaternion[1:], demo.quaternion[:-1])
         assert dots.min() > 0.99  # sign-continuous
         np.testing.assert_allclose(np.linalg.norm(demo.axis_angle[:, :3], axis=1), 1, atol=1e-9)
-        assert demo.trimmed[0] > 0 and demo.trimmed[1] > 0  # the still head and tail
+        assert demo.trimmed[0] > 0 and demo.trimmed[1] == 0  # the still head only (default)
         assert np.all(np.diff(demo.t) > 0) and demo.t[0] == 0
 
 
@@ -121,8 +121,9 @@ def test_gmr_explains_the_demonstrated_velocities(sample_files, task: str) -> No
     velocities = np.concatenate([d.velocity for d in dataset.demos])
     predicted = policy.position.velocity_batch(states)
     r2 = 1 - ((predicted - velocities) ** 2).sum() / ((velocities - velocities.mean(0)) ** 2).sum()
-    # the demonstrated velocities carry tracker noise (worst at 50 Hz on the short HOAP-3 paths)
-    assert r2 > 0.75, f"R^2 of the position GMR on its training data: {r2:.3f}"
+    # the demonstrated velocities carry tracker noise (worst at 50 Hz on the short HOAP-3 paths,
+    # and in the still tail at the target, where the velocity is noise alone)
+    assert r2 > 0.7, f"R^2 of the position GMR on its training data: {r2:.3f}"
 
 
 def test_model_is_much_smaller_than_the_demonstrations(sample_files) -> None:

@@ -16,6 +16,15 @@ Layout::
         attractor     (d,)
         bounding_box  (2, d)       min and max of the demonstrated states
         bic_curve     (n, 2)       [K, BIC] rows, when --components auto
+        stability/    (stability local or global) the repair and its certificate
+            attrs: mode, decay_rate (alpha, 1/s), v_ref, lyapunov_kind, lyapunov_scale,
+                   lyapunov_agreement, arrival_time_bound (s), arrival_tolerance
+            local_offset (d,), local_shift (d, d), local_radius (d,),
+            local_eigenvalues (d, 2) [real, imag] of the Jacobian at the attractor,
+            lyapunov_p0 (d, d), lyapunov_p (L, d, d), lyapunov_mu (L, d), lyapunov_centre (d,)
+
+Loading re-checks the certificate (dsmp.learn.stability.check_field) and refuses a model whose
+certificate does not hold.
 """
 
 from __future__ import annotations
@@ -37,6 +46,8 @@ from dsmp.formats.hdf5 import (
     write_array,
 )
 from dsmp.learn.gmr import GaussianMixtureRegression
+from dsmp.learn.lyapunov import Lyapunov
+from dsmp.learn.stability import LocalFix, StableField, check_field
 from dsmp.policy import REPRESENTATIONS, DynamicalSystem, Policy
 
 FORMAT = "dsmp-model"
@@ -58,7 +69,7 @@ def write_model(path: str | Path, policy: Policy) -> None:
             g.attrs["state_dim"] = np.int64(ds.dim)
             g.attrs["regularisation"] = REGULARISATION_TEXT
             for key, value in ds.info.items():
-                if key in ("reg_diagonal", "bic_curve"):
+                if key in ("reg_diagonal", "bic_curve", "stability"):
                     continue
                 if isinstance(value, bool):
                     g.attrs[key] = value
@@ -78,6 +89,73 @@ def write_model(path: str | Path, policy: Policy) -> None:
             write_array(g, "bounding_box", ds.bounding_box)
             if ds.info.get("bic_curve"):
                 write_array(g, "bic_curve", np.asarray(ds.info["bic_curve"], float))
+            g.attrs["stability"] = ds.stability
+            if ds.field is not None and ds.stability != "none":
+                _write_stability(g.create_group("stability"), ds)
+
+
+def _write_stability(g: h5py.Group, ds: DynamicalSystem) -> None:
+    field = ds.field
+    assert field is not None and field.local is not None
+    g.attrs["mode"] = field.mode
+    g.attrs["decay_rate"] = float(field.decay_rate)
+    local = field.local
+    write_array(g, "local_offset", local.offset)
+    write_array(g, "local_shift", local.shift)
+    write_array(g, "local_radius", local.radius)
+    write_array(g, "local_eigenvalues", np.stack([local.eigenvalues.real,
+                                                  local.eigenvalues.imag], axis=1))
+    lyap = field.lyapunov
+    if lyap is not None:
+        g.attrs["v_ref"] = float(field.v_ref)
+        g.attrs["lyapunov_kind"] = lyap.kind
+        g.attrs["lyapunov_scale"] = float(lyap.scale)
+        g.attrs["lyapunov_agreement"] = float(lyap.agreement)
+        for key in ("arrival_time_bound", "arrival_tolerance"):
+            if key in ds.info:
+                g.attrs[key] = float(ds.info[key])
+        write_array(g, "lyapunov_p0", lyap.p0)
+        write_array(g, "lyapunov_p", lyap.p)
+        write_array(g, "lyapunov_mu", lyap.mu)
+        write_array(g, "lyapunov_centre", lyap.centre)
+
+
+def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np.ndarray,
+                    where: str, path: str | Path) -> StableField:
+    mode = g.attrs.get("mode")
+    if isinstance(mode, bytes):
+        mode = mode.decode()
+    if mode not in ("local", "global"):
+        raise DsmpError(f"{where}/stability has unknown mode {mode!r}", path)
+    d = len(attractor)
+    eig = read_array(g, "local_eigenvalues", path)
+    local = LocalFix(
+        attractor=attractor,
+        offset=read_array(g, "local_offset", path),
+        shift=read_array(g, "local_shift", path),
+        radius=read_array(g, "local_radius", path),
+        eigenvalues=eig[:, 0] + 1j * eig[:, 1] if eig.ndim == 2 and eig.shape[1] == 2 else eig,
+    )
+    if (local.offset.shape != (d,) or local.shift.shape != (d, d) or local.radius.shape != (d,)
+            or eig.shape != (d, 2) or np.any(local.radius <= 0)):
+        raise DsmpError(f"{where}/stability arrays have the wrong shape or sign", path)
+    field = StableField(gmr, local, decay_rate=float(g.attrs.get("decay_rate", 0.0)))
+    if mode == "global":
+        kind = g.attrs.get("lyapunov_kind", "")
+        field.lyapunov = Lyapunov(
+            kind=kind.decode() if isinstance(kind, bytes) else str(kind),
+            p0=read_array(g, "lyapunov_p0", path),
+            p=read_array(g, "lyapunov_p", path).reshape(-1, d, d),
+            mu=read_array(g, "lyapunov_mu", path).reshape(-1, d),
+            centre=read_array(g, "lyapunov_centre", path),
+            scale=float(g.attrs.get("lyapunov_scale", float("nan"))),
+            agreement=float(g.attrs.get("lyapunov_agreement", float("nan"))),
+        )
+        field.v_ref = float(g.attrs.get("v_ref", float("nan")))
+        if field.lyapunov.centre.shape != (d,) or not np.allclose(field.lyapunov.centre,
+                                                                   attractor):
+            raise DsmpError(f"{where}/stability: the Lyapunov centre is not the attractor", path)
+    return field
 
 
 def read_model(path: str | Path) -> Policy:
@@ -137,6 +215,25 @@ def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
     box = read_array(g, "bounding_box", path)
     if attractor.shape != (d,) or box.shape != (2, d):
         raise DsmpError(f"{where} attractor or bounding_box has the wrong shape", path)
+    gmr = GaussianMixtureRegression(priors, means, covs, in_dim=d)
+    stability = g.attrs.get("stability", "none")
+    if isinstance(stability, bytes):
+        stability = stability.decode()
+    field = StableField(gmr)
+    if stability != "none":
+        if "stability" not in g:
+            raise DsmpError(f"{where} says stability {stability!r} but has no certificate", path)
+        field = _read_stability(g["stability"], gmr, attractor, where, path)
+        if field.mode != stability:
+            raise DsmpError(f"{where} stability {stability!r} does not match its certificate",
+                            path)
+        why = check_field(field, box)
+        if why:
+            raise DsmpError(
+                f"{where}: the {stability} stability certificate does not hold ({why}); "
+                "the file was altered or damaged: refit with dsmp fit",
+                path,
+            )
     info: dict[str, Any] = {}
     for key, value in g.attrs.items():
         info[key] = value.item() if isinstance(value, np.generic) else value
@@ -147,8 +244,9 @@ def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
     return DynamicalSystem(
         name=name,
         representation=representation,
-        gmr=GaussianMixtureRegression(priors, means, covs, in_dim=d),
+        gmr=gmr,
         attractor=attractor,
         bounding_box=box,
         info=info,
+        field=field,
     )

@@ -15,6 +15,8 @@ from dsmp.errors import DsmpError
 from dsmp.formats.dataset import Dataset
 from dsmp.learn.gmm import FitResult, fit_gmm, fit_gmm_bic
 from dsmp.learn.gmr import GaussianMixtureRegression
+from dsmp.learn.lyapunov import KINDS, fit_lyapunov
+from dsmp.learn.stability import MODES, StableField, check_field, make_local_fix
 from dsmp.policy import VARIABLES, DynamicalSystem, Policy
 
 ORIENTATIONS = ("rotvec", "axis-angle")
@@ -37,6 +39,9 @@ class FitOptions:
     tol: float = 1e-6
     stability: str = "none"  # none | local | global (dsmp.learn.stability)
     lyapunov: str = "wsaqf"  # for global: identity | quadratic | wsaqf
+    lyapunov_terms: int = 3  # asymmetric terms of a wsaqf
+    decay_rate: float | None = None  # alpha (1/s); None: 3 / median demonstration duration
+    local_radius: float = 0.1  # radius of the local repair, in std of the states
 
 
 def _phase(dataset: Dataset) -> np.ndarray:
@@ -61,10 +66,16 @@ def _fit_one(data: np.ndarray, phase: np.ndarray, options: FitOptions, label: st
 
 
 def _system(name: str, representation: str, variables: tuple[list[str], list[str]],
-            states: np.ndarray, data: np.ndarray, result: FitResult,
-            attractor: np.ndarray) -> DynamicalSystem:
-    d = states.shape[1]
+            data: np.ndarray, phase: np.ndarray, result: FitResult, attractor: np.ndarray,
+            starts: np.ndarray, durations: np.ndarray, dt: float,
+            options: FitOptions) -> DynamicalSystem:
+    d = data.shape[1] // 2
+    states, velocities = data[:, :d], data[:, d:]
     gmm = result.gmm
+    gmr = GaussianMixtureRegression(gmm.priors, gmm.means, gmm.covariances, in_dim=d)
+    box = np.stack([states.min(axis=0), states.max(axis=0)])
+    duration = float(np.median(durations))
+    rate = options.decay_rate if options.decay_rate is not None else 3.0 / duration
     info: dict[str, Any] = {
         "n_components": gmm.n_components,
         "n_samples": result.n_samples,
@@ -76,18 +87,44 @@ def _system(name: str, representation: str, variables: tuple[list[str], list[str
         "n_iter": result.n_iter,
         "reg_covar": result.reg_covar,
         "reg_diagonal": result.reg_diagonal,
-        "stability": "none",
         "variables": variables[0] + variables[1],
         "bic_curve": result.bic_curve,
+        "demo_duration": duration,
+        "demo_dt": dt,
     }
-    del data
+    field = StableField(gmr)
+    if options.stability in ("local", "global"):
+        std = states.std(axis=0)
+        radius = options.local_radius * np.maximum(std, 1e-2 * max(float(std.max()), 1e-12))
+        field.local = make_local_fix(gmr, attractor, radius, min_rate=rate)
+    if options.stability == "global":
+        lyap = fit_lyapunov(states, velocities, attractor, kind=options.lyapunov,
+                            n_terms=options.lyapunov_terms, seed=options.seed, phase=phase)
+        values, _ = lyap.value_and_gradient_batch(starts)
+        field.lyapunov = lyap
+        field.decay_rate = rate
+        field.v_ref = float(np.median(values))
+        # arrival-time bound from the region of applicability (the 2x box) into the tolerance
+        tol = 1e-3 if representation == "cartesian" else np.radians(1.0)
+        centre, half = box.mean(axis=0), np.maximum(box[1] - box[0], 1e-9)
+        rng = np.random.default_rng(options.seed)
+        corners = centre + half * (2 * rng.uniform(size=(4000, d)) - 1)
+        v_start = float(lyap.value_and_gradient_batch(corners)[0].max())
+        v_end = float(np.linalg.eigvalsh(lyap.p0).min()) * (tol / lyap.scale) ** 2
+        info["arrival_tolerance"] = tol
+        info["arrival_time_bound"] = field.arrival_time_bound(v_start, v_end)
+    if options.stability != "none":
+        why = check_field(field, box)
+        if why:  # by construction this cannot happen: a bug, not a user error
+            raise RuntimeError(f"{name} DS: the {options.stability} certificate fails: {why}")
     return DynamicalSystem(
         name=name,
         representation=representation,
-        gmr=GaussianMixtureRegression(gmm.priors, gmm.means, gmm.covariances, in_dim=d),
+        gmr=gmr,
         attractor=attractor,
-        bounding_box=np.stack([states.min(axis=0), states.max(axis=0)]),
+        bounding_box=box,
         info=info,
+        field=field,
     )
 
 
@@ -97,7 +134,16 @@ def fit_policy(dataset: Dataset, options: FitOptions) -> Policy:
         raise DsmpError(
             f"unknown --orientation '{options.orientation}'; use one of {', '.join(ORIENTATIONS)}"
         )
+    if options.stability not in MODES:
+        raise DsmpError(f"unknown --stability '{options.stability}'; use one of "
+                        f"{', '.join(MODES)}")
+    if options.lyapunov not in KINDS:
+        raise DsmpError(f"unknown --lyapunov '{options.lyapunov}'; use one of {', '.join(KINDS)}")
+    if options.decay_rate is not None and not options.decay_rate > 0:
+        raise DsmpError(f"--decay-rate must be positive, got {options.decay_rate}")
     phase = _phase(dataset)
+    durations = np.array([d.t[-1] for d in dataset.demos])
+    dt = float(np.median(np.concatenate([np.diff(d.t) for d in dataset.demos])))
     position = orientation = None
     want_pos = options.which in ("both", "position")
     want_ori = options.which in ("both", "orientation")
@@ -110,12 +156,14 @@ def fit_policy(dataset: Dataset, options: FitOptions) -> Policy:
         d = dataset.position_dim
         result = _fit_one(data, phase, options, "position", dataset.path)
         names = VARIABLES["cartesian" if d == 3 else "cartesian2"]
-        position = _system("position", "cartesian", names, data[:, :d], data, result,
-                           np.zeros(d))
+        starts = np.stack([demo.position[0] for demo in dataset.demos])
+        position = _system("position", "cartesian", names, data, phase, result, np.zeros(d),
+                           starts, durations, dt, options)
     if want_ori and dataset.has_orientation:
         if options.orientation == "rotvec":
             data = dataset.stacked("rotvec", "rotvec_velocity")
             attractor = np.zeros(3)
+            starts = np.stack([demo.rotvec[0] for demo in dataset.demos])
         else:
             data = dataset.stacked("axis_angle", "axis_angle_velocity")
             final_axes = np.stack([demo.axis_angle[-1, :3] for demo in dataset.demos])
@@ -123,11 +171,11 @@ def fit_policy(dataset: Dataset, options: FitOptions) -> Policy:
             norm = np.linalg.norm(mean_axis)
             axis = mean_axis / norm if norm > 1e-9 else final_axes[0]
             attractor = np.concatenate([axis, [0.0]])
+            starts = np.stack([demo.axis_angle[0] for demo in dataset.demos])
         result = _fit_one(data, phase, options, "orientation", dataset.path)
-        d = data.shape[1] // 2
         orientation = _system("orientation", options.orientation,
-                              VARIABLES[options.orientation], data[:, :d], data, result,
-                              attractor)
+                              VARIABLES[options.orientation], data, phase, result, attractor,
+                              starts, durations, dt, options)
     provenance = {
         "dataset": dataset.provenance.get("output", ""),
         "fit_options": asdict(options),

@@ -3,7 +3,8 @@
 ``P(xi, xi_dot) = sum_k pi_k N([xi; xi_dot]; mu_k, Sigma_k)``.
 
 Fitting works on standardised data ``z = (v - m) / s`` (per-dimension mean and standard
-deviation), which makes k-means and the regularisation independent of units.  The
+deviation, floored at 1e-3 of the RMS standard deviation so a constant dimension is still
+regularised), which makes k-means and the regularisation independent of units.  The
 regularisation is explicit: EM adds ``reg_covar`` to the diagonal of every standardised
 covariance, i.e. ``reg_covar * s_i^2`` to dimension ``i`` in data units; that diagonal is
 stored in the model file.
@@ -134,7 +135,10 @@ def fit_gmm(
         raise DsmpError("training data hold NaN or infinite values")
     centre = data.mean(axis=0)
     scale = data.std(axis=0)
-    scale = np.where(scale > 1e-12 * max(1.0, float(np.abs(data).max())), scale, 1.0)
+    # a (nearly) constant dimension — e.g. a fixed rotation axis — would get no regularisation
+    # at all: floor every scale at 1e-3 of the typical one
+    floor = 1e-3 * float(np.sqrt(np.mean(scale**2)))
+    scale = np.maximum(scale, floor) if floor > 0 else np.ones_like(scale)
     z = (data - centre) / scale
 
     if init == "mesh":

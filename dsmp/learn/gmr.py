@@ -109,6 +109,24 @@ class GaussianMixtureRegression:
         cov -= np.outer(mean, mean)
         return mean, 0.5 * (cov + cov.T)
 
+    def jacobian(self, x: Array) -> Array:
+        """``df/dx`` at one state, ``(e, d)``.
+
+        ``J = sum_k h_k A_k + sum_k h_k y_k (g_k - sum_j h_j g_j)^T`` with
+        ``g_k = -S_xx^{-1} (x - mu_x^k)`` the gradient of ``log N(x; mu_x^k, S_xx^k)``.
+        """
+        x = np.asarray(x, float)
+        k, d, e = self.n_components, self.in_dim, self.out_dim
+        h = self._weights(x).copy()
+        whiten = self._whiten.reshape(k, d, d)
+        z = (self._whiten @ x - self._whiten_offset).reshape(k, d)
+        g = -np.einsum("kij,ki->kj", whiten, z)  # -W^T z = -S^{-1}(x - mu)
+        ys = (self._gain @ x + self._offset).reshape(k, e)
+        g_mean = h @ g
+        return np.einsum("k,kij->ij", h, self.gains) + np.einsum(
+            "k,ki,kj->ij", h, ys, g - g_mean
+        )
+
     # -- many states -------------------------------------------------------------------------
     def predict_batch(
         self, x: Array, return_covariance: bool = False

@@ -1,0 +1,211 @@
+r"""Stability at the attractor (``dsmp fit --stability none|local|global``).
+
+Plain GMR (Eq. 7) neither puts a zero of the field exactly at the attractor ``x*`` nor makes
+motions reach it.  Two repairs, both leaving the learned mixture untouched (so the conditional
+covariance the IK needs is still the GMR's):
+
+``local`` — the paper's intent (§IV-C): ``f(x*) = 0`` exactly and a Hurwitz Jacobian there::
+
+    f_local(x) = f(x) - w(x) (f(x*) + D (x - x*)),   w(x) = exp(-1/2 sum_i ((x_i - x*_i)/r_i)^2)
+
+with ``D = J_f(x*) - J*``: ``w(x*) = 1`` and ``grad w(x*) = 0`` give ``f_local(x*) = 0`` and
+``J_local(x*) = J*``.  ``J* = J_f(x*)`` when its eigenvalues already have real parts
+``<= -lambda``, else ``J_f(x*)`` shifted by ``-(max Re eig + lambda) I``.  The correction fades
+out at a few radii ``r_i = local_radius x std_i`` of the demonstrated states.
+
+``global`` — convergence from everywhere, with a certificate.  A Lyapunov candidate ``V``
+(:mod:`dsmp.learn.lyapunov`, learned so the demonstrations run downhill) and a required decay
+``rho(x) = 2 alpha V / (1 + V / V_ref)`` (near the attractor ``sqrt V``, a distance, falls at
+least as fast as ``exp(-alpha t)``); the policy outputs the smallest change of
+``f_local`` that decreases ``V`` at least that fast::
+
+    f~(x) = f_local(x) - max(0, grad V . f_local + rho) / |grad V|^2  grad V
+
+so ``dV/dt = grad V . f~ = min(grad V . f_local, -rho) <= -rho(x) < 0`` for every ``x != x*``
+(``grad V`` vanishes only at ``x*``).  ``V`` is radially unbounded, so every motion converges
+to ``x*``; and since ``dV/dt <= -rho``, ``V`` falls from ``V_0`` to ``V_eps`` within
+``T = (ln(V_0 / V_eps) + (V_0 - V_eps) / V_ref) / (2 alpha)``: arrival in bounded time,
+recorded for the region of applicability.  Where the GMR already descends ``V`` fast enough
+(wherever it agrees with the demonstrations), it is output unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dsmp.learn.gmr import GaussianMixtureRegression
+from dsmp.learn.lyapunov import Lyapunov, check_certificate
+from dsmp.rotations import Array
+
+MODES = ("none", "local", "global")
+
+
+@dataclass
+class LocalFix:
+    """``w(x) (offset + shift (x - x*))``, subtracted from the GMR near the attractor."""
+
+    attractor: Array
+    offset: Array  # f(x*)
+    shift: Array  # D = J_f(x*) - J*
+    radius: Array  # (d,) r_i
+    eigenvalues: Array  # eigenvalues of J* (complex)
+
+    def correction(self, x: Array) -> Array:
+        dx = x - self.attractor
+        z = dx / self.radius
+        return np.exp(-0.5 * float(z @ z)) * (self.offset + self.shift @ dx)
+
+    def correction_batch(self, x: Array) -> Array:
+        dx = x - self.attractor
+        z = dx / self.radius
+        w = np.exp(-0.5 * np.einsum("ni,ni->n", z, z))
+        return w[:, None] * (self.offset + dx @ self.shift.T)
+
+
+def make_local_fix(
+    gmr: GaussianMixtureRegression, attractor: Array, radius: Array, min_rate: float
+) -> LocalFix:
+    """The local repair for ``gmr`` at ``attractor`` with decay rate at least ``min_rate``."""
+    attractor = np.asarray(attractor, float)
+    offset = gmr.predict(attractor)
+    jac = gmr.jacobian(attractor)
+    worst = float(np.linalg.eigvals(jac).real.max())
+    target = jac - max(0.0, worst + min_rate) * np.eye(len(attractor))
+    return LocalFix(
+        attractor=attractor,
+        offset=offset,
+        shift=jac - target,
+        radius=np.asarray(radius, float),
+        eigenvalues=np.linalg.eigvals(target),
+    )
+
+
+@dataclass
+class StableField:
+    """The velocity field a DS outputs: GMR, optionally repaired locally and globally."""
+
+    gmr: GaussianMixtureRegression
+    local: LocalFix | None = None
+    lyapunov: Lyapunov | None = None
+    decay_rate: float = 0.0  # alpha, 1/s
+    v_ref: float = 1.0
+
+    @property
+    def mode(self) -> str:
+        if self.lyapunov is not None:
+            return "global"
+        return "local" if self.local is not None else "none"
+
+    def _repair(self, x: Array, f: Array) -> Array:
+        if self.local is not None:
+            f = f - self.local.correction(x)
+        if self.lyapunov is not None:
+            value, grad = self.lyapunov.value_and_gradient(x)
+            need = float(grad @ f) + self.margin(value)
+            if need > 0.0:
+                f = f - (need / float(grad @ grad)) * grad
+        return f
+
+    def margin(self, value: Array | float) -> Array | float:
+        """Required decay ``rho = 2 alpha V / (1 + V / V_ref)``."""
+        return 2.0 * self.decay_rate * value / (1.0 + value / self.v_ref)
+
+    def velocity(self, x: Array) -> Array:
+        x = np.asarray(x, float)
+        return self._repair(x, self.gmr.predict(x))
+
+    def velocity_and_covariance(self, x: Array) -> tuple[Array, Array]:
+        x = np.asarray(x, float)
+        f, cov = self.gmr.predict_with_covariance(x)
+        return self._repair(x, f), cov
+
+    def velocity_batch(self, x: Array) -> Array:
+        x = np.atleast_2d(np.asarray(x, float))
+        f = self.gmr.predict_batch(x)
+        assert isinstance(f, np.ndarray)
+        if self.local is not None:
+            f = f - self.local.correction_batch(x)
+        if self.lyapunov is not None:
+            value, grad = self.lyapunov.value_and_gradient_batch(x)
+            need = np.einsum("ni,ni->n", grad, f) + self.margin(value)
+            norm2 = np.einsum("ni,ni->n", grad, grad)
+            scale = np.where(need > 0.0, need / np.where(norm2 > 0, norm2, 1.0), 0.0)
+            f = f - scale[:, None] * grad
+        return f
+
+    def lyapunov_rates(self, x: Array) -> tuple[Array, Array]:
+        """``dV/dt`` of the output field and the required ``-rho`` at rows of ``x``."""
+        assert self.lyapunov is not None
+        value, grad = self.lyapunov.value_and_gradient_batch(x)
+        rate = np.einsum("ni,ni->n", grad, self.velocity_batch(x))
+        return rate, -np.asarray(self.margin(value))
+
+    def arrival_time_bound(self, v_start: float, v_end: float) -> float:
+        """Time within which ``V`` falls from ``v_start`` to ``v_end`` (global mode)."""
+        if v_start <= v_end:
+            return 0.0
+        log_part = np.log(v_start / v_end) + (v_start - v_end) / self.v_ref
+        return float(log_part / (2.0 * self.decay_rate))
+
+
+def jacobian_numeric(field: StableField, x: Array, step: float) -> Array:
+    """Central-difference Jacobian of the output field (for checking certificates)."""
+    d = len(x)
+    cols = []
+    for i in range(d):
+        e = np.zeros(d)
+        e[i] = step
+        cols.append((field.velocity(x + e) - field.velocity(x - e)) / (2 * step))
+    return np.stack(cols, axis=1)
+
+
+def check_field(field: StableField, box: Array, samples: int = 2000, seed: int = 0) -> str | None:
+    """Re-check a field's certificate; return why it fails, or None.
+
+    ``local``: ``f(x*) = 0`` and the Jacobian at ``x*`` Hurwitz.  ``global``: ``V`` a valid
+    candidate, ``alpha, V_ref > 0``, and ``dV/dt <= -rho < 0`` on ``samples`` seeded states
+    in ``box`` scaled by 2 about its centre, plus a shell around the attractor.
+    """
+    if field.local is not None:
+        x_star = field.local.attractor
+        extent = float(np.max(box[1] - box[0])) or 1.0
+        f0 = field.velocity(x_star)
+        if not np.all(np.isfinite(f0)) or np.abs(f0).max() > 1e-9 * max(1.0, extent):
+            return f"f(attractor) = {np.abs(f0).max():.3g}, not 0"
+        step = 1e-6 * float(np.min(field.local.radius))
+        # the global repair is not differentiable where it switches on; check the local field
+        local_only = StableField(field.gmr, field.local)
+        eig = np.linalg.eigvals(jacobian_numeric(local_only, x_star, step))
+        if eig.real.max() >= 0:
+            return f"the Jacobian at the attractor is not Hurwitz (max Re eig {eig.real.max():.3g})"
+        stored = np.sort_complex(field.local.eigenvalues)
+        mismatch = np.abs(np.sort_complex(eig) - stored).max()
+        if mismatch > 1e-4 * max(1.0, np.abs(stored).max()):
+            return (f"the stored Jacobian eigenvalues {np.round(stored, 6)} do not match the "
+                    f"field's {np.round(np.sort_complex(eig), 6)}")
+    if field.lyapunov is not None:
+        why = check_certificate(field.lyapunov)
+        if why:
+            return why
+        if not (np.isfinite(field.decay_rate) and field.decay_rate > 0):
+            return "decay rate alpha must be positive"
+        if not (np.isfinite(field.v_ref) and field.v_ref > 0):
+            return "V_ref must be positive"
+        rng = np.random.default_rng(seed)
+        centre, half = 0.5 * (box[0] + box[1]), np.maximum(box[1] - box[0], 1e-9)
+        region = centre + (rng.uniform(size=(samples, len(centre))) - 0.5) * 2.0 * half
+        x_star = field.lyapunov.centre
+        shell = x_star + 1e-3 * half * rng.normal(size=(samples // 4, len(centre)))
+        states = np.vstack([region, shell])
+        states = states[np.linalg.norm(states - x_star, axis=1) > 1e-12]
+        rate, required = field.lyapunov_rates(states)
+        if not np.all(np.isfinite(rate)):
+            return "dV/dt is not finite on sampled states"
+        tol = 1e-9 * (np.abs(required) + np.abs(rate)) + 1e-300
+        bad = rate > required + tol
+        if bad.any() or np.any(required >= 0):
+            i = int(np.argmax(bad)) if bad.any() else int(np.argmax(required >= 0))
+            return f"dV/dt = {rate[i]:.3g} is not below -rho = {required[i]:.3g} at a sampled state"
+    return None

@@ -1,0 +1,74 @@
+"""Region of applicability (paper §IV-B): does the DS reach its attractor from starts filling
+the demonstrations' bounding box scaled by a factor?
+
+Starts are a seeded uniform sample of the box ``centre ± factor × half-extent``; every start is
+rolled out by explicit Euler (all at once, vectorised) for a time budget, and the final
+distance to the attractor is compared with a tolerance.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from dsmp.policy import DynamicalSystem
+from dsmp.rotations import Array
+
+DEFAULT_TOLERANCE = {"cartesian": 1e-3, "rotvec": math.radians(1.0),
+                     "axis-angle": math.radians(1.0)}
+MAX_STEP = 0.002  # s: the rollout step is at most the control period of a 500 Hz loop
+
+
+def region_starts(ds: DynamicalSystem, factor: float, n: int, seed: int) -> Array:
+    """``n`` seeded uniform starts in the bounding box scaled by ``factor`` about its centre."""
+    box = ds.bounding_box
+    centre = 0.5 * (box[0] + box[1])
+    half = 0.5 * np.maximum(box[1] - box[0], 1e-9) * factor
+    rng = np.random.default_rng(seed)
+    return centre + (2.0 * rng.uniform(size=(n, ds.dim)) - 1.0) * half
+
+
+def region_of_applicability(
+    ds: DynamicalSystem,
+    factor: float = 2.0,
+    n_starts: int = 200,
+    seed: int = 0,
+    tolerance: float | None = None,
+    time_budget: float | None = None,
+) -> dict[str, Any]:
+    """Fraction of starts in the scaled box that end within ``tolerance`` of the attractor."""
+    tol = DEFAULT_TOLERANCE[ds.representation] if tolerance is None else tolerance
+    duration = float(ds.info.get("demo_duration", 5.0))
+    budget = 10.0 * duration if time_budget is None else time_budget
+    dt = min(float(ds.info.get("demo_dt", MAX_STEP)), MAX_STEP)
+    steps = max(1, math.ceil(budget / dt))
+    x = region_starts(ds, factor, n_starts, seed)
+    finite = np.ones(len(x), dtype=bool)
+    for _ in range(steps):
+        x = x + dt * ds.velocity_batch(x)
+        bad = ~np.all(np.isfinite(x), axis=1) | (np.abs(x).max(axis=1) > 1e12)
+        if bad.any():
+            finite &= ~bad
+            x[bad] = ds.attractor + 1e12  # parked far away: counted as a failure
+    distance = np.linalg.norm(x - ds.attractor, axis=1)
+    distance[~finite] = np.inf
+    reached = distance <= tol
+    shown = np.where(np.isfinite(distance), distance, np.nan)
+    q = np.nanpercentile(shown, [0, 50, 90, 100]) if np.isfinite(shown).any() else [np.nan] * 4
+    return {
+        "system": ds.name,
+        "representation": ds.representation,
+        "stability": ds.stability,
+        "factor": factor,
+        "starts": n_starts,
+        "seed": seed,
+        "tolerance": tol,
+        "time_budget_s": budget,
+        "dt_s": dt,
+        "reached_fraction": float(reached.mean()),
+        "diverged": int((~finite).sum()),
+        "final_distance": {"min": float(q[0]), "median": float(q[1]), "p90": float(q[2]),
+                           "max": float(q[3])},
+    }

@@ -1,0 +1,31 @@
+"""Kinematic models of robot arms for reproducing learned motions (see ``registry``)."""
+
+from dsmp.robots.registry import (
+    IDEAL,
+    Robot,
+    RobotInfo,
+    ee_jacobian,
+    ee_pose,
+    ee_pose_and_jacobian,
+    example_robot_data_robots_dir,
+    integrate,
+    list_robots,
+    load_robot,
+    random_configuration,
+    within_limits,
+)
+
+__all__ = [
+    "IDEAL",
+    "Robot",
+    "RobotInfo",
+    "ee_jacobian",
+    "ee_pose",
+    "ee_pose_and_jacobian",
+    "example_robot_data_robots_dir",
+    "integrate",
+    "list_robots",
+    "load_robot",
+    "random_configuration",
+    "within_limits",
+]
