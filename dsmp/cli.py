@@ -264,6 +264,41 @@ def evaluate(model_file: str, factor: float, starts: int, seed: int,
 
 
 @cli.command()
+@click.option("--json", "as_json", is_flag=True, help="Print JSON instead of text.")
+def robots(as_json: bool) -> None:
+    """List the robot models: DOF, end-effector frame and joint ranges.
+
+    Example: dsmp robots
+    """
+    from dsmp.robots import list_robots, load_robot
+
+    entries = []
+    for info in list_robots():
+        entry: dict[str, Any] = {"name": info.name, "description": info.description,
+                                 "nq": info.nq, "nv": info.nv,
+                                 "ee_frame": info.default_ee_frame, "source": info.source}
+        if info.has_model:
+            robot = load_robot(info.name)
+            entry["joint_ranges_deg"] = [
+                [round(math.degrees(lo), 1) if math.isfinite(lo) else None,
+                 round(math.degrees(hi), 1) if math.isfinite(hi) else None]
+                for lo, hi in zip(robot.lower, robot.upper, strict=True)]
+        entries.append(entry)
+    if as_json:
+        click.echo(json.dumps(entries, indent=2, sort_keys=True))
+        return
+    for e in entries:
+        dof = f"{e['nv']} DOF" if e["nv"] is not None else "free end effector"
+        if e["nq"] is not None and e["nq"] != e["nv"]:
+            dof += f" (nq = {e['nq']})"
+        click.echo(f"{e['name']:<10} {dof:<18} ee {e['ee_frame'] or '-':<24} {e['description']}")
+        if "joint_ranges_deg" in e:
+            ranges = ", ".join("free" if lo is None else f"{lo:g}..{hi:g}"
+                               for lo, hi in e["joint_ranges_deg"])
+            click.echo(f"{'':<10} joint ranges (deg): {ranges}")
+
+
+@cli.command()
 @click.argument("files", nargs=-1, required=True, metavar="FILE...")
 def validate(files: tuple[str, ...]) -> None:
     """Check files against their schemas in schemas/ (HDF5 files and demonstration CSVs).

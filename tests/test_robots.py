@@ -6,12 +6,11 @@ import importlib.metadata
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin  # a hard dependency: missing it must fail, not skip
 import pytest
 
-pin = pytest.importorskip("pinocchio")
-
-from dsmp.errors import DsmpError  # noqa: E402
-from dsmp.robots import (  # noqa: E402
+from dsmp.errors import DsmpError
+from dsmp.robots import (
     IDEAL,
     ee_jacobian,
     ee_pose,
@@ -23,7 +22,7 @@ from dsmp.robots import (  # noqa: E402
     random_configuration,
     within_limits,
 )
-from dsmp.rotations import quat_to_matrix  # noqa: E402
+from dsmp.rotations import quat_to_matrix
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE = ROOT / "sample_data"
@@ -106,8 +105,7 @@ def test_example_robot_data_is_found_through_the_installed_package():
     folder = example_robot_data_robots_dir()
     dist = importlib.metadata.distribution("example-robot-data")
     assert folder.is_dir()
-    assert folder.is_relative_to(Path(str(dist.locate_file(""))).resolve()) or \
-        folder.resolve().is_relative_to(Path(str(dist.locate_file(""))).resolve())
+    assert folder.resolve().is_relative_to(Path(str(dist.locate_file(""))).resolve())
     assert (folder / "ur_description" / "urdf" / "ur5_robot.urdf").is_file()
 
 
@@ -289,3 +287,15 @@ def test_urdf_path_needs_an_end_effector_frame_and_loads_with_one(tmp_path):
     assert np.all(np.isinf(robot.lower)) and np.all(np.isinf(robot.upper))
     assert np.isinf(robot.velocity_limit[0])  # none given in the URDF
     np.testing.assert_allclose(ee_pose(robot, robot.q_middle)[0], [0.0, 0.0, 0.1])
+
+
+def test_robots_command_lists_every_robot(capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from dsmp.cli import main
+
+    main(["robots", "--json"])
+    listed = {e["name"]: e for e in json.loads(capsys.readouterr().out)}
+    assert {"katana", "hoap3-arm", "ur5", "panda", "kinova", "none"} <= set(listed)
+    assert len(listed["panda"]["joint_ranges_deg"]) == 7
+    assert listed["none"]["nv"] is None

@@ -17,7 +17,7 @@ Layout::
         bounding_box  (2, d)       min and max of the demonstrated states
         bic_curve     (n, 2)       [K, BIC] rows, when --components auto
         stability/    (stability local or global) the repair and its certificate
-            attrs: mode, decay_rate (alpha, 1/s), v_ref, lyapunov_kind, lyapunov_scale,
+            attrs: mode, decay_rate (alpha, 1/s), lyapunov_kind, lyapunov_scale,
                    lyapunov_agreement, arrival_time_bound (s), arrival_tolerance
             local_offset (d,), local_shift (d, d), local_radius (d,),
             local_eigenvalues (d, 2) [real, imag] of the Jacobian at the attractor,
@@ -107,7 +107,6 @@ def _write_stability(g: h5py.Group, ds: DynamicalSystem) -> None:
                                                   local.eigenvalues.imag], axis=1))
     lyap = field.lyapunov
     if lyap is not None:
-        g.attrs["v_ref"] = float(field.v_ref)
         g.attrs["lyapunov_kind"] = lyap.kind
         g.attrs["lyapunov_scale"] = float(lyap.scale)
         g.attrs["lyapunov_agreement"] = float(lyap.agreement)
@@ -151,7 +150,6 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
             scale=float(g.attrs.get("lyapunov_scale", float("nan"))),
             agreement=float(g.attrs.get("lyapunov_agreement", float("nan"))),
         )
-        field.v_ref = float(g.attrs.get("v_ref", float("nan")))
         if field.lyapunov.centre.shape != (d,) or not np.allclose(field.lyapunov.centre,
                                                                    attractor):
             raise DsmpError(f"{where}/stability: the Lyapunov centre is not the attractor", path)

@@ -100,10 +100,8 @@ def _system(name: str, representation: str, variables: tuple[list[str], list[str
     if options.stability == "global":
         lyap = fit_lyapunov(states, velocities, attractor, kind=options.lyapunov,
                             n_terms=options.lyapunov_terms, seed=options.seed, phase=phase)
-        values, _ = lyap.value_and_gradient_batch(starts)
         field.lyapunov = lyap
         field.decay_rate = rate
-        field.v_ref = float(np.median(values))
         # arrival-time bound from the region of applicability (the 2x box) into the tolerance
         tol = 1e-3 if representation == "cartesian" else np.radians(1.0)
         centre, half = box.mean(axis=0), np.maximum(box[1] - box[0], 1e-9)

@@ -15,16 +15,15 @@ out at a few radii ``r_i = local_radius x std_i`` of the demonstrated states.
 
 ``global`` — convergence from everywhere, with a certificate.  A Lyapunov candidate ``V``
 (:mod:`dsmp.learn.lyapunov`, learned so the demonstrations run downhill) and a required decay
-``rho(x) = 2 alpha V / (1 + V / V_ref)`` (near the attractor ``sqrt V``, a distance, falls at
-least as fast as ``exp(-alpha t)``); the policy outputs the smallest change of
-``f_local`` that decreases ``V`` at least that fast::
+``rho(x) = 2 alpha V`` (``sqrt V``, a distance, falls at least as fast as ``exp(-alpha t)``);
+the policy outputs the smallest change of ``f_local`` that decreases ``V`` at least that fast::
 
     f~(x) = f_local(x) - max(0, grad V . f_local + rho) / |grad V|^2  grad V
 
 so ``dV/dt = grad V . f~ = min(grad V . f_local, -rho) <= -rho(x) < 0`` for every ``x != x*``
 (``grad V`` vanishes only at ``x*``).  ``V`` is radially unbounded, so every motion converges
 to ``x*``; and since ``dV/dt <= -rho``, ``V`` falls from ``V_0`` to ``V_eps`` within
-``T = (ln(V_0 / V_eps) + (V_0 - V_eps) / V_ref) / (2 alpha)``: arrival in bounded time,
+``T = ln(V_0 / V_eps) / (2 alpha)``: arrival in bounded time,
 recorded for the region of applicability.  Where the GMR already descends ``V`` fast enough
 (wherever it agrees with the demonstrations), it is output unchanged.
 """
@@ -90,7 +89,6 @@ class StableField:
     local: LocalFix | None = None
     lyapunov: Lyapunov | None = None
     decay_rate: float = 0.0  # alpha, 1/s
-    v_ref: float = 1.0
 
     @property
     def mode(self) -> str:
@@ -109,8 +107,8 @@ class StableField:
         return f
 
     def margin(self, value: Array | float) -> Array | float:
-        """Required decay ``rho = 2 alpha V / (1 + V / V_ref)``."""
-        return 2.0 * self.decay_rate * value / (1.0 + value / self.v_ref)
+        """Required decay ``rho = 2 alpha V``."""
+        return 2.0 * self.decay_rate * value
 
     def velocity(self, x: Array) -> Array:
         x = np.asarray(x, float)
@@ -146,8 +144,7 @@ class StableField:
         """Time within which ``V`` falls from ``v_start`` to ``v_end`` (global mode)."""
         if v_start <= v_end:
             return 0.0
-        log_part = np.log(v_start / v_end) + (v_start - v_end) / self.v_ref
-        return float(log_part / (2.0 * self.decay_rate))
+        return float(np.log(v_start / v_end) / (2.0 * self.decay_rate))
 
 
 def jacobian_numeric(field: StableField, x: Array, step: float) -> Array:
@@ -165,7 +162,7 @@ def check_field(field: StableField, box: Array, samples: int = 2000, seed: int =
     """Re-check a field's certificate; return why it fails, or None.
 
     ``local``: ``f(x*) = 0`` and the Jacobian at ``x*`` Hurwitz.  ``global``: ``V`` a valid
-    candidate, ``alpha, V_ref > 0``, and ``dV/dt <= -rho < 0`` on ``samples`` seeded states
+    candidate, ``alpha > 0``, and ``dV/dt <= -rho < 0`` on ``samples`` seeded states
     in ``box`` scaled by 2 about its centre, plus a shell around the attractor.
     """
     if field.local is not None:
@@ -191,8 +188,6 @@ def check_field(field: StableField, box: Array, samples: int = 2000, seed: int =
             return why
         if not (np.isfinite(field.decay_rate) and field.decay_rate > 0):
             return "decay rate alpha must be positive"
-        if not (np.isfinite(field.v_ref) and field.v_ref > 0):
-            return "V_ref must be positive"
         rng = np.random.default_rng(seed)
         centre, half = 0.5 * (box[0] + box[1]), np.maximum(box[1] - box[0], 1e-9)
         region = centre + (rng.uniform(size=(samples, len(centre))) - 0.5) * 2.0 * half

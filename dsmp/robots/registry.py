@@ -79,7 +79,11 @@ class RobotInfo:
 
 @dataclass(frozen=True, eq=False)
 class Robot:
-    """A fixed-base arm: its Pinocchio model, the end-effector frame and the joint limits."""
+    """A fixed-base arm: its Pinocchio model, the end-effector frame and the joint limits.
+
+    ``data`` is one ``pinocchio.Data`` reused by ``ee_pose`` / ``ee_jacobian``: a ``Robot`` is not
+    meant to be shared between threads (load one per thread).
+    """
 
     name: str
     model: pinocchio.Model

@@ -60,6 +60,14 @@
          1.1908 rad/s; finger (gripper) range -0.44..0.30 rad, 0.7188 rad/s.
   The joint limits below are the [UOS] encoder ranges (the conservative choice); the wider
   nominal [KNI] angle ranges are given in each joint's comment.
+
+  Workspace note
+  ==============
+  With the gripper pointing straight down the M4 axis is 0.3028 m above the TCP, so the TCP is
+  at most 0.190 + 0.139 = 0.329 m from the pan axis (less where M4's stop binds): gripper-down
+  poses exist only close to the base and low (about r <= 0.25 m at z = 0.05 m, r <= 0.20 m at
+  z = 0.10 m).  Position alone is reachable in nearly all of r = 0.15-0.50 m, z = 0.05-0.30 m;
+  at the sample data's 0.35-0.43 m the approach axis must tilt 15-55 deg outward from vertical.
 -->
 <robot name="katana_6m180">
 
