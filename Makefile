@@ -33,11 +33,12 @@ TASKS := katana_brick hoap3_grasp
 demo: $(foreach t,$(TASKS),$(OUT)/$(t)/summary.txt)
 	@for t in $(TASKS); do echo; cat $(OUT)/$$t/summary.txt; done
 
-# per-task options: the HOAP-3 recordings are in millimetres and use the paper's axis-angle
+# per-task options: the HOAP-3 recordings are in millimetres (and their CSV uses the paper's
+# axis-angle columns; the DS state is the rotation vector, see README)
 INGEST_katana_brick := --length-unit m
 INGEST_hoap3_grasp  := --length-unit mm
 FIT_katana_brick    := --orientation rotvec
-FIT_hoap3_grasp     := --orientation axis-angle
+FIT_hoap3_grasp     := --orientation rotvec
 
 $(OUT)/%/dataset.h5: $(STAMP) $(SOURCES)
 	@mkdir -p $(@D)
@@ -46,9 +47,13 @@ $(OUT)/%/dataset.h5: $(STAMP) $(SOURCES)
 $(OUT)/%/model.h5: $(OUT)/%/dataset.h5
 	$(DSMP) fit $< $(FIT_$*) --seed $(SEED) -o $@
 
-$(OUT)/%/summary.txt: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5
+$(OUT)/%/region.json: $(OUT)/%/model.h5
+	$(DSMP) evaluate --model $< --region 2.0 --starts 100 --format json -o $@
+
+$(OUT)/%/summary.txt: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json
 	$(DSMP) inspect $(OUT)/$*/dataset.h5 > $@.tmp
 	$(DSMP) inspect $(OUT)/$*/model.h5 >> $@.tmp
+	$(DSMP) evaluate --model $(OUT)/$*/model.h5 --region 2.0 --starts 100 >> $@.tmp
 	$(DSMP) validate $(OUT)/$*/dataset.h5 $(OUT)/$*/model.h5 >> $@.tmp
 	mv $@.tmp $@
 
@@ -56,7 +61,7 @@ $(OUT)/%/summary.txt: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5
 $(OUT)/katana_brick/dataset.h5: $(wildcard sample_data/katana_brick/*.csv)
 $(OUT)/hoap3_grasp/dataset.h5: $(wildcard sample_data/hoap3_grasp/*.csv)
 
-.PRECIOUS: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5
+.PRECIOUS: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json
 
 sample-data: $(STAMP)
 	$(BIN)/python sample_data/generate.py

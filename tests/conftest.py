@@ -15,7 +15,7 @@ TASKS = {
     "katana_brick": (sorted((SAMPLE / "katana_brick").glob("*.csv")), ["--length-unit", "m"],
                      ["--orientation", "rotvec"]),
     "hoap3_grasp": ([SAMPLE / "hoap3_grasp" / "demos.csv"], ["--length-unit", "mm"],
-                    ["--orientation", "axis-angle"]),
+                    ["--orientation", "rotvec"]),
 }
 
 

@@ -14,6 +14,7 @@ from conftest import SAMPLE, TASKS, run_cli
 from dsmp.formats.dataset import read_dataset
 from dsmp.formats.hdf5 import describe
 from dsmp.formats.model import read_model
+from dsmp.region import region_of_applicability
 from dsmp.rotations import quat_multiply, quat_rotate, rotation_angle, rotvec_to_quat
 from dsmp.summary import model_summary
 from dsmp.validate import check, validate_file
@@ -255,8 +256,11 @@ def test_fit_only_one_system(tmp_path: Path, sample_files) -> None:
     assert policy.orientation is None and policy.position.gmr.n_components == 3
 
 
-def test_axis_angle_model_has_a_documented_attractor(sample_files) -> None:
-    policy = read_model(sample_files["hoap3_grasp"]["model"])
+def test_axis_angle_model_has_a_documented_attractor(sample_files, tmp_path: Path) -> None:
+    model = tmp_path / "aa.h5"
+    assert run_cli(["fit", sample_files["hoap3_grasp"]["dataset"], "--orientation", "axis-angle",
+                    "--components", "4", "-o", model]) == 0
+    policy = read_model(model)
     ds = policy.orientation
     assert ds.representation == "axis-angle" and ds.dim == 4
     assert ds.attractor[3] == 0.0
@@ -272,3 +276,31 @@ def test_inspect_json_is_stable(sample_files, capsys) -> None:
     summary = json.loads(outputs[0])
     assert set(summary["systems"]) == {"position", "orientation"}
     assert SAMPLE.exists()
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_global_reaches_the_target_from_the_2x_region(sample_files, task: str) -> None:
+    """The default fit (stability global) converges from every start in the 2x region."""
+    policy = read_model(sample_files[task]["model"])
+    for ds in policy.systems:
+        assert ds.stability == "global"
+        result = region_of_applicability(ds, factor=2.0, n_starts=40, seed=0)
+        assert result["reached_fraction"] == 1.0, result
+
+
+def test_evaluate_region_cli(sample_files, tmp_path: Path, capsys) -> None:
+    model = sample_files["hoap3_grasp"]["model"]
+    assert run_cli(["evaluate", "--model", model, "--region", "2.0", "--starts", "20"]) == 0
+    table = capsys.readouterr().out
+    assert "position" in table and "100.0%" in table
+    out = tmp_path / "region.json"
+    assert run_cli(["evaluate", "--model", model, "--starts", "20", "--format", "json",
+                    "-o", out]) == 0
+    report = json.loads(out.read_text())
+    assert [r["system"] for r in report["region"]] == ["position", "orientation"]
+    assert all(r["reached_fraction"] == 1.0 for r in report["region"])
+    # the same inputs give the same bytes
+    again = tmp_path / "again.json"
+    assert run_cli(["evaluate", "--model", model, "--starts", "20", "--format", "json",
+                    "-o", again]) == 0
+    assert again.read_bytes() == out.read_bytes()

@@ -17,8 +17,9 @@ Layout::
         bounding_box  (2, d)       min and max of the demonstrated states
         bic_curve     (n, 2)       [K, BIC] rows, when --components auto
         stability/    (stability local or global) the repair and its certificate
-            attrs: mode, decay_rate (alpha, 1/s), lyapunov_kind, lyapunov_scale,
-                   lyapunov_agreement, arrival_time_bound (s), arrival_tolerance
+            attrs: mode, decay_rate (alpha, 1/s), v_near, step_margin (tau, s), lyapunov_kind,
+                   lyapunov_scale, lyapunov_agreement, arrival_time_bound (s),
+                   arrival_tolerance
             local_offset (d,), local_shift (d, d), local_radius (d,),
             local_eigenvalues (d, 2) [real, imag] of the Jacobian at the attractor,
             lyapunov_p0 (d, d), lyapunov_p (L, d, d), lyapunov_mu (L, d), lyapunov_centre (d,)
@@ -99,6 +100,8 @@ def _write_stability(g: h5py.Group, ds: DynamicalSystem) -> None:
     assert field is not None and field.local is not None
     g.attrs["mode"] = field.mode
     g.attrs["decay_rate"] = float(field.decay_rate)
+    g.attrs["v_near"] = float(field.v_near)
+    g.attrs["step_margin"] = float(field.step_margin)
     local = field.local
     write_array(g, "local_offset", local.offset)
     write_array(g, "local_shift", local.shift)
@@ -138,7 +141,9 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
     if (local.offset.shape != (d,) or local.shift.shape != (d, d) or local.radius.shape != (d,)
             or eig.shape != (d, 2) or np.any(local.radius <= 0)):
         raise DsmpError(f"{where}/stability arrays have the wrong shape or sign", path)
-    field = StableField(gmr, local, decay_rate=float(g.attrs.get("decay_rate", 0.0)))
+    field = StableField(gmr, local, decay_rate=float(g.attrs.get("decay_rate", 0.0)),
+                        v_near=float(g.attrs.get("v_near", np.inf)),
+                        step_margin=float(g.attrs.get("step_margin", 0.0)))
     if mode == "global":
         kind = g.attrs.get("lyapunov_kind", "")
         field.lyapunov = Lyapunov(

@@ -42,6 +42,8 @@ class FitOptions:
     lyapunov_terms: int = 3  # asymmetric terms of a wsaqf
     decay_rate: float | None = None  # alpha (1/s); None: 3 / median demonstration duration
     local_radius: float = 0.1  # radius of the local repair, in std of the states
+    near_fraction: float = 0.01  # V_near = near_fraction x median V of the demonstrations' starts
+    step_margin: float = 0.01  # tau (s): robust to explicit Euler steps up to tau
 
 
 def _phase(dataset: Dataset) -> np.ndarray:
@@ -102,6 +104,9 @@ def _system(name: str, representation: str, variables: tuple[list[str], list[str
                             n_terms=options.lyapunov_terms, seed=options.seed, phase=phase)
         field.lyapunov = lyap
         field.decay_rate = rate
+        field.v_near = options.near_fraction * float(
+            np.median(lyap.value_and_gradient_batch(starts)[0]))
+        field.step_margin = options.step_margin
         # arrival-time bound from the region of applicability (the 2x box) into the tolerance
         tol = 1e-3 if representation == "cartesian" else np.radians(1.0)
         centre, half = box.mean(axis=0), np.maximum(box[1] - box[0], 1e-9)

@@ -62,6 +62,24 @@ class Lyapunov:
                 grad += 2.0 * s * (p_l @ (2.0 * u - mu_l))
         return value, grad / self.scale
 
+    def curvature_bound(self, x: Array) -> float:
+        """Upper bound on the largest eigenvalue of the Hessian of ``V`` at ``x`` (x units).
+
+        ``H = 2 P0 + sum_active (2 grad s_l grad s_l^T + 2 s_l (P_l + P_l^T))`` in ``u``.
+        """
+        return float(self.curvature_bound_batch(np.asarray(x, float)[None])[0])
+
+    def curvature_bound_batch(self, x: Array) -> Array:
+        u = (np.atleast_2d(np.asarray(x, float)) - self.centre) / self.scale
+        bound = np.full(len(u), 2.0 * float(np.linalg.eigvalsh(self.p0).max()))
+        for p_l, mu_l in zip(self.p, self.mu, strict=True):
+            s = np.einsum("ni,ij,nj->n", u, p_l, u - mu_l)
+            grad_s = (2.0 * u - mu_l) @ p_l
+            active = s > 0
+            bound += active * (2.0 * np.einsum("ni,ni->n", grad_s, grad_s)
+                               + 4.0 * s * float(np.linalg.eigvalsh(p_l).max()))
+        return bound / self.scale**2
+
     def value_and_gradient_batch(self, x: Array) -> tuple[Array, Array]:
         """``V`` (N,) and ``grad_x V`` (N, d) for rows of ``x``."""
         u = (np.atleast_2d(np.asarray(x, float)) - self.centre) / self.scale

@@ -15,17 +15,24 @@ out at a few radii ``r_i = local_radius x std_i`` of the demonstrated states.
 
 ``global`` — convergence from everywhere, with a certificate.  A Lyapunov candidate ``V``
 (:mod:`dsmp.learn.lyapunov`, learned so the demonstrations run downhill) and a required decay
-``rho(x) = 2 alpha V`` (``sqrt V``, a distance, falls at least as fast as ``exp(-alpha t)``);
-the policy outputs the smallest change of ``f_local`` that decreases ``V`` at least that fast::
+``rho(x) = 2 alpha V / (1 + sqrt(V / V_near))``: with ``w = sqrt V`` (a distance), near the
+attractor ``w`` falls at least as fast as ``exp(-alpha t)``, far from it at least at the speed
+``alpha sqrt(V_near)``, which leaves the demonstrations' own slow start alone); the policy outputs
+the smallest change of ``f_local`` that decreases ``V`` at least that fast::
 
-    f~(x) = f_local(x) - max(0, grad V . f_local + rho) / |grad V|^2  grad V
+    f~(x) = f_local(x) - max(0, grad V . f_local + rho + tau kappa |f_T|^2) / |grad V|^2  grad V
 
-so ``dV/dt = grad V . f~ = min(grad V . f_local, -rho) <= -rho(x) < 0`` for every ``x != x*``
+so ``dV/dt = grad V . f~ <= -rho(x) < 0`` for every ``x != x*``
 (``grad V`` vanishes only at ``x*``).  ``V`` is radially unbounded, so every motion converges
 to ``x*``; and since ``dV/dt <= -rho``, ``V`` falls from ``V_0`` to ``V_eps`` within
-``T = ln(V_0 / V_eps) / (2 alpha)``: arrival in bounded time,
+``T = (ln(w_0 / w_eps) + (w_0 - w_eps) / w_near) / alpha``: arrival in bounded time,
 recorded for the region of applicability.  Where the GMR already descends ``V`` fast enough
 (wherever it agrees with the demonstrations), it is output unchanged.
+
+The term ``tau kappa |f_T|^2`` (``f_T`` the part of ``f_local`` along the level set of ``V``,
+``kappa`` a bound on the curvature of ``V``) adds the second-order rise of ``V`` that an explicit
+Euler step of up to ``tau`` seconds would make, so that sampled-data rollouts and controllers at
+that period still descend ``V`` instead of chattering across a level set.
 """
 
 from __future__ import annotations
@@ -89,6 +96,8 @@ class StableField:
     local: LocalFix | None = None
     lyapunov: Lyapunov | None = None
     decay_rate: float = 0.0  # alpha, 1/s
+    v_near: float = float("inf")  # V below which the decay is exponential
+    step_margin: float = 0.0  # tau (s): Euler steps up to tau keep the decrease
 
     @property
     def mode(self) -> str:
@@ -101,14 +110,20 @@ class StableField:
             f = f - self.local.correction(x)
         if self.lyapunov is not None:
             value, grad = self.lyapunov.value_and_gradient(x)
-            need = float(grad @ f) + self.margin(value)
+            norm2 = float(grad @ grad)
+            slope = float(grad @ f)
+            need = slope + self.margin(value)
+            if self.step_margin > 0.0 and norm2 > 0.0:
+                tangential = f - (slope / norm2) * grad
+                curvature = self.lyapunov.curvature_bound(x)
+                need += self.step_margin * curvature * float(tangential @ tangential)
             if need > 0.0:
-                f = f - (need / float(grad @ grad)) * grad
+                f = f - (need / norm2) * grad
         return f
 
     def margin(self, value: Array | float) -> Array | float:
-        """Required decay ``rho = 2 alpha V``."""
-        return 2.0 * self.decay_rate * value
+        """Required decay ``rho = 2 alpha V / (1 + sqrt(V / V_near))``."""
+        return 2.0 * self.decay_rate * value / (1.0 + np.sqrt(value / self.v_near))
 
     def velocity(self, x: Array) -> Array:
         x = np.asarray(x, float)
@@ -127,8 +142,15 @@ class StableField:
             f = f - self.local.correction_batch(x)
         if self.lyapunov is not None:
             value, grad = self.lyapunov.value_and_gradient_batch(x)
-            need = np.einsum("ni,ni->n", grad, f) + self.margin(value)
+            slope = np.einsum("ni,ni->n", grad, f)
+            need = slope + self.margin(value)
             norm2 = np.einsum("ni,ni->n", grad, grad)
+            if self.step_margin > 0.0:
+                safe = np.where(norm2 > 0, norm2, 1.0)
+                tangential = f - (slope / safe)[:, None] * grad
+                curvature = self.lyapunov.curvature_bound_batch(x)
+                need = need + self.step_margin * curvature * np.einsum(
+                    "ni,ni->n", tangential, tangential)
             scale = np.where(need > 0.0, need / np.where(norm2 > 0, norm2, 1.0), 0.0)
             f = f - scale[:, None] * grad
         return f
@@ -144,7 +166,8 @@ class StableField:
         """Time within which ``V`` falls from ``v_start`` to ``v_end`` (global mode)."""
         if v_start <= v_end:
             return 0.0
-        return float(np.log(v_start / v_end) / (2.0 * self.decay_rate))
+        w0, w1, wn = np.sqrt(v_start), np.sqrt(v_end), np.sqrt(self.v_near)
+        return float((np.log(w0 / w1) + (w0 - w1) / wn) / self.decay_rate)
 
 
 def jacobian_numeric(field: StableField, x: Array, step: float) -> Array:
@@ -188,6 +211,8 @@ def check_field(field: StableField, box: Array, samples: int = 2000, seed: int =
             return why
         if not (np.isfinite(field.decay_rate) and field.decay_rate > 0):
             return "decay rate alpha must be positive"
+        if not field.v_near > 0 or not field.step_margin >= 0:
+            return "V_near must be positive and the step margin non-negative"
         rng = np.random.default_rng(seed)
         centre, half = 0.5 * (box[0] + box[1]), np.maximum(box[1] - box[0], 1e-9)
         region = centre + (rng.uniform(size=(samples, len(centre))) - 0.5) * 2.0 * half
