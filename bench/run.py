@@ -118,6 +118,26 @@ def bench_fit(workdir: Path, quick: bool) -> list[dict]:
     return rows
 
 
+def bench_stable_query(workdir: Path) -> list[dict]:
+    """One velocity query of the repaired field against plain GMR, same mixture (Eq. 7)."""
+    rows = []
+    dataset = read_dataset(workdir / "katana_brick.h5")
+    for mode, lyapunov in (("none", "quadratic"), ("local", "quadratic"),
+                           ("global", "quadratic"), ("global", "wsaqf")):
+        policy = fit_policy(dataset, FitOptions(components=8, stability=mode, lyapunov=lyapunov,
+                                                seed=1))
+        ds = policy.position
+        x = dataset.demos[0].position[len(dataset.demos[0].t) // 3]
+        rows.append({"stability": mode, "lyapunov": lyapunov if mode == "global" else "-",
+                     "query_us": per_call(lambda ds=ds, x=x: ds.velocity_and_covariance(x)) * 1e6})
+    base = rows[0]["query_us"]
+    for row in rows:
+        row["ratio_vs_plain_gmr"] = row["query_us"] / base
+        print(f"  velocity+covariance, stability {row['stability']} {row['lyapunov']}: "
+              f"{row['query_us']:.1f} us", file=sys.stderr)
+    return rows
+
+
 def markdown(results: dict) -> str:
     lines = ["| GMR state dim | K | one query (us) | vs `gmr` | with covariance (us) | vs `gmr` "
              "| batch 10k (ms) | vs `gmr` |", "|---|---|---|---|---|---|---|---|"]
@@ -133,6 +153,11 @@ def markdown(results: dict) -> str:
             else "–"
         lines.append(f"| {r['task']} | {r['components']} | {r['samples']} | {r['fit_s']:.2f} | "
                      f"{ratio} |")
+    lines += ["", "| one DS query (velocity + covariance), katana, K = 8 | us | vs plain GMR |",
+              "|---|---|---|"]
+    for r in results.get("stable_query", []):
+        lines.append(f"| stability {r['stability']}, Lyapunov {r['lyapunov']} | "
+                     f"{r['query_us']:.1f} | {r['ratio_vs_plain_gmr']:.2f}x |")
     return "\n".join(lines)
 
 
@@ -147,12 +172,15 @@ def main() -> None:
     gmr_rows = bench_gmr(args.quick)
     print("benchmarking fit ...", file=sys.stderr)
     fit_rows = bench_fit(workdir, args.quick)
+    print("benchmarking the repaired field ...", file=sys.stderr)
+    stable_rows = bench_stable_query(workdir)
     results = {
         "machine": {"python": platform.python_version(), "processor": platform.machine(),
                     "numpy": np.__version__, "gmr": getattr(gmr, "__version__", "?")},
         "command": "make bench",
         "gmr": gmr_rows,
         "fit": fit_rows,
+        "stable_query": stable_rows,
     }
     out = Path(args.output)
     tmp = out.with_suffix(".json.tmp")

@@ -191,6 +191,7 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
         "dataset": {"file": Path(dataset_file).name, "sha256": _sha256(dataset_file)},
         "dataset_inputs": dataset.provenance.get("inputs", []),
         "fit_options": policy.provenance["fit_options"],
+        "reference_target": policy.provenance["reference_target"],
     }
     write_model(output, policy)
     parts = [f"{ds.name} K={ds.gmr.n_components} ({ds.stability})" for ds in policy.systems]
@@ -261,6 +262,130 @@ def evaluate(model_file: str, factor: float, starts: int, seed: int,
             click.echo(f"{r['system']:<12} {r['representation']:<10} {r['stability']:<9} "
                        f"{r['factor']:>5.1f}x {r['starts']:>6} {r['reached_fraction']:>8.1%} "
                        f"{fd['median']:>12.3g} {fd['max']:>10.3g} {r['tolerance']:>9.3g}")
+
+
+@cli.command()
+@click.argument("model_file", metavar="MODEL.h5")
+@click.option("--robot", required=True, help="Robot name (see dsmp robots), 'none', or a URDF.")
+@click.option("--ee-frame", default=None, help="End-effector frame (required with a URDF).")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="Rollout file to write (HDF5).")
+@click.option("--target-pose", default=None,
+              help="Target pose x,y,z,qw,qx,qy,qz in the world frame [default: the "
+                   "demonstrations' mean target].")
+@click.option("--start-q", default=None, help="Start configuration q1,q2,... (rad).")
+@click.option("--start-pose", default=None,
+              help="Start pose x,y,z,qw,qx,qy,qz in the world frame, solved by IK [default: "
+                   "the demonstrations' mean start relative to the target].")
+@click.option("--dt", default=0.002, show_default=True, type=float, help="Control period (s).")
+@click.option("--duration", default=10.0, show_default=True, type=float,
+              help="Longest rollout (s); it stops earlier once converged.")
+@click.option("--scenario", default=None, type=click.Path(dir_okay=False),
+              help="Perturbation scenario (TOML, schemas/scenario.schema.json).")
+@click.option("--perturb", default=None, type=click.Choice(["random"]),
+              help="Draw a random perturbation scenario (with --seed).")
+@click.option("--seed", default=0, show_default=True, type=int,
+              help="Seed of --perturb random and of sensor noise.")
+@click.option("--ik", default="qp", show_default=True, type=click.Choice(["qp", "clip", "pinv"]),
+              help="qp: Eq. 9-10 with hard limits; clip, pinv: baselines.")
+@click.option("--coupling", default="coupled", show_default=True,
+              type=click.Choice(["coupled", "sequential"]),
+              help="coupled (the paper) or sequential (position first, then orientation).")
+@click.option("--qp-solver", default="osqp", show_default=True,
+              help="osqp (persistent, warm-started) or any solver qpsolvers offers.")
+@click.option("--motor-lag", default=0.0, show_default=True, type=float,
+              help="First-order lag (s) of the joints behind the command.")
+@click.option("--position-only", is_flag=True, help="Control the position only.")
+def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
+              target_pose: str | None, start_q: str | None, start_pose: str | None, dt: float,
+              duration: float, scenario: str | None, perturb: str | None, seed: int, ik: str,
+              coupling: str, qp_solver: str, motor_lag: float, position_only: bool) -> None:
+    """Closed-loop reproduction on a robot arm (Table I) with optional perturbations.
+
+    Example: dsmp reproduce out/katana_brick/model.h5 --robot katana -o out/katana_brick/rollout.h5
+    """
+    import numpy as np
+
+    from dsmp.formats.hdf5 import check_output_path
+    from dsmp.formats.model import read_model
+    from dsmp.formats.rollout import write_rollout
+    from dsmp.sim import reproduce as rp
+    from dsmp.sim.loop import LoopOptions, run, summary
+
+    check_output_path(output, [model_file])
+    if not (dt > 0 and duration > 0 and motor_lag >= 0):
+        raise DsmpError("--dt and --duration must be positive, --motor-lag >= 0")
+    if scenario and perturb:
+        raise DsmpError("give --scenario or --perturb random, not both")
+    if qp_solver != "osqp":
+        import qpsolvers
+
+        if qp_solver not in qpsolvers.available_solvers:
+            raise DsmpError(f"unknown --qp-solver '{qp_solver}'; installed: "
+                            f"{', '.join(qpsolvers.available_solvers)}")
+    policy = read_model(model_file)
+    if policy.position is None or policy.position.dim != 3:
+        raise DsmpError("has no 3-D position DS; reproduce needs one (fit a 3-D dataset)",
+                        model_file)
+    if policy.orientation is None and not position_only:
+        raise DsmpError("has no orientation DS; to control the position only, pass "
+                        "--position-only (or fit a dataset with orientation)", model_file)
+    kin, frame = rp.load_kinematics(robot, ee_frame)
+    rng = np.random.default_rng(seed)
+    if target_pose:
+        tp, tq = rp.parse_pose(target_pose, "--target-pose")
+    else:
+        tp, tq = rp.default_target(policy, model_file)
+    use_orientation = not position_only
+    rp.check_reachable(kin, tp, tq if use_orientation else None, "the target pose", rng)
+    if start_q:
+        try:
+            q0 = np.array([float(v) for v in start_q.split(",")])
+        except ValueError:
+            raise DsmpError(f"--start-q takes numbers q1,q2,..., got '{start_q}'") from None
+        q0 = rp.check_start_q(kin, q0)
+    else:
+        if start_pose:
+            sp, sq = rp.parse_pose(start_pose, "--start-pose")
+        else:
+            sp, sq = rp.to_world(tp, tq, *rp.relative_start(policy))
+        q0 = rp.check_reachable(kin, sp, sq if use_orientation else None, "the start pose", rng)
+    loaded = None
+    if scenario:
+        from dsmp.sim.scenario import load_scenario
+
+        loaded = load_scenario(scenario)
+    elif perturb == "random":
+        from dsmp.sim.scenario import random_scenario
+
+        loaded = random_scenario(seed, duration)
+    if loaded is not None and hasattr(kin, "robot"):
+        loaded.check_joints(len(kin.joint_names), list(kin.joint_names))
+    options = LoopOptions(dt=dt, duration=duration, ik=ik, coupling=coupling,
+                          qp_solver=qp_solver, motor_lag=motor_lag, seed=seed,
+                          use_orientation=use_orientation)
+    rollout = run(policy, kin, q0, tp, tq, options, loaded)
+    result = summary(rollout, options)
+    attrs = {
+        "robot": robot, "ee_frame": frame, "dt": dt, "ik": ik, "coupling": coupling,
+        "qp_solver": qp_solver, "motor_lag": motor_lag, "position_only": position_only,
+        "scenario": loaded.to_dict() if loaded is not None else None,
+        "events": rollout.events, "summary": result,
+    }
+    provenance = {
+        "command": "reproduce",
+        "model": {"file": Path(model_file).name, "sha256": _sha256(model_file),
+                  "provenance": policy.provenance},
+        "options": {"duration": duration, "seed": seed, "target_pose": [*tp, *tq],
+                    "start_q": [float(v) for v in q0]},
+    }
+    write_rollout(output, rollout.arrays(), attrs, provenance)
+    state = "converged" if result["converged"] else "did not converge"
+    click.echo(
+        f"wrote {output}: {state} in {result['duration_s']:.2f} s, final error "
+        f"{result['final_position_error_m'] * 1000:.2f} mm / "
+        f"{result['final_orientation_error_deg']:.2f} deg, {result['qp_failures']} QP "
+        f"fallbacks, {result['joint_limit_violations']} limit violations", err=True)
 
 
 @cli.command()

@@ -152,3 +152,22 @@ def rotation_angle(q: Array) -> Array:
     """Angle in ``[0, pi]`` of the rotation ``q`` (sign-invariant)."""
     q = np.asarray(q, dtype=float)
     return 2.0 * np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), np.abs(q[..., 0]))
+
+
+def skew(v: Array) -> Array:
+    """``[v]x`` with ``[v]x w = v x w``."""
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def so3_left_jacobian(r: Array) -> Array:
+    """``J_l(r)`` with ``omega = J_l(r) r_dot`` for ``R = exp([r]x)`` (fixed-frame omega).
+
+    ``J_l = I + (1 - cos t)/t^2 [r]x + (t - sin t)/t^3 [r]x^2``, ``t = |r|``.
+    """
+    r = np.asarray(r, float)
+    t = float(np.linalg.norm(r))
+    k = skew(r)
+    if t < 1e-6:
+        return np.eye(3) + 0.5 * k + (1.0 / 6.0) * (k @ k)
+    return np.eye(3) + (1 - np.cos(t)) / t**2 * k + (t - np.sin(t)) / t**3 * (k @ k)

@@ -93,6 +93,7 @@ def _system(name: str, representation: str, variables: tuple[list[str], list[str
         "bic_curve": result.bic_curve,
         "demo_duration": duration,
         "demo_dt": dt,
+        "demo_start": [float(v) for v in starts.mean(axis=0)],
     }
     field = StableField(gmr)
     if options.stability in ("local", "global"):
@@ -129,6 +130,23 @@ def _system(name: str, representation: str, variables: tuple[list[str], list[str
         info=info,
         field=field,
     )
+
+
+def reference_target(dataset: Dataset) -> dict[str, list[float]] | None:
+    """The demonstrations' mean target pose in the world frame (a default for reproduction)."""
+    demos = [d for d in dataset.demos if d.target_position is not None]
+    if not demos or dataset.position_dim != 3:
+        return None
+    position = np.mean([d.target_position[-1] for d in demos], axis=0)
+    quats = [d.target_quaternion[-1] for d in demos if d.target_quaternion is not None]
+    if quats:
+        ref = quats[0]
+        aligned = [q if np.dot(q, ref) >= 0 else -q for q in quats]
+        mean = np.mean(aligned, axis=0)
+        quat = mean / np.linalg.norm(mean)
+    else:
+        quat = np.array([1.0, 0.0, 0.0, 0.0])
+    return {"position": [float(v) for v in position], "quaternion": [float(v) for v in quat]}
 
 
 def fit_policy(dataset: Dataset, options: FitOptions) -> Policy:
@@ -182,5 +200,6 @@ def fit_policy(dataset: Dataset, options: FitOptions) -> Policy:
     provenance = {
         "dataset": dataset.provenance.get("output", ""),
         "fit_options": asdict(options),
+        "reference_target": reference_target(dataset),
     }
     return Policy(position=position, orientation=orientation, provenance=provenance)

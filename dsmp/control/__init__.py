@@ -1,0 +1,1 @@
+"""Control: the optimal-control inverse kinematics (Eq. 9-10)."""

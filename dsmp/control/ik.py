@@ -1,0 +1,232 @@
+r"""Optimal-control inverse kinematics (paper Eq. 9-10) as a quadratic program.
+
+For the joint velocity ``v`` over one control step ``dt``, minimise
+
+.. math::
+
+    (J_x v - \dot x)^T W_x (J_x v - \dot x) + (J_\omega v - \omega)^T W_\omega (J_\omega v - \omega)
+    + (v - \gamma(\theta_0 - \theta))^T W_\theta (v - \gamma(\theta_0 - \theta))
+
+subject to the joint limits over the step, ``theta_min <= theta + v dt <= theta_max``, and the
+velocity limits ``|v| <= v_max``.  ``W_x`` and ``W_omega`` are the inverse GMR covariances of
+the position and orientation DS (Eq. 9: the task is followed most tightly where the
+demonstrations agree); ``W_theta = diag(w_i)`` is the joint-centering weight
+
+.. math::  w_i = \lambda (\epsilon + \zeta_i^8),\qquad
+           \zeta_i = \frac{\theta_i - \theta_{0,i}}{(\theta_{max,i} - \theta_{min,i}) / 2}
+
+largest at the joint boundaries (``zeta = +-1``) and falling off quickly towards the middle of
+the range ``theta_0`` (at half way it is ``2^-8`` of its boundary value).  ``lambda`` scales
+it against the task terms (``centering_weight`` x the mean weight of the weaker task term).
+Continuous joints have no boundary and no centering.
+
+Solvers: ``QpIk`` keeps one ``osqp.OSQP`` problem for a whole rollout (set up once with the
+dense upper-triangular pattern of ``P`` and ``A = I``, then updated and warm-started every
+step); ``solver=`` any other name solves each step with ``qpsolvers.solve_qp``.  Baselines the
+paper argues against: ``ClipIk`` (the unconstrained weighted least squares of Eq. 10, then the
+joints clipped at their limits) and ``PinvIk`` (a damped pseudo-inverse without variance
+weighting, clipped likewise).  A failed or infeasible QP returns ``ok = False`` and the caller
+falls back to a safe command; no solver ever hands back NaN.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from dsmp.rotations import Array
+
+OSQP_INFINITY = 1e30
+CENTERING_POWER = 8
+CENTERING_FLOOR = 1e-3
+
+
+@dataclass
+class IkTask:
+    """One step's inputs: Jacobian rows, desired velocities and their weights."""
+
+    jacobian: Array  # (6, nv): [linear; angular], world axes
+    linear_velocity: Array  # (3,) desired end-effector velocity (world)
+    angular_velocity: Array  # (3,) desired angular velocity (world)
+    linear_weight: Array  # (3, 3) W_x (zeros to ignore)
+    angular_weight: Array  # (3, 3) W_omega
+
+
+@dataclass
+class IkResult:
+    velocity: Array  # (nv,)
+    ok: bool
+    status: str
+    solve_time: float  # s
+
+
+@dataclass
+class JointSpace:
+    """Limits of the velocity coordinates (continuous joints: infinite, no centering)."""
+
+    lower: Array  # (nv,) joint position limits per velocity coordinate (inf if continuous)
+    upper: Array
+    velocity_limit: Array  # (nv,)
+    middle: Array  # (nv,) theta_0
+    bounded: Array  # (nv,) bool
+
+
+def centering_weights(theta: Array, joints: JointSpace, scale: float) -> Array:
+    """``w_i = scale (eps + zeta_i^8)`` (zero for continuous joints)."""
+    half = np.where(joints.bounded, 0.5 * (joints.upper - joints.lower), 1.0)
+    zeta = np.where(joints.bounded, (theta - joints.middle) / half, 0.0)
+    return np.where(joints.bounded, scale * (CENTERING_FLOOR + zeta**CENTERING_POWER), 0.0)
+
+
+def step_bounds(theta: Array, joints: JointSpace, dt: float) -> tuple[Array, Array]:
+    """Box on ``v``: velocity limits and the joint limits reached within one step."""
+    lower = -joints.velocity_limit.copy()
+    upper = joints.velocity_limit.copy()
+    b = joints.bounded
+    lower[b] = np.maximum(lower[b], (joints.lower[b] - theta[b]) / dt)
+    upper[b] = np.minimum(upper[b], (joints.upper[b] - theta[b]) / dt)
+    # a joint already past a limit (numerical drift) must be allowed back, never pushed further
+    lower = np.minimum(lower, np.maximum(upper, 0.0))
+    upper = np.maximum(upper, np.minimum(lower, 0.0))
+    return lower, upper
+
+
+class _Objective:
+    """Assemble ``1/2 v^T P v + q^T v`` of Eq. 9 (P, q with a factor 2 absorbed)."""
+
+    def __init__(self, joints: JointSpace, centering_weight: float, centering_gain: float):
+        self.joints = joints
+        self.centering_weight = centering_weight
+        self.centering_gain = centering_gain
+
+    def build(self, task: IkTask, theta: Array) -> tuple[Array, Array]:
+        jl, ja = task.jacobian[:3], task.jacobian[3:]
+        p = jl.T @ task.linear_weight @ jl + ja.T @ task.angular_weight @ ja
+        q = -(jl.T @ task.linear_weight @ task.linear_velocity
+              + ja.T @ task.angular_weight @ task.angular_velocity)
+        # centering is scaled against the weaker of the two task terms, so it never outweighs
+        # either: the task is followed, the posture is chosen among the ways to follow it
+        traces = [float(np.trace(w)) / 3.0 for w in (task.linear_weight, task.angular_weight)
+                  if np.any(w)]
+        task_scale = min(traces) if traces else 1.0
+        w = centering_weights(theta, self.joints, self.centering_weight * max(task_scale, 1e-12))
+        centre = self.centering_gain * (self.joints.middle - theta)
+        p = p + np.diag(w + 1e-9 * max(task_scale, 1.0))
+        q = q - w * np.where(self.joints.bounded, centre, 0.0)
+        return 0.5 * (p + p.T), q
+
+
+class QpIk:
+    """Eq. 9-10 with hard limits, one persistent warm-started OSQP problem (or qpsolvers)."""
+
+    def __init__(self, joints: JointSpace, dt: float, solver: str = "osqp",
+                 centering_weight: float = 1e-2, centering_gain: float = 1.0) -> None:
+        self.joints, self.dt, self.solver = joints, dt, solver
+        self.objective = _Objective(joints, centering_weight, centering_gain)
+        n = len(joints.lower)
+        self.n = n
+        self._osqp = None
+        if solver == "osqp":
+            import osqp
+
+            pattern = sp.csc_matrix(np.triu(np.ones((n, n))))
+            # P's values are handed over in CSC order of its upper triangle
+            self._rows = pattern.indices.copy()
+            self._cols = np.repeat(np.arange(n), np.diff(pattern.indptr))
+            self._osqp = osqp.OSQP()
+            self._osqp.setup(P=pattern, q=np.zeros(n), A=sp.identity(n, format="csc"),
+                             l=-np.ones(n), u=np.ones(n), verbose=False, warm_starting=True,
+                             polishing=False, eps_abs=1e-7, eps_rel=1e-7, max_iter=4000)
+
+    def solve(self, task: IkTask, theta: Array) -> IkResult:
+        p, q = self.objective.build(task, theta)
+        lower, upper = step_bounds(theta, self.joints, self.dt)
+        start = time.perf_counter()
+        if self._osqp is not None:
+            self._osqp.update(Px=p[self._rows, self._cols], q=q,
+                              l=np.maximum(lower, -OSQP_INFINITY),
+                              u=np.minimum(upper, OSQP_INFINITY))
+            result = self._osqp.solve()
+            elapsed = time.perf_counter() - start
+            status = str(result.info.status)
+            x = result.x
+            ok = status in ("solved", "solved inaccurate") and x is not None
+        else:
+            from qpsolvers import solve_qp
+
+            x = solve_qp(p, q, lb=np.maximum(lower, -OSQP_INFINITY),
+                         ub=np.minimum(upper, OSQP_INFINITY), solver=self.solver)
+            elapsed = time.perf_counter() - start
+            ok = x is not None
+            status = "solved" if ok else "failed"
+        if ok:
+            x = np.asarray(x, float)
+            ok = bool(np.all(np.isfinite(x)))
+            if ok:  # the solver's tolerance must not cross a limit
+                x = np.clip(x, lower, upper)
+        if not ok:
+            return IkResult(np.zeros(self.n), False, status, elapsed)
+        return IkResult(x, True, status, elapsed)
+
+
+class ClipIk:
+    """Baseline: Eq. 10 without constraints, ``v = P^{-1}(-q)``, joints clipped at the limits."""
+
+    def __init__(self, joints: JointSpace, dt: float, centering_weight: float = 1e-2,
+                 centering_gain: float = 1.0) -> None:
+        self.joints, self.dt = joints, dt
+        self.objective = _Objective(joints, centering_weight, centering_gain)
+
+    def solve(self, task: IkTask, theta: Array) -> IkResult:
+        start = time.perf_counter()
+        p, q = self.objective.build(task, theta)
+        try:
+            v = np.linalg.solve(p, -q)
+        except np.linalg.LinAlgError:
+            return IkResult(np.zeros(len(q)), False, "singular", time.perf_counter() - start)
+        v = np.clip(v, -self.joints.velocity_limit, self.joints.velocity_limit)
+        v = clip_to_limits(v, theta, self.joints, self.dt)
+        return IkResult(v, bool(np.all(np.isfinite(v))), "solved", time.perf_counter() - start)
+
+
+class PinvIk:
+    """Baseline: damped pseudo-inverse ``v = J^T (J J^T + mu^2 I)^{-1} [x_dot; omega]``."""
+
+    def __init__(self, joints: JointSpace, dt: float, damping: float = 1e-2) -> None:
+        self.joints, self.dt, self.damping = joints, dt, damping
+
+    def solve(self, task: IkTask, theta: Array) -> IkResult:
+        start = time.perf_counter()
+        jac = task.jacobian
+        want = np.concatenate([task.linear_velocity, task.angular_velocity])
+        if not np.any(task.angular_weight):
+            jac, want = jac[:3], want[:3]
+        gram = jac @ jac.T + self.damping**2 * np.eye(len(jac))
+        v = jac.T @ np.linalg.solve(gram, want)
+        v = np.clip(v, -self.joints.velocity_limit, self.joints.velocity_limit)
+        v = clip_to_limits(v, theta, self.joints, self.dt)
+        return IkResult(v, bool(np.all(np.isfinite(v))), "solved", time.perf_counter() - start)
+
+
+def clip_to_limits(v: Array, theta: Array, joints: JointSpace, dt: float) -> Array:
+    """The velocity that puts each bounded joint exactly at its limit if it would cross it."""
+    b = joints.bounded
+    nxt = theta + v * dt
+    out = v.copy()
+    out[b] = (np.clip(nxt[b], joints.lower[b], joints.upper[b]) - theta[b]) / dt
+    return out
+
+
+def make_ik(kind: str, joints: JointSpace, dt: float, solver: str = "osqp",
+            centering_weight: float = 1e-2) -> QpIk | ClipIk | PinvIk:
+    """``kind``: ``qp`` (Eq. 9-10 with hard limits), ``clip`` or ``pinv`` (baselines)."""
+    if kind == "qp":
+        return QpIk(joints, dt, solver=solver, centering_weight=centering_weight)
+    if kind == "clip":
+        return ClipIk(joints, dt, centering_weight=centering_weight)
+    if kind == "pinv":
+        return PinvIk(joints, dt)
+    raise ValueError(f"unknown IK {kind!r}")

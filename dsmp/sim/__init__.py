@@ -1,0 +1,1 @@
+"""Closed-loop simulation for ``dsmp reproduce``: perturbation scenarios (:mod:`.scenario`)."""

@@ -1,0 +1,171 @@
+"""What the control loop needs of a robot: pose, Jacobian, integration, limits.
+
+``ArmKinematics`` wraps a Pinocchio arm from :mod:`dsmp.robots`; ``IdealEndEffector`` is the
+``none`` robot, a free-flying end effector whose "joints" are its own linear and angular
+velocity (``J = I``), so it follows the DS exactly.  Configurations of the ideal end effector
+are ``[p; q]`` (position and scalar-first quaternion).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dsmp.control.ik import JointSpace
+from dsmp.errors import DsmpError
+from dsmp.robots import Robot, ee_pose_and_jacobian, integrate
+from dsmp.rotations import Array, quat_multiply, quat_normalize, quat_rotate, rotvec_to_quat
+
+
+class ArmKinematics:
+    """A fixed-base arm: FK, the 6 x nv Jacobian, ``pinocchio.integrate``, joint limits."""
+
+    def __init__(self, robot: Robot) -> None:
+        self.robot = robot
+        self.name = robot.name
+        self.nq, self.nv = robot.nq, robot.nv
+        model = robot.model
+        lower = np.full(self.nv, -np.inf)
+        upper = np.full(self.nv, np.inf)
+        middle = np.zeros(self.nv)
+        self._q_index = np.full(self.nv, -1)
+        for j in range(1, model.njoints):
+            iq, iv, nq_j, nv_j = model.idx_qs[j], model.idx_vs[j], model.nqs[j], model.nvs[j]
+            if nq_j == nv_j:
+                for k in range(nv_j):
+                    self._q_index[iv + k] = iq + k
+                    lower[iv + k] = robot.lower[iq + k]
+                    upper[iv + k] = robot.upper[iq + k]
+                    middle[iv + k] = robot.q_middle[iq + k]
+        bounded = np.isfinite(lower) & np.isfinite(upper)
+        self.joints = JointSpace(lower=lower, upper=upper,
+                                 velocity_limit=np.where(np.isfinite(robot.velocity_limit),
+                                                         robot.velocity_limit, 1e3),
+                                 middle=middle, bounded=bounded)
+        self.joint_names = robot.joint_names
+        self._joint_v = [int(model.idx_vs[j]) for j in range(1, model.njoints)]
+
+    def joint_velocity_index(self, joint: int) -> int:
+        """The velocity coordinate of joint number ``joint`` (0-based, URDF order)."""
+        return self._joint_v[joint]
+
+    def theta(self, q: Array) -> Array:
+        """Joint positions per velocity coordinate (0 for continuous joints: no limits)."""
+        out = np.zeros(self.nv)
+        has = self._q_index >= 0
+        out[has] = q[self._q_index[has]]
+        return out
+
+    def pose_and_jacobian(self, q: Array) -> tuple[Array, Array, Array]:
+        return ee_pose_and_jacobian(self.robot, q)
+
+    def integrate(self, q: Array, v: Array, dt: float) -> Array:
+        return integrate(self.robot, q, v * dt)
+
+    def violations(self, q: Array, tol: float = 1e-9) -> int:
+        """Bounded joints outside their limits."""
+        th = self.theta(q)
+        b = self.joints.bounded
+        return int(np.sum((th[b] < self.joints.lower[b] - tol)
+                          | (th[b] > self.joints.upper[b] + tol)))
+
+    def clip(self, q: Array) -> Array:
+        """``q`` with every bounded joint clipped into its limits."""
+        q = q.copy()
+        has = (self._q_index >= 0) & self.joints.bounded
+        idx = self._q_index[has]
+        q[idx] = np.clip(q[idx], self.joints.lower[has], self.joints.upper[has])
+        return q
+
+    def solve_pose(self, position: Array, quaternion: Array | None, q0: Array,
+                   rng: np.random.Generator, restarts: int = 20,
+                   iterations: int = 300) -> tuple[Array, float, float]:
+        """Configuration reaching a pose (damped least squares within limits, with restarts).
+
+        Returns ``(q, position error m, angle error rad)`` of the best attempt.
+        """
+        from dsmp.robots import random_configuration
+
+        best = (q0, np.inf, np.inf)
+        for attempt in range(restarts + 1):
+            q = q0.copy() if attempt == 0 else random_configuration(self.robot, rng, 0.05)
+            for _ in range(iterations):
+                p, quat, jac = self.pose_and_jacobian(q)
+                err_p = position - p
+                if quaternion is None:
+                    err = err_p
+                    j = jac[:3]
+                else:
+                    dq = quat_multiply(quaternion, np.array([quat[0], *(-quat[1:])]))
+                    from dsmp.rotations import quat_to_rotvec
+
+                    err_r = quat_to_rotvec(dq if dq[0] >= 0 else -dq)
+                    err = np.concatenate([err_p, 0.3 * err_r])
+                    j = np.vstack([jac[:3], 0.3 * jac[3:]])
+                if np.linalg.norm(err) < 1e-7:
+                    break
+                step = j.T @ np.linalg.solve(j @ j.T + 1e-4 * np.eye(len(j)), err)
+                q = self.clip(self.integrate(q, step, 1.0))
+            p, quat, _ = self.pose_and_jacobian(q)
+            e_p = float(np.linalg.norm(position - p))
+            e_r = 0.0
+            if quaternion is not None:
+                e_r = float(2 * np.arccos(min(1.0, abs(float(np.dot(quat, quaternion))))))
+            if e_p + 0.1 * e_r < best[1] + 0.1 * best[2]:
+                best = (q, e_p, e_r)
+            if e_p < 1e-5 and e_r < 1e-4:
+                break
+        return best
+
+
+class IdealEndEffector:
+    """The ``none`` robot: ``q = [p; quat]``, ``v = [p_dot; omega]`` (world), ``J = I``."""
+
+    name = "none"
+    nq, nv = 7, 6
+
+    def __init__(self) -> None:
+        self.joints = JointSpace(lower=np.full(6, -np.inf), upper=np.full(6, np.inf),
+                                 velocity_limit=np.full(6, 1e3), middle=np.zeros(6),
+                                 bounded=np.zeros(6, dtype=bool))
+        self.joint_names = ("x", "y", "z", "wx", "wy", "wz")
+
+    def theta(self, q: Array) -> Array:
+        return np.zeros(6)
+
+    def joint_velocity_index(self, joint: int) -> int:
+        return joint
+
+    def pose_and_jacobian(self, q: Array) -> tuple[Array, Array, Array]:
+        return q[:3].copy(), q[3:].copy(), np.eye(6)
+
+    def integrate(self, q: Array, v: Array, dt: float) -> Array:
+        quat = quat_normalize(quat_multiply(rotvec_to_quat(v[3:] * dt), q[3:]))
+        return np.concatenate([q[:3] + v[:3] * dt, quat])
+
+    def violations(self, q: Array, tol: float = 1e-9) -> int:
+        return 0
+
+    def clip(self, q: Array) -> Array:
+        return q
+
+    def solve_pose(self, position: Array, quaternion: Array | None, q0: Array,
+                   rng: np.random.Generator, restarts: int = 0,
+                   iterations: int = 0) -> tuple[Array, float, float]:
+        quat = q0[3:] if quaternion is None else quaternion
+        return np.concatenate([position, quat]), 0.0, 0.0
+
+
+def displaced_pose(position: Array, quaternion: Array, displacement: Array,
+                   rotation: Array) -> tuple[Array, Array]:
+    """A pose moved by ``displacement`` and rotated by the rotation vector ``rotation`` (world)."""
+    return (position + displacement,
+            quat_normalize(quat_multiply(rotvec_to_quat(rotation), quaternion)))
+
+
+def check_robot_dof(kin: ArmKinematics | IdealEndEffector, wants_orientation: bool) -> None:
+    """Refuse nothing today; hook for robots that cannot control orientation at all."""
+    if wants_orientation and kin.nv < 3:
+        raise DsmpError(f"robot {kin.name} has {kin.nv} joints: too few for orientation control")
+
+
+__all__ = ["ArmKinematics", "IdealEndEffector", "displaced_pose", "quat_rotate"]

@@ -1,0 +1,280 @@
+"""The on-line reproduction loop of the paper's Table I, with injected perturbations.
+
+Every control period ``dt``:
+
+1. read the target pose (it may have jumped or be moving);
+2. forward kinematics, and the end-effector pose in the target's frame (Fig. 1);
+3. both DS (Eq. 7): velocity and conditional covariance, in the DS's own state;
+4. convert to world-frame twists: ``p_dot = p*_dot + w* x (p - p*) + R* x_dot`` and
+   ``omega = w* + R* J_l(r) r_dot`` (``J_l`` the left Jacobian of SO(3); for the axis-angle
+   state ``r_dot = phi_dot s + phi s_dot``), covariances mapped the same way; the weights
+   of Eq. 9 are their inverses;
+5. solve the IK (Eq. 9-10) for the joint velocity, fall back to zero velocity if it fails;
+6. apply it (through an optional first-order motor lag) and integrate the joints.
+
+The loop runs until both errors are within tolerance after the last scheduled perturbation, or
+until ``duration``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dsmp.control.ik import IkTask, make_ik
+from dsmp.frames import orientation_in_target_frame, position_in_target_frame
+from dsmp.policy import DynamicalSystem, Policy
+from dsmp.rotations import (
+    Array,
+    make_continuous,
+    quat_multiply,
+    quat_normalize,
+    quat_to_matrix,
+    quat_to_rotvec,
+    rotation_angle,
+    rotvec_to_quat,
+    so3_left_jacobian,
+)
+from dsmp.sim.kinematics import ArmKinematics, IdealEndEffector, displaced_pose
+
+COVARIANCE_FLOOR = 1e-9  # added to every task covariance before inversion (units^2/s^2)
+
+
+@dataclass
+class LoopOptions:
+    dt: float = 0.002
+    duration: float = 10.0
+    ik: str = "qp"  # qp | clip | pinv
+    coupling: str = "coupled"  # coupled | sequential
+    qp_solver: str = "osqp"
+    motor_lag: float = 0.0  # s, first-order lag of the joints behind the command (0: none)
+    position_tolerance: float = 2e-3  # m
+    orientation_tolerance: float = math.radians(1.0)  # rad
+    centering_weight: float = 1e-2
+    sequential_switch: float = 0.01  # m: sequential coupling turns orientation on below this
+    seed: int = 0  # sensor noise
+    use_orientation: bool = True
+
+
+@dataclass
+class Rollout:
+    """Everything recorded per step, plus the summary of the run."""
+
+    time: list[float] = field(default_factory=list)
+    q: list[Array] = field(default_factory=list)
+    v: list[Array] = field(default_factory=list)
+    ee_position: list[Array] = field(default_factory=list)
+    ee_quaternion: list[Array] = field(default_factory=list)
+    target_position: list[Array] = field(default_factory=list)
+    target_quaternion: list[Array] = field(default_factory=list)
+    rel_position: list[Array] = field(default_factory=list)
+    rel_rotvec: list[Array] = field(default_factory=list)
+    command: list[Array] = field(default_factory=list)  # desired [p_dot; omega], world
+    qp_ok: list[bool] = field(default_factory=list)
+    qp_time: list[float] = field(default_factory=list)
+    violations: list[int] = field(default_factory=list)
+    events: list[dict[str, Any]] = field(default_factory=list)
+    converged_time: float | None = None
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = {}
+        for name in ("time", "q", "v", "ee_position", "ee_quaternion", "target_position",
+                     "target_quaternion", "rel_position", "rel_rotvec", "command", "qp_time"):
+            out[name] = np.asarray(getattr(self, name), dtype=float)
+        out["qp_ok"] = np.asarray(self.qp_ok, dtype=np.int8)
+        out["violations"] = np.asarray(self.violations, dtype=np.int32)
+        return out
+
+
+def _orientation_state(ds: DynamicalSystem, rotvec: Array) -> Array:
+    if ds.representation == "rotvec":
+        return rotvec
+    phi = float(np.linalg.norm(rotvec))
+    axis = rotvec / phi if phi > 1e-9 else ds.attractor[:3]
+    return np.concatenate([axis, [phi]])
+
+
+def _rotvec_rate(ds: DynamicalSystem, state: Array, rate: Array, cov: Array) -> tuple[Array, Array]:
+    """``r_dot`` and its covariance from the DS's own state derivative."""
+    if ds.representation == "rotvec":
+        return rate, cov
+    s, phi = state[:3], state[3]
+    m = np.hstack([phi * np.eye(3), s[:, None]])  # d(phi s) = phi ds + s dphi
+    return m @ rate, m @ cov @ m.T
+
+
+def _weight(cov: Array) -> Array:
+    c = 0.5 * (cov + cov.T) + COVARIANCE_FLOOR * np.eye(len(cov))
+    return np.linalg.inv(c)
+
+
+def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
+        target_position: Array, target_quaternion: Array, options: LoopOptions,
+        scenario: Any = None) -> Rollout:
+    """Reproduce the task from ``q0`` towards the target, applying ``scenario``'s events."""
+    pos_ds = policy.position
+    ori_ds = policy.orientation if options.use_orientation else None
+    ik = make_ik(options.ik, kin.joints, options.dt, options.qp_solver,
+                 options.centering_weight)
+    ideal = isinstance(kin, IdealEndEffector)
+    rng = np.random.default_rng(options.seed)
+    q = np.array(q0, float)
+    v_applied = np.zeros(kin.nv)
+    tp, tq = np.array(target_position, float), quat_normalize(target_quaternion)
+    prev_rel_q = None
+    out = Rollout()
+    steps = round(options.duration / options.dt)
+    last_event_end = 0.0
+    if scenario is not None:
+        last_event_end = scenario.end_time
+    fired: set[int] = set()
+    orientation_on = options.coupling == "coupled"
+    t_prev: float | None = None
+    zero3 = np.zeros(3)
+    for step in range(steps + 1):
+        t = step * options.dt
+        target_v, target_w = zero3, zero3
+        holding = False
+        noise_p, noise_r = 0.0, 0.0
+        if scenario is not None:
+            for event in scenario.events_at(t_prev, t):
+                if id(event) in fired:  # each event fires once
+                    continue
+                fired.add(id(event))
+                q, tp, tq = _apply_event(event, kin, q, tp, tq, rng)
+                out.events.append({"applied_at": t, **event.to_dict()})
+            for event in scenario.active(t):
+                kind = type(event).__name__
+                if kind == "TargetMotion":
+                    target_v = np.asarray(event.velocity, float)
+                    target_w = np.asarray(getattr(event, "angular_velocity", zero3), float)
+                elif kind == "Hold":
+                    holding = True
+                elif kind == "SensorNoise":
+                    noise_p, noise_r = event.position_std, event.angle_std
+        t_prev = t
+        p, quat, jac = kin.pose_and_jacobian(q)
+        meas_p, meas_q = p, quat
+        if noise_p or noise_r:
+            meas_p = p + noise_p * rng.normal(size=3)
+            meas_q = quat_normalize(quat_multiply(rotvec_to_quat(noise_r * rng.normal(size=3)),
+                                                  quat))
+        x = position_in_target_frame(meas_p, tp, tq)
+        rel_q = orientation_in_target_frame(meas_q, tq)
+        if prev_rel_q is None:
+            rel_q = rel_q if rel_q[0] >= 0 else -rel_q
+        else:
+            rel_q = make_continuous(np.stack([prev_rel_q, rel_q]))[1]
+        prev_rel_q = rel_q
+        r = quat_to_rotvec(rel_q)
+        rot_t = quat_to_matrix(tq)
+        x_dot, cov_x = pos_ds.velocity_and_covariance(x)
+        p_dot = target_v + np.cross(target_w, p - tp) + rot_t @ x_dot
+        w_x = _weight(rot_t @ cov_x @ rot_t.T)
+        omega = zero3.copy()
+        w_w = np.zeros((3, 3))
+        if ori_ds is not None:
+            state = _orientation_state(ori_ds, r)
+            rate, cov = ori_ds.velocity_and_covariance(state)
+            r_dot, cov_r = _rotvec_rate(ori_ds, state, rate, cov)
+            jl = rot_t @ so3_left_jacobian(r)
+            if options.coupling == "sequential" and not orientation_on:
+                orientation_on = float(np.linalg.norm(x)) < options.sequential_switch
+            if orientation_on:
+                omega = target_w + jl @ r_dot
+                w_w = _weight(jl @ cov_r @ jl.T)
+            else:  # two-stage baseline: hold the orientation while the hand travels
+                omega = target_w
+                w_w = _weight(jl @ cov_r @ jl.T)
+        task = IkTask(jac, p_dot, omega, w_x, w_w)
+        if ideal:
+            v_cmd, ok, solve_time = np.concatenate([p_dot, omega]), True, 0.0
+        else:
+            result = ik.solve(task, kin.theta(q))
+            v_cmd, ok, solve_time = result.velocity, result.ok, result.solve_time
+        if not ok or not np.all(np.isfinite(v_cmd)):
+            v_cmd, ok = np.zeros(kin.nv), False
+        if options.motor_lag > 0:
+            v_applied = v_applied + min(1.0, options.dt / options.motor_lag) * (v_cmd - v_applied)
+        else:
+            v_applied = v_cmd
+        if holding:
+            v_applied = np.zeros(kin.nv)
+        out.time.append(t)
+        out.q.append(q.copy())
+        out.v.append(v_applied.copy())
+        out.ee_position.append(p)
+        out.ee_quaternion.append(quat)
+        out.target_position.append(tp.copy())
+        out.target_quaternion.append(tq.copy())
+        true_x = position_in_target_frame(p, tp, tq)
+        true_r = quat_to_rotvec(_positive(orientation_in_target_frame(quat, tq)))
+        out.rel_position.append(true_x)
+        out.rel_rotvec.append(true_r)
+        out.command.append(np.concatenate([p_dot, omega]))
+        out.qp_ok.append(ok)
+        out.qp_time.append(solve_time)
+        out.violations.append(kin.violations(q))
+        reached = (float(np.linalg.norm(true_x)) <= options.position_tolerance
+                   and (ori_ds is None or float(np.linalg.norm(true_r))
+                        <= options.orientation_tolerance))
+        if reached and t >= last_event_end:
+            out.converged_time = t
+            break
+        if step < steps:
+            q = kin.integrate(q, v_applied, options.dt)
+            if target_v.any() or target_w.any():
+                tp = tp + target_v * options.dt
+                tq = quat_normalize(quat_multiply(rotvec_to_quat(target_w * options.dt), tq))
+    return out
+
+
+def _positive(q: Array) -> Array:
+    return q if q[0] >= 0 else -q
+
+
+def _apply_event(event: Any, kin: ArmKinematics | IdealEndEffector, q: Array, tp: Array,
+                 tq: Array, rng: np.random.Generator) -> tuple[Array, Array, Array]:
+    """Instantaneous events: pushes move the joints, target shifts move the target."""
+    kind = type(event).__name__
+    if kind == "Push":
+        p, quat, _ = kin.pose_and_jacobian(q)
+        want_p, want_q = displaced_pose(p, quat, np.asarray(event.displacement, float),
+                                        np.asarray(event.rotation, float))
+        q, _, _ = kin.solve_pose(want_p, want_q, q, rng, restarts=0, iterations=50)
+    elif kind == "JointPush":
+        names = list(kin.joint_names)
+        index = event.joint_index(names)
+        v = np.zeros(kin.nv)
+        v[kin.joint_velocity_index(index)] = event.delta
+        q = kin.clip(kin.integrate(q, v, 1.0))
+    elif kind == "TargetShift":
+        tp, tq = displaced_pose(tp, tq, np.asarray(event.displacement, float),
+                                np.asarray(event.rotation, float))
+    return q, tp, tq
+
+
+def summary(rollout: Rollout, options: LoopOptions) -> dict[str, Any]:
+    """Final errors, convergence, QP statistics, limit violations."""
+    a = rollout.arrays()
+    final_p = float(np.linalg.norm(a["rel_position"][-1]))
+    final_r = float(np.linalg.norm(a["rel_rotvec"][-1]))
+    times = a["qp_time"][a["qp_time"] > 0]
+    return {
+        "steps": len(a["time"]),
+        "duration_s": float(a["time"][-1]),
+        "converged": rollout.converged_time is not None,
+        "converged_time_s": rollout.converged_time,
+        "final_position_error_m": final_p,
+        "final_orientation_error_deg": math.degrees(final_r),
+        "qp_failures": int((a["qp_ok"] == 0).sum()),
+        "joint_limit_violations": int(a["violations"].sum()),
+        "qp_time_us": {k: float(np.percentile(times, q) * 1e6) if len(times) else 0.0
+                       for k, q in (("p50", 50), ("p99", 99), ("max", 100))},
+        "events": len(rollout.events),
+        "orientation_angle_deg_start": math.degrees(float(rotation_angle(rotvec_to_quat(
+            a["rel_rotvec"][0])))),
+    }

@@ -1,0 +1,128 @@
+"""``dsmp reproduce``'s library side: resolve the robot, target and start, then run the loop."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from dsmp.errors import DsmpError
+from dsmp.policy import Policy
+from dsmp.rotations import (
+    Array,
+    axis_angle_to_quat,
+    quat_multiply,
+    quat_normalize,
+    quat_to_matrix,
+    rotvec_to_quat,
+)
+from dsmp.sim.kinematics import ArmKinematics, IdealEndEffector
+
+IDEAL_NAMES = ("none",)
+UNREACHABLE_POSITION = 2e-3  # m
+UNREACHABLE_ANGLE = math.radians(2.0)
+
+
+@dataclass
+class Setup:
+    kin: ArmKinematics | IdealEndEffector
+    ee_frame: str
+    target_position: Array
+    target_quaternion: Array
+
+
+def load_kinematics(robot: str, ee_frame: str | None) -> tuple[ArmKinematics | IdealEndEffector,
+                                                               str]:
+    if robot in IDEAL_NAMES:
+        return IdealEndEffector(), "-"
+    from dsmp.robots import load_robot
+
+    arm = load_robot(robot, ee_frame)
+    return ArmKinematics(arm), arm.ee_frame
+
+
+def parse_pose(text: str, option: str) -> tuple[Array, Array]:
+    """``x,y,z[,qw,qx,qy,qz]`` (m, unit quaternion scalar first) from the command line."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise DsmpError(f"{option} takes numbers x,y,z[,qw,qx,qy,qz], got '{text}'") from None
+    if len(values) not in (3, 7) or not all(math.isfinite(v) for v in values):
+        raise DsmpError(f"{option} takes 3 or 7 finite numbers x,y,z[,qw,qx,qy,qz], "
+                        f"got {len(values)}")
+    position = np.array(values[:3])
+    if len(values) == 3:
+        return position, np.array([1.0, 0.0, 0.0, 0.0])
+    quat = np.array(values[3:])
+    if np.linalg.norm(quat) < 1e-9:
+        raise DsmpError(f"{option}: zero-norm quaternion")
+    return position, quat_normalize(quat)
+
+
+def default_target(policy: Policy, model_file: str) -> tuple[Array, Array]:
+    ref = policy.provenance.get("reference_target")
+    if isinstance(ref, str):
+        ref = json.loads(ref)
+    if not ref:
+        raise DsmpError("records no target pose (its dataset had no 3-D target); give "
+                        "--target-pose x,y,z,qw,qx,qy,qz", model_file)
+    return np.array(ref["position"], float), quat_normalize(np.array(ref["quaternion"], float))
+
+
+def relative_start(policy: Policy) -> tuple[Array, Array]:
+    """The demonstrations' mean start, in the target frame (position, quaternion)."""
+    def start_of(ds: Any) -> Array:
+        value = ds.info.get("demo_start")
+        if isinstance(value, str):
+            value = json.loads(value)
+        return np.asarray(value if value is not None else ds.bounding_box.mean(axis=0), float)
+
+    position = start_of(policy.position) if policy.position is not None else np.zeros(3)
+    quat = np.array([1.0, 0.0, 0.0, 0.0])
+    if policy.orientation is not None:
+        state = start_of(policy.orientation)
+        if policy.orientation.representation == "rotvec":
+            quat = rotvec_to_quat(state)
+        else:
+            quat = axis_angle_to_quat(state[:3], state[3])
+    return position, quat
+
+
+def to_world(target_p: Array, target_q: Array, rel_p: Array, rel_q: Array) -> tuple[Array, Array]:
+    """Pose in the world from a pose in the target frame."""
+    return (target_p + quat_to_matrix(target_q) @ rel_p,
+            quat_normalize(quat_multiply(target_q, rel_q)))
+
+
+def check_reachable(kin: ArmKinematics | IdealEndEffector, position: Array, quat: Array | None,
+                    what: str, rng: np.random.Generator, q0: Array | None = None) -> Array:
+    """A configuration reaching the pose, or a DsmpError saying by how much it is missed."""
+    if isinstance(kin, IdealEndEffector):
+        return np.concatenate([position, quat if quat is not None else [1.0, 0, 0, 0]])
+    start = kin.robot.q_middle if q0 is None else q0
+    q, err_p, err_r = kin.solve_pose(position, quat, start, rng)
+    if err_p > UNREACHABLE_POSITION or err_r > UNREACHABLE_ANGLE:
+        raise DsmpError(
+            f"{what} is out of reach of {kin.name}: the closest configuration misses it by "
+            f"{err_p * 1000:.1f} mm and {math.degrees(err_r):.1f} degrees; move the target "
+            "(--target-pose), the start, or use another robot"
+        )
+    return q
+
+
+def check_start_q(kin: ArmKinematics | IdealEndEffector, q: Array) -> Array:
+    if len(q) != kin.nq:
+        raise DsmpError(f"--start-q has {len(q)} values; {kin.name} has nq = {kin.nq}")
+    if isinstance(kin, ArmKinematics) and kin.violations(q, tol=0.0):
+        th = kin.theta(q)
+        j = kin.joints
+        bad = [i for i in range(kin.nv) if j.bounded[i] and not j.lower[i] <= th[i] <= j.upper[i]]
+        i = bad[0]
+        raise DsmpError(
+            f"--start-q is outside the joint limits: joint {i} ({kin.joint_names[i]}) = "
+            f"{th[i]:.4g}, limits [{j.lower[i]:.4g}, {j.upper[i]:.4g}]"
+        )
+    return q

@@ -1,0 +1,640 @@
+"""Perturbation scenarios for ``dsmp reproduce``: the TOML format, its data model and checks.
+
+A scenario is a list of events applied at given times of a closed-loop rollout (SI units: m,
+rad, s; vectors in the world frame, rotations as rotation vectors ``r = phi s``, see
+:mod:`dsmp.rotations`)::
+
+    name = "push and shift"            # optional (default: the file's stem)
+    description = "what it is for"     # optional
+
+    [[event]]
+    type = "push"                      # displace the end effector (through the joints)
+    time = 0.8                         # s, >= 0
+    displacement = [0.03, 0.0, -0.02]  # m
+    rotation = [0.0, 0.0, 0.3]         # rad
+
+The event types and their fields (``time`` is required everywhere, ``duration`` wherever it
+is listed; of a pair joined by "and/or" at least one must be given, the other defaults to 0):
+
+=================  =====================================================================
+``push``           ``displacement`` (m) and/or ``rotation`` (rad) of the end effector
+``joint_push``     ``joint`` (index from 0, or the joint's name), ``delta`` (rad, or m)
+``target_shift``   the target jumps: ``displacement`` (m) and/or ``rotation`` (rad)
+``target_motion``  ``duration`` (s); the target moves at ``velocity`` (m/s) and/or
+                   ``angular_velocity`` (rad/s)
+``hold``           ``duration`` (s); the joints are frozen (the temporal perturbation)
+``sensor_noise``   ``duration`` (s); Gaussian noise of ``position_std`` (m) and/or
+                   ``angle_std`` (rad) on the end-effector pose fed to the DS
+=================  =====================================================================
+
+Conventions:
+
+* **Time** is the rollout's clock, starting at 0 (the initial state).
+  :meth:`Scenario.events_at` returns the events whose ``time`` is in the half-open window
+  ``(t_prev, t_now]``; the rollout's first window is ``(None, 0]`` (``t_prev`` None or any
+  negative number), taken at the initial state.  So a simulator that asks for
+  ``(t_{k-1}, t_k]`` at every step ``t_k = k dt``, with ``t_{-1} = None``, applies every event
+  exactly once, at the first step at or after its time: an event at time 0 at the first step
+  (``t = 0``), before the first command.  (A window that starts at 0, ``(0, dt]``, does not
+  contain 0: a loop whose first call is ``events_at(0, dt)`` misses time-0 events.)
+  Interval events (``target_motion``, ``hold``, ``sensor_noise``) are active on
+  ``[time, time + duration)`` (:meth:`Scenario.active`); their start also appears in
+  :meth:`Scenario.events_at`.  Overlapping interval events are all active (the intended
+  meaning: target velocities add, noise variances add, any hold freezes the arm).
+* An **empty scenario** (no ``[[event]]``) is valid and means no perturbation.
+* Events are **sorted by time**, stably (equal times keep their order in the file).  Error
+  messages number events from 1 in file order, ``event 3 (push) at line 14``.
+* A **joint** is a 0-based index or a joint name (as listed by ``dsmp robots``); the range
+  and the names are checked against a robot by :meth:`Scenario.check_joints`.
+* Values that are certainly a unit mistake are refused (limits below: a 30 m push was meant
+  in millimetres, a 17 rad rotation in degrees).
+
+Everything here is plain data and parsing; the simulator applies the events.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import re
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from dsmp.errors import DsmpError
+
+Vector3 = tuple[float, float, float]
+ZERO3: Vector3 = (0.0, 0.0, 0.0)
+
+# Limits beyond which a value is certainly a unit mistake (checked on the norm of a vector).
+MAX_DISPLACEMENT = 2.0  # m: four times a table-top arm's reach
+MAX_ROTATION = 2.0 * math.pi  # rad: a full turn
+MAX_JOINT_DELTA = 2.0 * math.pi  # rad (or m for a prismatic joint)
+MAX_SPEED = 2.0  # m/s
+MAX_ANGULAR_SPEED = 2.0 * math.pi  # rad/s
+MAX_POSITION_STD = 0.1  # m: 10 cm of tracker noise
+MAX_ANGLE_STD = 0.5  # rad: about 29 degrees of tracker noise
+
+
+# ---------------------------------------------------------------------------------------------
+# The events
+# ---------------------------------------------------------------------------------------------
+
+class _EventMixin:
+    """What every event has: a ``type`` name, ``time`` and a JSON-able ``to_dict``."""
+
+    type: ClassVar[str]
+    is_interval: ClassVar[bool] = False
+    time: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"type": ..., "time": ..., [duration], other fields}``: vectors as lists."""
+        out: dict[str, Any] = {"type": self.type}
+        for f in fields(self):  # type: ignore[arg-type]
+            value = getattr(self, f.name)
+            out[f.name] = list(value) if isinstance(value, tuple) else value
+        return out
+
+
+class _IntervalMixin(_EventMixin):
+    is_interval: ClassVar[bool] = True
+    duration: float
+
+    @property
+    def end(self) -> float:
+        """``time + duration``: the event is active on ``[time, end)``."""
+        return self.time + self.duration
+
+    def contains(self, t: float) -> bool:
+        """Whether ``t`` is in ``[time, time + duration)``."""
+        return self.time <= t < self.time + self.duration
+
+
+@dataclass(frozen=True)
+class Push(_EventMixin):
+    """Displace and/or rotate the end effector (world frame); applied to the joints."""
+
+    type: ClassVar[str] = "push"
+    time: float
+    displacement: Vector3 = ZERO3  # m
+    rotation: Vector3 = ZERO3  # rad, rotation vector
+
+
+@dataclass(frozen=True)
+class JointPush(_EventMixin):
+    """Add ``delta`` to one joint's coordinate (rad for a revolute joint, m for a prismatic)."""
+
+    type: ClassVar[str] = "joint_push"
+    time: float
+    joint: int | str  # 0-based index or joint name
+    delta: float
+
+    def joint_index(self, joint_names: Sequence[str] | None = None) -> int:
+        """The joint's index: itself if an index, else its position in ``joint_names``."""
+        if isinstance(self.joint, int):
+            return self.joint
+        if joint_names is None or self.joint not in joint_names:
+            raise KeyError(self.joint)
+        return list(joint_names).index(self.joint)
+
+
+@dataclass(frozen=True)
+class TargetShift(_EventMixin):
+    """The target (object) jumps to a new pose: moved and/or rotated in the world frame."""
+
+    type: ClassVar[str] = "target_shift"
+    time: float
+    displacement: Vector3 = ZERO3  # m
+    rotation: Vector3 = ZERO3  # rad, rotation vector
+
+
+@dataclass(frozen=True)
+class TargetMotion(_IntervalMixin):
+    """The target moves with constant linear and/or angular velocity for ``duration``."""
+
+    type: ClassVar[str] = "target_motion"
+    time: float
+    duration: float
+    velocity: Vector3 = ZERO3  # m/s
+    angular_velocity: Vector3 = ZERO3  # rad/s
+
+
+@dataclass(frozen=True)
+class Hold(_IntervalMixin):
+    """The arm is blocked: joints frozen for ``duration`` (the temporal perturbation)."""
+
+    type: ClassVar[str] = "hold"
+    time: float
+    duration: float
+
+
+@dataclass(frozen=True)
+class SensorNoise(_IntervalMixin):
+    """Gaussian noise on the measured end-effector pose fed to the DS, for ``duration``."""
+
+    type: ClassVar[str] = "sensor_noise"
+    time: float
+    duration: float
+    position_std: float = 0.0  # m, per axis
+    angle_std: float = 0.0  # rad, per axis of the rotation vector
+
+
+Event = Push | JointPush | TargetShift | TargetMotion | Hold | SensorNoise
+IntervalEvent = TargetMotion | Hold | SensorNoise
+
+EVENT_TYPES: dict[str, type[Event]] = {
+    cls.type: cls for cls in (Push, JointPush, TargetShift, TargetMotion, Hold, SensorNoise)
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# The scenario
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named list of events, sorted by time (stable); ``source`` says where it came from."""
+
+    name: str
+    description: str = ""
+    events: tuple[Event, ...] = ()
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        for e in self.events:
+            if not isinstance(e, tuple(EVENT_TYPES.values())):
+                raise TypeError(f"not a scenario event: {e!r}")
+        ordered = tuple(sorted(self.events, key=lambda e: e.time))  # sorted() is stable
+        object.__setattr__(self, "events", ordered)
+
+    @property
+    def end_time(self) -> float:
+        """When the last event starts or ends (0 for an empty scenario)."""
+        return max((e.end if e.is_interval else e.time for e in self.events), default=0.0)
+
+    def events_at(self, t_prev: float | None, t_now: float) -> tuple[Event, ...]:
+        """Events with ``t_prev < time <= t_now``, in time order; ``t_prev=None`` means
+        from the beginning (the first window, ``(None, 0]``, holds the events at time 0).
+        Interval events appear at their start."""
+        if t_prev is None:
+            return tuple(e for e in self.events if e.time <= t_now)
+        if t_now < t_prev:
+            raise ValueError(f"window ({t_prev}, {t_now}] runs backwards")
+        return tuple(e for e in self.events if t_prev < e.time <= t_now)
+
+    def active(self, t: float) -> tuple[IntervalEvent, ...]:
+        """The ``target_motion`` / ``hold`` / ``sensor_noise`` events with
+        ``time <= t < time + duration``, in time order."""
+        return tuple(e for e in self.events if e.is_interval and e.contains(t))  # type: ignore[union-attr]
+
+    def check_joints(self, n_joints: int, joint_names: Sequence[str] | None = None) -> None:
+        """Raise :class:`DsmpError` (naming ``source``) if a ``joint_push`` names a joint the
+        robot does not have: an index outside ``0..n_joints-1`` or an unknown name."""
+        names = list(joint_names) if joint_names is not None else None
+        for e in self.events:
+            if not isinstance(e, JointPush):
+                continue
+            label = f"joint_push at t = {e.time:g} s"
+            if isinstance(e.joint, int):
+                if not 0 <= e.joint < n_joints:
+                    span = f"0..{n_joints - 1}" if n_joints > 0 else "none"
+                    raise DsmpError(f"{label}: joint index {e.joint} is out of range for a "
+                                    f"robot with {n_joints} joints (indices {span})",
+                                    self.source or None)
+            elif names is None or e.joint not in names:
+                known = ", ".join(names) if names else "(the robot has no named joints)"
+                hint = _did_you_mean(e.joint, names or [])
+                raise DsmpError(f"{label}: unknown joint {e.joint!r}{hint}; the robot's joints "
+                                f"are {known}", self.source or None)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able, stable key order: ``name, description, source, event`` (the TOML
+        document's layout plus ``source``; :func:`scenario_from_dict` reads it back)."""
+        return {"name": self.name, "description": self.description, "source": self.source,
+                "event": [e.to_dict() for e in self.events]}
+
+    def to_toml(self) -> str:
+        """The scenario as a TOML document that :func:`load_scenario` reads back equal."""
+        lines = []
+        if self.source:
+            lines.append(f"# source: {' '.join(self.source.splitlines())}")
+        lines += [f"name = {_toml_string(self.name)}",
+                  f"description = {_toml_string(self.description)}"]
+        for e in self.events:
+            lines += ["", "[[event]]"]
+            lines += [f"{k} = {_toml_value(v)}" for k, v in e.to_dict().items()]
+        return "\n".join(lines) + "\n"
+
+
+def _toml_string(s: str) -> str:
+    out = []
+    for ch in s:
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif ch == "\n":
+            out.append("\\n")
+        elif ch == "\t":
+            out.append("\\t")
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, str):
+        return _toml_string(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, bool):  # never produced; keep bools out of the int branch
+        raise TypeError(v)
+    return repr(v)  # int, or float: repr round-trips and is valid TOML for finite values
+
+
+# ---------------------------------------------------------------------------------------------
+# Parsing and validation
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _Field:
+    kind: str  # "time", "duration", "vector", "scalar", "std", "joint"
+    unit: str
+    required: bool = False
+    limit: float | None = None  # unit-mistake limit on |value| (norm for vectors)
+    hint: str = ""  # what to write instead when the limit is exceeded
+
+
+_LENGTH = "give metres, not millimetres or centimetres"
+_ANGLE = "give radians, not degrees"
+_SPEED = "give m/s, not mm/s or cm/s"
+_ANGULAR_SPEED = "give rad/s, not degrees per second"
+
+_TIME = _Field("time", "s", required=True)
+_DURATION = _Field("duration", "s", required=True)
+_DISPLACEMENT = _Field("vector", "m", limit=MAX_DISPLACEMENT, hint=_LENGTH)
+_ROTATION = _Field("vector", "rad", limit=MAX_ROTATION, hint=_ANGLE)
+
+# type -> (field -> spec, fields of which at least one must be given)
+_SPECS: dict[str, tuple[dict[str, _Field], tuple[str, ...]]] = {
+    "push": ({"time": _TIME, "displacement": _DISPLACEMENT, "rotation": _ROTATION},
+             ("displacement", "rotation")),
+    "joint_push": ({"time": _TIME, "joint": _Field("joint", "", required=True),
+                    "delta": _Field("scalar", "rad", required=True, limit=MAX_JOINT_DELTA,
+                                    hint="give radians (metres for a prismatic joint), "
+                                         "not degrees")}, ()),
+    "target_shift": ({"time": _TIME, "displacement": _DISPLACEMENT, "rotation": _ROTATION},
+                     ("displacement", "rotation")),
+    "target_motion": ({"time": _TIME, "duration": _DURATION,
+                       "velocity": _Field("vector", "m/s", limit=MAX_SPEED, hint=_SPEED),
+                       "angular_velocity": _Field("vector", "rad/s", limit=MAX_ANGULAR_SPEED,
+                                                  hint=_ANGULAR_SPEED)},
+                      ("velocity", "angular_velocity")),
+    "hold": ({"time": _TIME, "duration": _DURATION}, ()),
+    "sensor_noise": ({"time": _TIME, "duration": _DURATION,
+                      "position_std": _Field("std", "m", limit=MAX_POSITION_STD, hint=_LENGTH),
+                      "angle_std": _Field("std", "rad", limit=MAX_ANGLE_STD, hint=_ANGLE)},
+                     ("position_std", "angle_std")),
+}
+
+TOP_LEVEL_KEYS = ("name", "description", "event")
+_EVENT_HEADER = re.compile(r"""^\s*\[\[\s*(?:event|"event"|'event')\s*\]\]\s*(?:#.*)?$""")
+
+
+def allowed_fields(event_type: str) -> tuple[str, ...]:
+    """The fields an event of this type may have, ``type`` first."""
+    return ("type", *_SPECS[event_type][0])
+
+
+def required_fields(event_type: str) -> tuple[str, ...]:
+    """The fields an event of this type must have, ``type`` first."""
+    return ("type", *(k for k, f in _SPECS[event_type][0].items() if f.required))
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and strictly validate a scenario TOML file; every mistake is one
+    :class:`DsmpError` naming the file (and the event, with its line) and the fix."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise DsmpError("no such file; give the path of a scenario TOML file (examples in "
+                        "sample_data/scenarios/)", path) from None
+    except IsADirectoryError:
+        raise DsmpError("is a directory, not a scenario TOML file", path) from None
+    except OSError as exc:
+        raise DsmpError(f"cannot read the file: {exc.strerror or exc}", path) from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise DsmpError(f"not UTF-8 text (byte {exc.start}, line {line}): save the scenario "
+                        "as UTF-8", path) from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise DsmpError(f"not valid TOML: {exc}", path) from None
+    lines = [i + 1 for i, ln in enumerate(text.splitlines()) if _EVENT_HEADER.match(ln)]
+    return _parse(doc, str(path), p.stem, lines)
+
+
+def scenario_from_dict(doc: Mapping[str, Any], source: str | None = None) -> Scenario:
+    """Validate a parsed document (as from ``tomllib`` or :meth:`Scenario.to_dict`, whose
+    ``source`` key is taken as the source unless ``source`` is given)."""
+    doc = dict(doc)
+    recorded = doc.pop("source", None)
+    src = source if source is not None else recorded if isinstance(recorded, str) else ""
+    return _parse(doc, src, "scenario", [])
+
+
+def _parse(doc: Mapping[str, Any], source: str, default_name: str,
+           header_lines: list[int]) -> Scenario:
+    where = source or None
+
+    def fail(message: str) -> DsmpError:
+        return DsmpError(message, where)
+
+    for key in doc:
+        if key not in TOP_LEVEL_KEYS:
+            if key.lower() in ("events", "event", "perturbation", "perturbations"):
+                raise fail(f"unknown top-level key {key!r}: write each event under its own "
+                           "[[event]] header")
+            raise fail(f"unknown top-level key {key!r}{_did_you_mean(key, TOP_LEVEL_KEYS)}; "
+                       f"allowed: {', '.join(TOP_LEVEL_KEYS)}")
+    name = doc.get("name", default_name)
+    if not isinstance(name, str):
+        raise fail(f"'name' must be a string, got {_describe(name)}")
+    description = doc.get("description", "")
+    if not isinstance(description, str):
+        raise fail(f"'description' must be a string, got {_describe(description)}")
+    items = doc.get("event", [])
+    if not isinstance(items, list):
+        raise fail(f"'event' must be an array of tables, got {_describe(items)}: write each "
+                   "event under its own [[event]] header")
+    lines = header_lines if len(header_lines) == len(items) else []
+    events = []
+    for i, item in enumerate(items):
+        at = f" at line {lines[i]}" if lines else ""
+        if not isinstance(item, dict):
+            raise fail(f"event {i + 1}{at} must be a table of fields, got {_describe(item)}: "
+                       "write it under an [[event]] header")
+        events.append(_parse_event(item, i + 1, at, fail))
+    return Scenario(name=name, description=description, events=tuple(events), source=source)
+
+
+def _parse_event(item: dict[str, Any], number: int, at: str, fail: Any) -> Event:
+    known = ", ".join(EVENT_TYPES)
+    kind = item.get("type")
+    if kind is None:
+        raise fail(f"event {number}{at} has no 'type'; give one of {known}")
+    if not isinstance(kind, str):
+        raise fail(f"event {number}{at}: 'type' must be a string, got {_describe(kind)}; give "
+                   f"one of {known}")
+    if kind not in _SPECS:
+        raise fail(f"event {number}{at}: unknown event type {kind!r}"
+                   f"{_did_you_mean(kind, list(EVENT_TYPES))}; the known types are {known}")
+    label = f"event {number} ({kind}){at}"
+    specs, one_of = _SPECS[kind]
+    allowed = allowed_fields(kind)
+    for key in item:
+        if key not in allowed:
+            raise fail(f"{label}: unknown field {key!r}{_did_you_mean(key, allowed)}; a "
+                       f"{kind} event allows {', '.join(allowed)}")
+    for key, spec in specs.items():
+        if spec.required and key not in item:
+            unit = f" ({spec.unit})" if spec.unit else " (index from 0, or name)"
+            raise fail(f"{label}: missing required field '{key}'{unit}")
+    if one_of and not any(k in item for k in one_of):
+        need = " and/or ".join(f"'{k}' ({specs[k].unit})" for k in one_of)
+        raise fail(f"{label}: give {need}; as written the event does nothing")
+    values = {key: _value(item[key], key, spec, label, fail)
+              for key, spec in specs.items() if key in item}
+    return EVENT_TYPES[kind](**values)
+
+
+def _value(value: Any, key: str, spec: _Field, label: str, fail: Any) -> Any:
+    if spec.kind == "joint":
+        if isinstance(value, bool) or not isinstance(value, int | str):
+            raise fail(f"{label}: 'joint' must be an integer index (from 0) or a joint name, "
+                       f"got {_describe(value)}")
+        if isinstance(value, int) and value < 0:
+            raise fail(f"{label}: joint index {value} is negative; joints are numbered from 0 "
+                       "(or give the joint's name)")
+        if isinstance(value, str) and not value.strip():
+            raise fail(f"{label}: 'joint' is an empty name; give an index (from 0) or a name")
+        return value
+    if spec.kind == "vector":
+        if not isinstance(value, list):
+            raise fail(f"{label}: '{key}' must be a list of 3 numbers [x, y, z] in "
+                       f"{spec.unit}, got {_describe(value)}")
+        if len(value) != 3:
+            raise fail(f"{label}: '{key}' has {len(value)} numbers; give 3, [x, y, z] in "
+                       f"{spec.unit}")
+        vec = tuple(_number(v, f"{key}[{j}]", spec.unit, label, fail)
+                    for j, v in enumerate(value))
+        magnitude = math.hypot(*vec)
+    else:
+        vec = None
+        magnitude = abs(_number(value, key, spec.unit, label, fail))
+    number = float(value) if vec is None else None
+    if spec.kind == "time" and number is not None and number < 0.0:
+        raise fail(f"{label}: 'time' is {number:g} s; it must be >= 0 (0 is the start of the "
+                   "reproduction)")
+    if spec.kind == "duration" and number is not None and number <= 0.0:
+        raise fail(f"{label}: 'duration' is {number:g} s; it must be > 0")
+    if spec.kind == "std" and number is not None and number < 0.0:
+        raise fail(f"{label}: '{key}' is {number:g} {spec.unit}; a standard deviation must "
+                   "be >= 0")
+    if spec.limit is not None and magnitude > spec.limit:
+        what = "has a norm of" if vec is not None else "is"
+        limit = "2 pi" if math.isclose(spec.limit, 2 * math.pi) else f"{spec.limit:g}"
+        raise fail(f"{label}: '{key}' {what} {magnitude:g} {spec.unit}, more than "
+                   f"{limit} {spec.unit}: certainly a unit mistake; {spec.hint}")
+    return vec if vec is not None else number
+
+
+def _number(value: Any, key: str, unit: str, label: str, fail: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        extra = "; remove the quotes" if isinstance(value, str) and _is_number(value) else ""
+        raise fail(f"{label}: '{key}' must be a number ({unit}), got {_describe(value)}{extra}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise fail(f"{label}: '{key}' is {x}; give a finite number ({unit})")
+    return x
+
+
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+def _describe(value: Any) -> str:
+    if isinstance(value, bool):
+        return f"the boolean {str(value).lower()}"
+    if isinstance(value, str):
+        return f"the string {value!r}"
+    if isinstance(value, list):
+        return "an array"
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, int | float):
+        return f"the number {value!r}"
+    return f"a {type(value).__name__}"
+
+
+def _did_you_mean(word: str, options: Sequence[str]) -> str:
+    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+# ---------------------------------------------------------------------------------------------
+# Random scenarios (--perturb random --seed S)
+# ---------------------------------------------------------------------------------------------
+
+RANDOM_KINDS: tuple[str, ...] = ("push", "target_shift", "target_motion", "hold", "sensor_noise")
+"""The default kinds of :func:`random_scenario`: ``joint_push`` is left out because a joint
+index means nothing without a robot (and the ideal end effector has none); ask for it with
+``kinds`` (it then pushes one of joints 0-2)."""
+
+RANDOM_WINDOW = 0.6  # events start within the first 60 % of the rollout
+
+
+def random_scenario(seed: int, duration: float, n_events: int | None = None,
+                    kinds: tuple[str, ...] | None = None) -> Scenario:
+    """A seeded random scenario for a rollout of ``duration`` seconds.
+
+    Deterministic given the arguments (``numpy.random.default_rng(seed)``).  ``n_events``
+    (default: 2-5, drawn) events of the ``kinds`` (default :data:`RANDOM_KINDS`), one per
+    equal slice of the first 60 % of the rollout, with table-top magnitudes: pushes 1-5 cm in
+    a random direction, half of them with a 0.05-0.3 rad rotation; target shifts 2-5 cm on the
+    table (horizontal), half with a 0.05-0.2 rad turn about the vertical; target motion at
+    0.5-3 cm/s horizontally for 0.5-1.5 s, half with up to 0.1 rad/s about the vertical; holds
+    of 0.2-0.6 s; sensor noise of 0.5-1.5 mm and 0.005-0.015 rad for 0.5-1.5 s; joint pushes
+    of 0.05-0.2 rad on joint 0, 1 or 2.  Durations are cut at the end of the rollout.  Values
+    are rounded (times to 1 ms, vectors to 0.1 mm / 1e-4 rad) so the record reads well.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise DsmpError(f"--seed must be a non-negative integer, got {seed!r}")
+    seed = int(seed)
+    if isinstance(duration, bool) or not isinstance(duration, int | float) \
+            or not math.isfinite(duration) or duration <= 0:
+        raise DsmpError(f"the rollout duration must be a positive number of seconds, got "
+                        f"{duration!r}")
+    duration = float(duration)
+    chosen = RANDOM_KINDS if kinds is None else tuple(kinds)
+    if not chosen:
+        raise DsmpError(f"no event kinds to draw from; give some of {', '.join(EVENT_TYPES)}")
+    for k in chosen:
+        if k not in EVENT_TYPES:
+            raise DsmpError(f"unknown event type {k!r}{_did_you_mean(k, list(EVENT_TYPES))}; "
+                            f"the known types are {', '.join(EVENT_TYPES)}")
+    if n_events is not None and (isinstance(n_events, bool) or not isinstance(n_events, int)
+                                 or n_events < 0):
+        raise DsmpError(f"the number of events must be an integer >= 0, got {n_events!r}")
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 6)) if n_events is None else n_events
+    window = RANDOM_WINDOW * duration
+    events: list[Event] = []
+    for i in range(n):
+        kind = chosen[int(rng.integers(len(chosen)))]
+        t = min(round((i + rng.uniform()) * window / n, 3), window)
+        remaining = duration - t
+        events.append(_random_event(kind, t, remaining, rng))
+    options = f"seed={seed},duration={duration:g}"
+    if n_events is not None:
+        options += f",n_events={n_events}"
+    if kinds is not None:
+        options += f",kinds={'+'.join(chosen)}"
+    return Scenario(name=f"random seed {seed}",
+                    description=f"{n} seeded random perturbations over the first 60 % of a "
+                                f"{duration:g} s rollout",
+                    events=tuple(events), source=f"random:{options}")
+
+
+def _random_event(kind: str, t: float, remaining: float, rng: np.random.Generator) -> Event:
+    def direction() -> np.ndarray:
+        v = rng.normal(size=3)
+        return v / np.linalg.norm(v)
+
+    def horizontal() -> np.ndarray:
+        a = rng.uniform(0.0, 2.0 * math.pi)
+        return np.array([math.cos(a), math.sin(a), 0.0])
+
+    def vec(v: np.ndarray) -> Vector3:
+        return tuple(round(float(x), 4) + 0.0 for x in v)  # type: ignore[return-value]
+
+    def span(lo: float, hi: float) -> float:
+        return max(round(min(float(rng.uniform(lo, hi)), remaining), 3), 0.001)
+
+    if kind == "push":
+        d = direction() * rng.uniform(0.01, 0.05)
+        r = direction() * rng.uniform(0.05, 0.3) if rng.uniform() < 0.5 else np.zeros(3)
+        return Push(t, vec(d), vec(r))
+    if kind == "joint_push":
+        joint = int(rng.integers(3))
+        delta = float(rng.choice([-1.0, 1.0]) * rng.uniform(0.05, 0.2))
+        return JointPush(t, joint, round(delta, 4))
+    if kind == "target_shift":
+        d = horizontal() * rng.uniform(0.02, 0.05)
+        r = np.array([0.0, 0.0, rng.choice([-1.0, 1.0]) * rng.uniform(0.05, 0.2)]) \
+            if rng.uniform() < 0.5 else np.zeros(3)
+        return TargetShift(t, vec(d), vec(r))
+    if kind == "target_motion":
+        dur = span(0.5, 1.5)
+        v = horizontal() * rng.uniform(0.005, 0.03)
+        w = np.array([0.0, 0.0, rng.uniform(-0.1, 0.1)]) if rng.uniform() < 0.5 \
+            else np.zeros(3)
+        return TargetMotion(t, dur, vec(v), vec(w))
+    if kind == "hold":
+        return Hold(t, span(0.2, 0.6))
+    dur = span(0.5, 1.5)
+    return SensorNoise(t, dur, round(float(rng.uniform(0.0005, 0.0015)), 5),
+                       round(float(rng.uniform(0.005, 0.015)), 4))
