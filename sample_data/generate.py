@@ -29,38 +29,49 @@ Tasks
 -----
 ``katana_brick`` (4 demonstrations, 100 Hz, robot ``katana``)
     A Neuronics KATANA 6M180 (``dsmp/robots/urdf/katana.urdf``; base at the
-    origin, z up) picks a brick from the table on its left, lifts it (shoulder
-    and elbow raise, the brick rises by 5-15 cm), carries it along the arc of
-    the base pan to a container on its right and sets it down there.  While
+    origin, z up) picks a brick on its left (pan +35 deg, about 0.33 m from
+    the base axis, z ~ 0.09 m), lifts it (shoulder and elbow raise the forearm
+    by ~35 deg: the brick rises by 5-15 cm above the higher of the pick and
+    place points), carries it along the arc of the base pan to a container on
+    its right (pan -30 deg, ~0.38 m, z ~ 0.11 m) and sets it down there.  So
+    far from the base the 5-DOF arm cannot point the gripper straight down: its
+    approach axis is tilted ~30-35 deg outward from the vertical.  While
     carrying, the demonstrator first holds the gripper's heading (the wrist roll
-    counter-rotates the pan), then turns it to line up with the container: the
-    orientation changes by 40-90 degrees in total and lags the position.  The
-    gripper motor (joint 6) stays closed on the brick.  Workspace: every
-    position lies 0.15-0.50 m from the base axis horizontally, at z =
-    0.05-0.45 m.  Output: ``katana_brick/demo_1.csv`` ... ``demo_4.csv`` with
-    columns ``t,x,y,z,qw,qx,qy,qz,target_x,...,target_qz``; lengths in metres,
+    counter-rotates the pan, the wrist lift compensates the lift), then turns it
+    to line up with the container: the orientation changes by 40-90 degrees in
+    total and lags the position.  The gripper motor (joint 6) stays at the
+    middle of its range, closed on the brick.  Workspace: every position lies
+    0.15-0.50 m from the base axis horizontally, at z = 0.05-0.45 m.  Output:
+    ``katana_brick/demo_1.csv`` ... ``demo_4.csv`` with columns
+    ``t,x,y,z,qw,qx,qy,qz,target_x,...,target_qz``; lengths in metres,
     orientation as unit quaternions (scalar first, sign continuous along each
     demonstration, starting with qw >= 0).
 
 ``hoap3_grasp`` (4 demonstrations, 50 Hz, robot ``hoap3-arm``)
     The 4-DOF right arm of a Fujitsu HOAP-3 humanoid
     (``dsmp/robots/urdf/hoap3_arm.urdf``: shoulder pitch, shoulder roll,
-    upper-arm yaw, elbow; shoulder at the origin, x forward, z up) approaches a
-    thin box along a curved path (the hand swings out and rises, the upper-arm
-    yaw turns the hand early) and must arrive with one specific hand orientation
-    because its clench is small.  The hand orientation changes by 40-70 degrees
-    during the approach.  Workspace: within 0.25 m of the shoulder and inside
-    x = 0.08-0.22 m, y = -0.15-0.05 m, z = -0.20-0.00 m (in front of and below
-    the shoulder).  Output: one file ``hoap3_grasp/demos.csv`` with a ``demo``
-    column (1..4), lengths in MILLIMETRES and orientation as the paper's
-    axis-angle columns ``sx,sy,sz,phi`` (unit axis, phi in radians in
-    [0, pi]).  The target orientation is still given as a quaternion
+    upper-arm yaw, elbow; shoulder at the origin, x forward, z up) moves the
+    hand from low in front of the body (about (0.12, -0.11, -0.17) m) to a
+    thin box in front of and below the shoulder (about (0.18, -0.03, -0.11) m)
+    along a curved path: the arm abducts and raises on the way, so the hand
+    swings out (-y), forward and up by 4-7 cm off the straight line, while the
+    upper-arm yaw turns the hand early and the elbow flexes late.  It must
+    arrive with one specific hand orientation because its clench is small; the
+    hand orientation changes by 40-70 degrees during the approach.
+    Workspace: within 0.25 m of the shoulder and inside x = 0.08-0.22 m,
+    y = -0.15-0.05 m, z = -0.20-0.00 m.  Output: one file
+    ``hoap3_grasp/demos.csv`` with a ``demo`` column (1..4), lengths in
+    MILLIMETRES and orientation as the paper's axis-angle columns
+    ``sx,sy,sz,phi`` (unit axis, phi in radians in [0, pi]; the hand
+    orientation stays 10-170 degrees from the identity, so the axis never
+    jumps).  The target orientation is still given as a quaternion
     ``target_qw..target_qz``.
 
 How a demonstration is built
 ----------------------------
 * Each task has a nominal goal configuration (grasp / release pose) and a
-  nominal start configuration, both at least 15 degrees from every joint limit.
+  nominal start configuration (``TaskSpec.q_goal_deg`` / ``q_start_deg``),
+  both at least 15 degrees from every joint limit.
   Each demonstration varies them joint by joint (uniformly, a few degrees for
   the goal: the object is placed slightly differently, so the target poses
   differ by a few cm and degrees; more for the start: starts several cm and up
@@ -76,7 +87,8 @@ How a demonstration is built
   configurations.  The via configuration reported below is q at s = 0.5.
 * Timing: minimum-jerk scaling s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 of a
   slightly time-warped phase tau (per-demonstration asymmetry), with a
-  per-demonstration duration (katana 3-5 s, hoap3 2-2.8 s).  Since ds/dtau and
+  per-demonstration duration (katana 3-5 s, hoap3 2-2.8 s, which keeps its
+  single file under 100 kB).  Since ds/dtau and
   d2s/dtau2 vanish at both ends, every joint starts and ends at rest.
 * A motionless head and tail of 0.3-0.6 s (per demonstration) surround the
   motion.
@@ -103,13 +115,19 @@ fixed formats and ``\\n`` line endings, so running::
 
 from the repository root with the project's environment (or from anywhere:
 output paths are resolved from this file's location) rewrites exactly the same
-bytes every time.  Before writing, the script checks joint limits (every sample
-is FK of a configuration inside the limits, start and goal at least 15 degrees
-inside them), reachability of the target, workspace, lift and rotation ranges,
-rest at both ends and convergence, then parses the text it is about to write
-(no NaN, increasing times, unit quaternions, sign continuity, file sizes) and
-raises if a check fails.  It prints the chosen configurations and, per
-demonstration, the start spread, path length and rotation angle.
+bytes every time.  Before writing, the script checks: every sample's noise-free
+pose is FK of a configuration inside the joint limits (recomputed; by
+construction every joint of every sample stays at least 15 degrees inside its
+limits) and the target is FK of the final configuration; workspace, lift and
+rotation ranges; rest at both ends; the final measured pose lies within 6 mm
+and 6 degrees of the target.  It then parses the text it is about to write (no
+NaN, times from 0 with a uniform step, unit quaternions with qw >= 0 at the
+start and no sign jump, unit axes and phi in [0, pi], the final pose in the
+target frame near the identity, files under 100 kB) and raises if a check
+fails.  It prints the chosen configurations (start, via, goal per
+demonstration), the start and target spreads, and per demonstration the path
+length, the start-to-goal rotation angle and how much of it is done at half the
+path length.
 """
 
 from __future__ import annotations
@@ -133,7 +151,7 @@ ROT_NOISE_STD_RAD = np.deg2rad(1.0)
 REST_RANGE_S = (0.3, 0.6)
 TIME_WARP_RANGE = (-0.25, 0.25)
 NUM_PERTURBATION_TERMS = 3
-LIMIT_MARGIN_DEG = 15.0  # start and goal configurations, and every sample of the motion
+LIMIT_MARGIN_DEG = 15.0  # every joint of every sample (start, goal and the motion)
 MAX_FILE_BYTES = 100_000
 
 TARGET_COLUMNS = ["target_x", "target_y", "target_z",
@@ -182,10 +200,13 @@ class Demo:
 
 # Joints: pan, shoulder lift, elbow lift, wrist lift, wrist roll, gripper motor.
 # The brick lies on the table at pan +35 deg; the container stands at pan -30 deg.  At mid
-# motion the shoulder and elbow raise the forearm by ~38 deg (the lift) while the wrist lift
-# bends down by 30 deg, keeping the gripper roughly at its tilt.  The pan is delayed (lift
-# first, set down last); the wrist roll lags and counter-rotates the pan (coupling gain -1:
-# the gripper's heading is held while carrying, then turned to the container's).
+# motion the shoulder and elbow raise the forearm by ~36 deg (the lift) while the wrist lift
+# bends down by 34 deg, keeping the gripper roughly at its tilt.  The pan is delayed (lift
+# first, set down last).  The wrist roll turns about the approach axis, which points down, so
+# a positive roll turns the gripper's heading like a positive pan: with the coupling
+# (roll, pan, +1) the roll counter-rotates the pan and the heading follows the roll's own
+# lagging profile (held while carrying, then turned to the container's).  The gripper motor
+# is held at the middle of its range (42 deg wide: 21 deg from both stops).
 KATANA = TaskSpec(
     name="katana_brick",
     robot="katana",
@@ -196,7 +217,7 @@ KATANA = TaskSpec(
     q_goal_deg=(-30.0, 70.0, -80.0, 45.0, -20.0, -4.0),
     goal_spread_deg=(3.0, 2.0, 3.0, 3.0, 3.0, 0.0),
     via_offset_deg=(0.0, 8.0, 28.0, 34.0, 0.0, 0.0),
-    via_scale_range=(0.75, 1.25),
+    via_scale_range=(0.85, 1.15),
     via_flatness=0.8,
     joint_lead=(0.0, 0.0, 0.0, 0.0, -0.6, 0.0),
     lead_spread=0.1,
@@ -220,7 +241,7 @@ HOAP3 = TaskSpec(
     q_goal_deg=(20.0, -50.0, 40.0, -85.0),
     goal_spread_deg=(2.0, 2.0, 3.0, 2.0),
     via_offset_deg=(10.0, -15.0, 0.0, 5.0),
-    via_scale_range=(0.7, 1.3),
+    via_scale_range=(0.85, 1.15),
     via_flatness=0.0,
     joint_lead=(-0.2, 0.3, 0.7, -0.5),
     lead_spread=0.1,
@@ -328,8 +349,10 @@ def synthesize_demo(rng: np.random.Generator, spec: TaskSpec, robot: Robot) -> D
     leads = np.asarray(spec.joint_lead) + rng.uniform(-spec.lead_spread, spec.lead_spread, nq)
     k = np.arange(1, NUM_PERTURBATION_TERMS + 1)[:, None]
     coeffs = rng.normal(0.0, np.deg2rad(spec.perturbation_deg), (NUM_PERTURBATION_TERMS, nq)) / k
-    moving = np.asarray(spec.start_spread_deg) > 0.0  # joints held fixed get no perturbation
-    coeffs[:, ~moving] = 0.0
+    held = ((np.asarray(spec.q_start_deg) == np.asarray(spec.q_goal_deg))
+            & (np.asarray(spec.start_spread_deg) == 0.0)
+            & (np.asarray(spec.goal_spread_deg) == 0.0))
+    coeffs[:, held] = 0.0  # a joint held fixed (the KATANA gripper) does not wobble
 
     head_samples = round(head * spec.rate_hz)
     tail_samples = round(tail * spec.rate_hz)
@@ -592,10 +615,10 @@ def report(spec: TaskSpec, robot: Robot, demos: list[Demo], files: dict[Path, st
     print(f"{spec.name} (robot {robot.name}, joints {', '.join(robot.joint_names)})")
     print(f"  nominal start {spec.q_start_deg} deg, goal {spec.q_goal_deg} deg")
     for index, demo in enumerate(demos, start=1):
-        q_deg = np.rad2deg(demo.q)
-        line = (f"  demo {index}: start {np.round(q_deg[0], 1)} via {np.round(np.rad2deg(demo.q_via), 1)}"
-                f" goal {np.round(q_deg[-1], 1)} deg; margin {limit_margin_deg(robot, demo.q):.1f} deg")
-        print(line)
+        start_q, via_q, goal_q = (np.round(np.rad2deg(q), 1)
+                                  for q in (demo.q[0], demo.q_via, demo.q[-1]))
+        print(f"  demo {index}: start {start_q} via {via_q} goal {goal_q} deg; "
+              f"margin {limit_margin_deg(robot, demo.q):.1f} deg")
         start = demo.clean_position[0]
         rotation = rotation_angle_deg(demo.clean_rotation[0], demo.target_rotation)[0]
         peak = rotation_angle_deg(demo.clean_rotation, demo.target_rotation).max()
@@ -613,11 +636,12 @@ def report(spec: TaskSpec, robot: Robot, demos: list[Demo], files: dict[Path, st
     targets = [d.target_position for d in demos]
     target_rots = [d.target_rotation for d in demos]
     pairs = list(combinations(range(len(demos)), 2))
-    print("  start spread: max %.1f cm, %.1f deg apart; target spread: max %.1f cm, %.1f deg" % (
-        max(np.linalg.norm(starts[i] - starts[j]) for i, j in pairs) * 100,
-        max(rotation_angle_deg(start_rots[i], start_rots[j])[0] for i, j in pairs),
-        max(np.linalg.norm(targets[i] - targets[j]) for i, j in pairs) * 100,
-        max(rotation_angle_deg(target_rots[i], target_rots[j])[0] for i, j in pairs)))
+    start_cm = max(np.linalg.norm(starts[i] - starts[j]) for i, j in pairs) * 100
+    start_deg = max(rotation_angle_deg(start_rots[i], start_rots[j])[0] for i, j in pairs)
+    target_cm = max(np.linalg.norm(targets[i] - targets[j]) for i, j in pairs) * 100
+    target_deg = max(rotation_angle_deg(target_rots[i], target_rots[j])[0] for i, j in pairs)
+    print(f"  start spread: max {start_cm:.1f} cm, {start_deg:.1f} deg apart; "
+          f"target spread: max {target_cm:.1f} cm, {target_deg:.1f} deg")
     sizes = ", ".join(f"{p.name} {len(text)} B" for p, text in files.items())
     print(f"  files: {sizes}")
 

@@ -149,7 +149,7 @@ class QpIk:
             self._osqp.update(Px=p[self._rows, self._cols], q=q,
                               l=np.maximum(lower, -OSQP_INFINITY),
                               u=np.minimum(upper, OSQP_INFINITY))
-            result = self._osqp.solve()
+            result = self._osqp.solve(raise_error=False)
             elapsed = time.perf_counter() - start
             status = str(result.info.status)
             x = result.x

@@ -239,7 +239,15 @@ def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
             )
     info: dict[str, Any] = {}
     for key, value in g.attrs.items():
-        info[key] = value.item() if isinstance(value, np.generic) else value
+        value = value.item() if isinstance(value, np.generic) else value
+        if isinstance(value, bytes):
+            value = value.decode()
+        if isinstance(value, str) and value[:1] in "[{":  # lists and dicts are stored as JSON
+            try:
+                value = json.loads(value)
+            except ValueError:
+                raise DsmpError(f"{where} attribute {key!r} is not valid JSON", path) from None
+        info[key] = value
     if "reg_diagonal" in g:
         info["reg_diagonal"] = read_array(g, "reg_diagonal", path)
     if "bic_curve" in g:

@@ -27,6 +27,7 @@ import numpy as np
 from sklearn.cluster import KMeans
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture as SkGaussianMixture
+from threadpoolctl import threadpool_limits
 
 from dsmp.errors import DsmpError
 from dsmp.rotations import Array
@@ -106,7 +107,17 @@ def _mesh_centres(z: Array, phase: Array, k: int) -> Array:
     return centres
 
 
-def fit_gmm(
+def fit_gmm(*args: object, **kwargs: object) -> FitResult:
+    """Fit a mixture (see :func:`_fit_gmm`), single-threaded.
+
+    The data of a DS are small (thousands of samples): one thread is as fast as several, and
+    OpenMP worker threads spinning against other processes on a busy machine can be 10x slower.
+    """
+    with threadpool_limits(limits=1):
+        return _fit_gmm(*args, **kwargs)  # type: ignore[arg-type]
+
+
+def _fit_gmm(
     data: Array,
     n_components: int,
     *,

@@ -1,0 +1,156 @@
+"""Closed-loop reproduction: the loop, the IK, perturbations, rollout files, bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ROOT, run_cli
+
+from dsmp.control.ik import ClipIk, IkTask, JointSpace, QpIk
+from dsmp.formats.model import read_model
+from dsmp.formats.rollout import read_rollout
+from dsmp.robots import load_robot, random_configuration
+from dsmp.rotations import quat_conjugate, quat_multiply, quat_to_matrix, rotvec_to_quat
+from dsmp.sim.kinematics import ArmKinematics, IdealEndEffector
+from dsmp.sim.loop import LoopOptions, run, summary
+
+SCENARIOS = ROOT / "sample_data" / "scenarios"
+
+
+def target_for(kin, q_start: np.ndarray, policy) -> tuple[np.ndarray, np.ndarray]:
+    """A target placing the robot's start pose at the demonstrations' mean start."""
+    x0 = np.asarray(policy.position.info["demo_start"], float)
+    r0 = np.asarray(policy.orientation.info["demo_start"], float)
+    p, quat, _ = kin.pose_and_jacobian(q_start)
+    tq = quat_multiply(quat, quat_conjugate(rotvec_to_quat(r0)))
+    return p - quat_to_matrix(tq) @ x0, tq
+
+
+@pytest.fixture(scope="module")
+def katana_policy(sample_files):
+    return read_model(sample_files["katana_brick"]["model"])
+
+
+def test_ideal_end_effector_follows_the_ds_to_the_target(katana_policy) -> None:
+    kin = IdealEndEffector()
+    q0 = np.array([0.4, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0])
+    tp, tq = target_for(kin, q0, katana_policy)
+    options = LoopOptions(duration=12.0)
+    result = summary(run(katana_policy, kin, q0, tp, tq, options), options)
+    assert result["converged"], result
+    assert result["final_position_error_m"] <= 2e-3
+    assert result["final_orientation_error_deg"] <= 1.0
+
+
+@pytest.mark.parametrize("solver", ["osqp", "daqp"])
+def test_ur5_reaches_the_target_within_limits(katana_policy, solver: str) -> None:
+    kin = ArmKinematics(load_robot("ur5"))
+    q0 = random_configuration(kin.robot, np.random.default_rng(1), 0.2)
+    tp, tq = target_for(kin, q0, katana_policy)
+    options = LoopOptions(duration=12.0, qp_solver=solver)
+    rollout = run(katana_policy, kin, q0, tp, tq, options)
+    result = summary(rollout, options)
+    assert result["converged"], result
+    assert result["joint_limit_violations"] == 0 and result["qp_failures"] == 0
+    assert np.all(np.isfinite(rollout.arrays()["v"]))
+
+
+def test_ik_solvers_stop_at_joint_limits() -> None:
+    """One joint asked to run into its limit: the QP stops at the bound, inside; the velocity
+    it sends along the limit is zero, and a joint already at the limit can leave it."""
+    n = 3
+    joints = JointSpace(lower=-np.ones(n), upper=np.ones(n), velocity_limit=np.full(n, 5.0),
+                        middle=np.zeros(n), bounded=np.ones(n, bool))
+    dt = 0.01
+    task = IkTask(np.vstack([np.eye(3), np.zeros((3, 3))]), np.array([2.0, 0.0, 0.0]),
+                  np.zeros(3), np.eye(3) * 100, np.zeros((3, 3)))
+    theta = np.array([0.99, 0.0, 0.0])
+    for ik in (QpIk(joints, dt), ClipIk(joints, dt)):
+        v = ik.solve(task, theta).velocity
+        assert theta[0] + v[0] * dt <= 1.0 + 1e-12
+    back = IkTask(task.jacobian, np.array([-1.0, 0, 0]), np.zeros(3), task.linear_weight,
+                  task.angular_weight)
+    assert QpIk(joints, dt).solve(back, np.array([1.0, 0, 0])).velocity[0] < 0
+
+
+def test_a_failed_qp_falls_back_to_zero_velocity() -> None:
+    joints = JointSpace(lower=-np.ones(2), upper=np.ones(2), velocity_limit=np.ones(2),
+                        middle=np.zeros(2), bounded=np.ones(2, bool))
+    task = IkTask(np.full((6, 2), np.nan), np.ones(3), np.zeros(3), np.eye(3), np.zeros((3, 3)))
+    result = QpIk(joints, 0.01).solve(task, np.zeros(2))
+    assert not result.ok and np.array_equal(result.velocity, np.zeros(2))
+
+
+def test_reproduce_cli_records_a_scenario(sample_files, tmp_path: Path) -> None:
+    out = tmp_path / "rollout.h5"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "none",
+                    "--scenario", SCENARIOS / "mixed.toml", "--duration", "12", "-o", out]) == 0
+    arrays, attrs = read_rollout(out)
+    assert attrs["format"] == "dsmp-rollout" and attrs["robot"] == "none"
+    applied = {e["type"] for e in attrs["events"]}
+    assert applied == {e["type"] for e in attrs["scenario"]["event"]}
+    assert attrs["summary"]["converged"], attrs["summary"]
+    assert arrays["q"].shape[0] == arrays["time"].shape[0] == attrs["summary"]["steps"]
+    assert np.all(np.isfinite(arrays["v"]))
+    # deterministic: the same inputs give the same arrays (solver timings aside)
+    again = tmp_path / "again.h5"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "none",
+                    "--scenario", SCENARIOS / "mixed.toml", "--duration", "12", "-o", again]) == 0
+    arrays2, _ = read_rollout(again)
+    for key in arrays:
+        if key != "qp_time":
+            np.testing.assert_array_equal(arrays[key], arrays2[key], err_msg=key)
+
+
+@pytest.fixture(scope="module")
+def position_only_model(sample_files, tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("po") / "position.h5"
+    assert run_cli(["fit", sample_files["katana_brick"]["dataset"], "--only", "position",
+                    "--components", "4", "-o", path]) == 0
+    return path
+
+
+def bad_toml(tmp_path: Path) -> Path:
+    path = tmp_path / "bad.toml"
+    path.write_text('[[event]]\ntype = "shove"\ntime = 1.0\n')
+    return path
+
+
+@pytest.mark.parametrize(
+    ("extra", "phrases"),
+    [
+        (["--robot", "r2d2"], ["unknown robot", "katana"]),
+        (["--robot", "missing.urdf", "--ee-frame", "tool"], ["missing.urdf"]),
+        (["--robot", "ur5", "--ee-frame", "nose"], ["nose", "tool0"]),
+        (["--robot", "ur5", "--start-q", "9,0,0,0,0,0"], ["outside the joint limits", "joint 0"]),
+        (["--robot", "ur5", "--start-q", "0,0"], ["nq = 6"]),
+        (["--robot", "ur5", "--target-pose", "3,0,0,1,0,0,0"], ["out of reach", "mm"]),
+        (["--robot", "none", "--scenario", "BAD"], ["bad.toml", "shove"]),
+        (["--robot", "none", "--scenario", "BAD", "--perturb", "random"], ["not both"]),
+        (["--robot", "none", "--qp-solver", "magic"], ["magic", "osqp"]),
+        (["--robot", "none", "--dt", "0"], ["--dt"]),
+    ],
+)
+def test_reproduce_bad_input(sample_files, tmp_path: Path, capsys, extra, phrases) -> None:
+    out = tmp_path / "rollout.h5"
+    extra = [str(bad_toml(tmp_path)) if a == "BAD" else a for a in extra]
+    code = run_cli(["reproduce", sample_files["katana_brick"]["model"], *extra, "-o", out])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0 and len(err) == 1 and err[0].startswith("error:"), err
+    for phrase in phrases:
+        assert phrase in err[0], err[0]
+    assert not out.exists() and not list(tmp_path.glob(".rollout.h5.*"))
+
+
+def test_model_without_orientation_says_how_to_go_position_only(position_only_model, tmp_path,
+                                                                capsys) -> None:
+    out = tmp_path / "r.h5"
+    assert run_cli(["reproduce", position_only_model, "--robot", "none", "-o", out]) != 0
+    err = capsys.readouterr().err
+    assert "--position-only" in err and "position.h5" in err and not out.exists()
+    assert run_cli(["reproduce", position_only_model, "--robot", "none", "--position-only",
+                    "--duration", "12", "-o", out]) == 0
+    _, attrs = read_rollout(out)
+    assert attrs["summary"]["final_position_error_m"] <= 2e-3
