@@ -62,22 +62,38 @@ class Lyapunov:
                 grad += 2.0 * s * (p_l @ (2.0 * u - mu_l))
         return value, grad / self.scale
 
+    def _top_eigenvalues(self) -> tuple[float, Array]:
+        cached = getattr(self, "_eig_cache", None)
+        if cached is None:
+            cached = (float(np.linalg.eigvalsh(self.p0).max()),
+                      np.array([np.linalg.eigvalsh(p_l).max() for p_l in self.p]))
+            object.__setattr__(self, "_eig_cache", cached)
+        return cached
+
     def curvature_bound(self, x: Array) -> float:
         """Upper bound on the largest eigenvalue of the Hessian of ``V`` at ``x`` (x units).
 
         ``H = 2 P0 + sum_active (2 grad s_l grad s_l^T + 2 s_l (P_l + P_l^T))`` in ``u``.
         """
-        return float(self.curvature_bound_batch(np.asarray(x, float)[None])[0])
+        top0, top = self._top_eigenvalues()
+        u = (np.asarray(x, float) - self.centre) / self.scale
+        bound = 2.0 * top0
+        for p_l, mu_l, top_l in zip(self.p, self.mu, top, strict=True):
+            s = float(u @ p_l @ (u - mu_l))
+            if s > 0.0:
+                grad_s = p_l @ (2.0 * u - mu_l)
+                bound += 2.0 * float(grad_s @ grad_s) + 4.0 * s * float(top_l)
+        return bound / self.scale**2
 
     def curvature_bound_batch(self, x: Array) -> Array:
+        top0, top = self._top_eigenvalues()
         u = (np.atleast_2d(np.asarray(x, float)) - self.centre) / self.scale
-        bound = np.full(len(u), 2.0 * float(np.linalg.eigvalsh(self.p0).max()))
-        for p_l, mu_l in zip(self.p, self.mu, strict=True):
+        bound = np.full(len(u), 2.0 * top0)
+        for p_l, mu_l, top_l in zip(self.p, self.mu, top, strict=True):
             s = np.einsum("ni,ij,nj->n", u, p_l, u - mu_l)
             grad_s = (2.0 * u - mu_l) @ p_l
             active = s > 0
-            bound += active * (2.0 * np.einsum("ni,ni->n", grad_s, grad_s)
-                               + 4.0 * s * float(np.linalg.eigvalsh(p_l).max()))
+            bound += active * (2.0 * np.einsum("ni,ni->n", grad_s, grad_s) + 4.0 * s * top_l)
         return bound / self.scale**2
 
     def value_and_gradient_batch(self, x: Array) -> tuple[Array, Array]:
