@@ -28,7 +28,7 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
-# ---- the demo pipeline: ingest -> fit -> inspect, one rule per file ------------------------
+# ---- the demo pipeline: ingest -> fit -> evaluate/reproduce -> inspect, one rule per file --
 TASKS := katana_brick hoap3_grasp
 demo: $(foreach t,$(TASKS),$(OUT)/$(t)/summary.txt)
 	@for t in $(TASKS); do echo; cat $(OUT)/$$t/summary.txt; done
@@ -39,6 +39,11 @@ INGEST_katana_brick := --length-unit m
 INGEST_hoap3_grasp  := --length-unit mm
 FIT_katana_brick    := --orientation rotvec
 FIT_hoap3_grasp     := --orientation rotvec
+# reproduction: each task on the paper's arm, with a perturbation scenario
+ROBOT_katana_brick    := katana
+ROBOT_hoap3_grasp     := hoap3-arm
+SCENARIO_katana_brick := sample_data/scenarios/push.toml
+SCENARIO_hoap3_grasp  := sample_data/scenarios/hold.toml
 
 $(OUT)/%/dataset.h5: $(STAMP) $(SOURCES)
 	@mkdir -p $(@D)
@@ -50,18 +55,22 @@ $(OUT)/%/model.h5: $(OUT)/%/dataset.h5
 $(OUT)/%/region.json: $(OUT)/%/model.h5
 	$(DSMP) evaluate --model $< --region 2.0 --starts 100 --format json -o $@
 
-$(OUT)/%/summary.txt: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json
+$(OUT)/%/rollout.h5: $(OUT)/%/model.h5 sample_data/scenarios/push.toml sample_data/scenarios/hold.toml
+	$(DSMP) reproduce $< --robot $(ROBOT_$*) --scenario $(SCENARIO_$*) -o $@
+
+$(OUT)/%/summary.txt: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json $(OUT)/%/rollout.h5
 	$(DSMP) inspect $(OUT)/$*/dataset.h5 > $@.tmp
 	$(DSMP) inspect $(OUT)/$*/model.h5 >> $@.tmp
+	$(DSMP) inspect $(OUT)/$*/rollout.h5 >> $@.tmp
 	$(DSMP) evaluate --model $(OUT)/$*/model.h5 --region 2.0 --starts 100 >> $@.tmp
-	$(DSMP) validate $(OUT)/$*/dataset.h5 $(OUT)/$*/model.h5 >> $@.tmp
+	$(DSMP) validate $(OUT)/$*/dataset.h5 $(OUT)/$*/model.h5 $(OUT)/$*/rollout.h5 $(SCENARIO_$*) >> $@.tmp
 	mv $@.tmp $@
 
 # the CSVs of a task are inputs of its dataset
 $(OUT)/katana_brick/dataset.h5: $(wildcard sample_data/katana_brick/*.csv)
 $(OUT)/hoap3_grasp/dataset.h5: $(wildcard sample_data/hoap3_grasp/*.csv)
 
-.PRECIOUS: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json
+.PRECIOUS: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json $(OUT)/%/rollout.h5
 
 sample-data: $(STAMP)
 	$(BIN)/python sample_data/generate.py

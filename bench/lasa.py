@@ -85,6 +85,7 @@ from dsmp.demonstrations import Demonstration
 from dsmp.formats.dataset import Dataset
 from dsmp.learn.fit import FitOptions, fit_policy
 from dsmp.metrics import convergence, direction_error, dtw_distance, swept_area, velocity_rmse
+from dsmp.region import region_of_applicability
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT = ROOT / "bench" / "results" / "lasa"
@@ -114,7 +115,8 @@ TOLERANCE = 1.0  # mm, convergence radius around the origin
 GRID = 40  # streamline grid, points per axis
 BOX_SCALE = 1.2  # streamlines over the demos' bounding box scaled about its centre
 
-METRICS = ("rmse", "e_dot", "dtwd", "convergence", "fit_s")
+METRICS = ("rmse", "e_dot", "dtwd", "convergence", "region", "fit_s")
+REGION_STARTS = 50  # seeded starts filling the demonstrations' box scaled by 2
 PUBLISHED = {
     "source": "Figueroa & Billard, CoRL 2018 (PMLR 87), LASA handwriting dataset",
     "note": "quoted, not measured",
@@ -251,6 +253,10 @@ def evaluate(ds: Any, test: Sequence[Demo]) -> tuple[dict[str, Any], list[np.nda
         "sea": float(np.mean(sea)),
         "convergence": convergence(np.array(finals), np.zeros(2), TOLERANCE),
         "final_distance": final_distance,
+        # region of applicability: starts filling the training demonstrations' box x 2, rolled
+        # out for 10 x the demonstration duration at <= 2 ms, within 1 mm of the target
+        "region": region_of_applicability(ds, factor=2.0, n_starts=REGION_STARTS, seed=0,
+                                          tolerance=TOLERANCE)["reached_fraction"],
     }
     return metrics, reproductions
 
@@ -366,28 +372,31 @@ def markdown(results: Sequence[ShapeResult], variants: Sequence[str],
              summary: dict[str, Any], header: str) -> str:
     lines = [
         header, "",
-        "| shape | variant | K | RMSE (mm/s) | e_dot | DTWD (mm) | convergence % | fit s |",
-        "|---|---|---|---|---|---|---|---|",
+        "| shape | variant | K | RMSE (mm/s) | e_dot | DTWD (mm) | convergence % | 2x region % "
+        "| fit s |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     errors = []
     for r in results:
         for variant in variants:
             m = r.metrics[variant]
             if "error" in m:
-                lines.append(f"| {r.name} | {variant} | – | – | – | – | – | – |")
+                lines.append(f"| {r.name} | {variant} | – | – | – | – | – | – | – |")
                 errors.append(f"- {r.name} / {variant}: {m['error']}")
                 continue
             lines.append(
                 f"| {r.name} | {variant} | {m['n_components']} | {_fmt(m['rmse'], 2)} | "
                 f"{_fmt(m['e_dot'], 3)} | {_fmt(m['dtwd'], 0)} | "
-                f"{_fmt(100 * m['convergence'], 0)} | {_fmt(m['fit_s'], 2)} |"
+                f"{_fmt(100 * m['convergence'], 0)} | {_fmt(100 * m['region'], 0)} | "
+                f"{_fmt(m['fit_s'], 2)} |"
             )
     for variant in variants:
         s = summary[variant]
         label = f"**mean ± std** ({s['n_shapes']} shapes)"
         lines.append(
             f"| {label} | {variant} | | {_pm(s['rmse'], 2)} | {_pm(s['e_dot'], 3)} | "
-            f"{_pm(s['dtwd'], 0)} | {_pm(s['convergence'], 0, 100.0)} | {_pm(s['fit_s'], 2)} |"
+            f"{_pm(s['dtwd'], 0)} | {_pm(s['convergence'], 0, 100.0)} | "
+            f"{_pm(s['region'], 0, 100.0)} | {_pm(s['fit_s'], 2)} |"
         )
     if errors:
         lines += ["", "Errors:", "", *errors]

@@ -138,6 +138,45 @@ def bench_stable_query(workdir: Path) -> list[dict]:
     return rows
 
 
+def bench_control_step(workdir: Path) -> list[dict]:
+    """One iteration of the Table I loop (both DS, kinematics, Jacobian, QP, integration)."""
+    from dsmp.formats.model import write_model
+    from dsmp.robots import load_robot, random_configuration
+    from dsmp.rotations import quat_conjugate, quat_multiply, quat_to_matrix, rotvec_to_quat
+    from dsmp.sim.kinematics import ArmKinematics
+    from dsmp.sim.loop import LoopOptions, run
+
+    dataset = read_dataset(workdir / "katana_brick.h5")
+    policy = fit_policy(dataset, FitOptions(components=8, stability="global", seed=1))
+    write_model(workdir / "katana_global.h5", policy)
+    x0 = np.asarray(policy.position.info["demo_start"])
+    r0 = np.asarray(policy.orientation.info["demo_start"])
+    rows = []
+    for robot in ("ur5", "panda", "kinova"):
+        kin = ArmKinematics(load_robot(robot))
+        q0 = random_configuration(kin.robot, np.random.default_rng(1), 0.2)
+        p, quat, _ = kin.pose_and_jacobian(q0)
+        tq = quat_multiply(quat, quat_conjugate(rotvec_to_quat(r0)))
+        tp = p - quat_to_matrix(tq) @ x0
+        row: dict = {"robot": robot, "nv": kin.nv}
+        for label, solver in (("persistent_osqp", "osqp"), ("qpsolvers_osqp", "qpsolvers:osqp")):
+            options = LoopOptions(duration=1.0, qp_solver=solver)
+            start = time.perf_counter()
+            rollout = run(policy, kin, q0, tp, tq, options)
+            wall = time.perf_counter() - start
+            steps = len(rollout.time)
+            qp = np.asarray(rollout.qp_time)
+            row[f"{label}_step_us"] = wall / steps * 1e6
+            row[f"{label}_qp_p50_us"] = float(np.median(qp) * 1e6)
+            row[f"{label}_qp_p99_us"] = float(np.percentile(qp, 99) * 1e6)
+        row["step_ratio"] = row["qpsolvers_osqp_step_us"] / row["persistent_osqp_step_us"]
+        rows.append(row)
+        print(f"  control step {robot}: {row['persistent_osqp_step_us']:.0f} us per step "
+              f"(QP p50 {row['persistent_osqp_qp_p50_us']:.0f} us), qpsolvers per call "
+              f"{row['qpsolvers_osqp_step_us']:.0f} us", file=sys.stderr)
+    return rows
+
+
 def markdown(results: dict) -> str:
     lines = ["| GMR state dim | K | one query (us) | vs `gmr` | with covariance (us) | vs `gmr` "
              "| batch 10k (ms) | vs `gmr` |", "|---|---|---|---|---|---|---|---|"]
@@ -158,6 +197,13 @@ def markdown(results: dict) -> str:
     for r in results.get("stable_query", []):
         lines.append(f"| stability {r['stability']}, Lyapunov {r['lyapunov']} | "
                      f"{r['query_us']:.1f} | {r['ratio_vs_plain_gmr']:.2f}x |")
+    lines += ["", "| control step (Table I loop iteration) | nv | step (us) | QP p50 / p99 (us) "
+              "| step with qpsolvers per call (us) | ratio |", "|---|---|---|---|---|---|"]
+    for r in results.get("control_step", []):
+        lines.append(
+            f"| {r['robot']} | {r['nv']} | {r['persistent_osqp_step_us']:.0f} | "
+            f"{r['persistent_osqp_qp_p50_us']:.0f} / {r['persistent_osqp_qp_p99_us']:.0f} | "
+            f"{r['qpsolvers_osqp_step_us']:.0f} | {r['step_ratio']:.1f}x |")
     return "\n".join(lines)
 
 
@@ -174,6 +220,8 @@ def main() -> None:
     fit_rows = bench_fit(workdir, args.quick)
     print("benchmarking the repaired field ...", file=sys.stderr)
     stable_rows = bench_stable_query(workdir)
+    print("benchmarking the control step ...", file=sys.stderr)
+    control_rows = bench_control_step(workdir)
     results = {
         "machine": {"python": platform.python_version(), "processor": platform.machine(),
                     "numpy": np.__version__, "gmr": getattr(gmr, "__version__", "?")},
@@ -181,6 +229,7 @@ def main() -> None:
         "gmr": gmr_rows,
         "fit": fit_rows,
         "stable_query": stable_rows,
+        "control_step": control_rows,
     }
     out = Path(args.output)
     tmp = out.with_suffix(".json.tmp")

@@ -320,7 +320,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     if qp_solver != "osqp":
         import qpsolvers
 
-        if qp_solver not in qpsolvers.available_solvers:
+        if qp_solver.removeprefix("qpsolvers:") not in qpsolvers.available_solvers:
             raise DsmpError(f"unknown --qp-solver '{qp_solver}'; installed: "
                             f"{', '.join(qpsolvers.available_solvers)}")
     policy = read_model(model_file)

@@ -11,6 +11,7 @@ import numpy as np
 from dsmp.errors import DsmpError
 from dsmp.formats import dataset as dataset_format
 from dsmp.formats import model as model_format
+from dsmp.formats import rollout as rollout_format
 from dsmp.formats.hdf5 import file_format
 
 BYTES_PER_FLOAT = 8
@@ -23,6 +24,8 @@ def summarise(path: str | Path) -> dict[str, Any]:
         return dataset_summary(path)
     if fmt == model_format.FORMAT:
         return model_summary(path)
+    if fmt == rollout_format.FORMAT:
+        return rollout_summary(path)
     raise DsmpError(f"dsmp inspect does not know the format '{fmt}'", path)
 
 
@@ -111,9 +114,40 @@ def model_summary(path: str | Path) -> dict[str, Any]:
     }
 
 
+def rollout_summary(path: str | Path) -> dict[str, Any]:
+    _, attrs = rollout_format.read_rollout(path)
+    scenario = attrs.get("scenario") or {}
+    return {
+        "file": str(path),
+        "format": rollout_format.FORMAT,
+        "file_bytes": Path(path).stat().st_size,
+        "robot": attrs.get("robot"),
+        "ik": attrs.get("ik"),
+        "coupling": attrs.get("coupling"),
+        "dt": attrs.get("dt"),
+        "scenario": scenario.get("name") if scenario else None,
+        "events": [e.get("type") for e in attrs.get("events", [])],
+        "summary": attrs.get("summary", {}),
+    }
+
+
 def render_text(summary: dict[str, Any]) -> str:
     """The summary as a few readable lines."""
     lines = [f"{summary['file']}: {summary['format']}, {summary['file_bytes']} bytes on disk"]
+    if summary["format"] == rollout_format.FORMAT:
+        s = summary["summary"]
+        state = f"converged at {s['converged_time_s']:.2f} s" if s.get("converged") else \
+            f"not converged after {s['duration_s']:.2f} s"
+        lines.append(
+            f"  robot {summary['robot']}, IK {summary['ik']}, {summary['coupling']}, dt "
+            f"{summary['dt']} s, scenario {summary['scenario'] or 'none'} "
+            f"({', '.join(summary['events']) or 'no events'})")
+        lines.append(
+            f"  {state}; final error {s['final_position_error_m'] * 1000:.2f} mm, "
+            f"{s['final_orientation_error_deg']:.2f} deg; {s['qp_failures']} QP fallbacks, "
+            f"{s['joint_limit_violations']} joint-limit violations; QP p50 "
+            f"{s['qp_time_us']['p50']:.0f} us, p99 {s['qp_time_us']['p99']:.0f} us")
+        return "\n".join(lines)
     if summary["format"] == dataset_format.FORMAT:
         dims = []
         if summary["position_dim"]:

@@ -20,6 +20,8 @@ from dsmp.errors import DsmpError
 SCHEMAS = {
     "dsmp-dataset": "dataset.schema.json",
     "dsmp-model": "model.schema.json",
+    "dsmp-rollout": "rollout.schema.json",
+    "scenario": "scenario.schema.json",
     "demo-csv": "demo-csv.schema.json",
 }
 
@@ -66,6 +68,15 @@ def validate_file(path: str | Path) -> str:
     p = Path(path)
     if not p.exists():
         raise DsmpError("no such file", path)
+    if p.suffix.lower() == ".toml":
+        import tomllib
+
+        from dsmp.sim.scenario import load_scenario
+
+        load_scenario(p)  # every rule, with one clear error line
+        with open(p, "rb") as f:
+            check(tomllib.load(f), SCHEMAS["scenario"], path)
+        return "scenario"
     if p.suffix.lower() == ".csv":
         from dsmp.formats.demo_csv import read_demo_csv
 
@@ -80,6 +91,10 @@ def validate_file(path: str | Path) -> str:
         from dsmp.formats.dataset import read_dataset
 
         read_dataset(p)
+    elif fmt == "dsmp-rollout":
+        from dsmp.formats.rollout import read_rollout
+
+        read_rollout(p)
     else:
         from dsmp.formats.model import read_model
 

@@ -154,3 +154,17 @@ def test_model_without_orientation_says_how_to_go_position_only(position_only_mo
                     "--duration", "12", "-o", out]) == 0
     _, attrs = read_rollout(out)
     assert attrs["summary"]["final_position_error_m"] <= 2e-3
+
+
+def test_rollout_and_scenarios_match_their_schemas(sample_files, tmp_path: Path) -> None:
+    from dsmp.validate import validate_file
+
+    out = tmp_path / "rollout.h5"
+    assert run_cli(["reproduce", sample_files["hoap3_grasp"]["model"], "--robot", "hoap3-arm",
+                    "--scenario", SCENARIOS / "hold.toml", "-o", out]) == 0
+    assert validate_file(out) == "dsmp-rollout"
+    _, attrs = read_rollout(out)
+    summary_ = attrs["summary"]
+    assert summary_["converged"] and summary_["joint_limit_violations"] == 0, summary_
+    for toml in SCENARIOS.glob("*.toml"):
+        assert validate_file(toml) == "scenario"

@@ -22,7 +22,8 @@ Continuous joints have no boundary and no centering.
 
 Solvers: ``QpIk`` keeps one ``osqp.OSQP`` problem for a whole rollout (set up once with the
 dense upper-triangular pattern of ``P`` and ``A = I``, then updated and warm-started every
-step); ``solver=`` any other name solves each step with ``qpsolvers.solve_qp``.  Baselines the
+step); ``solver=`` any other name (``daqp``, or ``qpsolvers:osqp`` for OSQP rebuilt every
+call) solves each step with ``qpsolvers.solve_qp``.  Baselines the
 paper argues against: ``ClipIk`` (the unconstrained weighted least squares of Eq. 10, then the
 joints clipped at their limits) and ``PinvIk`` (a damped pseudo-inverse without variance
 weighting, clipped likewise).  A failed or infeasible QP returns ``ok = False`` and the caller
@@ -157,8 +158,9 @@ class QpIk:
         else:
             from qpsolvers import solve_qp
 
+            name = self.solver.removeprefix("qpsolvers:")
             x = solve_qp(p, q, lb=np.maximum(lower, -OSQP_INFINITY),
-                         ub=np.minimum(upper, OSQP_INFINITY), solver=self.solver)
+                         ub=np.minimum(upper, OSQP_INFINITY), solver=name)
             elapsed = time.perf_counter() - start
             ok = x is not None
             status = "solved" if ok else "failed"
