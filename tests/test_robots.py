@@ -208,7 +208,7 @@ def test_katana_reaches_the_sample_workspace():
     # gripper pointing down (R_x(180 deg)) is reachable close to the base and low ...
     down = np.diag([1.0, -1.0, -1.0])
     assert _ik(robot, np.array([0.20, 0.05, 0.05]), rng, rotation=down)
-    # ... but not at the sample data's 0.35-0.43 m: the KATANA's published lengths give a
+    # ... but not much farther out: the KATANA's published lengths give a
     # vertical gripper at most 0.19 + 0.139 = 0.329 m from the pan axis (see the URDF header)
 
 
