@@ -159,6 +159,7 @@ def bench_control_step(workdir: Path) -> list[dict]:
         tq = quat_multiply(quat, quat_conjugate(rotvec_to_quat(r0)))
         tp = p - quat_to_matrix(tq) @ x0
         row: dict = {"robot": robot, "nv": kin.nv}
+        run(policy, kin, q0, tp, tq, LoopOptions(duration=0.1))  # warm-up: imports, caches
         for label, solver in (("persistent_osqp", "osqp"), ("qpsolvers_osqp", "qpsolvers:osqp")):
             options = LoopOptions(duration=1.0, qp_solver=solver)
             start = time.perf_counter()
