@@ -9,6 +9,8 @@ All functions are vectorised over leading axes.  Conventions:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -20,6 +22,8 @@ _SMALL_ANGLE = 1e-8
 def quat_normalize(q: Array) -> Array:
     """Return ``q / |q|`` along the last axis."""
     q = np.asarray(q, dtype=float)
+    if q.ndim == 1:  # fast path for one quaternion (the control loop)
+        return q / math.sqrt(float(q @ q))
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
@@ -35,6 +39,15 @@ def quat_multiply(a: Array, b: Array) -> Array:
     """Hamilton product ``a ⊗ b``."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
+    if a.ndim == 1 and b.ndim == 1:
+        aw, ax, ay, az = a.tolist()
+        bw, bx, by, bz = b.tolist()
+        return np.array([
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ])
     aw, ax, ay, az = np.moveaxis(a, -1, 0)
     bw, bx, by, bz = np.moveaxis(b, -1, 0)
     return np.stack(
@@ -50,6 +63,14 @@ def quat_multiply(a: Array, b: Array) -> Array:
 
 def quat_to_matrix(q: Array) -> Array:
     """Rotation matrix ``R(q)`` with ``R v = q ⊗ [0, v] ⊗ q*``."""
+    q = np.asarray(q, dtype=float)
+    if q.ndim == 1:
+        w, x, y, z = quat_normalize(q).tolist()
+        return np.array([
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ])
     w, x, y, z = np.moveaxis(quat_normalize(q), -1, 0)
     return np.stack(
         [
@@ -91,6 +112,13 @@ def quat_to_rotvec(q: Array) -> Array:
     result is continuous, with angles up to ``2 pi`` when the path goes past a half turn.
     """
     q = np.asarray(q, dtype=float)
+    if q.ndim == 1:
+        w = float(q[0])
+        v = q[1:]
+        n = math.sqrt(float(v @ v))
+        if n < _SMALL_ANGLE:
+            return v * (2.0 / w)
+        return v * (2.0 * math.atan2(n, w) / n)
     w = q[..., 0]
     v = q[..., 1:]
     n = np.linalg.norm(v, axis=-1)

@@ -25,22 +25,22 @@ from typing import Any
 import numpy as np
 
 from dsmp.control.ik import IkTask, make_ik
-from dsmp.frames import orientation_in_target_frame, position_in_target_frame
 from dsmp.policy import DynamicalSystem, Policy
 from dsmp.rotations import (
     Array,
-    make_continuous,
     quat_multiply,
     quat_normalize,
     quat_to_matrix,
     quat_to_rotvec,
     rotation_angle,
     rotvec_to_quat,
+    skew,
     so3_left_jacobian,
 )
 from dsmp.sim.kinematics import ArmKinematics, IdealEndEffector, displaced_pose
 
 COVARIANCE_FLOOR = 1e-9  # added to every task covariance before inversion (units^2/s^2)
+_IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 @dataclass
@@ -162,17 +162,17 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
             meas_p = p + noise_p * rng.normal(size=3)
             meas_q = quat_normalize(quat_multiply(rotvec_to_quat(noise_r * rng.normal(size=3)),
                                                   quat))
-        x = position_in_target_frame(meas_p, tp, tq)
-        rel_q = orientation_in_target_frame(meas_q, tq)
-        if prev_rel_q is None:
-            rel_q = rel_q if rel_q[0] >= 0 else -rel_q
-        else:
-            rel_q = make_continuous(np.stack([prev_rel_q, rel_q]))[1]
+        rot_t = quat_to_matrix(tq)
+        x = rot_t.T @ (meas_p - tp)  # Fig. 1: the end effector in the target's frame
+        tq_inv = np.array([tq[0], -tq[1], -tq[2], -tq[3]])
+        rel_q = quat_multiply(tq_inv, meas_q)
+        reference = prev_rel_q if prev_rel_q is not None else _IDENTITY
+        if float(rel_q @ reference) < 0.0:  # keep the quaternion sign continuous
+            rel_q = -rel_q
         prev_rel_q = rel_q
         r = quat_to_rotvec(rel_q)
-        rot_t = quat_to_matrix(tq)
         x_dot, cov_x = pos_ds.velocity_and_covariance(x)
-        p_dot = target_v + np.cross(target_w, p - tp) + rot_t @ x_dot
+        p_dot = target_v + skew(target_w) @ (p - tp) + rot_t @ x_dot
         w_x = _weight(rot_t @ cov_x @ rot_t.T)
         omega = zero3.copy()
         w_w = np.zeros((3, 3))
@@ -210,8 +210,8 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         out.ee_quaternion.append(quat)
         out.target_position.append(tp.copy())
         out.target_quaternion.append(tq.copy())
-        true_x = position_in_target_frame(p, tp, tq)
-        true_r = quat_to_rotvec(_positive(orientation_in_target_frame(quat, tq)))
+        true_x = rot_t.T @ (p - tp)
+        true_r = quat_to_rotvec(_positive(quat_multiply(tq_inv, quat)))
         out.rel_position.append(true_x)
         out.rel_rotvec.append(true_r)
         out.command.append(np.concatenate([p_dot, omega]))
