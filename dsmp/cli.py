@@ -296,10 +296,15 @@ def evaluate(model_file: str, factor: float, starts: int, seed: int,
 @click.option("--motor-lag", default=0.0, show_default=True, type=float,
               help="First-order lag (s) of the joints behind the command.")
 @click.option("--position-only", is_flag=True, help="Control the position only.")
+@click.option("--starts", "n_starts", default=None, type=int,
+              help="Reproduce from N seeded starts in the --region box; -o is then a directory.")
+@click.option("--region", "factor", default=2.0, show_default=True, type=float,
+              help="With --starts: scale of the demonstrations' bounding box.")
 def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
               target_pose: str | None, start_q: str | None, start_pose: str | None, dt: float,
               duration: float, scenario: str | None, perturb: str | None, seed: int, ik: str,
-              coupling: str, qp_solver: str, motor_lag: float, position_only: bool) -> None:
+              coupling: str, qp_solver: str, motor_lag: float, position_only: bool,
+              n_starts: int | None, factor: float) -> None:
     """Closed-loop reproduction on a robot arm (Table I) with optional perturbations.
 
     Example: dsmp reproduce out/katana_brick/model.h5 --robot katana -o out/katana_brick/rollout.h5
@@ -312,7 +317,19 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     from dsmp.sim import reproduce as rp
     from dsmp.sim.loop import LoopOptions, run, summary
 
-    check_output_path(output, [model_file])
+    if n_starts is None:
+        check_output_path(output, [model_file])
+    else:
+        out_dir = Path(output)
+        if n_starts < 1 or not factor > 0:
+            raise DsmpError("--starts must be at least 1 and --region positive")
+        if start_q or start_pose:
+            raise DsmpError("give --starts or a single start (--start-q/--start-pose), not both")
+        if not out_dir.parent.exists():
+            raise DsmpError(f"output directory '{out_dir.parent}' does not exist; create it "
+                            f"first (mkdir -p {out_dir.parent})", out_dir)
+        if out_dir.exists() and not out_dir.is_dir():
+            raise DsmpError("exists and is not a directory; --starts writes a directory", out_dir)
     if not (dt > 0 and duration > 0 and motor_lag >= 0):
         raise DsmpError("--dt and --duration must be positive, --motor-lag >= 0")
     if scenario and perturb:
@@ -338,7 +355,11 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         tp, tq = rp.default_target(policy, model_file)
     use_orientation = not position_only
     rp.check_reachable(kin, tp, tq if use_orientation else None, "the target pose", rng)
-    if start_q:
+    if n_starts is not None:
+        starts = rp.region_start_configurations(kin, policy, tp, tq, n_starts, factor, seed,
+                                                use_orientation)
+        q0 = starts[0]
+    elif start_q:
         try:
             q0 = np.array([float(v) for v in start_q.split(",")])
         except ValueError:
@@ -364,22 +385,46 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     options = LoopOptions(dt=dt, duration=duration, ik=ik, coupling=coupling,
                           qp_solver=qp_solver, motor_lag=motor_lag, seed=seed,
                           use_orientation=use_orientation)
-    rollout = run(policy, kin, q0, tp, tq, options, loaded)
-    result = summary(rollout, options)
-    attrs = {
-        "robot": robot, "ee_frame": frame, "dt": dt, "ik": ik, "coupling": coupling,
-        "qp_solver": qp_solver, "motor_lag": motor_lag, "position_only": position_only,
-        "scenario": loaded.to_dict() if loaded is not None else None,
-        "events": rollout.events, "summary": result,
-    }
-    provenance = {
-        "command": "reproduce",
-        "model": {"file": Path(model_file).name, "sha256": _sha256(model_file),
-                  "provenance": policy.provenance},
-        "options": {"duration": duration, "seed": seed, "target_pose": [*tp, *tq],
-                    "start_q": [float(v) for v in q0]},
-    }
-    write_rollout(output, rollout.arrays(), attrs, provenance)
+    model_ref = {"file": Path(model_file).name, "sha256": _sha256(model_file),
+                 "provenance": policy.provenance}
+
+    def one(q_start: np.ndarray, path: str | Path) -> dict[str, Any]:
+        rollout = run(policy, kin, q_start, tp, tq, options, loaded)
+        result = summary(rollout, options)
+        attrs = {
+            "robot": robot, "ee_frame": frame, "dt": dt, "ik": ik, "coupling": coupling,
+            "qp_solver": qp_solver, "motor_lag": motor_lag, "position_only": position_only,
+            "scenario": loaded.to_dict() if loaded is not None else None,
+            "events": rollout.events, "summary": result,
+        }
+        provenance = {
+            "command": "reproduce", "model": model_ref,
+            "options": {"duration": duration, "seed": seed, "target_pose": [*tp, *tq],
+                        "start_q": [float(v) for v in q_start]},
+        }
+        write_rollout(path, rollout.arrays(), attrs, provenance)
+        return result
+
+    if n_starts is not None:
+        from dsmp.formats.hdf5 import atomic_output
+
+        out_dir.mkdir(exist_ok=True)
+        results = []
+        for i, q_start in enumerate(starts):
+            name = f"rollout_{i:03d}.h5"
+            results.append({"file": name, **one(q_start, out_dir / name)})
+        converged = sum(r["converged"] for r in results)
+        report = {"model": Path(model_file).name, "robot": robot, "starts": n_starts,
+                  "region": factor, "seed": seed, "converged": converged,
+                  "joint_limit_violations": sum(r["joint_limit_violations"] for r in results),
+                  "qp_failures": sum(r["qp_failures"] for r in results), "rollouts": results}
+        with atomic_output(out_dir / "summary.json") as tmp:
+            tmp.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        click.echo(f"wrote {output}/: {converged} of {n_starts} rollouts converged, "
+                   f"{report['joint_limit_violations']} limit violations, "
+                   f"{report['qp_failures']} QP fallbacks", err=True)
+        return
+    result = one(q0, output)
     state = "converged" if result["converged"] else "did not converge"
     click.echo(
         f"wrote {output}: {state} in {result['duration_s']:.2f} s, final error "

@@ -168,3 +168,20 @@ def test_rollout_and_scenarios_match_their_schemas(sample_files, tmp_path: Path)
     assert summary_["converged"] and summary_["joint_limit_violations"] == 0, summary_
     for toml in SCENARIOS.glob("*.toml"):
         assert validate_file(toml) == "scenario"
+
+
+def test_reproduce_from_seeded_starts_in_the_region(sample_files, tmp_path: Path) -> None:
+    import json
+
+    out = tmp_path / "sweep"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "none",
+                    "--starts", "2", "--region", "2.0", "--seed", "2", "--duration", "40",
+                    "-o", out]) == 0
+    report = json.loads((out / "summary.json").read_text())
+    assert report["converged"] == 2 and report["joint_limit_violations"] == 0, report
+    assert sorted(p.name for p in out.glob("rollout_*.h5")) == ["rollout_000.h5",
+                                                                "rollout_001.h5"]
+    starts = [read_rollout(out / r["file"])[0]["rel_position"][0] for r in report["rollouts"]]
+    assert not np.allclose(starts[0], starts[1])  # different seeded starts
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "none",
+                    "--starts", "2", "--start-q", "0,0,0,1,0,0,0", "-o", tmp_path / "x"]) != 0

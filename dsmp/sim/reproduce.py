@@ -126,3 +126,49 @@ def check_start_q(kin: ArmKinematics | IdealEndEffector, q: Array) -> Array:
             f"{th[i]:.4g}, limits [{j.lower[i]:.4g}, {j.upper[i]:.4g}]"
         )
     return q
+
+
+def region_start_configurations(
+    kin: ArmKinematics | IdealEndEffector, policy: Policy, target_p: Array, target_q: Array,
+    n: int, factor: float, seed: int, use_orientation: bool, max_draws: int = 50,
+) -> list[Array]:
+    """``n`` seeded starts filling the demonstrations' box scaled by ``factor``.
+
+    Positions (and orientations) are drawn in the target frame from the DS bounding boxes
+    (:func:`dsmp.region.region_starts`); each is solved by IK.  A drawn position the robot
+    cannot reach within 2 mm is replaced by the next draw of the same seeded stream; the
+    orientation is matched as closely as the arm allows (an under-actuated arm reaches only a
+    subset), and the rollout records the start it really had.
+    """
+    from dsmp.region import region_starts
+
+    count = n * max_draws
+    positions = region_starts(policy.position, factor, count, seed)
+    orientations = (region_starts(policy.orientation, factor, count, seed + 1)
+                    if use_orientation and policy.orientation is not None else None)
+    rng = np.random.default_rng(seed)
+    starts: list[Array] = []
+    for i in range(count):
+        if len(starts) == n:
+            break
+        rel_q = np.array([1.0, 0.0, 0.0, 0.0])
+        if orientations is not None:
+            state = orientations[i]
+            if policy.orientation.representation == "rotvec":  # type: ignore[union-attr]
+                rel_q = rotvec_to_quat(state)
+            else:
+                rel_q = axis_angle_to_quat(state[:3], state[3])
+        position, quat = to_world(target_p, target_q, positions[i], rel_q)
+        if isinstance(kin, IdealEndEffector):
+            starts.append(np.concatenate([position, quat]))
+            continue
+        q, err_p, _ = kin.solve_pose(position, quat if orientations is not None else None,
+                                     kin.robot.q_middle, rng, restarts=5, iterations=150)
+        if err_p <= UNREACHABLE_POSITION:
+            starts.append(q)
+    if len(starts) < n:
+        raise DsmpError(
+            f"only {len(starts)} of {count} drawn starts in the {factor:g}x region are within "
+            f"reach of {kin.name}; lower --region or --starts, or move the target"
+        )
+    return starts
