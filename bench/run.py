@@ -178,6 +178,34 @@ def bench_control_step(workdir: Path) -> list[dict]:
     return rows
 
 
+def bench_coupling() -> list[dict]:
+    """Simulated time to reach 2 mm / 1 deg: coupled DS (the paper) against sequential."""
+    from dsmp.formats.model import read_model
+    from dsmp.sim import reproduce as rp
+    from dsmp.sim.loop import LoopOptions, run, summary
+
+    rows = []
+    for task, robot in (("katana_brick", "katana"), ("hoap3_grasp", "hoap3-arm")):
+        model = ROOT / "out" / task / "model.h5"
+        if not model.exists():  # made by make demo; bench depends on it
+            continue
+        policy = read_model(model)
+        for name in ("none", robot):
+            kin, _ = rp.load_kinematics(name, None)
+            tp, tq = rp.default_target(policy, str(model))
+            sp, sq = rp.to_world(tp, tq, *rp.relative_start(policy))
+            q0 = rp.check_reachable(kin, sp, sq, "start", np.random.default_rng(0))
+            row = {"task": task, "robot": name}
+            for coupling in ("coupled", "sequential"):
+                options = LoopOptions(duration=20.0, coupling=coupling)
+                result = summary(run(policy, kin, q0, tp, tq, options), options)
+                row[coupling] = result["converged_time_s"]
+            rows.append(row)
+            print(f"  coupling {task} on {name}: coupled {row['coupled']} s, sequential "
+                  f"{row['sequential']} s", file=sys.stderr)
+    return rows
+
+
 def markdown(results: dict) -> str:
     lines = ["| GMR state dim | K | one query (us) | vs `gmr` | with covariance (us) | vs `gmr` "
              "| batch 10k (ms) | vs `gmr` |", "|---|---|---|---|---|---|---|---|"]
@@ -205,6 +233,13 @@ def markdown(results: dict) -> str:
             f"| {r['robot']} | {r['nv']} | {r['persistent_osqp_step_us']:.0f} | "
             f"{r['persistent_osqp_qp_p50_us']:.0f} / {r['persistent_osqp_qp_p99_us']:.0f} | "
             f"{r['qpsolvers_osqp_step_us']:.0f} | {r['step_ratio']:.1f}x |")
+    lines += ["", "| time to reach 2 mm / 1 deg (simulated s) | robot | coupled | sequential |",
+              "|---|---|---|---|"]
+    for r in results.get("coupling", []):
+        def fmt(v: float | None) -> str:
+            return "not within 20 s" if v is None else f"{v:.2f}"
+        lines.append(f"| {r['task']} | {r['robot']} | {fmt(r['coupled'])} | "
+                     f"{fmt(r['sequential'])} |")
     return "\n".join(lines)
 
 
@@ -223,6 +258,8 @@ def main() -> None:
     stable_rows = bench_stable_query(workdir)
     print("benchmarking the control step ...", file=sys.stderr)
     control_rows = bench_control_step(workdir)
+    print("benchmarking coupled against sequential ...", file=sys.stderr)
+    coupling_rows = bench_coupling()
     results = {
         "machine": {"python": platform.python_version(), "processor": platform.machine(),
                     "numpy": np.__version__, "gmr": getattr(gmr, "__version__", "?")},
@@ -231,6 +268,7 @@ def main() -> None:
         "fit": fit_rows,
         "stable_query": stable_rows,
         "control_step": control_rows,
+        "coupling": coupling_rows,
     }
     out = Path(args.output)
     tmp = out.with_suffix(".json.tmp")

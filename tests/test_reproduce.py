@@ -185,3 +185,21 @@ def test_reproduce_from_seeded_starts_in_the_region(sample_files, tmp_path: Path
     assert not np.allclose(starts[0], starts[1])  # different seeded starts
     assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "none",
                     "--starts", "2", "--start-q", "0,0,0,1,0,0,0", "-o", tmp_path / "x"]) != 0
+
+
+def test_coupled_reaches_the_target_sooner_than_sequential(sample_files) -> None:
+    """The paper's claim (§V): orienting while transporting is faster than one after the other."""
+    from dsmp.sim import reproduce as rp
+
+    policy = read_model(sample_files["katana_brick"]["model"])
+    kin, _ = rp.load_kinematics("katana", None)
+    tp, tq = rp.default_target(policy, "model")
+    sp, sq = rp.to_world(tp, tq, *rp.relative_start(policy))
+    q0 = rp.check_reachable(kin, sp, sq, "start", np.random.default_rng(0))
+    times = {}
+    for coupling in ("coupled", "sequential"):
+        options = LoopOptions(duration=20.0, coupling=coupling)
+        times[coupling] = summary(run(policy, kin, q0, tp, tq, options), options)[
+            "converged_time_s"]
+    assert times["coupled"] is not None, times
+    assert times["sequential"] is None or times["coupled"] < times["sequential"], times
