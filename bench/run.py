@@ -142,22 +142,19 @@ def bench_control_step(workdir: Path) -> list[dict]:
     """One iteration of the Table I loop (both DS, kinematics, Jacobian, QP, integration)."""
     from dsmp.formats.model import write_model
     from dsmp.robots import load_robot, random_configuration
-    from dsmp.rotations import quat_conjugate, quat_multiply, quat_to_matrix, rotvec_to_quat
+    from dsmp.sim import reproduce as rp
     from dsmp.sim.kinematics import ArmKinematics
     from dsmp.sim.loop import LoopOptions, run
 
     dataset = read_dataset(workdir / "katana_brick.h5")
     policy = fit_policy(dataset, FitOptions(components=8, stability="global", seed=1))
     write_model(workdir / "katana_global.h5", policy)
-    x0 = np.asarray(policy.position.info["demo_start"])
-    r0 = np.asarray(policy.orientation.info["demo_start"])
     rows = []
     for robot in ("ur5", "panda", "kinova"):
         kin = ArmKinematics(load_robot(robot))
         q0 = random_configuration(kin.robot, np.random.default_rng(1), 0.2)
         p, quat, _ = kin.pose_and_jacobian(q0)
-        tq = quat_multiply(quat, quat_conjugate(rotvec_to_quat(r0)))
-        tp = p - quat_to_matrix(tq) @ x0
+        tp, tq = rp.target_for_start(p, quat, *rp.relative_start(policy))
         row: dict = {"robot": robot, "nv": kin.nv}
         run(policy, kin, q0, tp, tq, LoopOptions(duration=0.1))  # warm-up: imports, caches
         for label, solver in (("persistent_osqp", "osqp"), ("qpsolvers_osqp", "qpsolvers:osqp")):

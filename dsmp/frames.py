@@ -29,9 +29,3 @@ def orientation_in_target_frame(quat: Array, target_quat: Array | None) -> Array
         return np.asarray(quat, float).copy()
     return quat_multiply(quat_conjugate(target_quat), quat)
 
-
-def vector_to_target_frame(vector: Array, target_quat: Array | None) -> Array:
-    """Rotate a world-frame vector (a velocity) into the target frame: ``R(q*)^T v``."""
-    if target_quat is None:
-        return np.asarray(vector, float).copy()
-    return np.einsum("...ji,...j->...i", quat_to_matrix(target_quat), vector)

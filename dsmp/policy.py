@@ -71,16 +71,6 @@ class DynamicalSystem:
     def velocity_batch(self, states: Array) -> Array:
         return self.field.velocity_batch(states)  # type: ignore[union-attr]
 
-    def integrate_batch(self, x0: Array, dt: float, steps: int) -> Array:
-        """Explicit Euler from many starts at once: ``(steps + 1, N, d)``."""
-        x = np.array(np.atleast_2d(x0), dtype=float)
-        out = np.empty((steps + 1, *x.shape))
-        out[0] = x
-        for i in range(steps):
-            x = x + dt * self.velocity_batch(x)
-            out[i + 1] = x
-        return out
-
     def integrate(self, x0: Array, dt: float, steps: int, method: str = "euler") -> Array:
         """Roll the DS out from ``x0``: ``(steps + 1, d)`` states (explicit Euler or RK4)."""
         return integrate(self.velocity, x0, dt, steps, method)

@@ -9,25 +9,30 @@ distance to the attractor is compared with a tolerance.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from dsmp.policy import DynamicalSystem
 from dsmp.rotations import Array
+
+if TYPE_CHECKING:  # the stability certificate check uses this module: no import cycle
+    from dsmp.policy import DynamicalSystem
 
 DEFAULT_TOLERANCE = {"cartesian": 1e-3, "rotvec": math.radians(1.0),
                      "axis-angle": math.radians(1.0)}
 MAX_STEP = 0.002  # s: the rollout step is at most the control period of a 500 Hz loop
 
 
+def scaled_box_samples(box: Array, factor: float, n: int, rng: np.random.Generator) -> Array:
+    """``n`` uniform samples of ``box`` (``(2, d)``: min and max) scaled by ``factor``."""
+    centre = 0.5 * (box[0] + box[1])
+    half = 0.5 * factor * np.maximum(box[1] - box[0], 1e-9)
+    return centre + (2.0 * rng.uniform(size=(n, len(centre))) - 1.0) * half
+
+
 def region_starts(ds: DynamicalSystem, factor: float, n: int, seed: int) -> Array:
     """``n`` seeded uniform starts in the bounding box scaled by ``factor`` about its centre."""
-    box = ds.bounding_box
-    centre = 0.5 * (box[0] + box[1])
-    half = 0.5 * np.maximum(box[1] - box[0], 1e-9) * factor
-    rng = np.random.default_rng(seed)
-    return centre + (2.0 * rng.uniform(size=(n, ds.dim)) - 1.0) * half
+    return scaled_box_samples(ds.bounding_box, factor, n, np.random.default_rng(seed))
 
 
 def region_of_applicability(

@@ -50,17 +50,6 @@ def check(instance: Any, schema_name: str, path: str | Path) -> None:
         raise DsmpError(f"does not match {schema_name} at {where}: {err.message}", path)
 
 
-def csv_header(path: str | Path) -> list[str]:
-    """The header row of a CSV, lower-cased, as the reader sees it."""
-    raw = Path(path).read_bytes()
-    if raw.startswith(b"\xef\xbb\xbf"):
-        raw = raw[3:]
-    for line in raw.decode("utf-8", errors="replace").splitlines():
-        if line.strip():
-            return [c.strip().strip('"').lower() for c in line.split(",")]
-    return []
-
-
 def validate_file(path: str | Path) -> str:
     """Validate one file; return its kind, raise :class:`DsmpError` if invalid."""
     from dsmp.formats.hdf5 import describe, file_format
@@ -78,9 +67,9 @@ def validate_file(path: str | Path) -> str:
             check(tomllib.load(f), SCHEMAS["scenario"], path)
         return "scenario"
     if p.suffix.lower() == ".csv":
-        from dsmp.formats.demo_csv import read_demo_csv
+        from dsmp.formats.demo_csv import read_demo_csv, read_header
 
-        check({"columns": csv_header(p)}, SCHEMAS["demo-csv"], path)
+        check({"columns": read_header(p)}, SCHEMAS["demo-csv"], path)
         read_demo_csv(p)
         return "demo-csv"
     fmt = file_format(p)

@@ -12,7 +12,6 @@ from dsmp.control.ik import ClipIk, IkTask, JointSpace, QpIk
 from dsmp.formats.model import read_model
 from dsmp.formats.rollout import read_rollout
 from dsmp.robots import load_robot, random_configuration
-from dsmp.rotations import quat_conjugate, quat_multiply, quat_to_matrix, rotvec_to_quat
 from dsmp.sim.kinematics import ArmKinematics, IdealEndEffector
 from dsmp.sim.loop import LoopOptions, run, summary
 
@@ -21,11 +20,10 @@ SCENARIOS = ROOT / "sample_data" / "scenarios"
 
 def target_for(kin, q_start: np.ndarray, policy) -> tuple[np.ndarray, np.ndarray]:
     """A target placing the robot's start pose at the demonstrations' mean start."""
-    x0 = np.asarray(policy.position.info["demo_start"], float)
-    r0 = np.asarray(policy.orientation.info["demo_start"], float)
+    from dsmp.sim import reproduce as rp
+
     p, quat, _ = kin.pose_and_jacobian(q_start)
-    tq = quat_multiply(quat, quat_conjugate(rotvec_to_quat(r0)))
-    return p - quat_to_matrix(tq) @ x0, tq
+    return rp.target_for_start(p, quat, *rp.relative_start(policy))
 
 
 @pytest.fixture(scope="module")

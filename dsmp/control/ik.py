@@ -74,6 +74,11 @@ class JointSpace:
     middle: Array  # (nv,) theta_0
     bounded: Array  # (nv,) bool
 
+    def violations(self, theta: Array, tol: float = 1e-9) -> int:
+        """Bounded joints outside ``[lower - tol, upper + tol]``."""
+        b = self.bounded
+        return int(np.sum((theta[b] < self.lower[b] - tol) | (theta[b] > self.upper[b] + tol)))
+
 
 def centering_weights(theta: Array, joints: JointSpace, scale: float) -> Array:
     """``w_i = scale (eps + zeta_i^8)`` (zero for continuous joints)."""

@@ -163,6 +163,20 @@ def _decode(raw: bytes, path: str) -> str:
         ) from None
 
 
+def header_columns(line: str) -> list[str]:
+    """Column names of a header line, as the reader matches them (trimmed, unquoted, lower)."""
+    return [c.strip().strip('"').lower() for c in line.split(",")]
+
+
+def read_header(path: str | Path) -> list[str]:
+    """The header row of a demonstration CSV (empty if the file has no non-blank line)."""
+    path = str(path)
+    for line in _decode(Path(path).read_bytes(), path).splitlines():
+        if line.strip():
+            return header_columns(line)
+    return []
+
+
 def read_demo_csv(
     path: str | Path,
     length_unit: str = "m",
@@ -194,7 +208,7 @@ def read_demo_csv(
     if not numbered:
         raise DsmpError(f"empty file; expected a header row and samples; {SCHEMA_HINT}", path)
     header_line, header_text = numbered[0]
-    header = [c.strip().strip('"').lower() for c in header_text.split(",")]
+    header = header_columns(header_text)
     layout = _layout(header, path)
     body = numbered[1:]
     if not body:

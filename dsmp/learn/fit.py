@@ -18,6 +18,7 @@ from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.lyapunov import KINDS, fit_lyapunov
 from dsmp.learn.stability import MODES, StableField, check_field, make_local_fix
 from dsmp.policy import VARIABLES, DynamicalSystem, Policy
+from dsmp.region import DEFAULT_TOLERANCE, scaled_box_samples
 
 ORIENTATIONS = ("rotvec", "axis-angle")
 WHICH = ("both", "position", "orientation")
@@ -109,11 +110,9 @@ def _system(name: str, representation: str, variables: tuple[list[str], list[str
             np.median(lyap.value_and_gradient_batch(starts)[0]))
         field.step_margin = options.step_margin
         # arrival-time bound from the region of applicability (the 2x box) into the tolerance
-        tol = 1e-3 if representation == "cartesian" else np.radians(1.0)
-        centre, half = box.mean(axis=0), np.maximum(box[1] - box[0], 1e-9)
-        rng = np.random.default_rng(options.seed)
-        corners = centre + half * (2 * rng.uniform(size=(4000, d)) - 1)
-        v_start = float(lyap.value_and_gradient_batch(corners)[0].max())
+        tol = DEFAULT_TOLERANCE[representation]
+        region = scaled_box_samples(box, 2.0, 4000, np.random.default_rng(options.seed))
+        v_start = float(lyap.value_and_gradient_batch(region)[0].max())
         v_end = float(np.linalg.eigvalsh(lyap.p0).min()) * (tol / lyap.scale) ** 2
         info["arrival_tolerance"] = tol
         info["arrival_time_bound"] = field.arrival_time_bound(v_start, v_end)

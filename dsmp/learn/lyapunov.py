@@ -139,27 +139,23 @@ def check_certificate(lyap: Lyapunov) -> str | None:
 
 
 # ---- learning ---------------------------------------------------------------------------------
-def _unpack(theta: Array, d: int, n_terms: int, learn_p0: bool) -> tuple[Array, Array, Array]:
+def _unpack(theta: Array, d: int, n_terms: int) -> tuple[Array, Array, Array, Array, Array]:
+    """Parameters -> ``(L_0, P0, L_l, P_l, mu_l)``: ``P0 = L_0 L_0^T + eps tr/d I``,
+    ``P_l = L_l L_l^T`` (``L`` lower triangular)."""
     tri = np.tril_indices(d)
     nt = len(tri[0])
-    i = 0
-    if learn_p0:
-        l0 = np.zeros((d, d))
-        l0[tri] = theta[:nt]
-        p0 = l0 @ l0.T
-        p0 = p0 + (_EPS_P0 * np.trace(p0) / d + 1e-9) * np.eye(d)
-        i = nt
-    else:
-        p0 = np.eye(d)
-    p = np.empty((n_terms, d, d))
+    l0 = np.zeros((d, d))
+    l0[tri] = theta[:nt]
+    a0 = l0 @ l0.T
+    p0 = a0 + (_EPS_P0 * np.trace(a0) / d + 1e-9) * np.eye(d)
+    ls = np.zeros((n_terms, d, d))
     mu = np.empty((n_terms, d))
+    i = nt
     for t in range(n_terms):
-        ll = np.zeros((d, d))
-        ll[tri] = theta[i : i + nt]
-        p[t] = ll @ ll.T
+        ls[t][tri] = theta[i : i + nt]
         mu[t] = theta[i + nt : i + nt + d]
         i += nt + d
-    return p0, p, mu
+    return l0, p0, ls, ls @ ls.transpose(0, 2, 1), mu
 
 
 _RIDGE = 1e-6  # keeps the parameters bounded (V's scale is otherwise free)
@@ -178,19 +174,7 @@ def _objective_and_gradient(
     n = len(u)
     tri = np.tril_indices(d)
     nt = len(tri[0])
-    l0 = np.zeros((d, d))
-    l0[tri] = theta[:nt]
-    a0 = l0 @ l0.T
-    p0 = a0 + (_EPS_P0 * np.trace(a0) / d + 1e-9) * np.eye(d)
-    ls, ps, mus = [], [], []
-    i = nt
-    for _ in range(terms):
-        ll = np.zeros((d, d))
-        ll[tri] = theta[i : i + nt]
-        ls.append(ll)
-        ps.append(ll @ ll.T)
-        mus.append(theta[i + nt : i + nt + d])
-        i += nt + d
+    l0, p0, ls, ps, mus = _unpack(theta, d, terms)
     g = 2.0 * u @ p0
     cache = []
     for p_l, mu_l in zip(ps, mus, strict=True):
@@ -283,7 +267,7 @@ def fit_lyapunov(
         if best is None or result.fun < best.fun:
             best = result
     assert best is not None
-    p0, p, mu = _unpack(best.x, d, terms, True)
+    _, p0, _, p, mu = _unpack(best.x, d, terms)
     # V's scale is free: V -> c V (P0 -> c P0, P_l -> sqrt(c) P_l) with trace(P0) = d
     c = d / float(np.trace(p0))
     p0, p = c * p0, np.sqrt(c) * p

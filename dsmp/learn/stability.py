@@ -43,6 +43,7 @@ import numpy as np
 
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.lyapunov import Lyapunov, check_certificate
+from dsmp.region import scaled_box_samples
 from dsmp.rotations import Array
 
 MODES = ("none", "local", "global")
@@ -214,10 +215,10 @@ def check_field(field: StableField, box: Array, samples: int = 2000, seed: int =
         if not field.v_near > 0 or not field.step_margin >= 0:
             return "V_near must be positive and the step margin non-negative"
         rng = np.random.default_rng(seed)
-        centre, half = 0.5 * (box[0] + box[1]), np.maximum(box[1] - box[0], 1e-9)
-        region = centre + (rng.uniform(size=(samples, len(centre))) - 0.5) * 2.0 * half
+        region = scaled_box_samples(box, 2.0, samples, rng)
         x_star = field.lyapunov.centre
-        shell = x_star + 1e-3 * half * rng.normal(size=(samples // 4, len(centre)))
+        extent = np.maximum(box[1] - box[0], 1e-9)
+        shell = x_star + 1e-3 * extent * rng.normal(size=(samples // 4, len(x_star)))
         states = np.vstack([region, shell])
         states = states[np.linalg.norm(states - x_star, axis=1) > 1e-12]
         rate, required = field.lyapunov_rates(states)

@@ -11,9 +11,15 @@ from __future__ import annotations
 import numpy as np
 
 from dsmp.control.ik import JointSpace
-from dsmp.errors import DsmpError
-from dsmp.robots import Robot, ee_pose_and_jacobian, integrate
-from dsmp.rotations import Array, quat_multiply, quat_normalize, quat_rotate, rotvec_to_quat
+from dsmp.robots import Robot, ee_pose_and_jacobian, integrate, random_configuration
+from dsmp.rotations import (
+    Array,
+    quat_conjugate,
+    quat_multiply,
+    quat_normalize,
+    quat_to_rotvec,
+    rotvec_to_quat,
+)
 
 
 class ArmKinematics:
@@ -63,10 +69,7 @@ class ArmKinematics:
 
     def violations(self, q: Array, tol: float = 1e-9) -> int:
         """Bounded joints outside their limits."""
-        th = self.theta(q)
-        b = self.joints.bounded
-        return int(np.sum((th[b] < self.joints.lower[b] - tol)
-                          | (th[b] > self.joints.upper[b] + tol)))
+        return self.joints.violations(self.theta(q), tol)
 
     def clip(self, q: Array) -> Array:
         """``q`` with every bounded joint clipped into its limits."""
@@ -83,8 +86,6 @@ class ArmKinematics:
 
         Returns ``(q, position error m, angle error rad)`` of the best attempt.
         """
-        from dsmp.robots import random_configuration
-
         best = (q0, np.inf, np.inf)
         for attempt in range(restarts + 1):
             q = q0.copy() if attempt == 0 else random_configuration(self.robot, rng, 0.05)
@@ -95,9 +96,7 @@ class ArmKinematics:
                     err = err_p
                     j = jac[:3]
                 else:
-                    dq = quat_multiply(quaternion, np.array([quat[0], *(-quat[1:])]))
-                    from dsmp.rotations import quat_to_rotvec
-
+                    dq = quat_multiply(quaternion, quat_conjugate(quat))
                     err_r = quat_to_rotvec(dq if dq[0] >= 0 else -dq)
                     err = np.concatenate([err_p, 0.3 * err_r])
                     j = np.vstack([jac[:3], 0.3 * jac[3:]])
@@ -142,9 +141,6 @@ class IdealEndEffector:
         quat = quat_normalize(quat_multiply(rotvec_to_quat(v[3:] * dt), q[3:]))
         return np.concatenate([q[:3] + v[:3] * dt, quat])
 
-    def violations(self, q: Array, tol: float = 1e-9) -> int:
-        return 0
-
     def clip(self, q: Array) -> Array:
         return q
 
@@ -161,11 +157,3 @@ def displaced_pose(position: Array, quaternion: Array, displacement: Array,
     return (position + displacement,
             quat_normalize(quat_multiply(rotvec_to_quat(rotation), quaternion)))
 
-
-def check_robot_dof(kin: ArmKinematics | IdealEndEffector, wants_orientation: bool) -> None:
-    """Refuse nothing today; hook for robots that cannot control orientation at all."""
-    if wants_orientation and kin.nv < 3:
-        raise DsmpError(f"robot {kin.name} has {kin.nv} joints: too few for orientation control")
-
-
-__all__ = ["ArmKinematics", "IdealEndEffector", "displaced_pose", "quat_rotate"]

@@ -28,11 +28,11 @@ from dsmp.control.ik import IkTask, make_ik
 from dsmp.policy import DynamicalSystem, Policy
 from dsmp.rotations import (
     Array,
+    quat_conjugate,
     quat_multiply,
     quat_normalize,
     quat_to_matrix,
     quat_to_rotvec,
-    rotation_angle,
     rotvec_to_quat,
     skew,
     so3_left_jacobian,
@@ -117,9 +117,9 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
     """Reproduce the task from ``q0`` towards the target, applying ``scenario``'s events."""
     pos_ds = policy.position
     ori_ds = policy.orientation if options.use_orientation else None
-    ik = make_ik(options.ik, kin.joints, options.dt, options.qp_solver,
-                 options.centering_weight)
     ideal = isinstance(kin, IdealEndEffector)
+    ik = None if ideal else make_ik(options.ik, kin.joints, options.dt, options.qp_solver,
+                                    options.centering_weight)
     rng = np.random.default_rng(options.seed)
     q = np.array(q0, float)
     v_applied = np.zeros(kin.nv)
@@ -164,7 +164,7 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
                                                   quat))
         rot_t = quat_to_matrix(tq)
         x = rot_t.T @ (meas_p - tp)  # Fig. 1: the end effector in the target's frame
-        tq_inv = np.array([tq[0], -tq[1], -tq[2], -tq[3]])
+        tq_inv = quat_conjugate(tq)
         rel_q = quat_multiply(tq_inv, meas_q)
         reference = prev_rel_q if prev_rel_q is not None else _IDENTITY
         if float(rel_q @ reference) < 0.0:  # keep the quaternion sign continuous
@@ -183,17 +183,14 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
             jl = rot_t @ so3_left_jacobian(r)
             if options.coupling == "sequential" and not orientation_on:
                 orientation_on = float(np.linalg.norm(x)) < options.sequential_switch
-            if orientation_on:
-                omega = target_w + jl @ r_dot
-                w_w = _weight(jl @ cov_r @ jl.T)
-            else:  # two-stage baseline: hold the orientation while the hand travels
-                omega = target_w
-                w_w = _weight(jl @ cov_r @ jl.T)
-        task = IkTask(jac, p_dot, omega, w_x, w_w)
-        if ideal:
+            # the two-stage baseline holds the orientation while the hand travels
+            omega = target_w + jl @ r_dot if orientation_on else target_w
+            w_w = _weight(jl @ cov_r @ jl.T)
+        theta = kin.theta(q)
+        if ik is None:
             v_cmd, ok, solve_time = np.concatenate([p_dot, omega]), True, 0.0
         else:
-            result = ik.solve(task, kin.theta(q))
+            result = ik.solve(IkTask(jac, p_dot, omega, w_x, w_w), theta)
             v_cmd, ok, solve_time = result.velocity, result.ok, result.solve_time
         if not ok or not np.all(np.isfinite(v_cmd)):
             v_cmd, ok = np.zeros(kin.nv), False
@@ -217,7 +214,7 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         out.command.append(np.concatenate([p_dot, omega]))
         out.qp_ok.append(ok)
         out.qp_time.append(solve_time)
-        out.violations.append(kin.violations(q))
+        out.violations.append(kin.joints.violations(theta))
         reached = (float(np.linalg.norm(true_x)) <= options.position_tolerance
                    and (ori_ds is None or float(np.linalg.norm(true_r))
                         <= options.orientation_tolerance))
@@ -275,6 +272,6 @@ def summary(rollout: Rollout, options: LoopOptions) -> dict[str, Any]:
         "qp_time_us": {k: float(np.percentile(times, q) * 1e6) if len(times) else 0.0
                        for k, q in (("p50", 50), ("p99", 99), ("max", 100))},
         "events": len(rollout.events),
-        "orientation_angle_deg_start": math.degrees(float(rotation_angle(rotvec_to_quat(
-            a["rel_rotvec"][0])))),
+        # rel_rotvec is taken from the w >= 0 quaternion: its norm is the angle, in [0, pi]
+        "orientation_angle_deg_start": math.degrees(float(np.linalg.norm(a["rel_rotvec"][0]))),
     }

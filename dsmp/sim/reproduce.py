@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -14,6 +13,7 @@ from dsmp.policy import Policy
 from dsmp.rotations import (
     Array,
     axis_angle_to_quat,
+    quat_conjugate,
     quat_multiply,
     quat_normalize,
     quat_to_matrix,
@@ -64,8 +64,6 @@ def parse_pose(text: str, option: str) -> tuple[Array, Array]:
 
 def default_target(policy: Policy, model_file: str) -> tuple[Array, Array]:
     ref = policy.provenance.get("reference_target")
-    if isinstance(ref, str):
-        ref = json.loads(ref)
     if not ref:
         raise DsmpError("records no target pose (its dataset had no 3-D target); give "
                         "--target-pose x,y,z,qw,qx,qy,qz", model_file)
@@ -75,9 +73,7 @@ def default_target(policy: Policy, model_file: str) -> tuple[Array, Array]:
 def relative_start(policy: Policy) -> tuple[Array, Array]:
     """The demonstrations' mean start, in the target frame (position, quaternion)."""
     def start_of(ds: Any) -> Array:
-        value = ds.info.get("demo_start")
-        if isinstance(value, str):
-            value = json.loads(value)
+        value = ds.info.get("demo_start")  # the model reader decodes it from JSON
         return np.asarray(value if value is not None else ds.bounding_box.mean(axis=0), float)
 
     position = start_of(policy.position) if policy.position is not None else np.zeros(3)
@@ -95,6 +91,14 @@ def to_world(target_p: Array, target_q: Array, rel_p: Array, rel_q: Array) -> tu
     """Pose in the world from a pose in the target frame."""
     return (target_p + quat_to_matrix(target_q) @ rel_p,
             quat_normalize(quat_multiply(target_q, rel_q)))
+
+
+def target_for_start(start_p: Array, start_q: Array, rel_p: Array,
+                     rel_q: Array) -> tuple[Array, Array]:
+    """The target pose that puts a world pose at ``(rel_p, rel_q)`` in the target's frame
+    (the inverse of :func:`to_world`)."""
+    target_q = quat_normalize(quat_multiply(start_q, quat_conjugate(rel_q)))
+    return start_p - quat_to_matrix(target_q) @ rel_p, target_q
 
 
 def check_reachable(kin: ArmKinematics | IdealEndEffector, position: Array, quat: Array | None,
