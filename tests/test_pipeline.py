@@ -304,3 +304,36 @@ def test_evaluate_region_cli(sample_files, tmp_path: Path, capsys) -> None:
     assert run_cli(["evaluate", "--model", model, "--starts", "20", "--format", "json",
                     "-o", again]) == 0
     assert again.read_bytes() == out.read_bytes()
+
+
+@pytest.mark.parametrize(
+    ("argv", "phrases"),
+    [
+        (["fit", "DATASET", "--decay-rate", "-1", "-o", "OUT"], ["--decay-rate"]),
+        (["fit", "DATASET", "--lyapunov-terms", "-1", "-o", "OUT"], ["--lyapunov-terms"]),
+        (["fit", "DATASET", "--local-radius", "0", "-o", "OUT"], ["--local-radius"]),
+        (["fit", "DATASET", "--stability", "magic", "-o", "OUT"], ["--stability", "magic"]),
+        (["evaluate", "--model", "DATASET", "-o", "OUT"], ["dataset.h5", "dsmp-model"]),
+        (["evaluate", "--model", "MODEL", "--region", "0", "-o", "OUT"], ["--region"]),
+        (["evaluate", "--model", "MODEL", "--time-budget", "-2", "-o", "OUT"], ["--time-budget"]),
+        (["evaluate", "--model", "MODEL", "-o", "MISSING/region.json"], ["does not exist"]),
+        (["reproduce", "MODEL", "--robot", "none", "--starts", "2", "-o", "MISSING/sweep"],
+         ["does not exist"]),
+        (["reproduce", "MODEL", "--robot", "none", "--starts", "0", "-o", "OUT"], ["--starts"]),
+    ],
+)
+def test_stability_region_and_sweep_options_bad_input(sample_files, tmp_path: Path, capsys,
+                                                      argv, phrases) -> None:
+    names = {"DATASET": str(sample_files["katana_brick"]["dataset"]),
+             "MODEL": str(sample_files["katana_brick"]["model"]),
+             "OUT": str(tmp_path / "out.h5"),
+             "MISSING/region.json": str(tmp_path / "missing" / "region.json"),
+             "MISSING/sweep": str(tmp_path / "missing" / "sweep")}
+    argv = [names.get(a, a) for a in argv]
+    before = {p.name for p in tmp_path.iterdir()}
+    code = run_cli(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0 and len(err) == 1 and err[0].startswith("error:"), err
+    for phrase in phrases:
+        assert phrase in err[0], err[0]
+    assert {p.name for p in tmp_path.iterdir()} == before  # nothing written
