@@ -27,8 +27,8 @@ reachable by the bundled model, so the tasks can be reproduced on the robots.
 
 Tasks
 -----
-``katana_brick`` (4 demonstrations, 100 Hz, robot ``katana``)
-    A Neuronics KATANA 6M180 (``dsmp/robots/urdf/katana.urdf``; base at the
+``katana_brick`` (4 demonstrations, 100 Hz, robot ``katana-6m180``)
+    A Neuronics KATANA 6M180 (``dsmp/robots/urdf/katana_6m180.urdf``; base at the
     origin, z up) picks a brick on its left (pan +35 deg, about 0.33 m from
     the base axis, z ~ 0.09 m), lifts it (shoulder and elbow raise the forearm
     by ~35 deg: the brick rises by 5-15 cm above the higher of the pick and
@@ -209,7 +209,7 @@ class Demo:
 # is held at the middle of its range (42 deg wide: 21 deg from both stops).
 KATANA = TaskSpec(
     name="katana_brick",
-    robot="katana",
+    robot="katana-6m180",
     rate_hz=100.0,
     duration_range_s=(3.0, 5.0),
     q_start_deg=(35.0, 80.0, -96.0, 42.0, 0.0, -4.0),

@@ -37,6 +37,7 @@ needs_erd = pytest.mark.skipif(not HAVE_ERD, reason="example-robot-data is not i
 # name: (nq, nv, default end-effector frame)
 EXPECTED = {
     "katana": (6, 6, "katana_tcp"),
+    "katana-6m180": (6, 6, "katana_tcp"),
     "hoap3-arm": (4, 4, "hoap3_hand"),
     "ur5": (6, 6, "tool0"),
     "panda": (7, 7, "panda_hand_tcp"),
@@ -144,7 +145,7 @@ def test_jacobian_matches_finite_differences_of_the_pose(robots, name):
 
 
 def test_katana_dimensions_and_gripper_down():
-    robot = load_robot("katana")
+    robot = load_robot("katana-6m180")
     p, quat = ee_pose(robot, np.zeros(6))  # stretched horizontally along +x
     np.testing.assert_allclose(p, [0.190 + 0.139 + 0.3028, 0.0, 0.2015], atol=1e-9)
     # upper arm up, forearm forward, wrist down: the gripper points down, R_x(180 deg)
@@ -153,6 +154,22 @@ def test_katana_dimensions_and_gripper_down():
     assert abs(abs(quat[1]) - 1.0) < 1e-9
     # the 6th joint (gripper motor) does not move the tool centre point
     assert np.allclose(ee_jacobian(robot, robot.q_middle)[:, 5], 0.0)
+
+
+def test_paper_katana_is_the_6m180_plus_a_wrist_yaw():
+    """``katana`` (6-DOF, as the paper treats it) equals the 6M180 with the added yaw at 0, and
+    its Jacobian has full rank 6 where the 6M180's has rank 5."""
+    paper, built = load_robot("katana"), load_robot("katana-6m180")
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q = random_configuration(built, rng, 0.1)  # M1..M5, jaw
+        q_paper = np.array([*q[:4], 0.0, q[4]])  # M1..M4, yaw = 0, M5
+        p1, quat1 = ee_pose(built, q)
+        p2, quat2 = ee_pose(paper, q_paper)
+        np.testing.assert_allclose(p2, p1, atol=1e-12)
+        np.testing.assert_allclose(quat2, quat1, atol=1e-12)
+        assert np.linalg.matrix_rank(ee_jacobian(paper, q_paper), tol=1e-6) == 6
+        assert np.linalg.matrix_rank(ee_jacobian(built, q), tol=1e-6) == 5
 
 
 def test_hoap3_dimensions():
@@ -234,7 +251,7 @@ def test_hoap3_reaches_the_sample_workspace():
 
 def test_unknown_name_lists_the_robots():
     with pytest.raises(DsmpError, match=r"unknown robot 'ur10'; known robots: katana, "
-                                        r"hoap3-arm, ur5, panda, kinova, none"):
+                                        r"katana-6m180, hoap3-arm, ur5, panda, kinova, none"):
         load_robot("ur10")
 
 

@@ -2,8 +2,10 @@
 
 Names (``list_robots()``):
 
-* ``katana``    Neuronics KATANA 6M180, 6 joints (5 arm joints + the gripper motor, which does
-                not move the tool centre point), bundled URDF ``urdf/katana.urdf``;
+* ``katana``    Neuronics KATANA as the paper treats it, 6-DOF: the 6M180 kinematics with a
+                wrist yaw as its 6th joint (an approximation, see ``urdf/katana_6dof.urdf``);
+* ``katana-6m180``  the KATANA 6M180 as built, 6 joints (5 arm joints + the gripper motor,
+                which does not move the tool centre point), ``urdf/katana_6m180.urdf``;
 * ``hoap3-arm`` Fujitsu HOAP-3 right arm, 4 joints, bundled URDF ``urdf/hoap3_arm.urdf``;
 * ``ur5``, ``panda``, ``kinova``  the URDFs shipped by the ``example-robot-data`` package
                 (Panda with its two finger joints locked open: a 7-joint arm; Kinova JACO2
@@ -120,9 +122,13 @@ class _Entry:
 
 _ENTRIES: dict[str, _Entry] = {
     "katana": _Entry(
-        RobotInfo("katana", "Neuronics KATANA 6M180: 5 arm joints + gripper motor (6 joints; "
-                  "the 6th does not move the TCP)", 6, 6, "katana_tcp", "dsmp"),
-        "katana.urdf"),
+        RobotInfo("katana", "Neuronics KATANA as the paper treats it: 6-DOF (the 6M180 with "
+                  "a wrist yaw for its 6th DOF, an approximation)", 6, 6, "katana_tcp", "dsmp"),
+        "katana_6dof.urdf"),
+    "katana-6m180": _Entry(
+        RobotInfo("katana-6m180", "Neuronics KATANA 6M180 as built: 5 arm joints + gripper "
+                  "motor (the 6th does not move the TCP)", 6, 6, "katana_tcp", "dsmp"),
+        "katana_6m180.urdf"),
     "hoap3-arm": _Entry(
         RobotInfo("hoap3-arm", "Fujitsu HOAP-3 right arm: shoulder pitch/roll, upper-arm yaw, "
                   "elbow; base frame at the shoulder", 4, 4, "hoap3_hand", "dsmp"),
