@@ -354,10 +354,11 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     else:
         tp, tq = rp.default_target(policy, model_file)
     use_orientation = not position_only
-    rp.check_reachable(kin, tp, tq if use_orientation else None, "the target pose", rng)
+    q_target = rp.check_reachable(kin, tp, tq if use_orientation else None, "the target pose",
+                                  rng)
     if n_starts is not None:
         starts = rp.region_start_configurations(kin, policy, tp, tq, n_starts, factor, seed,
-                                                use_orientation)
+                                                use_orientation, q_seed=q_target)
         q0 = starts[0]
     elif start_q:
         try:

@@ -100,13 +100,33 @@ def step_bounds(theta: Array, joints: JointSpace, dt: float) -> tuple[Array, Arr
     return lower, upper
 
 
+CENTERING_MODES = ("nullspace", "paper")
+TASK_DAMPING = 1e-3  # Levenberg damping of the task term, relative to its mean diagonal
+LIMIT_BAND = 0.8  # |zeta| above which the limit term pulls a joint back towards the middle
+LIMIT_WEIGHT = 1.0  # its weight at the limit, relative to the mean diagonal of the task term
+
+
+def limit_weights(theta: Array, joints: JointSpace, scale: float) -> Array:
+    """``scale ((|zeta| - b) / (1 - b))^2`` for ``|zeta| > b`` (zero inside the band)."""
+    half = np.where(joints.bounded, 0.5 * (joints.upper - joints.lower), 1.0)
+    zeta = np.where(joints.bounded, (theta - joints.middle) / half, 0.0)
+    band = np.clip((np.abs(zeta) - LIMIT_BAND) / (1.0 - LIMIT_BAND), 0.0, 1.0)
+    return scale * band**2
+NULLSPACE_DAMPING = 1e-3  # damping of the pseudo-inverse in the null-space projector
+
+
 class _Objective:
     """Assemble ``1/2 v^T P v + q^T v`` of Eq. 9 (P, q with a factor 2 absorbed)."""
 
-    def __init__(self, joints: JointSpace, centering_weight: float, centering_gain: float):
+    def __init__(self, joints: JointSpace, centering_weight: float, centering_gain: float,
+                 centering: str = "nullspace"):
+        if centering not in CENTERING_MODES:
+            raise ValueError(f"unknown centering {centering!r}")
         self.joints = joints
         self.centering_weight = centering_weight
         self.centering_gain = centering_gain
+        self.centering = centering
+        self._bounded = joints.bounded.astype(float)
 
     def build(self, task: IkTask, theta: Array) -> tuple[Array, Array]:
         jl, ja = task.jacobian[:3], task.jacobian[3:]
@@ -119,19 +139,41 @@ class _Objective:
                   if np.any(w)]
         task_scale = min(traces) if traces else 1.0
         w = centering_weights(theta, self.joints, self.centering_weight * max(task_scale, 1e-12))
-        centre = self.centering_gain * (self.joints.middle - theta)
-        p = p + np.diag(w + 1e-9 * max(task_scale, 1.0))
-        q = q - w * np.where(self.joints.bounded, centre, 0.0)
+        away = self.centering_gain * (self.joints.middle - theta) * self._bounded
+        centre = away
+        if self.centering == "nullspace":
+            centre = self._null_space_part(task, away)
+            # near a limit the joint is pulled back whatever it costs the task
+            w_limit = limit_weights(theta, self.joints, LIMIT_WEIGHT * float(np.mean(np.diag(p))))
+            p = p + np.diag(w_limit)
+            q = q - w_limit * away
+        # damped least squares: bounded joint speeds through singularities
+        damping = TASK_DAMPING * float(np.mean(np.diag(p))) + 1e-9 * max(task_scale, 1.0)
+        p = p + np.diag(w + damping)
+        q = q - w * centre
         return 0.5 * (p + p.T), q
+
+    @staticmethod
+    def _null_space_part(task: IkTask, velocity: Array) -> Array:
+        """``(I - J^+ J) velocity`` for the task rows in use (damped pseudo-inverse)."""
+        rows = [r for r, w in ((task.jacobian[:3], task.linear_weight),
+                               (task.jacobian[3:], task.angular_weight)) if np.any(w)]
+        if not rows:
+            return velocity
+        jac = rows[0] if len(rows) == 1 else task.jacobian
+        gram = jac @ jac.T
+        gram[np.diag_indices_from(gram)] += NULLSPACE_DAMPING**2
+        return velocity - jac.T @ np.linalg.solve(gram, jac @ velocity)
 
 
 class QpIk:
     """Eq. 9-10 with hard limits, one persistent warm-started OSQP problem (or qpsolvers)."""
 
     def __init__(self, joints: JointSpace, dt: float, solver: str = "osqp",
-                 centering_weight: float = 1e-2, centering_gain: float = 1.0) -> None:
+                 centering_weight: float = 1e-2, centering_gain: float = 1.0,
+                 centering: str = "nullspace") -> None:
         self.joints, self.dt, self.solver = joints, dt, solver
-        self.objective = _Objective(joints, centering_weight, centering_gain)
+        self.objective = _Objective(joints, centering_weight, centering_gain, centering)
         n = len(joints.lower)
         self.n = n
         self._osqp = None
@@ -183,9 +225,9 @@ class ClipIk:
     """Baseline: Eq. 10 without constraints, ``v = P^{-1}(-q)``, joints clipped at the limits."""
 
     def __init__(self, joints: JointSpace, dt: float, centering_weight: float = 1e-2,
-                 centering_gain: float = 1.0) -> None:
+                 centering_gain: float = 1.0, centering: str = "nullspace") -> None:
         self.joints, self.dt = joints, dt
-        self.objective = _Objective(joints, centering_weight, centering_gain)
+        self.objective = _Objective(joints, centering_weight, centering_gain, centering)
 
     def solve(self, task: IkTask, theta: Array) -> IkResult:
         start = time.perf_counter()
@@ -228,12 +270,14 @@ def clip_to_limits(v: Array, theta: Array, joints: JointSpace, dt: float) -> Arr
 
 
 def make_ik(kind: str, joints: JointSpace, dt: float, solver: str = "osqp",
-            centering_weight: float = 1e-2) -> QpIk | ClipIk | PinvIk:
+            centering_weight: float = 1e-2, centering: str = "nullspace"
+            ) -> QpIk | ClipIk | PinvIk:
     """``kind``: ``qp`` (Eq. 9-10 with hard limits), ``clip`` or ``pinv`` (baselines)."""
     if kind == "qp":
-        return QpIk(joints, dt, solver=solver, centering_weight=centering_weight)
+        return QpIk(joints, dt, solver=solver, centering_weight=centering_weight,
+                    centering=centering)
     if kind == "clip":
-        return ClipIk(joints, dt, centering_weight=centering_weight)
+        return ClipIk(joints, dt, centering_weight=centering_weight, centering=centering)
     if kind == "pinv":
         return PinvIk(joints, dt)
     raise ValueError(f"unknown IK {kind!r}")

@@ -67,6 +67,12 @@ class ArmKinematics:
     def integrate(self, q: Array, v: Array, dt: float) -> Array:
         return integrate(self.robot, q, v * dt)
 
+    def joint_position_fraction(self, q: Array) -> Array:
+        """``zeta = (theta - middle) / half range`` per bounded joint (-1, 1 at the limits)."""
+        j = self.joints
+        b = j.bounded
+        return (self.theta(q)[b] - j.middle[b]) / (0.5 * (j.upper[b] - j.lower[b]))
+
     def violations(self, q: Array, tol: float = 1e-9) -> int:
         """Bounded joints outside their limits."""
         return self.joints.violations(self.theta(q), tol)

@@ -41,6 +41,10 @@ from dsmp.sim.kinematics import ArmKinematics, IdealEndEffector, displaced_pose
 
 COVARIANCE_FLOOR = 1e-9  # added to every task covariance before inversion (units^2/s^2)
 _IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+# The relative quaternion's sign is kept continuous (no jump of the rotation-vector state at
+# the pi branch cut) until the angle exceeds pi + 0.2 rad; then the short rotation is taken
+# again, so the DS never steers the long way round (a full extra turn the joints cannot make).
+_BRANCH_HYSTERESIS = math.sin(0.1)  # -w threshold: angle > pi + 0.2 rad
 
 
 @dataclass
@@ -54,6 +58,7 @@ class LoopOptions:
     position_tolerance: float = 2e-3  # m
     orientation_tolerance: float = math.radians(1.0)  # rad
     centering_weight: float = 1e-2
+    centering: str = "nullspace"  # nullspace | paper (theta_0 - theta as in Eq. 9)
     sequential_switch: float = 0.01  # m: sequential coupling turns orientation on below this
     seed: int = 0  # sensor noise
     use_orientation: bool = True
@@ -119,7 +124,7 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
     ori_ds = policy.orientation if options.use_orientation else None
     ideal = isinstance(kin, IdealEndEffector)
     ik = None if ideal else make_ik(options.ik, kin.joints, options.dt, options.qp_solver,
-                                    options.centering_weight)
+                                    options.centering_weight, options.centering)
     rng = np.random.default_rng(options.seed)
     q = np.array(q0, float)
     v_applied = np.zeros(kin.nv)
@@ -167,7 +172,9 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         tq_inv = quat_conjugate(tq)
         rel_q = quat_multiply(tq_inv, meas_q)
         reference = prev_rel_q if prev_rel_q is not None else _IDENTITY
-        if float(rel_q @ reference) < 0.0:  # keep the quaternion sign continuous
+        if float(rel_q @ reference) < 0.0:  # keep the quaternion sign continuous ...
+            rel_q = -rel_q
+        if rel_q[0] < -_BRANCH_HYSTERESIS:  # ... but past pi + h, go back to the short way
             rel_q = -rel_q
         prev_rel_q = rel_q
         r = quat_to_rotvec(rel_q)

@@ -79,11 +79,7 @@ def relative_start(policy: Policy) -> tuple[Array, Array]:
     position = start_of(policy.position) if policy.position is not None else np.zeros(3)
     quat = np.array([1.0, 0.0, 0.0, 0.0])
     if policy.orientation is not None:
-        state = start_of(policy.orientation)
-        if policy.orientation.representation == "rotvec":
-            quat = rotvec_to_quat(state)
-        else:
-            quat = axis_angle_to_quat(state[:3], state[3])
+        quat = _state_to_quat(policy, start_of(policy.orientation))
     return position, quat
 
 
@@ -135,14 +131,18 @@ def check_start_q(kin: ArmKinematics | IdealEndEffector, q: Array) -> Array:
 def region_start_configurations(
     kin: ArmKinematics | IdealEndEffector, policy: Policy, target_p: Array, target_q: Array,
     n: int, factor: float, seed: int, use_orientation: bool, max_draws: int = 50,
+    q_seed: Array | None = None,
 ) -> list[Array]:
     """``n`` seeded starts filling the demonstrations' box scaled by ``factor``.
 
     Positions (and orientations) are drawn in the target frame from the DS bounding boxes
-    (:func:`dsmp.region.region_starts`); each is solved by IK.  A drawn position the robot
-    cannot reach within 2 mm is replaced by the next draw of the same seeded stream; the
-    orientation is matched as closely as the arm allows (an under-actuated arm reaches only a
-    subset), and the rollout records the start it really had.
+    (:func:`dsmp.region.region_starts`); each is solved by IK from ``q_seed`` (the
+    configuration reaching the target: starts stay on the arm's IK branch of the task, default
+    the middle of the ranges).  A drawn position the robot cannot reach within 2 mm is replaced
+    by the next draw of the same seeded stream; the orientation is matched as closely as the
+    arm allows (an under-actuated arm reaches only a subset: its position is then solved
+    alone, from the closest full-pose solution), and the rollout records the start it really
+    had.
     """
     from dsmp.region import region_starts
 
@@ -157,18 +157,14 @@ def region_start_configurations(
             break
         rel_q = np.array([1.0, 0.0, 0.0, 0.0])
         if orientations is not None:
-            state = orientations[i]
-            if policy.orientation.representation == "rotvec":  # type: ignore[union-attr]
-                rel_q = rotvec_to_quat(state)
-            else:
-                rel_q = axis_angle_to_quat(state[:3], state[3])
+            rel_q = _state_to_quat(policy, orientations[i])
         position, quat = to_world(target_p, target_q, positions[i], rel_q)
         if isinstance(kin, IdealEndEffector):
             starts.append(np.concatenate([position, quat]))
             continue
-        q, err_p, _ = kin.solve_pose(position, quat if orientations is not None else None,
-                                     kin.robot.q_middle, rng, restarts=5, iterations=150)
-        if err_p <= UNREACHABLE_POSITION:
+        q = _centred_solution(kin, position, quat if orientations is not None else None,
+                              kin.robot.q_middle if q_seed is None else q_seed, rng)
+        if q is not None:
             starts.append(q)
     if len(starts) < n:
         raise DsmpError(
@@ -176,3 +172,86 @@ def region_start_configurations(
             f"reach of {kin.name}; lower --region or --starts, or move the target"
         )
     return starts
+
+
+def place_target(kin: ArmKinematics | IdealEndEffector, policy: Policy, seed: int,
+                 factor: float = 2.0, candidates: int = 60, probes: int = 8,
+                 use_orientation: bool = True) -> tuple[Array, Array, Array]:
+    """A target pose for a robot the task was not recorded on (``--target-pose auto``).
+
+    Candidates are the end-effector poses of seeded random configurations 25 % inside the joint
+    ranges (so the target itself is reachable, in a posture natural for the arm); the first
+    one from which the demonstrations' mean start and ``probes`` seeded poses of the ``factor``
+    region (:func:`region_start_configurations`' draws) are all within reach wins, else the
+    one reaching the most.  Returns the target position, quaternion and the configuration
+    reaching it.  Deterministic given ``seed``.
+    """
+    if isinstance(kin, IdealEndEffector):
+        return np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.array([0, 0, 0, 1.0, 0, 0, 0])
+    from dsmp.region import region_starts
+    from dsmp.robots import random_configuration
+
+    rng = np.random.default_rng(seed)
+    rel = [relative_start(policy)]
+    positions = region_starts(policy.position, factor, probes, seed)
+    rotations = (region_starts(policy.orientation, factor, probes, seed + 1)
+                 if use_orientation and policy.orientation is not None else None)
+    for i in range(probes):
+        rel_q = np.array([1.0, 0.0, 0.0, 0.0])
+        if rotations is not None:
+            rel_q = _state_to_quat(policy, rotations[i])
+        rel.append((positions[i], rel_q))
+    best: tuple[int, Array, Array, Array] | None = None
+    for _ in range(candidates):
+        q_target = random_configuration(kin.robot, rng, 0.25)
+        tp, tq, _ = kin.pose_and_jacobian(q_target)
+        reached = 0
+        for rel_p, rel_q in rel:
+            p, quat = to_world(tp, tq, rel_p, rel_q)
+            _, err_p, _ = kin.solve_pose(p, quat if use_orientation else None, q_target, rng,
+                                         restarts=1, iterations=150)
+            if err_p > UNREACHABLE_POSITION:
+                if reached == 0:  # the mean start is the first probe: skip this candidate
+                    break
+                continue
+            reached += 1
+        if best is None or reached > best[0]:
+            best = (reached, tp, tq, q_target)
+        if reached == len(rel):
+            break
+    assert best is not None
+    return best[1], best[2], best[3]
+
+
+def _state_to_quat(policy: Policy, state: Array) -> Array:
+    """The relative orientation of an orientation-DS state."""
+    if policy.orientation is not None and policy.orientation.representation == "axis-angle":
+        return axis_angle_to_quat(state[:3], state[3])
+    return rotvec_to_quat(state)
+
+
+CENTRED_ENOUGH = 0.7  # |zeta| (0 middle, 1 limit) below which a start posture is taken at once
+
+
+def _centred_solution(kin: ArmKinematics, position: Array, quat: Array | None, q_seed: Array,
+                      rng: np.random.Generator, attempts: int = 6) -> Array | None:
+    """A configuration reaching ``position`` (and ``quat`` as closely as the arm allows), its
+    joints as far from their limits as the attempts find: IK from ``q_seed`` first, then from
+    seeded random postures; the reaching solution with the smallest ``max |zeta|`` is kept (a
+    person places the arm in a comfortable posture, not against its stops)."""
+    from dsmp.robots import random_configuration
+
+    best: tuple[float, Array] | None = None
+    for attempt in range(attempts):
+        start = q_seed if attempt == 0 else random_configuration(kin.robot, rng, 0.2)
+        q, err_p, _ = kin.solve_pose(position, quat, start, rng, restarts=0, iterations=150)
+        if err_p > UNREACHABLE_POSITION and quat is not None:
+            q, err_p, _ = kin.solve_pose(position, None, q, rng, restarts=0, iterations=150)
+        if err_p > UNREACHABLE_POSITION:
+            continue
+        worst = float(np.max(np.abs(kin.joint_position_fraction(q)), initial=0.0))
+        if best is None or worst < best[0]:
+            best = (worst, q)
+        if worst <= CENTRED_ENOUGH:
+            break
+    return None if best is None else best[1]

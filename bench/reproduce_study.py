@@ -1,0 +1,151 @@
+"""Reproduction study: seeded starts in the 2x region x robots x perturbation types.
+
+For each robot, 20 (``--starts``) seeded starts in the region twice the demonstrations' extent
+(:func:`dsmp.sim.reproduce.region_start_configurations`), each reproduced without perturbation
+and with one event of every perturbation type (a seeded draw of
+:func:`dsmp.sim.scenario.random_scenario` restricted to that type, within the first 4.8 s).
+Success: the end effector ends within 2 mm and 1 degree of the target after the last event
+(5 mm, orientation reported only, on the 4-DOF HOAP-3 arm), with zero joint-limit violations
+on every step.  ``katana`` and ``hoap3-arm`` reproduce their own sample task at its recorded
+target; ``ur5``, ``panda`` and ``kinova`` reproduce ``katana_brick`` at a target placed in their
+workspace by :func:`dsmp.sim.reproduce.place_target` (``--target-pose auto``).
+
+Writes ``bench/reproduce_study.json`` (per-rollout records and the table) and prints a Markdown
+table.  Needs the demo models (``make demo``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+ROBOTS = {  # robot: (sample task, position tolerance m, orientation checked)
+    "katana": ("katana_brick", 2e-3, True),
+    "ur5": ("katana_brick", 2e-3, True),
+    "panda": ("katana_brick", 2e-3, True),
+    "kinova": ("katana_brick", 2e-3, True),
+    "hoap3-arm": ("hoap3_grasp", 5e-3, False),
+}
+PERTURBATIONS = ("none", "push", "joint_push", "target_shift", "target_motion", "hold",
+                 "sensor_noise")
+EVENT_WINDOW = 8.0  # s: random_scenario's duration argument (events in its first 60 %)
+DURATION = 40.0  # s: budget of one rollout
+
+
+def setup(robot: str, n_starts: int, seed: int) -> dict[str, Any]:
+    """Target and start configurations of one robot (deterministic given ``seed``)."""
+    from dsmp.formats.model import read_model
+    from dsmp.sim import reproduce as rp
+
+    task, _, _ = ROBOTS[robot]
+    model = ROOT / "out" / task / "model.h5"
+    policy = read_model(model)
+    kin, _ = rp.load_kinematics(robot, None)
+    if robot in ("katana", "hoap3-arm"):
+        tp, tq = rp.default_target(policy, str(model))
+        q_target = rp.check_reachable(kin, tp, tq, "the target", np.random.default_rng(seed))
+    else:
+        tp, tq, q_target = rp.place_target(kin, policy, seed)
+    starts = rp.region_start_configurations(kin, policy, tp, tq, n_starts, 2.0, seed, True,
+                                            q_seed=q_target)
+    return {"robot": robot, "model": str(model), "target": (tp, tq), "starts": starts}
+
+
+def one(job: tuple[str, str, np.ndarray, tuple[np.ndarray, np.ndarray], int, str]
+        ) -> dict[str, Any]:
+    """One rollout: its success and the numbers the table needs."""
+    from dsmp.formats.model import read_model
+    from dsmp.sim import reproduce as rp
+    from dsmp.sim.loop import LoopOptions, run, summary
+    from dsmp.sim.scenario import random_scenario
+
+    robot, model, q0, (tp, tq), index, kind = job
+    _, pos_tol, check_orientation = ROBOTS[robot]
+    policy = read_model(model)
+    kin, _ = rp.load_kinematics(robot, None)
+    scenario = None
+    if kind != "none":
+        scenario = random_scenario(1000 * index + PERTURBATIONS.index(kind), EVENT_WINDOW,
+                                   n_events=1, kinds=(kind,))
+    options = LoopOptions(duration=DURATION, position_tolerance=pos_tol,
+                          orientation_tolerance=math.radians(1.0) if check_orientation
+                          else math.inf, seed=index)
+    start = time.perf_counter()
+    rollout = run(policy, kin, q0, tp, tq, options, scenario)
+    wall = time.perf_counter() - start
+    result = summary(rollout, options)
+    success = result["converged"] and result["joint_limit_violations"] == 0
+    return {"robot": robot, "start": index, "perturbation": kind, "success": success,
+            "converged_time_s": result["converged_time_s"],
+            "final_position_error_mm": result["final_position_error_m"] * 1000,
+            "final_orientation_error_deg": result["final_orientation_error_deg"],
+            "start_orientation_error_deg": result["orientation_angle_deg_start"],
+            "start_position_error_mm": float(np.linalg.norm(rollout.rel_position[0])) * 1000,
+            "joint_limit_violations": result["joint_limit_violations"],
+            "qp_failures": result["qp_failures"], "steps": result["steps"],
+            "wall_s": wall}
+
+
+def table(records: list[dict[str, Any]]) -> str:
+    robots = list(dict.fromkeys(r["robot"] for r in records))
+    lines = ["| robot | " + " | ".join(PERTURBATIONS) + " | limit violations | QP fallbacks |",
+             "|---|" + "---:|" * (len(PERTURBATIONS) + 2)]
+    for robot in robots:
+        mine = [r for r in records if r["robot"] == robot]
+        cells = []
+        for kind in PERTURBATIONS:
+            group = [r for r in mine if r["perturbation"] == kind]
+            cells.append(f"{sum(r['success'] for r in group)}/{len(group)}")
+        lines.append(f"| {robot} | " + " | ".join(cells)
+                     + f" | {sum(r['joint_limit_violations'] for r in mine)}"
+                     f" | {sum(r['qp_failures'] for r in mine)} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--starts", type=int, default=20)
+    parser.add_argument("--robots", default=",".join(ROBOTS))
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--output", default=str(ROOT / "bench" / "reproduce_study.json"))
+    args = parser.parse_args()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    jobs = []
+    for robot in args.robots.split(","):
+        s = setup(robot, args.starts, args.seed)
+        print(f"{robot}: target and {len(s['starts'])} starts ready", file=sys.stderr)
+        for index, q0 in enumerate(s["starts"]):
+            for kind in PERTURBATIONS:
+                jobs.append((robot, s["model"], q0, s["target"], index, kind))
+    start = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        records = list(pool.map(one, jobs, chunksize=1))
+    wall = time.perf_counter() - start
+    text = table(records)
+    failures = [r for r in records if not r["success"]]
+    report = {"command": "make bench-reproduce", "starts": args.starts, "seed": args.seed,
+              "duration_s": DURATION, "event_window_s": EVENT_WINDOW, "wall_s": wall,
+              "rollouts": len(records), "successes": len(records) - len(failures),
+              "table": text, "records": records}
+    out = Path(args.output)
+    tmp = out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    tmp.replace(out)
+    print(text)
+    print(f"\n{len(records) - len(failures)} of {len(records)} rollouts succeeded "
+          f"({wall:.0f} s wall, {args.jobs} jobs)")
+
+
+if __name__ == "__main__":
+    main()
