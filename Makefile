@@ -30,8 +30,9 @@ setup: $(STAMP)
 
 # ---- the demo pipeline: ingest -> fit -> evaluate/reproduce -> inspect, one rule per file --
 TASKS := katana_brick hoap3_grasp
-demo: $(foreach t,$(TASKS),$(OUT)/$(t)/summary.txt)
+demo: $(foreach t,$(TASKS),$(OUT)/$(t)/summary.txt) $(OUT)/report.html
 	@for t in $(TASKS); do echo; cat $(OUT)/$$t/summary.txt; done
+	@echo; echo "report: $(OUT)/report.html"
 
 # per-task options: the HOAP-3 recordings are in millimetres (and their CSV uses the paper's
 # axis-angle columns; the DS state is the rotation vector, see README)
@@ -58,19 +59,32 @@ $(OUT)/%/region.json: $(OUT)/%/model.h5
 $(OUT)/%/rollout.h5: $(OUT)/%/model.h5 sample_data/scenarios/push.toml sample_data/scenarios/hold.toml
 	$(DSMP) reproduce $< --robot $(ROBOT_$*) --scenario $(SCENARIO_$*) -o $@
 
-$(OUT)/%/summary.txt: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json $(OUT)/%/rollout.h5
+# metrics of the rollout against the demonstrations; the pipeline stops if it missed the target
+$(OUT)/%/metrics.json: $(OUT)/%/rollout.h5 $(OUT)/%/dataset.h5
+	$(DSMP) evaluate $< --dataset $(OUT)/$*/dataset.h5 --require-success -o $@
+
+$(OUT)/%/figures.stamp: $(OUT)/%/rollout.h5 $(OUT)/%/dataset.h5 $(OUT)/%/model.h5
+	$(DSMP) plot $< --dataset $(OUT)/$*/dataset.h5 --model $(OUT)/$*/model.h5 -o $(@D)
+	touch $@
+
+$(OUT)/%/summary.txt: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json $(OUT)/%/rollout.h5 $(OUT)/%/metrics.json
 	$(DSMP) inspect $(OUT)/$*/dataset.h5 > $@.tmp
 	$(DSMP) inspect $(OUT)/$*/model.h5 >> $@.tmp
 	$(DSMP) inspect $(OUT)/$*/rollout.h5 >> $@.tmp
 	$(DSMP) evaluate --model $(OUT)/$*/model.h5 --region 2.0 --starts 100 >> $@.tmp
-	$(DSMP) validate $(OUT)/$*/dataset.h5 $(OUT)/$*/model.h5 $(OUT)/$*/rollout.h5 $(SCENARIO_$*) >> $@.tmp
+	$(DSMP) evaluate $(OUT)/$*/rollout.h5 --dataset $(OUT)/$*/dataset.h5 >> $@.tmp
+	$(DSMP) validate $(OUT)/$*/dataset.h5 $(OUT)/$*/model.h5 $(OUT)/$*/rollout.h5 $(OUT)/$*/metrics.json $(SCENARIO_$*) >> $@.tmp
 	mv $@.tmp $@
+
+$(OUT)/report.html: $(foreach t,$(TASKS),$(OUT)/$(t)/summary.txt $(OUT)/$(t)/figures.stamp)
+	$(DSMP) report $(foreach t,$(TASKS),$(OUT)/$(t)) --title "dsmp demo: sample tasks" -o $@
 
 # the CSVs of a task are inputs of its dataset
 $(OUT)/katana_brick/dataset.h5: $(wildcard sample_data/katana_brick/*.csv)
 $(OUT)/hoap3_grasp/dataset.h5: $(wildcard sample_data/hoap3_grasp/*.csv)
 
-.PRECIOUS: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json $(OUT)/%/rollout.h5
+.PRECIOUS: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json $(OUT)/%/rollout.h5 \
+	$(OUT)/%/metrics.json $(OUT)/%/figures.stamp
 
 sample-data: $(STAMP)
 	$(BIN)/python sample_data/generate.py

@@ -29,7 +29,8 @@ def _sha256(path: str | Path) -> str:
 def cli() -> None:
     """Learn robot motions from demonstrations as dynamical systems (GMM/GMR).
 
-    Pipeline: ingest (CSV -> dataset.h5), fit (-> model.h5), inspect, validate.
+    Pipeline: ingest (CSV -> dataset.h5), fit (-> model.h5), reproduce (-> rollout.h5),
+    evaluate (-> metrics.json), plot (-> PNG), report (-> HTML); inspect, validate.
     """
 
 
@@ -216,52 +217,114 @@ def inspect(file: str, as_json: bool) -> None:
 
 
 @cli.command()
-@click.option("--model", "model_file", required=True, metavar="MODEL.h5",
-              help="Model whose DS to roll out.")
+@click.argument("rollout_files", nargs=-1, metavar="[ROLLOUT.h5...]")
+@click.option("--dataset", "dataset_file", default=None, metavar="DATASET.h5",
+              help="Compare the rollouts with these demonstrations (DTW, e_dot, RMSE).")
+@click.option("--model", "model_file", default=None, metavar="MODEL.h5",
+              help="Without rollouts: the model's region of applicability.")
 @click.option("--region", "factor", default=2.0, show_default=True, type=float,
-              help="Scale of the demonstrations' bounding box the starts fill.")
-@click.option("--starts", default=200, show_default=True, type=int, help="Number of starts.")
-@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the starts.")
+              help="With --model: scale of the demonstrations' bounding box the starts fill.")
+@click.option("--starts", default=200, show_default=True, type=int,
+              help="With --model: number of starts.")
+@click.option("--seed", default=0, show_default=True, type=int,
+              help="With --model: seed of the starts.")
 @click.option("--time-budget", default=None, type=float,
-              help="Seconds per rollout [default: 10 x median demonstration duration].")
+              help="With --model: seconds per rollout [default: 10 x median demonstration "
+                   "duration].")
+@click.option("--pos-tol", default=0.002, show_default=True, type=float,
+              help="Position tolerance of a successful rollout (m).")
+@click.option("--ori-tol", default=1.0, show_default=True, type=float,
+              help="Orientation tolerance of a successful rollout (degrees).")
 @click.option("--format", "fmt", default="table", show_default=True,
-              type=click.Choice(["table", "json"]), help="Output format.")
+              type=click.Choice(["table", "json", "csv"]), help="What to print.")
 @click.option("-o", "--output", default=None, type=click.Path(dir_okay=False),
-              help="Write the JSON here instead of printing.")
-def evaluate(model_file: str, factor: float, starts: int, seed: int,
-             time_budget: float | None, fmt: str, output: str | None) -> None:
-    """Region of applicability: the fraction of starts in the scaled box that reach the target.
+              help="Write the JSON report here (the table is still printed with "
+                   "--format table).")
+@click.option("--require-success", is_flag=True,
+              help="Exit non-zero when a rollout misses the tolerances (or, with --model, "
+                   "when a region start does not reach the attractor).")
+def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: str | None,
+             factor: float, starts: int, seed: int, time_budget: float | None, pos_tol: float,
+             ori_tol: float, fmt: str, output: str | None, require_success: bool) -> None:
+    """Metrics of rollouts, or the region of applicability of a model.
 
-    Example: dsmp evaluate --model out/katana_brick/model.h5 --region 2.0
+    \b
+    Examples:
+      dsmp evaluate out/katana_brick/rollout.h5 --dataset out/katana_brick/dataset.h5
+      dsmp evaluate --model out/katana_brick/model.h5 --region 2.0
     """
     from dsmp.formats.hdf5 import atomic_output, check_output_path
-    from dsmp.formats.model import read_model
-    from dsmp.region import region_of_applicability
 
+    if rollout_files and model_file:
+        raise DsmpError("give rollout files or --model (its region of applicability), not "
+                        "both; run dsmp evaluate once for each")
+    if not rollout_files and not model_file:
+        raise DsmpError("give rollout files (ROLLOUT.h5...) or --model MODEL.h5")
+    inputs = [*rollout_files, *(f for f in (dataset_file, model_file) if f)]
     if output:
-        check_output_path(output, [model_file])
-    if not (factor > 0 and math.isfinite(factor)) or starts < 1:
-        raise DsmpError("--region must be positive and --starts at least 1")
-    if time_budget is not None and not time_budget > 0:
-        raise DsmpError("--time-budget must be positive")
-    policy = read_model(model_file)
-    results = [region_of_applicability(ds, factor, starts, seed, time_budget=time_budget)
-               for ds in policy.systems]
-    report = {"model": Path(model_file).name, "region": results}
-    text = json.dumps(report, indent=2, sort_keys=True)
+        check_output_path(output, inputs)
+    if rollout_files:
+        from dsmp import evaluation
+
+        if not (pos_tol > 0 and math.isfinite(pos_tol) and ori_tol > 0
+                and math.isfinite(ori_tol)):
+            raise DsmpError("--pos-tol and --ori-tol must be positive")
+        report = evaluation.evaluate_rollouts(list(rollout_files), dataset_file, pos_tol,
+                                              math.radians(ori_tol))
+        text = evaluation.format_json(report)
+        printed = {"json": text.rstrip("\n"), "csv": evaluation.format_csv(report).rstrip("\n"),
+                   "table": evaluation.format_table(report).rstrip("\n")}[fmt]
+        failed = report["aggregate"]["count"] - report["aggregate"]["successes"]
+        failure = (f"{failed} of {report['aggregate']['count']} rollouts missed "
+                   f"{pos_tol * 1000:g} mm / {ori_tol:g} deg")
+    else:
+        from dsmp.formats.model import read_model
+        from dsmp.region import region_of_applicability
+
+        assert model_file is not None
+        if not (factor > 0 and math.isfinite(factor)) or starts < 1:
+            raise DsmpError("--region must be positive and --starts at least 1")
+        if time_budget is not None and not time_budget > 0:
+            raise DsmpError("--time-budget must be positive")
+        policy = read_model(model_file)
+        results = [region_of_applicability(ds, factor, starts, seed, time_budget=time_budget)
+                   for ds in policy.systems]
+        report = {"model": Path(model_file).name, "region": results}
+        text = json.dumps(report, indent=2, sort_keys=True) + "\n"
+        printed = {"json": text.rstrip("\n"), "csv": _region_csv(results),
+                   "table": _region_table(results)}[fmt]
+        missed = [r["system"] for r in results if r["reached_fraction"] < 1.0]
+        failed = len(missed)
+        failure = f"not every start reaches the attractor ({', '.join(missed)})"
     if output:
         with atomic_output(output) as tmp:
-            tmp.write_text(text + "\n", encoding="utf-8")
-    if fmt == "json" and not output:
-        click.echo(text)
-    elif fmt == "table":
-        click.echo(f"{'system':<12} {'state':<10} {'stability':<9} {'region':>6} {'starts':>6} "
-                   f"{'reached':>8} {'median final':>12} {'max final':>10} {'tolerance':>9}")
-        for r in results:
-            fd = r["final_distance"]
-            click.echo(f"{r['system']:<12} {r['representation']:<10} {r['stability']:<9} "
-                       f"{r['factor']:>5.1f}x {r['starts']:>6} {r['reached_fraction']:>8.1%} "
-                       f"{fd['median']:>12.3g} {fd['max']:>10.3g} {r['tolerance']:>9.3g}")
+            tmp.write_text(text, encoding="utf-8")
+    if fmt == "table" or not output:
+        click.echo(printed)
+    if require_success and failed:
+        raise DsmpError(failure)
+
+
+def _region_table(results: list[dict[str, Any]]) -> str:
+    lines = [f"{'system':<12} {'state':<10} {'stability':<9} {'region':>6} {'starts':>6} "
+             f"{'reached':>8} {'median final':>12} {'max final':>10} {'tolerance':>9}"]
+    for r in results:
+        fd = r["final_distance"]
+        lines.append(f"{r['system']:<12} {r['representation']:<10} {r['stability']:<9} "
+                     f"{r['factor']:>5.1f}x {r['starts']:>6} {r['reached_fraction']:>8.1%} "
+                     f"{fd['median']:>12.3g} {fd['max']:>10.3g} {r['tolerance']:>9.3g}")
+    return "\n".join(lines)
+
+
+def _region_csv(results: list[dict[str, Any]]) -> str:
+    lines = ["system,representation,stability,factor,starts,reached_fraction,"
+             "final_distance_median,final_distance_max,tolerance"]
+    for r in results:
+        fd = r["final_distance"]
+        lines.append(",".join(str(v) for v in (
+            r["system"], r["representation"], r["stability"], r["factor"], r["starts"],
+            r["reached_fraction"], fd["median"], fd["max"], r["tolerance"])))
+    return "\n".join(lines)
 
 
 @cli.command()
@@ -432,6 +495,106 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         f"{result['final_position_error_m'] * 1000:.2f} mm / "
         f"{result['final_orientation_error_deg']:.2f} deg, {result['qp_failures']} QP "
         f"fallbacks, {result['joint_limit_violations']} limit violations", err=True)
+
+
+@cli.command()
+@click.argument("rollout_files", nargs=-1, metavar="[ROLLOUT.h5...]")
+@click.option("--dataset", "dataset_file", default=None, metavar="DATASET.h5",
+              help="Demonstrations to draw (paths, phase plots).")
+@click.option("--model", "model_file", default=None, metavar="MODEL.h5",
+              help="Model to draw (phase plots with the GMM, streamlines).")
+@click.option("-o", "--output-dir", required=True, type=click.Path(file_okay=False),
+              help="Folder for the PNG files (created if its parent exists).")
+@click.option("--region", "factor", default=2.0, show_default=True, type=float,
+              help="Region box drawn on the streamlines (x the demonstrations' extent).")
+def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: str | None,
+         output_dir: str, factor: float) -> None:
+    """Figures (PNG) of the paper: paths in 3-D, phase plots, streamlines, joints, timelines.
+
+    \b
+    Writes, as far as the inputs allow:
+      paths.png            demonstrations and rollouts in 3-D, orientation triads (Fig. 3, 7)
+      phase_position.png   each variable against its derivative, GMM and GMR (Fig. 4-6)
+      phase_orientation.png
+      streamlines.png      the position DS on planes through the attractor, with the region
+      <rollout>_timeline.png  errors against time, perturbations marked
+      <rollout>_joints.png    joint trajectories and their limits
+    Example: dsmp plot out/katana_brick/rollout.h5 --dataset out/katana_brick/dataset.h5
+             --model out/katana_brick/model.h5 -o out/katana_brick
+    """
+    from dsmp import plot as figures
+    from dsmp.formats.dataset import read_dataset
+    from dsmp.formats.model import read_model
+    from dsmp.formats.rollout import read_rollout
+
+    if not (rollout_files or dataset_file or model_file):
+        raise DsmpError("nothing to plot: give rollout files, --dataset and/or --model")
+    if not (factor > 0 and math.isfinite(factor)):
+        raise DsmpError("--region must be positive")
+    out = Path(output_dir)
+    if not out.parent.exists():
+        raise DsmpError(f"the parent folder '{out.parent}' does not exist; create it first",
+                        out)
+    dataset = read_dataset(dataset_file) if dataset_file else None
+    policy = read_model(model_file) if model_file else None
+    rollouts = [(Path(f), read_rollout(f)) for f in rollout_files]
+    out.mkdir(exist_ok=True)
+    written: list[Path] = []
+    if dataset is not None and dataset.position_dim:
+        written.append(figures.plot_paths_3d(dataset, [r for _, r in rollouts],
+                                             out / "paths.png"))
+    if policy is not None:
+        if dataset is not None:
+            for system in ("position", "orientation"):
+                if getattr(policy, system) is not None:
+                    written.append(figures.plot_phase(dataset, policy,
+                                                      out / f"phase_{system}.png", system))
+        if policy.position is not None:
+            written.append(figures.plot_streamlines(policy, out / "streamlines.png", dataset,
+                                                    factor))
+    for path, (arrays, attrs) in rollouts:
+        written.append(figures.plot_timeline(arrays, attrs,
+                                             out / f"{path.stem}_timeline.png").path)
+        kin = _kinematics_of(attrs) if attrs.get("robot") not in ("none", None) else None
+        if kin is not None:
+            written.append(figures.plot_joints(
+                arrays, attrs, kin.joints, out / f"{path.stem}_joints.png",
+                joint_names=list(kin.joint_names), theta=kin.theta))
+    click.echo(f"wrote {len(written)} figures to {out}/: "
+               + ", ".join(p.name for p in written), err=True)
+
+
+def _kinematics_of(attrs: dict[str, Any]) -> Any:
+    """The rollout's robot kinematics (None when its URDF is no longer loadable)."""
+    from dsmp.sim.kinematics import ArmKinematics
+
+    try:
+        from dsmp.robots import load_robot
+
+        frame = attrs.get("ee_frame")
+        return ArmKinematics(load_robot(str(attrs["robot"]), frame if frame != "-" else None))
+    except (DsmpError, ValueError, OSError):
+        return None
+
+
+@cli.command()
+@click.argument("folders", nargs=-1, required=True, metavar="TASK_DIR...")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="HTML file to write (one self-contained page).")
+@click.option("--title", default="dsmp report", show_default=True, help="Page title.")
+def report(folders: tuple[str, ...], output: str, title: str) -> None:
+    """One static HTML page of each task folder's figures and metrics (no server, no network).
+
+    Example: dsmp report out/katana_brick out/hoap3_grasp -o out/report.html
+    """
+    from dsmp.formats.hdf5 import atomic_output, check_output_path
+    from dsmp.report import build_report
+
+    check_output_path(output, [])
+    page = build_report([Path(f) for f in folders], title)
+    with atomic_output(output) as tmp:
+        tmp.write_text(page, encoding="utf-8")
+    click.echo(f"wrote {output} ({len(page) // 1024} KiB)", err=True)
 
 
 @cli.command()

@@ -23,11 +23,19 @@ DEFAULT_TOLERANCE = {"cartesian": 1e-3, "rotvec": math.radians(1.0),
 MAX_STEP = 0.002  # s: the rollout step is at most the control period of a 500 Hz loop
 
 
-def scaled_box_samples(box: Array, factor: float, n: int, rng: np.random.Generator) -> Array:
-    """``n`` uniform samples of ``box`` (``(2, d)``: min and max) scaled by ``factor``."""
+def scaled_box(box: Array, factor: float) -> Array:
+    """The box ``(2, d)`` (min and max) scaled by ``factor`` about its centre:
+    ``centre +- factor x half-extent`` (a degenerate extent taken as ``1e-9``)."""
+    box = np.asarray(box, float)
     centre = 0.5 * (box[0] + box[1])
     half = 0.5 * factor * np.maximum(box[1] - box[0], 1e-9)
-    return centre + (2.0 * rng.uniform(size=(n, len(centre))) - 1.0) * half
+    return np.stack([centre - half, centre + half])
+
+
+def scaled_box_samples(box: Array, factor: float, n: int, rng: np.random.Generator) -> Array:
+    """``n`` uniform samples of ``box`` scaled by ``factor`` (:func:`scaled_box`)."""
+    lo, hi = scaled_box(box, factor)
+    return lo + rng.uniform(size=(n, len(lo))) * (hi - lo)
 
 
 def region_starts(ds: DynamicalSystem, factor: float, n: int, seed: int) -> Array:

@@ -23,6 +23,7 @@ SCHEMAS = {
     "dsmp-rollout": "rollout.schema.json",
     "scenario": "scenario.schema.json",
     "demo-csv": "demo-csv.schema.json",
+    "dsmp-metrics": "metrics.schema.json",
 }
 
 
@@ -66,6 +67,17 @@ def validate_file(path: str | Path) -> str:
         with open(p, "rb") as f:
             check(tomllib.load(f), SCHEMAS["scenario"], path)
         return "scenario"
+    if p.suffix.lower() == ".json":
+        try:
+            report = json.loads(p.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise DsmpError(f"is not JSON ({exc})", path) from None
+        kind = report.get("format") if isinstance(report, dict) else None
+        if kind not in SCHEMAS:
+            raise DsmpError("is not a dsmp JSON file (no known 'format'); dsmp evaluate "
+                            "writes metrics.json", path)
+        check(report, SCHEMAS[kind], path)
+        return str(kind)
     if p.suffix.lower() == ".csv":
         from dsmp.formats.demo_csv import read_demo_csv, read_header
 

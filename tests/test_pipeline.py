@@ -9,7 +9,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import SAMPLE, TASKS, run_cli
+from conftest import ROOT, SAMPLE, TASKS, run_cli
 
 from dsmp.formats.dataset import read_dataset
 from dsmp.formats.hdf5 import describe
@@ -337,3 +337,97 @@ def test_stability_region_and_sweep_options_bad_input(sample_files, tmp_path: Pa
     for phrase in phrases:
         assert phrase in err[0], err[0]
     assert {p.name for p in tmp_path.iterdir()} == before  # nothing written
+
+
+# ---- evaluate rollouts, plot, report ---------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def katana_rollout(sample_files, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("rollouts") / "push.h5"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "katana",
+                    "--scenario", ROOT / "sample_data" / "scenarios" / "push.toml", "-o",
+                    out]) == 0
+    return out
+
+
+def test_evaluate_rollouts_json_csv_table_and_require_success(sample_files, katana_rollout,
+                                                              tmp_path, capsys) -> None:
+    from dsmp.validate import validate_file
+
+    dataset = sample_files["katana_brick"]["dataset"]
+    out = tmp_path / "metrics.json"
+    assert run_cli(["evaluate", katana_rollout, "--dataset", dataset, "--require-success",
+                    "--format", "json", "-o", out]) == 0
+    assert validate_file(out) == "dsmp-metrics"
+    first = out.read_bytes()
+    again = tmp_path / "again.json"
+    assert run_cli(["evaluate", katana_rollout, "--dataset", dataset, "--format", "json",
+                    "-o", again]) == 0
+    assert again.read_bytes() == first  # byte-stable
+    capsys.readouterr()
+    assert run_cli(["evaluate", katana_rollout, "--format", "csv"]) == 0
+    csv_lines = capsys.readouterr().out.strip().splitlines()
+    assert len(csv_lines) == 2 and csv_lines[0].startswith("file,")
+    assert run_cli(["evaluate", katana_rollout]) == 0
+    assert "1 succeeded" in capsys.readouterr().out
+    # a tolerance the rollout misses: the report is still written, the exit code says so
+    strict = tmp_path / "strict.json"
+    assert run_cli(["evaluate", katana_rollout, "--pos-tol", "1e-6", "--require-success",
+                    "-o", strict]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "1 of 1 rollouts missed" in err[0], err
+    assert json.loads(strict.read_text())["aggregate"]["successes"] == 0
+
+
+@pytest.mark.parametrize(
+    ("extra", "phrases"),
+    [
+        (["DATASET"], ["dataset.h5", "not a rollout"]),
+        (["ROLLOUT", "--dataset", "PLANAR"], ["planar.h5", "2-D"]),
+        (["ROLLOUT", "--format", "xml"], ["xml"]),
+        (["ROLLOUT", "--model", "MODEL"], ["not both"]),
+        ([], ["ROLLOUT.h5"]),
+    ],
+)
+def test_evaluate_rollouts_bad_input(sample_files, katana_rollout, tmp_path, capsys, extra,
+                                     phrases) -> None:
+    planar = tmp_path / "planar.h5"
+    csv = tmp_path / "planar.csv"
+    csv.write_text("t,x,y\n" + "".join(f"{i * 0.01},{0.1 - i * 0.001},{0.05 - i * 0.0005}\n"
+                                       for i in range(101)))
+    assert run_cli(["ingest", csv, "-o", planar]) == 0
+    names = {"DATASET": sample_files["katana_brick"]["dataset"], "ROLLOUT": katana_rollout,
+             "MODEL": sample_files["katana_brick"]["model"], "PLANAR": planar}
+    capsys.readouterr()
+    out = tmp_path / "metrics.json"
+    code = run_cli(["evaluate", *[names.get(a, a) for a in extra], "-o", out])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0 and len(err) == 1 and err[0].startswith("error:"), err
+    for phrase in phrases:
+        assert phrase in err[0], err[0]
+    assert not out.exists() and not list(tmp_path.glob(".metrics.json.*"))
+
+
+def test_plot_and_report_write_every_figure_into_one_page(sample_files, katana_rollout,
+                                                          tmp_path) -> None:
+    from dsmp.plot import HEIGHT_PX, WIDTH_PX, png_stats
+
+    task = sample_files["katana_brick"]
+    folder = tmp_path / "katana_brick"
+    assert run_cli(["plot", katana_rollout, "--dataset", task["dataset"], "--model",
+                    task["model"], "-o", folder]) == 0
+    names = sorted(p.name for p in folder.glob("*.png"))
+    assert names == ["paths.png", "phase_orientation.png", "phase_position.png",
+                     "push_joints.png", "push_timeline.png", "streamlines.png"]
+    for png in folder.glob("*.png"):
+        width, height, std = png_stats(png)
+        assert (width, height) == (WIDTH_PX, HEIGHT_PX) and std > 0.03, png.name
+    assert run_cli(["evaluate", katana_rollout, "-o", folder / "metrics.json"]) == 0
+    page = tmp_path / "report.html"
+    assert run_cli(["report", folder, "-o", page]) == 0
+    text = page.read_text()
+    assert text.count("data:image/png;base64,") == len(names)
+    assert "push.h5" in text and "1 of 1 rollouts" in text
+    assert "<script" not in text and "src=\"http" not in text  # no network
+    assert run_cli(["report", tmp_path / "missing", "-o", tmp_path / "r2.html"]) != 0
+    assert not (tmp_path / "r2.html").exists()

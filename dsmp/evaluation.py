@@ -1,0 +1,805 @@
+"""Metrics of recorded rollouts (``dsmp evaluate ROLLOUT.h5...``; schema
+``schemas/metrics.schema.json``).
+
+Numerics (:func:`rollout_metrics`, :func:`aggregate` and the small helpers they use) are pure
+functions of the arrays and attributes :func:`dsmp.formats.rollout.read_rollout` returns;
+file handling is in :func:`evaluate_rollouts` only.  Units are SI (m, s, rad) except where a
+key says otherwise (``_deg``, ``_us``).
+
+Definitions (``e_p(t) = |rel_position(t)|`` is the position error, the end effector's
+distance from the target in m; ``e_r(t) = |rel_rotvec(t)|`` the orientation error, the angle of
+the relative rotation in rad; a rollout recorded with ``position_only`` ignores ``e_r``
+everywhere below):
+
+* **within tolerance** at a sample: ``e_p <= pos_tol`` and ``e_r <= ori_tol``.  **success**:
+  within tolerance at the last sample.
+* **time to converge** (``converge_time_s``, on the rollout's clock): the first sample time
+  ``t_k >= T_end`` (``T_end`` the end of the last event, 0 without events) such that every
+  sample from ``k`` to the end is within tolerance; ``None`` if the last sample is not.
+* **jumps**: instantaneous events teleport the state at the step they are applied at
+  (``push`` and ``joint_push`` move the end effector, ``target_shift`` moves the target).
+  The finite-difference interval that ends at such a step is not motion of the controller and
+  is left out of every difference below (world jumps for ``ee_position``; world and target
+  jumps for ``rel_position``).
+* **path length**: ``sum_k |p_{k+1} - p_k|`` of ``ee_position`` (world) over the kept
+  intervals; **speed** ``|p_{k+1} - p_k| / (t_{k+1} - t_k)``: its maximum and mean over the
+  kept intervals.
+* **smoothness**: the mean squared jerk ``(1/K) sum_k |j_k|^2`` in m^2/s^6, with
+  ``j_k = (p_{k+3} - 3 p_{k+2} + 3 p_{k+1} - p_k) / dt^3`` the third forward difference on
+  the uniform time grid (``dt`` the median sample period), over the ``K`` stencils that span
+  no jump.  Exact for a cubic: ``p = a t^3`` gives ``j = 6 a``.
+* **joint-limit margin** of a bounded joint: ``min_t min(theta - lower, upper - theta)`` (rad,
+  or m for a prismatic joint; negative when the limit was crossed); the overall margin is the
+  minimum over bounded joints.  ``violations`` is the sum of the per-step ``violations``
+  array (joints outside their limits, summed over steps).
+* **time to recover** from an event: with ``t_end`` its end (``applied_at + duration`` for
+  ``target_motion``, ``hold``, ``sensor_noise``; ``applied_at`` for the instantaneous ones)
+  and the references ``e_p^ref = max(e_p(t_before), pos_tol)``, ``e_r^ref = max(e_r(t_before),
+  ori_tol)`` where ``t_before`` is the last sample before ``applied_at``: ``t_k - t_end`` for
+  the first sample ``t_k >= t_end`` with ``e_p <= e_p^ref`` and ``e_r <= e_r^ref``; ``None`` if
+  no such sample (the rollout ended first).  An event applied at the first sample has no
+  sample before it; its references are the tolerances (recovery = reaching the target).
+* **QP**: ``failures`` = steps with ``qp_ok == 0`` (each of them sent the zero-velocity safe
+  fallback); ``fallback_episodes`` = maximal runs of consecutive such steps; solve-time
+  percentiles (linear interpolation, ``numpy.percentile``) in microseconds over the steps with
+  ``qp_time > 0`` (``None`` when there are none, e.g. the ideal end effector).
+* **against a dataset** (positions in the target frame, the DS state): the rollout's
+  ``rel_position`` path, subsampled to the demonstrations' sample period (every ``s``-th
+  sample, ``s = round(median demo period / dt)``, the last sample kept), is compared with each
+  demonstration by :func:`dsmp.metrics.dtw_distance` (sum of matched distances, m): minimum
+  and mean over demonstrations.  **Rollout-side velocity RMSE and e_dot**: the LASA
+  benchmark evaluates the model's field at the demonstrated states; a rollout file holds no
+  model, so here the rollout's own velocity in the target frame,
+  ``(x_{k+1} - x_k) / (t_{k+1} - t_k)`` at state ``x_k`` (kept intervals only), is compared with
+  the demonstrated velocity of the demonstration sample nearest to ``x_k`` in position (over
+  all demonstrations), by :func:`dsmp.metrics.velocity_rmse` and
+  :func:`dsmp.metrics.direction_error`.  It measures how closely the closed loop moves like
+  the demonstrations where it goes, perturbations included (a hold counts as a zero velocity).
+  The **swept error area** (:func:`dsmp.metrics.swept_area`, m^2) between the subsampled path
+  and the DTW-closest demonstration is given for planar tasks only: 2-D positions, or 3-D
+  demonstrations whose z extent is zero (the rollout's z is then dropped); else ``None``.
+
+Every float in a report is finite: NaN and infinities become ``None``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from dsmp.errors import DsmpError
+from dsmp.metrics import direction_error, dtw_distance, swept_area, velocity_rmse
+
+if TYPE_CHECKING:  # pragma: no cover
+    from dsmp.formats.dataset import Dataset
+    from dsmp.sim.kinematics import ArmKinematics
+
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "SCALAR_METRICS",
+    "aggregate",
+    "evaluate_rollouts",
+    "event_size",
+    "fallback_episodes",
+    "format_csv",
+    "format_json",
+    "format_table",
+    "joint_limit_margins",
+    "mean_squared_jerk",
+    "path_length",
+    "qp_time_percentiles",
+    "recovery_time",
+    "rollout_metrics",
+    "time_to_converge",
+]
+
+FORMAT = "dsmp-metrics"
+FORMAT_VERSION = 1
+DEFAULT_POSITION_TOLERANCE = 2e-3  # m, as the reproduction loop
+DEFAULT_ORIENTATION_TOLERANCE = math.radians(1.0)  # rad
+TIME_EPS = 1e-9  # s: sample times and event times are compared with this slack
+PLANAR_EXTENT = 1e-9  # m: demonstrations with a z extent up to this are planar
+
+INSTANT_EVENTS = ("push", "joint_push", "target_shift")
+WORLD_JUMPS = ("push", "joint_push")  # events that move the end effector in the world
+RELATIVE_JUMPS = ("push", "joint_push", "target_shift")  # ... or relative to the target
+REQUIRED_ARRAYS = ("time", "q", "ee_position", "rel_position", "rel_rotvec", "qp_ok",
+                   "qp_time", "violations")
+
+# (column, path in a rollout entry, worst direction, unit): every numeric scalar of a rollout
+# entry; drives aggregate() and format_csv().  "max": larger is worse (errors, times, counts,
+# effort); "min": smaller is worse (margins).
+SCALAR_METRICS: tuple[tuple[str, tuple[str, ...], str, str], ...] = (
+    ("final_position_error_m", ("final_position_error_m",), "max", "m"),
+    ("final_orientation_error_deg", ("final_orientation_error_deg",), "max", "deg"),
+    ("converge_time_s", ("converge_time_s",), "max", "s"),
+    ("duration_s", ("duration_s",), "max", "s"),
+    ("worst_recovery_time_s", ("worst_recovery_time_s",), "max", "s"),
+    ("unrecovered_events", ("unrecovered_events",), "max", "count"),
+    ("motion.path_length_m", ("motion", "path_length_m"), "max", "m"),
+    ("motion.peak_speed_m_s", ("motion", "peak_speed_m_s"), "max", "m/s"),
+    ("motion.mean_speed_m_s", ("motion", "mean_speed_m_s"), "max", "m/s"),
+    ("motion.mean_squared_jerk_m2_s6", ("motion", "mean_squared_jerk_m2_s6"), "max",
+     "m^2/s^6"),
+    ("joint_limits.min_margin_rad", ("joint_limits", "min_margin_rad"), "min", "rad"),
+    ("joint_limits.violations", ("joint_limits", "violations"), "max", "count"),
+    ("qp.failures", ("qp", "failures"), "max", "count"),
+    ("qp.fallback_episodes", ("qp", "fallback_episodes"), "max", "count"),
+    ("qp.time_us.p50", ("qp", "time_us", "p50"), "max", "us"),
+    ("qp.time_us.p90", ("qp", "time_us", "p90"), "max", "us"),
+    ("qp.time_us.p99", ("qp", "time_us", "p99"), "max", "us"),
+    ("qp.time_us.max", ("qp", "time_us", "max"), "max", "us"),
+    ("dataset.dtw_min_m", ("dataset", "dtw_min_m"), "max", "m"),
+    ("dataset.dtw_mean_m", ("dataset", "dtw_mean_m"), "max", "m"),
+    ("dataset.velocity_rmse_m_s", ("dataset", "velocity_rmse_m_s"), "max", "m/s"),
+    ("dataset.direction_error", ("dataset", "direction_error"), "max", "1"),
+    ("dataset.swept_area_m2", ("dataset", "swept_area_m2"), "max", "m^2"),
+)
+
+
+# ---------------------------------------------------------------------------------------------
+# Small numerics
+# ---------------------------------------------------------------------------------------------
+
+def _finite(x: Any) -> float | None:
+    """``float(x)``, or ``None`` if it is None, NaN or infinite."""
+    if x is None:
+        return None
+    value = float(x)
+    return value if math.isfinite(value) else None
+
+
+def _clean(value: Any) -> Any:
+    """JSON-ready copy: numpy scalars to Python, tuples to lists, non-finite floats to None."""
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return [_clean(v) for v in value.tolist()]
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    if isinstance(value, int | np.integer):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        return _finite(value)
+    return value
+
+
+def _sample_index(time: np.ndarray, t: float) -> int:
+    """Index of the first sample with ``time >= t`` (up to :data:`TIME_EPS`); ``len(time)``
+    if none."""
+    return int(np.searchsorted(time, t - TIME_EPS, side="left"))
+
+
+def path_length(points: ArrayLike, keep: ArrayLike | None = None) -> float:
+    """``sum_k |p_{k+1} - p_k|`` over the intervals ``k`` with ``keep[k]`` (all by default)."""
+    p = np.asarray(points, dtype=float)
+    if len(p) < 2:
+        return 0.0
+    steps = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    if keep is not None:
+        steps = steps[np.asarray(keep, dtype=bool)]
+    return float(steps.sum())
+
+
+def mean_squared_jerk(points: ArrayLike, dt: float, keep: ArrayLike | None = None
+                      ) -> float | None:
+    """``(1/K) sum_k |j_k|^2`` with ``j_k = (p_{k+3} - 3 p_{k+2} + 3 p_{k+1} - p_k) / dt^3``.
+
+    ``keep`` (length ``N - 1``) marks the usable intervals; a stencil ``k`` needs intervals
+    ``k, k+1, k+2``.  Units: (length/s^3)^2.  ``None`` with fewer than 4 samples or no usable
+    stencil.
+    """
+    p = np.asarray(points, dtype=float)
+    if p.ndim == 1:
+        p = p[:, None]
+    if len(p) < 4:
+        return None
+    jerk = (p[3:] - 3.0 * p[2:-1] + 3.0 * p[1:-2] - p[:-3]) / dt ** 3
+    ok = np.ones(len(jerk), dtype=bool)
+    if keep is not None:
+        k = np.asarray(keep, dtype=bool)
+        ok = k[:-2] & k[1:-1] & k[2:]
+    if not ok.any():
+        return None
+    return float(np.mean(np.einsum("ij,ij->i", jerk[ok], jerk[ok])))
+
+
+def _within(e_p: np.ndarray, e_r: np.ndarray | None, pos_tol: float,
+            ori_tol: float) -> np.ndarray:
+    ok = e_p <= pos_tol
+    if e_r is not None:
+        ok &= e_r <= ori_tol
+    return ok
+
+
+def time_to_converge(time: ArrayLike, e_p: ArrayLike, e_r: ArrayLike | None, pos_tol: float,
+                     ori_tol: float, after: float = 0.0) -> float | None:
+    """First sample time ``t_k >= after`` from which ``e_p <= pos_tol`` and ``e_r <= ori_tol``
+    hold at every later sample; ``None`` if the last sample is outside.  ``e_r=None``: the
+    orientation is ignored."""
+    t = np.asarray(time, dtype=float)
+    ok = _within(np.asarray(e_p, float), None if e_r is None else np.asarray(e_r, float),
+                 pos_tol, ori_tol)
+    bad = np.flatnonzero(~ok)
+    k = max(_sample_index(t, after), int(bad[-1]) + 1 if len(bad) else 0)
+    return float(t[k]) if k < len(t) else None
+
+
+def recovery_time(time: ArrayLike, e_p: ArrayLike, e_r: ArrayLike | None, applied_at: float,
+                  end: float, pos_tol: float, ori_tol: float) -> dict[str, Any]:
+    """Time to recover from one event (module docstring): ``t_k - end`` for the first sample
+    ``t_k >= end`` with ``e_p <= max(e_p(t_before), pos_tol)`` and ``e_r <= max(e_r(t_before),
+    ori_tol)``, ``t_before`` the last sample before ``applied_at`` (the tolerances alone if
+    there is none).
+
+    Returns ``{"recovery_time_s", "recovered_at_s", "reference_position_error_m",
+    "reference_orientation_error_rad", "peak_position_error_m", "peak_orientation_error_rad"}``,
+    the peaks over the samples from ``applied_at`` until recovery (or the end); ``None`` where
+    undefined.  ``e_r=None``: the orientation is ignored.
+    """
+    t = np.asarray(time, dtype=float)
+    ep = np.asarray(e_p, dtype=float)
+    er = None if e_r is None else np.asarray(e_r, dtype=float)
+    if len(t) == 0:
+        raise ValueError("no samples")
+    applied = _sample_index(t, applied_at)
+    ref_p, ref_r = pos_tol, ori_tol
+    if applied > 0:
+        ref_p = max(float(ep[applied - 1]), pos_tol)
+        if er is not None:
+            ref_r = max(float(er[applied - 1]), ori_tol)
+    start = _sample_index(t, end)
+    hit = None
+    if start < len(t):
+        ok = _within(ep[start:], None if er is None else er[start:], ref_p, ref_r)
+        idx = np.flatnonzero(ok)
+        if len(idx):
+            hit = start + int(idx[0])
+    first = min(applied, len(t) - 1)
+    span = slice(first, max(hit if hit is not None else len(t) - 1, first) + 1)
+    return {
+        "recovery_time_s": None if hit is None else max(0.0, float(t[hit]) - end),
+        "recovered_at_s": None if hit is None else float(t[hit]),
+        "reference_position_error_m": ref_p,
+        "reference_orientation_error_rad": None if er is None else ref_r,
+        "peak_position_error_m": float(np.max(ep[span])),
+        "peak_orientation_error_rad": None if er is None else float(np.max(er[span])),
+    }
+
+
+def joint_limit_margins(theta: ArrayLike, lower: ArrayLike, upper: ArrayLike,
+                        bounded: ArrayLike) -> tuple[np.ndarray, float | None]:
+    """Per joint ``min_t min(theta_i(t) - lower_i, upper_i - theta_i(t))`` (NaN where
+    unbounded) and the minimum over bounded joints (``None`` if there are none).
+
+    ``theta``: (T, n) joint positions; ``lower``, ``upper``, ``bounded``: (n,).
+    """
+    th = np.asarray(theta, dtype=float)
+    if th.ndim == 1:
+        th = th[:, None]
+    lo = np.asarray(lower, dtype=float)
+    hi = np.asarray(upper, dtype=float)
+    b = np.asarray(bounded, dtype=bool)
+    margins = np.full(th.shape[1], np.nan)
+    if b.any() and len(th):
+        margins[b] = np.min(np.minimum(th[:, b] - lo[b], hi[b] - th[:, b]), axis=0)
+    overall = float(np.min(margins[b])) if b.any() and len(th) else None
+    return margins, overall
+
+
+def fallback_episodes(qp_ok: ArrayLike) -> int:
+    """Number of maximal runs of consecutive steps with ``qp_ok == 0``."""
+    failed = np.asarray(qp_ok).astype(int) == 0
+    if not failed.any():
+        return 0
+    return int(failed[0]) + int(np.sum(failed[1:] & ~failed[:-1]))
+
+
+def qp_time_percentiles(qp_time: ArrayLike) -> dict[str, float | None]:
+    """``p50, p90, p99, max`` of the solve times (s) of the steps with ``qp_time > 0``, in
+    microseconds (``numpy.percentile``, linear interpolation); all ``None`` if no step was
+    timed."""
+    times = np.asarray(qp_time, dtype=float)
+    times = times[np.isfinite(times) & (times > 0)]
+    keys = (("p50", 50.0), ("p90", 90.0), ("p99", 99.0), ("max", 100.0))
+    if len(times) == 0:
+        return {k: None for k, _ in keys}
+    return {k: float(np.percentile(times, q)) * 1e6 for k, q in keys}
+
+
+def _norm(value: Any) -> float:
+    return float(np.linalg.norm(np.asarray(value if value is not None else 0.0, dtype=float)))
+
+
+def event_size(event: dict[str, Any]) -> dict[str, float]:
+    """Size of the disturbance of one applied event (its own fields, SI units, angles in deg).
+
+    push, target_shift: ``displacement_m = |displacement|``, ``rotation_deg = |rotation|``;
+    joint_push: ``delta_rad = |delta|``; target_motion: ``speed_m_s = |velocity|``,
+    ``distance_m = |velocity| duration``, ``angular_speed_deg_s = |angular_velocity|``,
+    ``rotation_deg = |angular_velocity| duration``; hold: ``duration_s``; sensor_noise:
+    ``position_std_m``, ``angle_std_deg``.  Unknown types: ``{}``.
+    """
+    kind = event.get("type")
+    duration = float(event.get("duration", 0.0) or 0.0)
+    if kind in ("push", "target_shift"):
+        return {"displacement_m": _norm(event.get("displacement")),
+                "rotation_deg": math.degrees(_norm(event.get("rotation")))}
+    if kind == "joint_push":
+        return {"delta_rad": abs(float(event.get("delta", 0.0)))}
+    if kind == "target_motion":
+        speed = _norm(event.get("velocity"))
+        turn = _norm(event.get("angular_velocity"))
+        return {"speed_m_s": speed, "distance_m": speed * duration,
+                "angular_speed_deg_s": math.degrees(turn),
+                "rotation_deg": math.degrees(turn * duration)}
+    if kind == "hold":
+        return {"duration_s": duration}
+    if kind == "sensor_noise":
+        return {"position_std_m": float(event.get("position_std", 0.0)),
+                "angle_std_deg": math.degrees(float(event.get("angle_std", 0.0)))}
+    return {}
+
+
+def _event_end(event: dict[str, Any]) -> float:
+    applied = float(event.get("applied_at", event.get("time", 0.0)))
+    if event.get("type") in INSTANT_EVENTS:
+        return applied
+    return applied + float(event.get("duration", 0.0) or 0.0)
+
+
+def _jump_mask(time: np.ndarray, events: Sequence[dict[str, Any]],
+               kinds: tuple[str, ...]) -> np.ndarray:
+    """``keep`` over the ``T - 1`` intervals: False for an interval ending at a step where an
+    instantaneous event of ``kinds`` was applied."""
+    keep = np.ones(max(len(time) - 1, 0), dtype=bool)
+    for e in events:
+        if e.get("type") in kinds:
+            j = _sample_index(time, float(e.get("applied_at", e.get("time", 0.0))))
+            if 0 < j < len(time):
+                keep[j - 1] = False
+    return keep
+
+
+# ---------------------------------------------------------------------------------------------
+# One rollout
+# ---------------------------------------------------------------------------------------------
+
+def _motion(time: np.ndarray, position: np.ndarray, keep: np.ndarray) -> dict[str, Any]:
+    dt = float(np.median(np.diff(time))) if len(time) > 1 else None
+    out: dict[str, Any] = {"path_length_m": path_length(position, keep), "peak_speed_m_s": None,
+                           "mean_speed_m_s": None, "mean_squared_jerk_m2_s6": None}
+    if len(time) < 2:
+        return out
+    speed = np.linalg.norm(np.diff(position, axis=0), axis=1) / np.diff(time)
+    if keep.any():
+        out["peak_speed_m_s"] = float(np.max(speed[keep]))
+        out["mean_speed_m_s"] = float(np.mean(speed[keep]))
+    if dt is not None and dt > 0:
+        out["mean_squared_jerk_m2_s6"] = mean_squared_jerk(position, dt, keep)
+    return out
+
+
+def _joint_block(arrays: dict[str, np.ndarray], joints: ArmKinematics | None,
+                 note: str | None) -> dict[str, Any]:
+    out: dict[str, Any] = {"available": False, "note": note, "min_margin_rad": None,
+                           "min_margin_joint": None, "joints": [],
+                           "violations": int(np.sum(arrays["violations"]))}
+    if joints is None:
+        if out["note"] is None:
+            out["note"] = "no joint model given; joint-limit margins skipped"
+        return out
+    q = np.asarray(arrays["q"], dtype=float)
+    theta = np.array([joints.theta(row) for row in q]).reshape(len(q), joints.nv)
+    space = joints.joints
+    margins, overall = joint_limit_margins(theta, space.lower, space.upper, space.bounded)
+    names = [f"v{i}" for i in range(joints.nv)]
+    for j, name in enumerate(joints.joint_names):
+        i = joints.joint_velocity_index(j)
+        if 0 <= i < joints.nv:
+            names[i] = name
+    out["available"] = True
+    out["joints"] = [{"index": i, "name": names[i], "lower_rad": float(space.lower[i]),
+                      "upper_rad": float(space.upper[i]), "min_margin_rad": float(margins[i])}
+                     for i in range(joints.nv) if space.bounded[i]]
+    out["min_margin_rad"] = overall
+    if overall is not None:
+        bounded = np.flatnonzero(space.bounded)
+        out["min_margin_joint"] = names[int(bounded[np.argmin(margins[bounded])])]
+    elif out["note"] is None:
+        out["note"] = "the robot has no bounded joints"
+    return out
+
+
+def _qp_block(arrays: dict[str, np.ndarray]) -> dict[str, Any]:
+    qp_ok = np.asarray(arrays["qp_ok"])
+    qp_time = np.asarray(arrays["qp_time"], dtype=float)
+    return {"failures": int(np.sum(qp_ok.astype(int) == 0)),
+            "fallback_episodes": fallback_episodes(qp_ok),
+            "timed_steps": int(np.sum(np.isfinite(qp_time) & (qp_time > 0))),
+            "time_us": qp_time_percentiles(qp_time)}
+
+
+def _dataset_block(time: np.ndarray, rel: np.ndarray, keep: np.ndarray,
+                   dataset: Dataset) -> dict[str, Any]:
+    from scipy.spatial import cKDTree
+
+    dim = rel.shape[1]
+    where = dataset.path or None
+    if dataset.position_dim != dim:
+        what = ("has no positions (orientation only)" if dataset.position_dim == 0
+                else f"holds {dataset.position_dim}-D positions")
+        raise DsmpError(f"the dataset {what} but the rollouts' positions (rel_position) are "
+                        f"{dim}-D; give the dataset of the task the model was fitted on", where)
+    demos = [d for d in dataset.demos if d.position is not None and len(d.position)]
+    if not demos:
+        raise DsmpError("the dataset holds no demonstrated positions to compare with", where)
+    dt = float(np.median(np.diff(time))) if len(time) > 1 else 0.0
+    periods = np.concatenate([np.diff(d.t) for d in demos if len(d.t) > 1] or [np.zeros(0)])
+    stride = 1
+    if dt > 0 and len(periods):
+        stride = max(1, round(float(np.median(periods)) / dt))
+    idx = np.arange(0, len(rel), stride)
+    if idx[-1] != len(rel) - 1:
+        idx = np.append(idx, len(rel) - 1)
+    path = rel[idx]
+    dtw = [dtw_distance(path, d.position) for d in demos]
+    best = int(np.argmin(dtw))
+    out: dict[str, Any] = {
+        "demos": len(demos), "stride": stride,
+        "dtw_per_demo": [{"demo": d.name, "dtw_m": v} for d, v in zip(demos, dtw, strict=True)],
+        "dtw_min_m": float(np.min(dtw)), "dtw_mean_m": float(np.mean(dtw)),
+        "closest_demo": demos[best].name,
+        "velocity_samples": 0, "velocity_rmse_m_s": None, "direction_error": None,
+        "planar": False, "swept_area_m2": None,
+    }
+    with_velocity = [d for d in demos if d.velocity is not None]
+    if len(rel) > 1 and keep.any() and with_velocity:
+        states = rel[:-1][keep]
+        vel = (np.diff(rel, axis=0) / np.diff(time)[:, None])[keep]
+        ref_x = np.concatenate([d.position for d in with_velocity])
+        ref_v = np.concatenate([d.velocity for d in with_velocity])
+        _, nearest = cKDTree(ref_x).query(states)
+        out["velocity_samples"] = len(states)
+        out["velocity_rmse_m_s"] = velocity_rmse(vel, ref_v[nearest])
+        out["direction_error"] = direction_error(vel, ref_v[nearest])
+    planar = dim == 2 or (dim == 3 and all(float(np.ptp(d.position[:, 2])) <= PLANAR_EXTENT
+                                           for d in demos))
+    out["planar"] = bool(planar)
+    if planar:
+        out["swept_area_m2"] = swept_area(path[:, :2], demos[best].position[:, :2])
+    return out
+
+
+def rollout_metrics(arrays: dict[str, np.ndarray], attrs: dict[str, Any],
+                    dataset: Dataset | None = None, joints: ArmKinematics | None = None,
+                    pos_tol: float = DEFAULT_POSITION_TOLERANCE,
+                    ori_tol: float = DEFAULT_ORIENTATION_TOLERANCE,
+                    joints_note: str | None = None) -> dict[str, Any]:
+    """Metrics of one rollout (definitions in the module docstring), JSON-ready.
+
+    ``arrays``, ``attrs``: as :func:`dsmp.formats.rollout.read_rollout` returns them (only
+    ``time``, ``q``, ``ee_position``, ``rel_position``, ``rel_rotvec``, ``qp_ok``, ``qp_time``,
+    ``violations`` and the ``events`` / ``position_only`` attributes are used).  ``dataset``:
+    the task's demonstrations (adds the ``dataset`` block); ``joints``: the robot's kinematics
+    for joint-limit margins (``None``: skipped, ``joints_note`` says why).  Tolerances in m and
+    rad.
+    """
+    time = np.asarray(arrays["time"], dtype=float)
+    if len(time) == 0:
+        raise ValueError("the rollout holds no samples")
+    rel = np.asarray(arrays["rel_position"], dtype=float)
+    if rel.ndim == 1:
+        rel = rel[:, None]
+    ee = np.asarray(arrays["ee_position"], dtype=float)
+    position_only = bool(attrs.get("position_only", False))
+    e_p = np.linalg.norm(rel, axis=1)
+    e_r_all = np.linalg.norm(np.asarray(arrays["rel_rotvec"], dtype=float), axis=1)
+    e_r = None if position_only else e_r_all
+    events = list(attrs.get("events") or [])
+    last_end = max((_event_end(e) for e in events), default=0.0)
+
+    entries = []
+    for i, e in enumerate(events):
+        applied = float(e.get("applied_at", e.get("time", 0.0)))
+        end = _event_end(e)
+        rec = recovery_time(time, e_p, e_r, applied, end, pos_tol, ori_tol)
+        entry: dict[str, Any] = {
+            "index": i, "type": str(e.get("type", "")), "time_s": float(e.get("time", applied)),
+            "applied_at_s": applied, "end_s": end, "size": event_size(e),
+            "recovery_time_s": rec["recovery_time_s"], "recovered_at_s": rec["recovered_at_s"],
+            "reference_position_error_m": rec["reference_position_error_m"],
+            "reference_orientation_error_deg": _deg(rec["reference_orientation_error_rad"]),
+            "peak_position_error_m": rec["peak_position_error_m"],
+            "peak_orientation_error_deg": _deg(rec["peak_orientation_error_rad"]),
+        }
+        if "joint" in e:
+            entry["joint"] = e["joint"]
+        entries.append(entry)
+    recovered = [x["recovery_time_s"] for x in entries if x["recovery_time_s"] is not None]
+
+    final_p, final_r = float(e_p[-1]), float(e_r_all[-1])
+    success = math.isfinite(final_p) and final_p <= pos_tol
+    if not position_only:
+        success = success and math.isfinite(final_r) and final_r <= ori_tol
+    scenario = attrs.get("scenario")
+    out: dict[str, Any] = {
+        "robot": str(attrs.get("robot", "")),
+        "ik": attrs.get("ik"),
+        "coupling": attrs.get("coupling"),
+        "position_only": position_only,
+        "scenario": scenario.get("name") if isinstance(scenario, dict) else None,
+        "steps": len(time),
+        "duration_s": float(time[-1]),
+        "success": bool(success),
+        "final_position_error_m": final_p,
+        "final_orientation_error_deg": math.degrees(final_r),
+        "converge_time_s": time_to_converge(time, e_p, e_r, pos_tol, ori_tol, after=last_end),
+        "motion": _motion(time, ee, _jump_mask(time, events, WORLD_JUMPS)),
+        "joint_limits": _joint_block(arrays, joints, joints_note),
+        "events": entries,
+        "worst_recovery_time_s": max(recovered) if recovered else None,
+        "unrecovered_events": len(entries) - len(recovered),
+        "qp": _qp_block(arrays),
+        "dataset": None,
+    }
+    if dataset is not None:
+        out["dataset"] = _dataset_block(time, rel, _jump_mask(time, events, RELATIVE_JUMPS),
+                                        dataset)
+    return _clean(out)
+
+
+def _deg(rad: float | None) -> float | None:
+    return None if rad is None else math.degrees(rad)
+
+
+# ---------------------------------------------------------------------------------------------
+# Several rollouts
+# ---------------------------------------------------------------------------------------------
+
+def _lookup(entry: dict[str, Any], path: tuple[str, ...]) -> Any:
+    value: Any = entry
+    for key in path:
+        if not isinstance(value, dict):
+            return None
+        value = value.get(key)
+    return value
+
+
+def aggregate(metrics_list: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Summary over rollouts: ``count``, ``successes``, ``success_rate`` and, for every metric of
+    :data:`SCALAR_METRICS`, ``{n, missing, mean, std, worst, worst_is, worst_index, unit}``.
+
+    ``None`` values are skipped (and counted in ``missing``); ``std`` is the population
+    standard deviation (``ddof = 0``); ``worst`` is the maximum or the minimum as ``worst_is``
+    says, ``worst_index`` the position of that rollout in ``metrics_list`` (the first one on a
+    tie).  Statistics of a metric with no values are ``None``.
+    """
+    count = len(metrics_list)
+    successes = sum(1 for m in metrics_list if m.get("success"))
+    stats: dict[str, Any] = {}
+    for column, path, worst_is, unit in SCALAR_METRICS:
+        values, where = [], []
+        for i, m in enumerate(metrics_list):
+            v = _lookup(m, path)
+            if isinstance(v, bool) or v is None:
+                continue
+            v = _finite(v)
+            if v is not None:
+                values.append(v)
+                where.append(i)
+        entry: dict[str, Any] = {"n": len(values), "missing": count - len(values),
+                                 "mean": None, "std": None, "worst": None,
+                                 "worst_is": worst_is, "worst_index": None, "unit": unit}
+        if values:
+            arr = np.array(values)
+            k = int(np.argmax(arr) if worst_is == "max" else np.argmin(arr))
+            entry.update(mean=float(np.mean(arr)), std=float(np.std(arr)), worst=values[k],
+                         worst_index=where[k])
+        stats[column] = entry
+    return _clean({"count": count, "successes": successes,
+                   "success_rate": successes / count if count else None, "metrics": stats})
+
+
+def _load_joints(robot: str, ee_frame: Any, nq: int,
+                 cache: dict[tuple[str, str | None], Any]) -> tuple[Any, str | None]:
+    """The robot's kinematics for the margins, or ``(None, why not)``."""
+    from dsmp.sim.reproduce import IDEAL_NAMES
+
+    if robot in IDEAL_NAMES:
+        return None, f"robot '{robot}' is the ideal end effector: it has no joints"
+    frame = ee_frame if isinstance(ee_frame, str) and ee_frame not in ("", "-") else None
+    key = (robot, frame)
+    if key not in cache:
+        try:
+            from dsmp.robots import load_robot
+            from dsmp.sim.kinematics import ArmKinematics
+
+            cache[key] = (ArmKinematics(load_robot(robot, frame)), None)
+        except (DsmpError, ValueError, OSError, ImportError) as exc:
+            reason = exc.message if isinstance(exc, DsmpError) else str(exc)
+            cache[key] = (None, f"robot '{robot}' could not be loaded ({reason}); joint-limit "
+                                "margins skipped")
+    kin, note = cache[key]
+    if kin is not None and kin.nq != nq:
+        return None, (f"robot '{robot}' has nq = {kin.nq} but the rollout's q has {nq} "
+                      "columns; joint-limit margins skipped")
+    return kin, note
+
+
+def _read(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """read_rollout with rollout-specific messages for files that are not rollouts."""
+    from dsmp.formats.hdf5 import open_hdf5
+    from dsmp.formats.rollout import FORMAT as ROLLOUT
+    from dsmp.formats.rollout import read_rollout
+
+    with open_hdf5(path) as f:
+        fmt = f.attrs.get("format")
+    if isinstance(fmt, bytes):
+        fmt = fmt.decode()
+    if fmt != ROLLOUT:
+        what = (f"a {fmt} file" if isinstance(fmt, str) and fmt.startswith("dsmp-")
+                else "an HDF5 file but not a dsmp file (no 'format' attribute)")
+        raise DsmpError(f"is {what}, not a rollout; give a file written by dsmp reproduce", path)
+    arrays, attrs = read_rollout(path)
+    for name in REQUIRED_ARRAYS:
+        if name not in arrays:
+            raise DsmpError(f"missing dataset '/{name}'; the rollout file is damaged", path)
+    if len(arrays["time"]) == 0:
+        raise DsmpError("the rollout holds no samples; the file is damaged", path)
+    return arrays, attrs
+
+
+def evaluate_rollouts(paths: Sequence[str | Path], dataset_path: str | Path | None = None,
+                      pos_tol: float = DEFAULT_POSITION_TOLERANCE,
+                      ori_tol: float = DEFAULT_ORIENTATION_TOLERANCE) -> dict[str, Any]:
+    """Load rollout files (and optionally the task's dataset) and build the metrics report.
+
+    ``{"format": "dsmp-metrics", "format_version": 1, "tolerances": {...}, "dataset": file or
+    None, "rollouts": [{"file": path as given, ...}], "aggregate": {...}}``, in the order the
+    files are given.  Deterministic: the same files give the same report (no timestamps).
+    User mistakes raise :class:`DsmpError` naming the file.
+    """
+    if not paths:
+        raise DsmpError("no rollout files given")
+    if not (math.isfinite(pos_tol) and pos_tol > 0 and math.isfinite(ori_tol) and ori_tol > 0):
+        raise DsmpError(f"the tolerances must be positive, got {pos_tol!r} m and "
+                        f"{ori_tol!r} rad")
+    dataset = None
+    if dataset_path is not None:
+        from dsmp.formats.dataset import read_dataset
+
+        dataset = read_dataset(dataset_path)
+    cache: dict[tuple[str, str | None], Any] = {}
+    rollouts = []
+    for path in paths:
+        arrays, attrs = _read(path)
+        q = np.asarray(arrays["q"])
+        kin, note = _load_joints(str(attrs.get("robot", "")), attrs.get("ee_frame"),
+                                 q.shape[1] if q.ndim == 2 else 0, cache)
+        metrics = rollout_metrics(arrays, attrs, dataset, kin, pos_tol, ori_tol, note)
+        rollouts.append({"file": str(path), **metrics})
+    return _clean({
+        "format": FORMAT, "format_version": FORMAT_VERSION,
+        "tolerances": {"position_m": pos_tol, "orientation_rad": ori_tol,
+                       "orientation_deg": math.degrees(ori_tol)},
+        "dataset": None if dataset_path is None else str(dataset_path),
+        "rollouts": rollouts,
+        "aggregate": aggregate(rollouts),
+    })
+
+
+# ---------------------------------------------------------------------------------------------
+# Output
+# ---------------------------------------------------------------------------------------------
+
+def format_json(report: dict[str, Any]) -> str:
+    """The report as byte-stable JSON: sorted keys, 2-space indent, no NaN, final newline."""
+    return json.dumps(_clean(report), sort_keys=True, indent=2, allow_nan=False) + "\n"
+
+
+CSV_LEADING = ("file", "robot", "scenario", "success", "steps", "events")
+
+
+def format_csv(report: dict[str, Any]) -> str:
+    """One row per rollout: ``file, robot, scenario, success, steps, events`` then the
+    :data:`SCALAR_METRICS` columns in that order; empty cells for ``None``; floats in full
+    precision (``repr``); ``true``/``false`` for success."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow([*CSV_LEADING, *(c for c, _, _, _ in SCALAR_METRICS)])
+    for r in report.get("rollouts", []):
+        row = [r.get("file", ""), r.get("robot", ""), r.get("scenario") or "",
+               "true" if r.get("success") else "false", r.get("steps", ""),
+               len(r.get("events", []))]
+        for _, path, _, _ in SCALAR_METRICS:
+            v = _lookup(r, path)
+            row.append("" if v is None else repr(float(v)) if isinstance(v, float) else v)
+        writer.writerow(row)
+    return buffer.getvalue()
+
+
+def _fmt(value: Any, scale: float = 1.0, digits: int = 2, none: str = "-") -> str:
+    if value is None:
+        return none
+    return f"{float(value) * scale:.{digits}f}"
+
+
+# (heading, column of SCALAR_METRICS, scale, digits) shown by format_table
+_TABLE = (
+    ("pos mm", "final_position_error_m", 1e3, 2),
+    ("ori deg", "final_orientation_error_deg", 1.0, 2),
+    ("conv s", "converge_time_s", 1.0, 2),
+    ("path m", "motion.path_length_m", 1.0, 3),
+    ("margin rad", "joint_limits.min_margin_rad", 1.0, 3),
+    ("recov s", "worst_recovery_time_s", 1.0, 2),
+    ("QP p99 us", "qp.time_us.p99", 1.0, 0),
+)
+
+
+def format_table(report: dict[str, Any]) -> str:
+    """A plain-text table, one row per rollout (success, final errors in mm and deg, time to
+    converge, path length, smallest joint-limit margin, worst recovery time, QP p99 solve
+    time), then the aggregate: success rate and mean / std / worst of those columns.  ``-``:
+    not applicable; ``never``: an event the rollout did not recover from / never converged."""
+    rollouts = report.get("rollouts", [])
+    paths = {c: p for c, p, _, _ in SCALAR_METRICS}
+    heads = ["file", "ok", *(h for h, _, _, _ in _TABLE)]
+    rows = []
+    for r in rollouts:
+        cells = [str(r.get("file", "")), "yes" if r.get("success") else "NO"]
+        for _, column, scale, digits in _TABLE:
+            value = _lookup(r, paths[column])
+            if column == "converge_time_s" and value is None:
+                cells.append("never")
+            elif column == "worst_recovery_time_s" and r.get("unrecovered_events"):
+                cells.append("never")
+            else:
+                cells.append(_fmt(value, scale, digits))
+        rows.append(cells)
+    widths = [max(len(h), *(len(row[i]) for row in rows)) if rows else len(h)
+              for i, h in enumerate(heads)]
+
+    def line(cells: list[str]) -> str:
+        first = cells[0].ljust(widths[0])
+        rest = [c.rjust(w) for c, w in zip(cells[1:], widths[1:], strict=True)]
+        return "  ".join([first, *rest]).rstrip()
+
+    tol = report.get("tolerances", {})
+    out = []
+    if tol:
+        out.append(f"tolerances: {_fmt(tol.get('position_m'), 1e3)} mm, "
+                   f"{_fmt(tol.get('orientation_deg'))} deg")
+    out += [line(heads), line(["-" * w for w in widths]), *(line(row) for row in rows)]
+    agg = report.get("aggregate") or aggregate(rollouts)
+    count = agg.get("count", 0)
+    rate = agg.get("success_rate")
+    out.append("")
+    share = f" ({_fmt(rate, 100.0, 1)} %)" if rate is not None else ""
+    out.append(f"{count} rollout{'s' if count != 1 else ''}: {agg.get('successes', 0)} "
+               f"succeeded{share}")
+    stats = agg.get("metrics", {})
+    for head, column, scale, digits in _TABLE:
+        s = stats.get(column)
+        if not s or s.get("n", 0) == 0:
+            out.append(f"  {head:<10} n/a")
+            continue
+        worst_at = s.get("worst_index")
+        where = (f" ({rollouts[worst_at].get('file', worst_at)})"
+                 if worst_at is not None and worst_at < len(rollouts) else "")
+        missing = f", n/a in {s['missing']}" if s.get("missing") else ""
+        out.append(f"  {head:<10} mean {_fmt(s['mean'], scale, digits)}, std "
+                   f"{_fmt(s['std'], scale, digits)}, worst ({s['worst_is']}) "
+                   f"{_fmt(s['worst'], scale, digits)}{where}{missing}")
+    return "\n".join(out) + "\n"

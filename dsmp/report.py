@@ -1,0 +1,120 @@
+"""``dsmp report``: one static HTML page (no server, no network) of figures and metrics.
+
+Each section is a task's output folder: its PNG figures are embedded as base64 data URIs (the
+page is one self-contained file), its ``metrics.json`` (``dsmp evaluate`` on rollouts) becomes
+a table per rollout plus the aggregate, its ``region.json`` (``dsmp evaluate --model``) a table
+of the region of applicability.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from pathlib import Path
+from typing import Any
+
+from dsmp.errors import DsmpError
+
+STYLE = """
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1250px; color: #222; }
+h1 { font-size: 1.6em; } h2 { border-bottom: 1px solid #ccc; padding-bottom: .2em; }
+table { border-collapse: collapse; margin: .5em 0 1.5em; font-size: .9em; }
+th, td { border: 1px solid #ccc; padding: .25em .6em; text-align: right; }
+th:first-child, td:first-child { text-align: left; }
+.ok { color: #1a7f37; font-weight: bold; } .fail { color: #cf222e; font-weight: bold; }
+figure { margin: 1em 0; } figcaption { color: #555; font-size: .9em; }
+img { max-width: 100%; border: 1px solid #eee; }
+"""
+
+
+def _cell(value: Any, scale: float = 1.0, digits: int = 3) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int | float):
+        return f"{value * scale:.{digits}g}"
+    return html.escape(str(value))
+
+
+def _table(heads: list[str], rows: list[list[str]]) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in heads)
+    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>" for row in rows)
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def metrics_table(report: dict[str, Any]) -> str:
+    """Per-rollout rows (success, final errors, convergence, recovery, limits, QP) and the
+    aggregate success rate."""
+    rows = []
+    for r in report.get("rollouts", []):
+        ok = r.get("success")
+        rows.append([
+            html.escape(Path(str(r.get("file", ""))).name),
+            html.escape(str(r.get("robot", ""))),
+            html.escape(str(r.get("scenario") or "-")),
+            f'<span class="{"ok" if ok else "fail"}">{"yes" if ok else "NO"}</span>',
+            _cell(r.get("final_position_error_m"), 1e3),
+            _cell(r.get("final_orientation_error_deg")),
+            _cell(r.get("converge_time_s")),
+            _cell(r.get("worst_recovery_time_s")),
+            _cell((r.get("joint_limits") or {}).get("min_margin_rad")),
+            _cell((r.get("joint_limits") or {}).get("violations")),
+            _cell(((r.get("qp") or {}).get("time_us") or {}).get("p99")),
+        ])
+    agg = report.get("aggregate", {})
+    summary = (f"<p>{agg.get('successes', 0)} of {agg.get('count', 0)} rollouts within "
+               f"{_cell(report.get('tolerances', {}).get('position_m'), 1e3)} mm and "
+               f"{_cell(report.get('tolerances', {}).get('orientation_deg'))} deg.</p>")
+    heads = ["rollout", "robot", "scenario", "success", "final mm", "final deg",
+             "converged (s)", "worst recovery (s)", "min limit margin (rad)",
+             "limit violations", "QP p99 (us)"]
+    return summary + _table(heads, rows)
+
+
+def region_table(report: dict[str, Any]) -> str:
+    """The region of applicability of each DS."""
+    rows = [[html.escape(r["system"]), html.escape(r["representation"]),
+             html.escape(r["stability"]), f"{r['factor']:g}x", str(r["starts"]),
+             f"{100 * r['reached_fraction']:.1f} %", _cell(r["final_distance"]["max"])]
+            for r in report.get("region", [])]
+    return _table(["system", "state", "stability", "region", "starts", "reached",
+                   "max final distance"], rows)
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise DsmpError(f"is not readable JSON ({exc}); re-run dsmp evaluate", path) from None
+
+
+def section(folder: Path) -> str:
+    """One task folder: its tables, then its figures."""
+    if not folder.is_dir():
+        raise DsmpError("is not a folder; give the task output folders (e.g. out/katana_brick)",
+                        folder)
+    parts = [f"<h2>{html.escape(folder.name)}</h2>"]
+    region = folder / "region.json"
+    if region.exists():
+        parts += ["<h3>Region of applicability</h3>", region_table(_read_json(region))]
+    metrics = folder / "metrics.json"
+    if metrics.exists():
+        parts += ["<h3>Rollouts</h3>", metrics_table(_read_json(metrics))]
+    for png in sorted(folder.glob("*.png")):
+        data = base64.b64encode(png.read_bytes()).decode("ascii")
+        parts.append(f'<figure><img alt="{html.escape(png.stem)}" '
+                     f'src="data:image/png;base64,{data}"><figcaption>'
+                     f"{html.escape(png.name)}</figcaption></figure>")
+    return "\n".join(parts)
+
+
+def build_report(folders: list[Path], title: str = "dsmp report") -> str:
+    """The whole page."""
+    if not folders:
+        raise DsmpError("no task folders given")
+    body = "\n".join(section(Path(f)) for f in folders)
+    return (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+            f"<title>{html.escape(title)}</title><style>{STYLE}</style></head><body>"
+            f"<h1>{html.escape(title)}</h1>\n{body}\n</body></html>\n")
