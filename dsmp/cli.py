@@ -334,8 +334,9 @@ def _region_csv(results: list[dict[str, Any]]) -> str:
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="Rollout file to write (HDF5).")
 @click.option("--target-pose", default=None,
-              help="Target pose x,y,z,qw,qx,qy,qz in the world frame [default: the "
-                   "demonstrations' mean target].")
+              help="Target pose x,y,z,qw,qx,qy,qz in the world frame, or 'auto': placed in "
+                   "the robot's workspace so the --region box is within reach (for a robot "
+                   "the task was not recorded on) [default: the demonstrations' mean target].")
 @click.option("--start-q", default=None, help="Start configuration q1,q2,... (rad).")
 @click.option("--start-pose", default=None,
               help="Start pose x,y,z,qw,qx,qy,qz in the world frame, solved by IK [default: "
@@ -412,13 +413,17 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                         "--position-only (or fit a dataset with orientation)", model_file)
     kin, frame = rp.load_kinematics(robot, ee_frame)
     rng = np.random.default_rng(seed)
-    if target_pose:
-        tp, tq = rp.parse_pose(target_pose, "--target-pose")
-    else:
-        tp, tq = rp.default_target(policy, model_file)
     use_orientation = not position_only
-    q_target = rp.check_reachable(kin, tp, tq if use_orientation else None, "the target pose",
-                                  rng)
+    if target_pose == "auto":
+        tp, tq, q_target = rp.place_target(kin, policy, seed, factor,
+                                           use_orientation=use_orientation)
+    else:
+        if target_pose:
+            tp, tq = rp.parse_pose(target_pose, "--target-pose")
+        else:
+            tp, tq = rp.default_target(policy, model_file)
+        q_target = rp.check_reachable(kin, tp, tq if use_orientation else None,
+                                      "the target pose", rng)
     if n_starts is not None:
         starts = rp.region_start_configurations(kin, policy, tp, tq, n_starts, factor, seed,
                                                 use_orientation, q_seed=q_target)
@@ -434,7 +439,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             sp, sq = rp.parse_pose(start_pose, "--start-pose")
         else:
             sp, sq = rp.to_world(tp, tq, *rp.relative_start(policy))
-        q0 = rp.check_reachable(kin, sp, sq if use_orientation else None, "the start pose", rng)
+        q0 = rp.check_reachable(kin, sp, sq if use_orientation else None, "the start pose", rng,
+                                q_target)
     loaded = None
     if scenario:
         from dsmp.sim.scenario import load_scenario

@@ -201,3 +201,50 @@ def test_coupled_reaches_the_target_sooner_than_sequential(sample_files) -> None
             "converged_time_s"]
     assert times["coupled"] is not None, times
     assert times["sequential"] is None or times["coupled"] < times["sequential"], times
+
+
+def test_clipped_joint_sticks_to_its_limit_and_the_qp_leaves_it(sample_files, tmp_path) -> None:
+    """The paper's argument (§V-A): a joint merely set to its boundary sticks there; the QP
+    with hard limits and centering leaves the stop and completes the task."""
+    model = sample_files["katana_brick"]["model"]
+    scenario = SCENARIOS / "joint_limit.toml"
+    kin = ArmKinematics(load_robot("katana"))
+    lower = kin.joints.lower[4]
+    results = {}
+    for ik in ("clip", "qp"):
+        out = tmp_path / f"{ik}.h5"
+        assert run_cli(["reproduce", model, "--robot", "katana", "--scenario", scenario,
+                        "--ik", ik, "--duration", "20", "-o", out]) == 0
+        arrays, attrs = read_rollout(out)
+        after = arrays["time"] > 1.0
+        at_stop = np.abs(arrays["q"][after, 4] - lower) < 1e-6
+        results[ik] = (float(at_stop.mean()), attrs["summary"])
+    clip_stuck, clip = results["clip"]
+    qp_stuck, qp = results["qp"]
+    assert clip_stuck > 0.8 and not clip["converged"], results["clip"]
+    assert clip["final_position_error_m"] > 0.01
+    assert qp_stuck < 0.05 and qp["converged"], results["qp"]
+    assert qp["joint_limit_violations"] == 0 and clip["joint_limit_violations"] == 0
+
+
+@pytest.mark.parametrize("robot", ["katana", "ur5", "panda", "kinova"])
+def test_every_perturbation_type_on_every_arm(sample_files, tmp_path, robot: str) -> None:
+    """The mixed scenario (push, joint push, target shift and motion, hold, sensor noise) from
+    the demonstrations' start, at the recorded target (katana) or one placed in the arm's
+    workspace (--target-pose auto): 2 mm / 1 degree, no limit crossed, no QP fallback.  The
+    full study (20 region starts x each type, bench/reproduce_study.py) is make bench-reproduce.
+    """
+    out = tmp_path / "r.h5"
+    target = [] if robot == "katana" else ["--target-pose", "auto"]
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", robot,
+                    *target, "--scenario", SCENARIOS / "mixed.toml", "--duration", "30",
+                    "-o", out]) == 0
+    arrays, attrs = read_rollout(out)
+    result = attrs["summary"]
+    assert result["converged"], result
+    assert result["final_position_error_m"] <= 2e-3
+    assert result["final_orientation_error_deg"] <= 1.0
+    assert result["joint_limit_violations"] == 0 and result["qp_failures"] == 0, result
+    assert arrays["violations"].sum() == 0 and np.all(np.isfinite(arrays["v"]))
+    assert {e["type"] for e in attrs["events"]} == {"push", "joint_push", "target_shift",
+                                                    "target_motion", "hold", "sensor_noise"}

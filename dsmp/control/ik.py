@@ -101,18 +101,8 @@ def step_bounds(theta: Array, joints: JointSpace, dt: float) -> tuple[Array, Arr
 
 
 CENTERING_MODES = ("nullspace", "paper")
-TASK_DAMPING = 1e-3  # Levenberg damping of the task term, relative to its mean diagonal
-LIMIT_BAND = 0.8  # |zeta| above which the limit term pulls a joint back towards the middle
-LIMIT_WEIGHT = 1.0  # its weight at the limit, relative to the mean diagonal of the task term
-
-
-def limit_weights(theta: Array, joints: JointSpace, scale: float) -> Array:
-    """``scale ((|zeta| - b) / (1 - b))^2`` for ``|zeta| > b`` (zero inside the band)."""
-    half = np.where(joints.bounded, 0.5 * (joints.upper - joints.lower), 1.0)
-    zeta = np.where(joints.bounded, (theta - joints.middle) / half, 0.0)
-    band = np.clip((np.abs(zeta) - LIMIT_BAND) / (1.0 - LIMIT_BAND), 0.0, 1.0)
-    return scale * band**2
 NULLSPACE_DAMPING = 1e-3  # damping of the pseudo-inverse in the null-space projector
+TASK_DAMPING = 1e-3  # Levenberg damping of the task term, relative to its mean diagonal
 
 
 class _Objective:
@@ -143,10 +133,6 @@ class _Objective:
         centre = away
         if self.centering == "nullspace":
             centre = self._null_space_part(task, away)
-            # near a limit the joint is pulled back whatever it costs the task
-            w_limit = limit_weights(theta, self.joints, LIMIT_WEIGHT * float(np.mean(np.diag(p))))
-            p = p + np.diag(w_limit)
-            q = q - w_limit * away
         # damped least squares: bounded joint speeds through singularities
         damping = TASK_DAMPING * float(np.mean(np.diag(p))) + 1e-9 * max(task_scale, 1.0)
         p = p + np.diag(w + damping)
@@ -222,12 +208,13 @@ class QpIk:
 
 
 class ClipIk:
-    """Baseline: Eq. 10 without constraints, ``v = P^{-1}(-q)``, joints clipped at the limits."""
+    """Baseline of the paper's §V-A: the variance-weighted least squares of Eq. 10 without the
+    joint-centering term and without constraints, then each joint that would leave its range
+    set to the boundary ("merely assigns a joint's value to the boundary value")."""
 
-    def __init__(self, joints: JointSpace, dt: float, centering_weight: float = 1e-2,
-                 centering_gain: float = 1.0, centering: str = "nullspace") -> None:
+    def __init__(self, joints: JointSpace, dt: float) -> None:
         self.joints, self.dt = joints, dt
-        self.objective = _Objective(joints, centering_weight, centering_gain, centering)
+        self.objective = _Objective(joints, 0.0, 0.0, "paper")
 
     def solve(self, task: IkTask, theta: Array) -> IkResult:
         start = time.perf_counter()
@@ -277,7 +264,7 @@ def make_ik(kind: str, joints: JointSpace, dt: float, solver: str = "osqp",
         return QpIk(joints, dt, solver=solver, centering_weight=centering_weight,
                     centering=centering)
     if kind == "clip":
-        return ClipIk(joints, dt, centering_weight=centering_weight, centering=centering)
+        return ClipIk(joints, dt)
     if kind == "pinv":
         return PinvIk(joints, dt)
     raise ValueError(f"unknown IK {kind!r}")
