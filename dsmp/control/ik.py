@@ -32,6 +32,7 @@ falls back to a safe command; no solver ever hands back NaN.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -157,37 +158,73 @@ class QpIk:
 
     def __init__(self, joints: JointSpace, dt: float, solver: str = "osqp",
                  centering_weight: float = 1e-2, centering_gain: float = 1.0,
-                 centering: str = "nullspace") -> None:
+                 centering: str = "nullspace", compiled: bool = True) -> None:
         self.joints, self.dt, self.solver = joints, dt, solver
         self.objective = _Objective(joints, centering_weight, centering_gain, centering)
         n = len(joints.lower)
         self.n = n
+        self.compiled = compiled
+        self._bounded = joints.bounded.astype(np.bool_)
         self._osqp = None
+        self._rows = self._cols = np.zeros(0, dtype=np.int64)
         if solver == "osqp":
             import osqp
 
             pattern = sp.csc_matrix(np.triu(np.ones((n, n))))
             # P's values are handed over in CSC order of its upper triangle
-            self._rows = pattern.indices.copy()
-            self._cols = np.repeat(np.arange(n), np.diff(pattern.indptr))
+            self._rows = pattern.indices.astype(np.int64)
+            self._cols = np.repeat(np.arange(n), np.diff(pattern.indptr)).astype(np.int64)
             self._osqp = osqp.OSQP()
             self._osqp.setup(P=pattern, q=np.zeros(n), A=sp.identity(n, format="csc"),
                              l=-np.ones(n), u=np.ones(n), verbose=False, warm_starting=True,
                              polishing=False, eps_abs=1e-7, eps_rel=1e-7, max_iter=4000)
+            ext = getattr(self._osqp, "_solver", None)
+            self._ext = ext if hasattr(ext, "update_data_vec") else None
 
-    def solve(self, task: IkTask, theta: Array) -> IkResult:
+    def data(self, task: IkTask, theta: Array) -> tuple[Array, Array, Array, Array, Array]:
+        """``P``, its upper triangle in OSQP's order, ``q`` and the step's bounds."""
+        if self.compiled:
+            from dsmp.control.qp_kernel import qp_data
+
+            o, j = self.objective, self.joints
+            return qp_data(task.jacobian, task.linear_velocity, task.angular_velocity,
+                           task.linear_weight, task.angular_weight, theta, j.lower, j.upper,
+                           j.velocity_limit, j.middle, self._bounded, self.dt,
+                           o.centering_weight, o.centering_gain, o.centering == "nullspace",
+                           CENTERING_POWER, CENTERING_FLOOR, TASK_DAMPING, NULLSPACE_DAMPING,
+                           self._rows, self._cols)
         p, q = self.objective.build(task, theta)
         lower, upper = step_bounds(theta, self.joints, self.dt)
+        return p, p[self._rows, self._cols], q, lower, upper
+
+    def solve(self, task: IkTask, theta: Array) -> IkResult:
+        try:
+            p, px, q, lower, upper = self.data(task, theta)
+        except np.linalg.LinAlgError:  # NaN or singular task data: the safe command
+            return IkResult(np.zeros(self.n), False, "invalid data", 0.0)
+        if not math.isfinite(float(px.sum() + q.sum())):
+            return IkResult(np.zeros(self.n), False, "invalid data", 0.0)
         start = time.perf_counter()
-        if self._osqp is not None:
-            self._osqp.update(Px=p[self._rows, self._cols], q=q,
-                              l=np.maximum(lower, -OSQP_INFINITY),
+        if self._osqp is not None and self._ext is None:  # osqp without the extension API
+            self._osqp.update(Px=px, q=q, l=np.maximum(lower, -OSQP_INFINITY),
                               u=np.minimum(upper, OSQP_INFINITY))
             result = self._osqp.solve(raise_error=False)
             elapsed = time.perf_counter() - start
             status = str(result.info.status)
             x = result.x
             ok = status in ("solved", "solved inaccurate") and x is not None
+        elif self._osqp is not None:
+            solver = self._ext  # the extension object: no per-call Python wrapping
+            solver.update_data_vec(q=q, l=np.maximum(lower, -OSQP_INFINITY),
+                                   u=np.minimum(upper, OSQP_INFINITY))
+            solver.update_data_mat(P_x=px, P_i=None, A_x=None, A_i=None)
+            solver.solve()
+            elapsed = time.perf_counter() - start
+            code = int(solver.info.status_val)
+            status = "solved" if code == 1 else ("solved inaccurate" if code == 2 else
+                                                  f"osqp status {code}")
+            x = solver.solution.x
+            ok = code in (1, 2) and x is not None
         else:
             from qpsolvers import solve_qp
 
@@ -257,12 +294,12 @@ def clip_to_limits(v: Array, theta: Array, joints: JointSpace, dt: float) -> Arr
 
 
 def make_ik(kind: str, joints: JointSpace, dt: float, solver: str = "osqp",
-            centering_weight: float = 1e-2, centering: str = "nullspace"
-            ) -> QpIk | ClipIk | PinvIk:
+            centering_weight: float = 1e-2, centering: str = "nullspace",
+            compiled: bool = True) -> QpIk | ClipIk | PinvIk:
     """``kind``: ``qp`` (Eq. 9-10 with hard limits), ``clip`` or ``pinv`` (baselines)."""
     if kind == "qp":
         return QpIk(joints, dt, solver=solver, centering_weight=centering_weight,
-                    centering=centering)
+                    centering=centering, compiled=compiled)
     if kind == "clip":
         return ClipIk(joints, dt)
     if kind == "pinv":

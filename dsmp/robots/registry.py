@@ -43,6 +43,7 @@ from __future__ import annotations
 import contextlib
 import importlib.metadata
 import importlib.resources
+import math
 import os
 import tempfile
 import xml.etree.ElementTree as ET
@@ -381,10 +382,9 @@ def _check_q(robot: Robot, q: Array) -> Array:
 
 def _matrix_to_quat_wxyz(rotation: Array) -> Array:
     pin = _pinocchio()
-    x, y, z, w = pin.Quaternion(np.asarray(rotation)).coeffs()
-    quat = np.array([w, x, y, z])
-    quat /= np.linalg.norm(quat)
-    return -quat if quat[0] < 0.0 else quat
+    x, y, z, w = pin.Quaternion(rotation).coeffs().tolist()
+    scale = (1.0 if w >= 0.0 else -1.0) / math.sqrt(w * w + x * x + y * y + z * z)
+    return np.array([w * scale, x * scale, y * scale, z * scale])
 
 
 def ee_pose(robot: Robot, q: Array) -> tuple[Array, Array]:

@@ -62,6 +62,7 @@ class LoopOptions:
     sequential_switch: float = 0.01  # m: sequential coupling turns orientation on below this
     seed: int = 0  # sensor noise
     use_orientation: bool = True
+    compiled: bool = True  # numba hot path (dsmp.sim.kernel); False: the NumPy reference
 
 
 @dataclass
@@ -116,6 +117,38 @@ def _weight(cov: Array) -> Array:
     return np.linalg.inv(c)
 
 
+def task_reference(pos_ds: DynamicalSystem, ori_ds: DynamicalSystem | None, p: Array,
+                   meas_p: Array, meas_q: Array, tp: Array, tq: Array, target_v: Array,
+                   target_w: Array, prev_rel_q: Array, orientation_on: bool, sequential: bool,
+                   switch: float) -> tuple[Array, Array, Array, Array, Array, bool]:
+    """Steps 2-4 of Table I in NumPy (the definition; :func:`dsmp.sim.kernel.task` is its
+    compiled twin): ``(p_dot, omega, W_x, W_w, rel_q, orientation_on)``."""
+    rot_t = quat_to_matrix(tq)
+    x = rot_t.T @ (meas_p - tp)  # Fig. 1: the end effector in the target's frame
+    rel_q = quat_multiply(quat_conjugate(tq), meas_q)
+    if float(rel_q @ prev_rel_q) < 0.0:  # keep the quaternion sign continuous ...
+        rel_q = -rel_q
+    if rel_q[0] < -_BRANCH_HYSTERESIS:  # ... but past pi + h, go back to the short way
+        rel_q = -rel_q
+    r = quat_to_rotvec(rel_q)
+    x_dot, cov_x = pos_ds.velocity_and_covariance(x)
+    p_dot = target_v + skew(target_w) @ (p - tp) + rot_t @ x_dot
+    w_x = _weight(rot_t @ cov_x @ rot_t.T)
+    omega = np.zeros(3)
+    w_w = np.zeros((3, 3))
+    if ori_ds is not None:
+        state = _orientation_state(ori_ds, r)
+        rate, cov = ori_ds.velocity_and_covariance(state)
+        r_dot, cov_r = _rotvec_rate(ori_ds, state, rate, cov)
+        jl = rot_t @ so3_left_jacobian(r)
+        if sequential and not orientation_on:
+            orientation_on = float(np.linalg.norm(x)) < switch
+        # the two-stage baseline holds the orientation while the hand travels
+        omega = target_w + jl @ r_dot if orientation_on else target_w
+        w_w = _weight(jl @ cov_r @ jl.T)
+    return p_dot, omega, w_x, w_w, rel_q, orientation_on
+
+
 def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         target_position: Array, target_quaternion: Array, options: LoopOptions,
         scenario: Any = None) -> Rollout:
@@ -124,12 +157,22 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
     ori_ds = policy.orientation if options.use_orientation else None
     ideal = isinstance(kin, IdealEndEffector)
     ik = None if ideal else make_ik(options.ik, kin.joints, options.dt, options.qp_solver,
-                                    options.centering_weight, options.centering)
+                                    options.centering_weight, options.centering,
+                                    options.compiled)
+    zero3 = np.zeros(3)
     rng = np.random.default_rng(options.seed)
     q = np.array(q0, float)
     v_applied = np.zeros(kin.nv)
     tp, tq = np.array(target_position, float), quat_normalize(target_quaternion)
-    prev_rel_q = None
+    prev_rel_q = _IDENTITY.copy()
+    compiled = options.compiled
+    sequential = options.coupling == "sequential"
+    if compiled:
+        from dsmp.sim import kernel
+
+        pos_pack, ori_pack = kernel.pack_ds(pos_ds), kernel.pack_ds(ori_ds)
+        axis = (np.asarray(ori_ds.attractor[:3], float)
+                if ori_ds is not None and ori_ds.representation == "axis-angle" else zero3)
     out = Rollout()
     steps = round(options.duration / options.dt)
     last_event_end = 0.0
@@ -138,7 +181,6 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
     fired: set[int] = set()
     orientation_on = options.coupling == "coupled"
     t_prev: float | None = None
-    zero3 = np.zeros(3)
     for step in range(steps + 1):
         t = step * options.dt
         target_v, target_w = zero3, zero3
@@ -167,39 +209,23 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
             meas_p = p + noise_p * rng.normal(size=3)
             meas_q = quat_normalize(quat_multiply(rotvec_to_quat(noise_r * rng.normal(size=3)),
                                                   quat))
-        rot_t = quat_to_matrix(tq)
-        x = rot_t.T @ (meas_p - tp)  # Fig. 1: the end effector in the target's frame
-        tq_inv = quat_conjugate(tq)
-        rel_q = quat_multiply(tq_inv, meas_q)
-        reference = prev_rel_q if prev_rel_q is not None else _IDENTITY
-        if float(rel_q @ reference) < 0.0:  # keep the quaternion sign continuous ...
-            rel_q = -rel_q
-        if rel_q[0] < -_BRANCH_HYSTERESIS:  # ... but past pi + h, go back to the short way
-            rel_q = -rel_q
+        if compiled:
+            p_dot, omega, w_x, w_w, rel_q, orientation_on = kernel.task(
+                p, meas_p, meas_q, tp, tq, target_v, target_w, prev_rel_q, *pos_pack,
+                *ori_pack, ori_ds is not None, orientation_on, sequential,
+                options.sequential_switch, _BRANCH_HYSTERESIS, COVARIANCE_FLOOR, axis)
+        else:
+            p_dot, omega, w_x, w_w, rel_q, orientation_on = task_reference(
+                pos_ds, ori_ds, p, meas_p, meas_q, tp, tq, target_v, target_w, prev_rel_q,
+                orientation_on, sequential, options.sequential_switch)
         prev_rel_q = rel_q
-        r = quat_to_rotvec(rel_q)
-        x_dot, cov_x = pos_ds.velocity_and_covariance(x)
-        p_dot = target_v + skew(target_w) @ (p - tp) + rot_t @ x_dot
-        w_x = _weight(rot_t @ cov_x @ rot_t.T)
-        omega = zero3.copy()
-        w_w = np.zeros((3, 3))
-        if ori_ds is not None:
-            state = _orientation_state(ori_ds, r)
-            rate, cov = ori_ds.velocity_and_covariance(state)
-            r_dot, cov_r = _rotvec_rate(ori_ds, state, rate, cov)
-            jl = rot_t @ so3_left_jacobian(r)
-            if options.coupling == "sequential" and not orientation_on:
-                orientation_on = float(np.linalg.norm(x)) < options.sequential_switch
-            # the two-stage baseline holds the orientation while the hand travels
-            omega = target_w + jl @ r_dot if orientation_on else target_w
-            w_w = _weight(jl @ cov_r @ jl.T)
         theta = kin.theta(q)
         if ik is None:
             v_cmd, ok, solve_time = np.concatenate([p_dot, omega]), True, 0.0
         else:
             result = ik.solve(IkTask(jac, p_dot, omega, w_x, w_w), theta)
             v_cmd, ok, solve_time = result.velocity, result.ok, result.solve_time
-        if not ok or not np.all(np.isfinite(v_cmd)):
+        if not ok or not math.isfinite(float(v_cmd.sum())):  # a NaN or inf anywhere
             v_cmd, ok = np.zeros(kin.nv), False
         if options.motor_lag > 0:
             v_applied = v_applied + min(1.0, options.dt / options.motor_lag) * (v_cmd - v_applied)
@@ -214,16 +240,16 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         out.ee_quaternion.append(quat)
         out.target_position.append(tp.copy())
         out.target_quaternion.append(tq.copy())
-        true_x = rot_t.T @ (p - tp)
-        true_r = quat_to_rotvec(_positive(quat_multiply(tq_inv, quat)))
+        true_x, true_r = (kernel.relative_pose(p, quat, tp, tq) if compiled
+                          else relative_pose(p, quat, tp, tq))
         out.rel_position.append(true_x)
         out.rel_rotvec.append(true_r)
         out.command.append(np.concatenate([p_dot, omega]))
         out.qp_ok.append(ok)
         out.qp_time.append(solve_time)
         out.violations.append(kin.joints.violations(theta))
-        reached = (float(np.linalg.norm(true_x)) <= options.position_tolerance
-                   and (ori_ds is None or float(np.linalg.norm(true_r))
+        reached = (math.sqrt(float(true_x @ true_x)) <= options.position_tolerance
+                   and (ori_ds is None or math.sqrt(float(true_r @ true_r))
                         <= options.orientation_tolerance))
         if reached and t >= last_event_end:
             out.converged_time = t
@@ -236,8 +262,11 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
     return out
 
 
-def _positive(q: Array) -> Array:
-    return q if q[0] >= 0 else -q
+def relative_pose(p: Array, quat: Array, tp: Array, tq: Array) -> tuple[Array, Array]:
+    """The end effector in the target's frame: position and rotation vector (angle <= pi)."""
+    rel_q = quat_multiply(quat_conjugate(tq), quat)
+    rel_q = rel_q if rel_q[0] >= 0 else -rel_q
+    return quat_to_matrix(tq).T @ (p - tp), quat_to_rotvec(rel_q)
 
 
 def _apply_event(event: Any, kin: ArmKinematics | IdealEndEffector, q: Array, tp: Array,

@@ -1,0 +1,82 @@
+"""The QP data of Eq. 9-10 for one control step, compiled with numba.
+
+The same math as :meth:`dsmp.control.ik._Objective.build` and :func:`dsmp.control.ik.
+step_bounds` (the NumPy reference, kept for the baselines and for ``compiled=False``);
+``tests/test_kernel.py`` checks they agree to 1e-9.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+Array = np.ndarray
+
+
+@njit(cache=True)
+def qp_data(jac: Array, p_dot: Array, omega: Array, w_x: Array, w_w: Array, theta: Array,
+            lower: Array, upper: Array, velocity_limit: Array, middle: Array, bounded: Array,
+            dt: float, centering_weight: float, centering_gain: float, nullspace: bool,
+            power: int, floor: float, damping: float, ns_damping: float, rows: Array,
+            cols: Array) -> tuple:
+    """Eq. 9-10's ``P`` (its upper triangle in OSQP's order), ``q`` and the step's bounds."""
+    n = len(theta)
+    jl, ja = jac[:3], jac[3:]
+    p = jl.T @ w_x @ jl + ja.T @ w_w @ ja
+    q = -(jl.T @ (w_x @ p_dot) + ja.T @ (w_w @ omega))
+    has_x = np.any(w_x != 0.0)
+    has_w = np.any(w_w != 0.0)
+    n_traces = 0
+    task_scale = np.inf
+    if has_x:
+        task_scale = min(task_scale, np.trace(w_x) / 3.0)
+        n_traces += 1
+    if has_w:
+        task_scale = min(task_scale, np.trace(w_w) / 3.0)
+        n_traces += 1
+    if n_traces == 0:
+        task_scale = 1.0
+    scale = centering_weight * max(task_scale, 1e-12)
+    away = np.zeros(n)
+    w = np.zeros(n)
+    for i in range(n):
+        if bounded[i]:
+            half = 0.5 * (upper[i] - lower[i])
+            zeta = (theta[i] - middle[i]) / half
+            w[i] = scale * (floor + zeta**power)
+            away[i] = centering_gain * (middle[i] - theta[i])
+    centre = away
+    if nullspace and n_traces > 0:
+        if has_x and has_w:
+            j = jac
+        elif has_x:
+            j = jl
+        else:
+            j = ja
+        gram = j @ j.T
+        for i in range(gram.shape[0]):
+            gram[i, i] += ns_damping * ns_damping
+        centre = away - j.T @ np.linalg.solve(gram, j @ away)
+    mean_diag = 0.0
+    for i in range(n):
+        mean_diag += p[i, i]
+    mean_diag /= n
+    reg = damping * mean_diag + 1e-9 * max(task_scale, 1.0)
+    for i in range(n):
+        p[i, i] += w[i] + reg
+        q[i] -= w[i] * centre[i]
+    p = 0.5 * (p + p.T)
+    px = np.empty(len(rows))
+    for m in range(len(rows)):
+        px[m] = p[rows[m], cols[m]]
+    lb = -velocity_limit.copy()
+    ub = velocity_limit.copy()
+    for i in range(n):
+        if bounded[i]:
+            lb[i] = max(lb[i], (lower[i] - theta[i]) / dt)
+            ub[i] = min(ub[i], (upper[i] - theta[i]) / dt)
+    for i in range(n):
+        lo, hi = lb[i], ub[i]
+        lb[i] = min(lo, max(hi, 0.0))
+        ub[i] = max(hi, min(lo, 0.0))
+    return p, px, q, lb, ub

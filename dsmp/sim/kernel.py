@@ -1,0 +1,266 @@
+"""The control loop's hot path, compiled with numba: one call per step from the measured pose
+to the QP's data.
+
+The same math as the NumPy reference implementation, which stays the definition (and the path
+of the baselines and of the ideal end effector): :meth:`dsmp.policy.DynamicalSystem.
+velocity_and_covariance` (GMR of Eq. 7 with its stability repair), the frame changes and twist
+conversion of :func:`dsmp.sim.loop.run` (the QP's data: :mod:`dsmp.control.qp_kernel`).
+``tests/test_kernel.py`` checks they agree to 1e-9.
+
+A DS is handed to the kernel as one float array and one int array (:func:`pack_ds`), so a
+step is a single call with a handful of arguments: numba's dispatch cost grows with their
+number.  Compiled functions are cached on disk (``cache=True``): the first process compiles
+(a few seconds), later ones load.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from dsmp.policy import DynamicalSystem
+from dsmp.rotations import Array
+
+# int layout of a packed DS
+_K, _D, _E, _LOCAL, _LYAP, _L, _AXIS_ANGLE = range(7)
+_N_INTS = 7 + 17  # then the 17 offsets of the 16 float blocks
+_NO_DS = (np.zeros(1), np.zeros(_N_INTS, dtype=np.int64))
+
+
+def pack_ds(ds: DynamicalSystem | None) -> tuple[Array, Array]:
+    """``(floats, ints)`` of a DS: the GMR's whitening, gains, offsets, conditional
+    covariances; the local fix; the Lyapunov function and the decay margin parameters."""
+    if ds is None:
+        return _NO_DS
+    g, field = ds.gmr, ds.field
+    assert field is not None
+    k, d, e = g.n_components, g.in_dim, g.out_dim
+    parts: list[Array] = [g._whiten.ravel(), g._whiten_offset, g._log_norm, g._gain.ravel(),
+                          g._offset, g._cond_flat.ravel()]
+    local = field.local
+    if local is not None:
+        parts += [local.attractor, local.offset, local.shift.ravel(), local.radius]
+    else:
+        parts += [np.zeros(d), np.zeros(e), np.zeros(e * d), np.ones(d)]
+    lyap = field.lyapunov
+    n_terms = 0
+    if lyap is not None:
+        top0, top = lyap._top_eigenvalues()
+        n_terms = len(lyap.p)
+        parts += [lyap.p0.ravel(), lyap.p.ravel(), lyap.mu.ravel(), lyap.centre,
+                  np.array([lyap.scale, top0, field.decay_rate, field.v_near,
+                            field.step_margin]), np.asarray(top, float)]
+    else:
+        parts += [np.zeros(d * d), np.zeros(0), np.zeros(0), np.zeros(d),
+                  np.array([1.0, 0.0, 0.0, np.inf, 0.0]), np.zeros(0)]
+    offsets = np.cumsum([0] + [len(p) for p in parts])
+    ints = np.zeros(_N_INTS, dtype=np.int64)
+    ints[:7] = (k, d, e, local is not None, lyap is not None, n_terms,
+                ds.representation == "axis-angle")
+    ints[7:7 + len(offsets)] = offsets
+    floats = np.concatenate(parts).astype(float)
+    return floats, ints
+
+
+@njit(cache=True)
+def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
+    """``f(x)`` (GMR, local fix, global repair) and ``Cov[y | x]`` of a packed DS."""
+    k, d, e = it[_K], it[_D], it[_E]
+    o = it[7:]
+    whiten = fl[o[0]:o[1]].reshape(k * d, d)
+    whiten_offset = fl[o[1]:o[2]]
+    log_norm = fl[o[2]:o[3]]
+    gain = fl[o[3]:o[4]].reshape(k * e, d)
+    offset = fl[o[4]:o[5]]
+    cond = fl[o[5]:o[6]].reshape(k, e * e)
+    # --- GMR (Eq. 7): weights by log-sum-exp, mean, exact mixture covariance
+    z = whiten @ x - whiten_offset
+    logw = np.empty(k)
+    for i in range(k):
+        s = 0.0
+        for j in range(d):
+            s += z[i * d + j] * z[i * d + j]
+        logw[i] = log_norm[i] - 0.5 * s
+    h = np.exp(logw - logw.max())
+    h /= h.sum()
+    y = gain @ x + offset
+    mean = np.zeros(e)
+    cov = np.zeros((e, e))
+    for i in range(k):
+        for a in range(e):
+            ya = y[i * e + a]
+            mean[a] += h[i] * ya
+            for b in range(e):
+                cov[a, b] += h[i] * (cond[i, a * e + b] + ya * y[i * e + b])
+    for a in range(e):
+        for b in range(e):
+            cov[a, b] -= mean[a] * mean[b]
+    cov = 0.5 * (cov + cov.T)
+    f = mean.copy()
+    # --- local fix: f -= w(x) (f(x*) + D (x - x*))
+    if it[_LOCAL]:
+        att = fl[o[6]:o[7]]
+        off = fl[o[7]:o[8]]
+        shift = fl[o[8]:o[9]].reshape(e, d)
+        radius = fl[o[9]:o[10]]
+        dx = x - att
+        zz = 0.0
+        for j in range(d):
+            zz += (dx[j] / radius[j]) ** 2
+        f -= math.exp(-0.5 * zz) * (off + shift @ dx)
+    # --- global: the smallest change of f descending V at least at rho(V) (+ Euler margin)
+    if it[_LYAP]:
+        n_terms = it[_L]
+        p0 = fl[o[10]:o[11]].reshape(d, d)
+        pl = fl[o[11]:o[12]].reshape(n_terms, d, d)
+        mu = fl[o[12]:o[13]].reshape(n_terms, d)
+        centre = fl[o[13]:o[14]]
+        params = fl[o[14]:o[15]]
+        scale, top0, decay, v_near, tau = params[0], params[1], params[2], params[3], params[4]
+        top = fl[o[15]:o[16]]
+        u = (x - centre) / scale
+        pu = p0 @ u
+        value = u @ pu
+        grad = 2.0 * pu
+        bound = 2.0 * top0
+        for t in range(n_terms):
+            s = u @ (pl[t] @ (u - mu[t]))
+            if s > 0.0:
+                gs = pl[t] @ (2.0 * u - mu[t])
+                value += s * s
+                grad += 2.0 * s * gs
+                bound += 2.0 * (gs @ gs) + 4.0 * s * top[t]
+        grad /= scale
+        bound /= scale * scale
+        norm2 = grad @ grad
+        slope = grad @ f
+        need = slope + 2.0 * decay * value / (1.0 + math.sqrt(value / v_near))
+        if tau > 0.0 and norm2 > 0.0:
+            tangential = f - (slope / norm2) * grad
+            need += tau * bound * (tangential @ tangential)
+        if need > 0.0:
+            f -= (need / norm2) * grad
+    return f, cov
+
+
+@njit(cache=True)
+def _qmul(a: Array, b: Array) -> Array:
+    out = np.empty(4)
+    out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
+    out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
+    out[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1]
+    out[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
+    return out
+
+
+@njit(cache=True)
+def _qmatrix(q: Array) -> Array:
+    n = math.sqrt(q @ q)
+    w, x, y, z = q[0] / n, q[1] / n, q[2] / n, q[3] / n
+    r = np.empty((3, 3))
+    r[0, 0] = 1 - 2 * (y * y + z * z)
+    r[0, 1] = 2 * (x * y - w * z)
+    r[0, 2] = 2 * (x * z + w * y)
+    r[1, 0] = 2 * (x * y + w * z)
+    r[1, 1] = 1 - 2 * (x * x + z * z)
+    r[1, 2] = 2 * (y * z - w * x)
+    r[2, 0] = 2 * (x * z - w * y)
+    r[2, 1] = 2 * (y * z + w * x)
+    r[2, 2] = 1 - 2 * (x * x + y * y)
+    return r
+
+
+@njit(cache=True)
+def _rotvec(q: Array) -> Array:
+    n = math.sqrt(q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if n < 1e-8:
+        return q[1:] * (2.0 / q[0])
+    return q[1:] * (2.0 * math.atan2(n, q[0]) / n)
+
+
+@njit(cache=True)
+def _skew(r: Array) -> Array:
+    k = np.zeros((3, 3))
+    k[0, 1], k[0, 2] = -r[2], r[1]
+    k[1, 0], k[1, 2] = r[2], -r[0]
+    k[2, 0], k[2, 1] = -r[1], r[0]
+    return k
+
+
+@njit(cache=True)
+def _left_jacobian(r: Array) -> Array:
+    t = math.sqrt(r @ r)
+    k = _skew(r)
+    if t < 1e-6:
+        return np.eye(3) + 0.5 * k + (1.0 / 6.0) * (k @ k)
+    return np.eye(3) + (1 - math.cos(t)) / t**2 * k + (t - math.sin(t)) / t**3 * (k @ k)
+
+
+@njit(cache=True)
+def _weight(cov: Array, floor: float) -> Array:
+    c = 0.5 * (cov + cov.T) + floor * np.eye(cov.shape[0])
+    return np.linalg.inv(c)
+
+
+@njit(cache=True)
+def _cross(a: Array, b: Array) -> Array:
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+@njit(cache=True)
+def task(p: Array, meas_p: Array, meas_q: Array, tp: Array, tq: Array, target_v: Array,
+         target_w: Array,
+         prev_rel_q: Array, pos_f: Array, pos_i: Array, ori_f: Array, ori_i: Array,
+         use_orientation: bool, orientation_on: bool, sequential: bool, switch: float,
+         hysteresis: float, floor: float, attractor_axis: Array) -> tuple:
+    """Steps 2-4 of Table I from the measured pose (``p`` the true position, for the target's
+    own motion): the pose in the target frame, both DS, the world-frame twist and the weights
+    of Eq. 9.  Returns ``(p_dot, omega, W_x, W_w, rel_q, orientation_on)``."""
+    rot_t = _qmatrix(tq)
+    x = rot_t.T @ (meas_p - tp)
+    tq_inv = np.array([tq[0], -tq[1], -tq[2], -tq[3]])
+    rel_q = _qmul(tq_inv, meas_q)
+    if rel_q @ prev_rel_q < 0.0:
+        rel_q = -rel_q
+    if rel_q[0] < -hysteresis:
+        rel_q = -rel_q
+    x_dot, cov_x = _ds_query(x, pos_f, pos_i)
+    p_dot = target_v + _cross(target_w, p - tp) + rot_t @ x_dot
+    w_x = _weight(rot_t @ cov_x @ rot_t.T, floor)
+    omega = np.zeros(3)
+    w_w = np.zeros((3, 3))
+    if use_orientation:
+        r = _rotvec(rel_q)
+        if ori_i[_AXIS_ANGLE]:
+            phi = math.sqrt(r @ r)
+            axis = r / phi if phi > 1e-9 else attractor_axis
+            state = np.empty(4)
+            state[:3] = axis
+            state[3] = phi
+            rate, cov = _ds_query(state, ori_f, ori_i)
+            m = np.zeros((3, 4))
+            for a in range(3):
+                m[a, a] = phi
+                m[a, 3] = axis[a]
+            r_dot = m @ rate
+            cov_r = m @ cov @ m.T
+        else:
+            r_dot, cov_r = _ds_query(r, ori_f, ori_i)
+        jl = rot_t @ _left_jacobian(r)
+        if sequential and not orientation_on:
+            orientation_on = math.sqrt(x @ x) < switch
+        omega = target_w + jl @ r_dot if orientation_on else target_w.copy()
+        w_w = _weight(jl @ cov_r @ jl.T, floor)
+    return p_dot, omega, w_x, w_w, rel_q, orientation_on
+
+
+@njit(cache=True)
+def relative_pose(p: Array, quat: Array, tp: Array, tq: Array) -> tuple[Array, Array]:
+    """The end effector in the target's frame: position and rotation vector (angle <= pi)."""
+    rel_q = _qmul(np.array([tq[0], -tq[1], -tq[2], -tq[3]]), quat)
+    if rel_q[0] < 0.0:
+        rel_q = -rel_q
+    return _qmatrix(tq).T @ (p - tp), _rotvec(rel_q)
