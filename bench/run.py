@@ -3,7 +3,11 @@
 * GMR, one query and a batch of 10,000, against the ``gmr`` package (K = 4, 8, 16; 2-D, 3-D
   and 4-D states);
 * fit time of the sample tasks (``dsmp fit`` numerics), against scikit-learn's
-  ``GaussianMixture`` with its default initialisation at the same K.
+  ``GaussianMixture`` with its default initialisation at the same K;
+* one DS query per stability mode, against plain GMR;
+* the control step on ur5, panda and kinova (pose read to joint command, every step timed):
+  the compiled step against the same step in NumPy and against ``qpsolvers.solve_qp`` per call;
+* coupled against sequential position/orientation control (simulated time to the target).
 
 Writes a JSON file and prints a Markdown table.  Times are medians of repeated runs on this
 machine; only the ratios travel between machines.
@@ -156,21 +160,31 @@ def bench_control_step(workdir: Path) -> list[dict]:
         p, quat, _ = kin.pose_and_jacobian(q0)
         tp, tq = rp.target_for_start(p, quat, *rp.relative_start(policy))
         row: dict = {"robot": robot, "nv": kin.nv}
-        run(policy, kin, q0, tp, tq, LoopOptions(duration=0.1))  # warm-up: imports, caches
-        for label, solver in (("persistent_osqp", "osqp"), ("qpsolvers_osqp", "qpsolvers:osqp")):
-            options = LoopOptions(duration=1.0, qp_solver=solver)
-            start = time.perf_counter()
-            rollout = run(policy, kin, q0, tp, tq, options)
-            wall = time.perf_counter() - start
-            steps = len(rollout.time)
+        variants = (("persistent_osqp", "osqp", True), ("numpy_step", "osqp", False),
+                    ("qpsolvers_osqp", "qpsolvers:osqp", True))
+        for _, solver, compiled in variants:  # warm-up: imports, compilation, caches
+            run(policy, kin, q0, tp, tq, LoopOptions(duration=0.1, qp_solver=solver,
+                                                     compiled=compiled))
+        for label, solver, compiled in variants:
+            options = LoopOptions(duration=1.0, qp_solver=solver, compiled=compiled)
+            per_step = []
+            for _ in range(5):  # the median of 5 rollouts of 500 steps; per-step percentiles
+                start = time.perf_counter()
+                rollout = run(policy, kin, q0, tp, tq, options)
+                per_step.append((time.perf_counter() - start) / len(rollout.time))
             qp = np.asarray(rollout.qp_time)
-            row[f"{label}_step_us"] = wall / steps * 1e6
+            control = np.asarray(rollout.step_time)  # pose read to command, every step
+            row[f"{label}_step_us"] = float(np.median(per_step) * 1e6)
+            row[f"{label}_control_p50_us"] = float(np.median(control) * 1e6)
+            row[f"{label}_control_p99_us"] = float(np.percentile(control, 99) * 1e6)
             row[f"{label}_qp_p50_us"] = float(np.median(qp) * 1e6)
             row[f"{label}_qp_p99_us"] = float(np.percentile(qp, 99) * 1e6)
         row["step_ratio"] = row["qpsolvers_osqp_step_us"] / row["persistent_osqp_step_us"]
+        row["numpy_ratio"] = row["numpy_step_step_us"] / row["persistent_osqp_step_us"]
         rows.append(row)
         print(f"  control step {robot}: {row['persistent_osqp_step_us']:.0f} us per step "
-              f"(QP p50 {row['persistent_osqp_qp_p50_us']:.0f} us), qpsolvers per call "
+              f"(QP p50 {row['persistent_osqp_qp_p50_us']:.0f} us), NumPy step "
+              f"{row['numpy_step_step_us']:.0f} us, qpsolvers per call "
               f"{row['qpsolvers_osqp_step_us']:.0f} us", file=sys.stderr)
     return rows
 
@@ -223,13 +237,17 @@ def markdown(results: dict) -> str:
     for r in results.get("stable_query", []):
         lines.append(f"| stability {r['stability']}, Lyapunov {r['lyapunov']} | "
                      f"{r['query_us']:.1f} | {r['ratio_vs_plain_gmr']:.2f}x |")
-    lines += ["", "| control step (Table I loop iteration) | nv | step (us) | QP p50 / p99 (us) "
-              "| step with qpsolvers per call (us) | ratio |", "|---|---|---|---|---|---|"]
+    lines += ["", "| control step | nv | pose to command p50 / p99 (us) | QP p50 / p99 (us) "
+              "| loop iteration with simulation (us) | NumPy step (us) | ratio "
+              "| qpsolvers per call (us) | ratio |", "|---|---|---|---|---|---|---|---|---|"]
     for r in results.get("control_step", []):
         lines.append(
-            f"| {r['robot']} | {r['nv']} | {r['persistent_osqp_step_us']:.0f} | "
+            f"| {r['robot']} | {r['nv']} | {r['persistent_osqp_control_p50_us']:.0f} / "
+            f"{r['persistent_osqp_control_p99_us']:.0f} | "
             f"{r['persistent_osqp_qp_p50_us']:.0f} / {r['persistent_osqp_qp_p99_us']:.0f} | "
-            f"{r['qpsolvers_osqp_step_us']:.0f} | {r['step_ratio']:.1f}x |")
+            f"{r['persistent_osqp_step_us']:.0f} | {r['numpy_step_step_us']:.0f} | "
+            f"{r['numpy_ratio']:.1f}x | {r['qpsolvers_osqp_step_us']:.0f} | "
+            f"{r['step_ratio']:.1f}x |")
     lines += ["", "| time to reach 2 mm / 1 deg (simulated s) | robot | coupled | sequential |",
               "|---|---|---|---|"]
     for r in results.get("coupling", []):

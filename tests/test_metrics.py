@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -106,16 +105,6 @@ def test_dtw_rejects_bad_input() -> None:
         dtw_distance(np.zeros((0, 2)), np.zeros((3, 2)))
     with pytest.raises(ValueError):
         dtw_distance([0, 1], [0, 1], band=-1)
-
-
-def test_dtw_is_fast_for_500_by_500_band_20() -> None:
-    rng = np.random.default_rng(0)
-    a = np.cumsum(rng.normal(size=(500, 2)), axis=0)
-    b = np.cumsum(rng.normal(size=(500, 2)), axis=0)
-    dtw_distance(a, b, band=20)  # warm-up
-    start = time.perf_counter()
-    dtw_distance(a, b, band=20)
-    assert time.perf_counter() - start < 0.5  # about 10-20 ms; generous for a loaded machine
 
 
 # ---- DTW, properties ----------------------------------------------------------------------

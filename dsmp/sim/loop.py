@@ -19,6 +19,7 @@ until ``duration``.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -82,6 +83,7 @@ class Rollout:
     qp_ok: list[bool] = field(default_factory=list)
     qp_time: list[float] = field(default_factory=list)
     violations: list[int] = field(default_factory=list)
+    step_time: list[float] = field(default_factory=list)  # s, pose read to command (not saved)
     events: list[dict[str, Any]] = field(default_factory=list)
     converged_time: float | None = None
 
@@ -182,6 +184,7 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
     orientation_on = options.coupling == "coupled"
     t_prev: float | None = None
     for step in range(steps + 1):
+        started = time.perf_counter()
         t = step * options.dt
         target_v, target_w = zero3, zero3
         holding = False
@@ -233,6 +236,7 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
             v_applied = v_cmd
         if holding:
             v_applied = np.zeros(kin.nv)
+        out.step_time.append(time.perf_counter() - started)
         out.time.append(t)
         out.q.append(q.copy())
         out.v.append(v_applied.copy())
