@@ -631,11 +631,11 @@ def robots(as_json: bool) -> None:
         dof = f"{e['nv']} DOF" if e["nv"] is not None else "free end effector"
         if e["nq"] is not None and e["nq"] != e["nv"]:
             dof += f" (nq = {e['nq']})"
-        click.echo(f"{e['name']:<10} {dof:<18} ee {e['ee_frame'] or '-':<24} {e['description']}")
+        click.echo(f"{e['name']:<12} {dof:<18} ee {e['ee_frame'] or '-':<24} {e['description']}")
         if "joint_ranges_deg" in e:
             ranges = ", ".join("free" if lo is None else f"{lo:g}..{hi:g}"
                                for lo, hi in e["joint_ranges_deg"])
-            click.echo(f"{'':<10} joint ranges (deg): {ranges}")
+            click.echo(f"{'':<12} joint ranges (deg): {ranges}")
 
 
 @cli.command()
