@@ -103,6 +103,10 @@ def check_reachable(kin: ArmKinematics | IdealEndEffector, position: Array, quat
     if isinstance(kin, IdealEndEffector):
         return np.concatenate([position, quat if quat is not None else [1.0, 0, 0, 0]])
     start = kin.robot.q_middle if q0 is None else q0
+    centred = _centred_solution(kin, position, quat, start, rng, attempts=12,
+                                angle_tolerance=UNREACHABLE_ANGLE)
+    if centred is not None:
+        return centred
     q, err_p, err_r = kin.solve_pose(position, quat, start, rng)
     if err_p > UNREACHABLE_POSITION or err_r > UNREACHABLE_ANGLE:
         raise DsmpError(
@@ -234,18 +238,24 @@ CENTRED_ENOUGH = 0.7  # |zeta| (0 middle, 1 limit) below which a start posture i
 
 
 def _centred_solution(kin: ArmKinematics, position: Array, quat: Array | None, q_seed: Array,
-                      rng: np.random.Generator, attempts: int = 6) -> Array | None:
-    """A configuration reaching ``position`` (and ``quat`` as closely as the arm allows), its
-    joints as far from their limits as the attempts find: IK from ``q_seed`` first, then from
-    seeded random postures; the reaching solution with the smallest ``max |zeta|`` is kept (a
-    person places the arm in a comfortable posture, not against its stops)."""
+                      rng: np.random.Generator, attempts: int = 6,
+                      angle_tolerance: float | None = None) -> Array | None:
+    """A configuration reaching ``position`` (and ``quat``: within ``angle_tolerance``, or
+    without one as closely as the arm allows), its joints as far from their limits as the
+    attempts find: IK from ``q_seed`` first, then from seeded random postures; the reaching
+    solution with the smallest ``max |zeta|`` is kept (a person places the arm in a
+    comfortable posture, not against its stops)."""
     from dsmp.robots import random_configuration
 
     best: tuple[float, Array] | None = None
     for attempt in range(attempts):
         start = q_seed if attempt == 0 else random_configuration(kin.robot, rng, 0.2)
-        q, err_p, _ = kin.solve_pose(position, quat, start, rng, restarts=0, iterations=150)
-        if err_p > UNREACHABLE_POSITION and quat is not None:
+        q, err_p, err_r = kin.solve_pose(position, quat, start, rng, restarts=0,
+                                         iterations=150)
+        if angle_tolerance is not None:
+            if err_p > UNREACHABLE_POSITION or err_r > angle_tolerance:
+                continue
+        elif err_p > UNREACHABLE_POSITION and quat is not None:
             q, err_p, _ = kin.solve_pose(position, None, q, rng, restarts=0, iterations=150)
         if err_p > UNREACHABLE_POSITION:
             continue
