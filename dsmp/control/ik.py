@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -159,6 +159,8 @@ class QpIk:
     def __init__(self, joints: JointSpace, dt: float, solver: str = "osqp",
                  centering_weight: float = 1e-2, centering_gain: float = 1.0,
                  centering: str = "nullspace", compiled: bool = True) -> None:
+        # finite velocity bounds, so every step's box is finite for the solvers
+        joints = replace(joints, velocity_limit=np.minimum(joints.velocity_limit, OSQP_INFINITY))
         self.joints, self.dt, self.solver = joints, dt, solver
         self.objective = _Objective(joints, centering_weight, centering_gain, centering)
         n = len(joints.lower)
@@ -215,8 +217,7 @@ class QpIk:
             ok = status in ("solved", "solved inaccurate") and x is not None
         elif self._osqp is not None:
             solver = self._ext  # the extension object: no per-call Python wrapping
-            solver.update_data_vec(q=q, l=np.maximum(lower, -OSQP_INFINITY),
-                                   u=np.minimum(upper, OSQP_INFINITY))
+            solver.update_data_vec(q=q, l=lower, u=upper)  # finite: velocity limits bound both
             solver.update_data_mat(P_x=px, P_i=None, A_x=None, A_i=None)
             solver.solve()
             elapsed = time.perf_counter() - start

@@ -13,6 +13,50 @@ from numba import njit
 Array = np.ndarray
 
 
+@njit(cache=True, inline="always")
+def _mv(a: Array, x: Array) -> Array:
+    """Matrix times vector by loops (BLAS calls cost more than the work at these sizes)."""
+    out = np.zeros(a.shape[0])
+    for i in range(a.shape[0]):
+        s = 0.0
+        for j in range(a.shape[1]):
+            s += a[i, j] * x[j]
+        out[i] = s
+    return out
+
+
+@njit(cache=True, inline="always")
+def _mtv(a: Array, x: Array) -> Array:
+    """Transposed matrix times vector by loops."""
+    out = np.zeros(a.shape[1])
+    for j in range(a.shape[1]):
+        s = 0.0
+        for i in range(a.shape[0]):
+            s += a[i, j] * x[i]
+        out[j] = s
+    return out
+
+
+@njit(cache=True, inline="always")
+def _mm(a: Array, b: Array) -> Array:
+    """Matrix product by loops."""
+    out = np.zeros((a.shape[0], b.shape[1]))
+    for i in range(a.shape[0]):
+        for k in range(a.shape[1]):
+            aik = a[i, k]
+            for j in range(b.shape[1]):
+                out[i, j] += aik * b[k, j]
+    return out
+
+
+@njit(cache=True, inline="always")
+def _dot(a: Array, b: Array) -> float:
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+
 @njit(cache=True)
 def qp_data(jac: Array, p_dot: Array, omega: Array, w_x: Array, w_w: Array, theta: Array,
             lower: Array, upper: Array, velocity_limit: Array, middle: Array, bounded: Array,
@@ -22,8 +66,8 @@ def qp_data(jac: Array, p_dot: Array, omega: Array, w_x: Array, w_w: Array, thet
     """Eq. 9-10's ``P`` (its upper triangle in OSQP's order), ``q`` and the step's bounds."""
     n = len(theta)
     jl, ja = jac[:3], jac[3:]
-    p = jl.T @ w_x @ jl + ja.T @ w_w @ ja
-    q = -(jl.T @ (w_x @ p_dot) + ja.T @ (w_w @ omega))
+    p = _mm(_mm(jl.T, w_x), jl) + _mm(_mm(ja.T, w_w), ja)
+    q = -(_mtv(jl, _mv(w_x, p_dot)) + _mtv(ja, _mv(w_w, omega)))
     has_x = np.any(w_x != 0.0)
     has_w = np.any(w_w != 0.0)
     n_traces = 0
@@ -53,10 +97,10 @@ def qp_data(jac: Array, p_dot: Array, omega: Array, w_x: Array, w_w: Array, thet
             j = jl
         else:
             j = ja
-        gram = j @ j.T
+        gram = _mm(j, j.T)
         for i in range(gram.shape[0]):
             gram[i, i] += ns_damping * ns_damping
-        centre = away - j.T @ np.linalg.solve(gram, j @ away)
+        centre = away - _mtv(j, np.linalg.solve(gram, _mv(j, away)))
     mean_diag = 0.0
     for i in range(n):
         mean_diag += p[i, i]

@@ -20,6 +20,7 @@ import math
 import numpy as np
 from numba import njit
 
+from dsmp.control.qp_kernel import _dot, _mm, _mtv, _mv
 from dsmp.policy import DynamicalSystem
 from dsmp.rotations import Array
 
@@ -76,7 +77,7 @@ def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
     offset = fl[o[4]:o[5]]
     cond = fl[o[5]:o[6]].reshape(k, e * e)
     # --- GMR (Eq. 7): weights by log-sum-exp, mean, exact mixture covariance
-    z = whiten @ x - whiten_offset
+    z = _mv(whiten, x) - whiten_offset
     logw = np.empty(k)
     for i in range(k):
         s = 0.0
@@ -85,7 +86,7 @@ def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
         logw[i] = log_norm[i] - 0.5 * s
     h = np.exp(logw - logw.max())
     h /= h.sum()
-    y = gain @ x + offset
+    y = _mv(gain, x) + offset
     mean = np.zeros(e)
     cov = np.zeros((e, e))
     for i in range(k):
@@ -109,7 +110,7 @@ def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
         zz = 0.0
         for j in range(d):
             zz += (dx[j] / radius[j]) ** 2
-        f -= math.exp(-0.5 * zz) * (off + shift @ dx)
+        f -= math.exp(-0.5 * zz) * (off + _mv(shift, dx))
     # --- global: the smallest change of f descending V at least at rho(V) (+ Euler margin)
     if it[_LYAP]:
         n_terms = it[_L]
@@ -121,25 +122,25 @@ def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
         scale, top0, decay, v_near, tau = params[0], params[1], params[2], params[3], params[4]
         top = fl[o[15]:o[16]]
         u = (x - centre) / scale
-        pu = p0 @ u
-        value = u @ pu
+        pu = _mv(p0, u)
+        value = _dot(u, pu)
         grad = 2.0 * pu
         bound = 2.0 * top0
         for t in range(n_terms):
-            s = u @ (pl[t] @ (u - mu[t]))
+            s = _dot(u, _mv(pl[t], u - mu[t]))
             if s > 0.0:
-                gs = pl[t] @ (2.0 * u - mu[t])
+                gs = _mv(pl[t], 2.0 * u - mu[t])
                 value += s * s
                 grad += 2.0 * s * gs
-                bound += 2.0 * (gs @ gs) + 4.0 * s * top[t]
+                bound += 2.0 * _dot(gs, gs) + 4.0 * s * top[t]
         grad /= scale
         bound /= scale * scale
-        norm2 = grad @ grad
-        slope = grad @ f
+        norm2 = _dot(grad, grad)
+        slope = _dot(grad, f)
         need = slope + 2.0 * decay * value / (1.0 + math.sqrt(value / v_near))
         if tau > 0.0 and norm2 > 0.0:
             tangential = f - (slope / norm2) * grad
-            need += tau * bound * (tangential @ tangential)
+            need += tau * bound * _dot(tangential, tangential)
         if need > 0.0:
             f -= (need / norm2) * grad
     return f, cov
@@ -157,7 +158,7 @@ def _qmul(a: Array, b: Array) -> Array:
 
 @njit(cache=True)
 def _qmatrix(q: Array) -> Array:
-    n = math.sqrt(q @ q)
+    n = math.sqrt(_dot(q, q))
     w, x, y, z = q[0] / n, q[1] / n, q[2] / n, q[3] / n
     r = np.empty((3, 3))
     r[0, 0] = 1 - 2 * (y * y + z * z)
@@ -191,17 +192,29 @@ def _skew(r: Array) -> Array:
 
 @njit(cache=True)
 def _left_jacobian(r: Array) -> Array:
-    t = math.sqrt(r @ r)
+    t = math.sqrt(_dot(r, r))
     k = _skew(r)
     if t < 1e-6:
-        return np.eye(3) + 0.5 * k + (1.0 / 6.0) * (k @ k)
-    return np.eye(3) + (1 - math.cos(t)) / t**2 * k + (t - math.sin(t)) / t**3 * (k @ k)
+        return np.eye(3) + 0.5 * k + (1.0 / 6.0) * _mm(k, k)
+    return np.eye(3) + (1 - math.cos(t)) / t**2 * k + (t - math.sin(t)) / t**3 * _mm(k, k)
 
 
 @njit(cache=True)
 def _weight(cov: Array, floor: float) -> Array:
-    c = 0.5 * (cov + cov.T) + floor * np.eye(cov.shape[0])
-    return np.linalg.inv(c)
+    """``(sym(cov) + floor I)^-1`` of a 3 x 3 covariance, by cofactors."""
+    c = 0.5 * (cov + cov.T) + floor * np.eye(3)
+    inv = np.empty((3, 3))
+    inv[0, 0] = c[1, 1] * c[2, 2] - c[1, 2] * c[2, 1]
+    inv[0, 1] = c[0, 2] * c[2, 1] - c[0, 1] * c[2, 2]
+    inv[0, 2] = c[0, 1] * c[1, 2] - c[0, 2] * c[1, 1]
+    inv[1, 0] = c[1, 2] * c[2, 0] - c[1, 0] * c[2, 2]
+    inv[1, 1] = c[0, 0] * c[2, 2] - c[0, 2] * c[2, 0]
+    inv[1, 2] = c[0, 2] * c[1, 0] - c[0, 0] * c[1, 2]
+    inv[2, 0] = c[1, 0] * c[2, 1] - c[1, 1] * c[2, 0]
+    inv[2, 1] = c[0, 1] * c[2, 0] - c[0, 0] * c[2, 1]
+    inv[2, 2] = c[0, 0] * c[1, 1] - c[0, 1] * c[1, 0]
+    det = c[0, 0] * inv[0, 0] + c[0, 1] * inv[1, 0] + c[0, 2] * inv[2, 0]
+    return inv / det
 
 
 @njit(cache=True)
@@ -220,22 +233,22 @@ def task(p: Array, meas_p: Array, meas_q: Array, tp: Array, tq: Array, target_v:
     own motion): the pose in the target frame, both DS, the world-frame twist and the weights
     of Eq. 9.  Returns ``(p_dot, omega, W_x, W_w, rel_q, orientation_on)``."""
     rot_t = _qmatrix(tq)
-    x = rot_t.T @ (meas_p - tp)
+    x = _mtv(rot_t, meas_p - tp)
     tq_inv = np.array([tq[0], -tq[1], -tq[2], -tq[3]])
     rel_q = _qmul(tq_inv, meas_q)
-    if rel_q @ prev_rel_q < 0.0:
+    if _dot(rel_q, prev_rel_q) < 0.0:
         rel_q = -rel_q
     if rel_q[0] < -hysteresis:
         rel_q = -rel_q
     x_dot, cov_x = _ds_query(x, pos_f, pos_i)
-    p_dot = target_v + _cross(target_w, p - tp) + rot_t @ x_dot
-    w_x = _weight(rot_t @ cov_x @ rot_t.T, floor)
+    p_dot = target_v + _cross(target_w, p - tp) + _mv(rot_t, x_dot)
+    w_x = _weight(_mm(_mm(rot_t, cov_x), rot_t.T), floor)
     omega = np.zeros(3)
     w_w = np.zeros((3, 3))
     if use_orientation:
         r = _rotvec(rel_q)
         if ori_i[_AXIS_ANGLE]:
-            phi = math.sqrt(r @ r)
+            phi = math.sqrt(_dot(r, r))
             axis = r / phi if phi > 1e-9 else attractor_axis
             state = np.empty(4)
             state[:3] = axis
@@ -245,15 +258,15 @@ def task(p: Array, meas_p: Array, meas_q: Array, tp: Array, tq: Array, target_v:
             for a in range(3):
                 m[a, a] = phi
                 m[a, 3] = axis[a]
-            r_dot = m @ rate
-            cov_r = m @ cov @ m.T
+            r_dot = _mv(m, rate)
+            cov_r = _mm(_mm(m, cov), m.T)
         else:
             r_dot, cov_r = _ds_query(r, ori_f, ori_i)
-        jl = rot_t @ _left_jacobian(r)
+        jl = _mm(rot_t, _left_jacobian(r))
         if sequential and not orientation_on:
-            orientation_on = math.sqrt(x @ x) < switch
-        omega = target_w + jl @ r_dot if orientation_on else target_w.copy()
-        w_w = _weight(jl @ cov_r @ jl.T, floor)
+            orientation_on = math.sqrt(_dot(x, x)) < switch
+        omega = target_w + _mv(jl, r_dot) if orientation_on else target_w.copy()
+        w_w = _weight(_mm(_mm(jl, cov_r), jl.T), floor)
     return p_dot, omega, w_x, w_w, rel_q, orientation_on
 
 
@@ -263,4 +276,4 @@ def relative_pose(p: Array, quat: Array, tp: Array, tq: Array) -> tuple[Array, A
     rel_q = _qmul(np.array([tq[0], -tq[1], -tq[2], -tq[3]]), quat)
     if rel_q[0] < 0.0:
         rel_q = -rel_q
-    return _qmatrix(tq).T @ (p - tp), _rotvec(rel_q)
+    return _mtv(_qmatrix(tq), p - tp), _rotvec(rel_q)
