@@ -18,7 +18,7 @@ help:
 	@echo "make test    set up, then lint and run the test suite"
 	@echo "make bench   set up, then run the benchmarks (bench/results.json)"
 	@echo "make bench-lasa  the LASA handwriting benchmark (bench/results/lasa/)"
-	@echo "make bench-reproduce  20 region starts x robots x perturbation types (~30 min)"
+	@echo "make bench-reproduce  20 region starts x robots x perturbation types (~6 min)"
 	@echo "make clean   remove $(OUT)/ and the virtual environment"
 
 $(STAMP): pyproject.toml
