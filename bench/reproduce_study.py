@@ -6,9 +6,11 @@ and with one event of every perturbation type (a seeded draw of
 :func:`dsmp.sim.scenario.random_scenario` restricted to that type, within the first 4.8 s).
 Success: the end effector ends within 2 mm and 1 degree of the target after the last event
 (5 mm, orientation reported only, on the 4-DOF HOAP-3 arm), with zero joint-limit violations
-on every step.  ``katana`` and ``hoap3-arm`` reproduce their own sample task at its recorded
-target; ``ur5``, ``panda`` and ``kinova`` reproduce ``katana_brick`` at a target placed in their
-workspace by :func:`dsmp.sim.reproduce.place_target` (``--target-pose auto``).
+on every step.  Column ``ideal``: the same start pose on the ideal end effector (the DS alone,
+no perturbation), to tell the arm's failures from the DS's.  ``katana`` and ``hoap3-arm``
+reproduce their own sample task at its recorded target; ``ur5``, ``panda`` and ``kinova``
+reproduce ``katana_brick`` at a target placed in their workspace by
+:func:`dsmp.sim.reproduce.place_target` (``--target-pose auto``).
 
 Writes ``bench/reproduce_study.json`` (per-rollout records and the table) and prints a Markdown
 table.  Needs the demo models (``make demo``).
@@ -38,6 +40,7 @@ ROBOTS = {  # robot: (sample task, position tolerance m, orientation checked)
 }
 PERTURBATIONS = ("none", "push", "joint_push", "target_shift", "target_motion", "hold",
                  "sensor_noise")
+CASES = ("ideal", *PERTURBATIONS)  # "ideal": the same start pose on the ideal end effector
 EVENT_WINDOW = 8.0  # s: random_scenario's duration argument (events in its first 60 %)
 DURATION = 40.0  # s: budget of one rollout
 
@@ -66,6 +69,7 @@ def one(job: tuple[str, str, np.ndarray, tuple[np.ndarray, np.ndarray], int, str
     """One rollout: its success and the numbers the table needs."""
     from dsmp.formats.model import read_model
     from dsmp.sim import reproduce as rp
+    from dsmp.sim.kinematics import IdealEndEffector
     from dsmp.sim.loop import LoopOptions, run, summary
     from dsmp.sim.scenario import random_scenario
 
@@ -73,8 +77,11 @@ def one(job: tuple[str, str, np.ndarray, tuple[np.ndarray, np.ndarray], int, str
     _, pos_tol, check_orientation = ROBOTS[robot]
     policy = read_model(model)
     kin, _ = rp.load_kinematics(robot, None)
+    if kind == "ideal":  # the DS alone: the ideal end effector from the arm's start pose
+        p, quat, _ = kin.pose_and_jacobian(q0)
+        kin, q0 = IdealEndEffector(), np.concatenate([p, quat])
     scenario = None
-    if kind != "none":
+    if kind not in ("none", "ideal"):
         scenario = random_scenario(1000 * index + PERTURBATIONS.index(kind), EVENT_WINDOW,
                                    n_events=1, kinds=(kind,))
     options = LoopOptions(duration=DURATION, position_tolerance=pos_tol,
@@ -98,12 +105,12 @@ def one(job: tuple[str, str, np.ndarray, tuple[np.ndarray, np.ndarray], int, str
 
 def table(records: list[dict[str, Any]]) -> str:
     robots = list(dict.fromkeys(r["robot"] for r in records))
-    lines = ["| robot | " + " | ".join(PERTURBATIONS) + " | limit violations | QP fallbacks |",
-             "|---|" + "---:|" * (len(PERTURBATIONS) + 2)]
+    lines = ["| robot | " + " | ".join(CASES) + " | limit violations | QP fallbacks |",
+             "|---|" + "---:|" * (len(CASES) + 2)]
     for robot in robots:
         mine = [r for r in records if r["robot"] == robot]
         cells = []
-        for kind in PERTURBATIONS:
+        for kind in CASES:
             group = [r for r in mine if r["perturbation"] == kind]
             cells.append(f"{sum(r['success'] for r in group)}/{len(group)}")
         lines.append(f"| {robot} | " + " | ".join(cells)
@@ -126,24 +133,27 @@ def main() -> None:
         s = setup(robot, args.starts, args.seed)
         print(f"{robot}: target and {len(s['starts'])} starts ready", file=sys.stderr)
         for index, q0 in enumerate(s["starts"]):
-            for kind in PERTURBATIONS:
+            for kind in CASES:
                 jobs.append((robot, s["model"], q0, s["target"], index, kind))
     start = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         records = list(pool.map(one, jobs, chunksize=1))
     wall = time.perf_counter() - start
     text = table(records)
-    failures = [r for r in records if not r["success"]]
+    arm = [r for r in records if r["perturbation"] != "ideal"]
+    failures = [r for r in arm if not r["success"]]
     report = {"command": "make bench-reproduce", "starts": args.starts, "seed": args.seed,
               "duration_s": DURATION, "event_window_s": EVENT_WINDOW, "wall_s": wall,
-              "rollouts": len(records), "successes": len(records) - len(failures),
+              "rollouts": len(arm), "successes": len(arm) - len(failures),
+              "ideal_successes": sum(r["success"] for r in records
+                                     if r["perturbation"] == "ideal"),
               "table": text, "records": records}
     out = Path(args.output)
     tmp = out.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
     tmp.replace(out)
     print(text)
-    print(f"\n{len(records) - len(failures)} of {len(records)} rollouts succeeded "
+    print(f"\n{len(arm) - len(failures)} of {len(arm)} rollouts on the arms succeeded "
           f"({wall:.0f} s wall, {args.jobs} jobs)")
 
 
