@@ -364,11 +364,17 @@ def _region_csv(results: list[dict[str, Any]]) -> str:
               help="Reproduce from N seeded starts in the --region box; -o is then a directory.")
 @click.option("--region", "factor", default=2.0, show_default=True, type=float,
               help="With --starts: scale of the demonstrations' bounding box.")
+@click.option("--jobs", "n_jobs", default=None, type=int,
+              help="With --starts: parallel processes [default: all cores].")
+@click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
+              help="With --starts: run the rollouts on this Dask scheduler "
+                   "(e.g. tcp://10.0.0.5:8786).")
 def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
               target_pose: str | None, start_q: str | None, start_pose: str | None, dt: float,
               duration: float, scenario: str | None, perturb: str | None, seed: int, ik: str,
               coupling: str, qp_solver: str, motor_lag: float, position_only: bool,
-              n_starts: int | None, factor: float) -> None:
+              n_starts: int | None, factor: float, n_jobs: int | None,
+              dask_address: str | None) -> None:
     """Closed-loop reproduction on a robot arm (Table I) with optional perturbations.
 
     Example: dsmp reproduce out/katana_brick/model.h5 --robot katana -o out/katana_brick/rollout.h5
@@ -383,12 +389,16 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
 
     if n_starts is None:
         check_output_path(output, [model_file])
+        if n_jobs is not None or dask_address:
+            raise DsmpError("--jobs and --dask parallelise a sweep; give --starts N")
     else:
         out_dir = Path(output)
         if n_starts < 1 or not factor > 0:
             raise DsmpError("--starts must be at least 1 and --region positive")
         if start_q or start_pose:
             raise DsmpError("give --starts or a single start (--start-q/--start-pose), not both")
+        if n_jobs is not None and n_jobs < 1:
+            raise DsmpError(f"--jobs must be at least 1, got {n_jobs}")
         if not out_dir.parent.exists():
             raise DsmpError(f"output directory '{out_dir.parent}' does not exist; create it "
                             f"first (mkdir -p {out_dir.parent})", out_dir)
@@ -458,31 +468,34 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     model_ref = {"file": Path(model_file).name, "sha256": _sha256(model_file),
                  "provenance": policy.provenance}
 
-    def one(q_start: np.ndarray, path: str | Path) -> dict[str, Any]:
-        rollout = run(policy, kin, q_start, tp, tq, options, loaded)
-        result = summary(rollout, options)
+    def save(q_start: np.ndarray, path: str | Path, arrays: dict[str, Any],
+             events: list[dict[str, Any]], result: dict[str, Any]) -> dict[str, Any]:
         attrs = {
             "robot": robot, "ee_frame": frame, "dt": dt, "ik": ik, "coupling": coupling,
             "qp_solver": qp_solver, "motor_lag": motor_lag, "position_only": position_only,
             "scenario": loaded.to_dict() if loaded is not None else None,
-            "events": rollout.events, "summary": result,
+            "events": events, "summary": result,
         }
         provenance = {
             "command": "reproduce", "model": model_ref,
             "options": {"duration": duration, "seed": seed, "target_pose": [*tp, *tq],
                         "start_q": [float(v) for v in q_start]},
         }
-        write_rollout(path, rollout.arrays(), attrs, provenance)
+        write_rollout(path, arrays, attrs, provenance)
         return result
 
     if n_starts is not None:
         from dsmp.formats.hdf5 import atomic_output
+        from dsmp.sweep import run_jobs
 
+        jobs = [rp.RolloutJob(policy, robot, ee_frame, q_start, (tp, tq), options, loaded)
+                for q_start in starts]
+        outcomes = run_jobs(rp.run_rollout_job, jobs, n_jobs, dask_address, label="rollouts")
         out_dir.mkdir(exist_ok=True)
         results = []
-        for i, q_start in enumerate(starts):
+        for i, (q_start, outcome) in enumerate(zip(starts, outcomes, strict=True)):
             name = f"rollout_{i:03d}.h5"
-            results.append({"file": name, **one(q_start, out_dir / name)})
+            results.append({"file": name, **save(q_start, out_dir / name, *outcome)})
         converged = sum(r["converged"] for r in results)
         report = {"model": Path(model_file).name, "robot": robot, "starts": n_starts,
                   "region": factor, "seed": seed, "converged": converged,
@@ -494,7 +507,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                    f"{report['joint_limit_violations']} limit violations, "
                    f"{report['qp_failures']} QP fallbacks", err=True)
         return
-    result = one(q0, output)
+    rollout = run(policy, kin, q0, tp, tq, options, loaded)
+    result = save(q0, output, rollout.arrays(), rollout.events, summary(rollout, options))
     state = "converged" if result["converged"] else "did not converge"
     click.echo(
         f"wrote {output}: {state} in {result['duration_s']:.2f} s, final error "

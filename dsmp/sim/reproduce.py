@@ -265,3 +265,32 @@ def _centred_solution(kin: ArmKinematics, position: Array, quat: Array | None, q
         if worst <= CENTRED_ENOUGH:
             break
     return None if best is None else best[1]
+
+
+@dataclass(frozen=True)
+class RolloutJob:
+    """One reproduction of a sweep: everything a worker needs, nothing it must read."""
+
+    policy: Policy
+    robot: str  # registry name, 'none', or a URDF path the worker can read
+    ee_frame: str | None
+    q_start: Array
+    target: tuple[Array, Array]
+    options: Any  # dsmp.sim.loop.LoopOptions
+    scenario: Any  # dsmp.sim.scenario.Scenario | None
+
+
+_KINEMATICS: dict[tuple[str, str | None], ArmKinematics | IdealEndEffector] = {}
+
+
+def run_rollout_job(job: RolloutJob) -> tuple[dict[str, Array], list[dict[str, Any]],
+                                              dict[str, Any]]:
+    """``(arrays, events, summary)`` of one rollout; the robot is loaded once per process."""
+    from dsmp.sim.loop import run, summary
+
+    key = (job.robot, job.ee_frame)
+    if key not in _KINEMATICS:
+        _KINEMATICS[key] = load_kinematics(job.robot, job.ee_frame)[0]
+    rollout = run(job.policy, _KINEMATICS[key], job.q_start, *job.target, job.options,
+                  job.scenario)
+    return rollout.arrays(), rollout.events, summary(rollout, job.options)

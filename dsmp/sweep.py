@@ -1,0 +1,79 @@
+"""Sweeps: many independent jobs on local processes (``--jobs N``) or a Dask cluster
+(``--dask ADDRESS``), results back in job order.
+
+Every job is deterministic given its inputs, so a sweep's results do not depend on the number
+of workers or where they run.  Jobs and results travel by pickle: a job carries what it needs
+(the policy itself, robot names or URDF paths the workers can read), and results come back to
+the caller, which writes the files, so workers need no shared file system.  A progress bar is
+drawn on a terminal only.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any, TypeVar
+
+from dsmp.errors import DsmpError
+
+J = TypeVar("J")
+R = TypeVar("R")
+DASK_TIMEOUT = "10s"
+
+
+def default_jobs() -> int:
+    """All cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def run_jobs(fn: Callable[[J], R], jobs: Sequence[J], n_jobs: int | None = None,
+             dask_address: str | None = None, progress: bool | None = None,
+             label: str = "jobs") -> list[R]:
+    """``[fn(job) for job in jobs]``, in parallel; ``fn`` must be a module-level function."""
+    from tqdm import tqdm
+
+    show = sys.stderr.isatty() if progress is None else progress
+    bar = tqdm(total=len(jobs), desc=label, disable=not show, file=sys.stderr, leave=False)
+    try:
+        if dask_address:
+            return _on_dask(fn, jobs, dask_address, bar)
+        workers = default_jobs() if n_jobs is None else n_jobs
+        if workers < 1:
+            raise DsmpError(f"--jobs must be at least 1, got {workers}")
+        if workers == 1 or len(jobs) <= 1:
+            results = []
+            for job in jobs:
+                results.append(fn(job))
+                bar.update()
+            return results
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+            results = []
+            for result in pool.map(fn, jobs):
+                results.append(result)
+                bar.update()
+            return results
+    finally:
+        bar.close()
+
+
+def _on_dask(fn: Callable[[J], R], jobs: Sequence[J], address: str, bar: Any) -> list[R]:
+    try:
+        from distributed import Client, as_completed
+    except ImportError:  # pragma: no cover - a dependency of dsmp
+        raise DsmpError("--dask needs the 'distributed' package (pip install distributed)") \
+            from None
+    try:
+        client = Client(address, timeout=DASK_TIMEOUT)
+    except (OSError, TimeoutError) as exc:
+        raise DsmpError(f"cannot reach the Dask scheduler at '{address}' ({exc}); start one "
+                        "(dask scheduler) or check the address") from None
+    with client:
+        futures = client.map(fn, list(jobs), pure=False)
+        for _ in as_completed(futures):
+            bar.update()
+        return client.gather(futures)
