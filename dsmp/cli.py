@@ -243,9 +243,14 @@ def inspect(file: str, as_json: bool) -> None:
 @click.option("--require-success", is_flag=True,
               help="Exit non-zero when a rollout misses the tolerances (or, with --model, "
                    "when a region start does not reach the attractor).")
+@click.option("--jobs", "n_jobs", default=None, type=int,
+              help="Rollout files evaluated in parallel processes [default: all cores].")
+@click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
+              help="Evaluate on this Dask scheduler (the workers must see the files).")
 def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: str | None,
              factor: float, starts: int, seed: int, time_budget: float | None, pos_tol: float,
-             ori_tol: float, fmt: str, output: str | None, require_success: bool) -> None:
+             ori_tol: float, fmt: str, output: str | None, require_success: bool,
+             n_jobs: int | None, dask_address: str | None) -> None:
     """Metrics of rollouts, or the region of applicability of a model.
 
     \b
@@ -269,8 +274,13 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
         if not (pos_tol > 0 and math.isfinite(pos_tol) and ori_tol > 0
                 and math.isfinite(ori_tol)):
             raise DsmpError("--pos-tol and --ori-tol must be positive")
+        from dsmp.sweep import default_jobs
+
+        if n_jobs is not None and n_jobs < 1:
+            raise DsmpError(f"--jobs must be at least 1, got {n_jobs}")
+        jobs = min(n_jobs or default_jobs(), len(rollout_files))
         report = evaluation.evaluate_rollouts(list(rollout_files), dataset_file, pos_tol,
-                                              math.radians(ori_tol))
+                                              math.radians(ori_tol), jobs, dask_address)
         text = evaluation.format_json(report)
         printed = {"json": text.rstrip("\n"), "csv": evaluation.format_csv(report).rstrip("\n"),
                    "table": evaluation.format_table(report).rstrip("\n")}[fmt]

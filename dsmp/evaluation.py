@@ -661,15 +661,34 @@ def _read(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     return arrays, attrs
 
 
+_JOINTS_CACHE: dict[tuple[str, str | None], Any] = {}  # per process, for sweeps
+
+
+def _metrics_of_files(job: tuple[list[str], Any, float, float]) -> list[dict[str, Any]]:
+    """The metrics of a chunk of rollout files (one sweep job)."""
+    paths, dataset, pos_tol, ori_tol = job
+    out = []
+    for path in paths:
+        arrays, attrs = _read(path)
+        q = np.asarray(arrays["q"])
+        kin, note = _load_joints(str(attrs.get("robot", "")), attrs.get("ee_frame"),
+                                 q.shape[1] if q.ndim == 2 else 0, _JOINTS_CACHE)
+        metrics = rollout_metrics(arrays, attrs, dataset, kin, pos_tol, ori_tol, note)
+        out.append({"file": str(path), **metrics})
+    return out
+
+
 def evaluate_rollouts(paths: Sequence[str | Path], dataset_path: str | Path | None = None,
                       pos_tol: float = DEFAULT_POSITION_TOLERANCE,
-                      ori_tol: float = DEFAULT_ORIENTATION_TOLERANCE) -> dict[str, Any]:
+                      ori_tol: float = DEFAULT_ORIENTATION_TOLERANCE, n_jobs: int = 1,
+                      dask_address: str | None = None) -> dict[str, Any]:
     """Load rollout files (and optionally the task's dataset) and build the metrics report.
 
     ``{"format": "dsmp-metrics", "format_version": 1, "tolerances": {...}, "dataset": file or
     None, "rollouts": [{"file": path as given, ...}], "aggregate": {...}}``, in the order the
-    files are given.  Deterministic: the same files give the same report (no timestamps).
-    User mistakes raise :class:`DsmpError` naming the file.
+    files are given.  Deterministic: the same files give the same report (no timestamps),
+    whatever ``n_jobs`` or ``dask_address`` (the workers then read the files: they must see
+    them at the same paths).  User mistakes raise :class:`DsmpError` naming the file.
     """
     if not paths:
         raise DsmpError("no rollout files given")
@@ -681,15 +700,17 @@ def evaluate_rollouts(paths: Sequence[str | Path], dataset_path: str | Path | No
         from dsmp.formats.dataset import read_dataset
 
         dataset = read_dataset(dataset_path)
-    cache: dict[tuple[str, str | None], Any] = {}
-    rollouts = []
-    for path in paths:
-        arrays, attrs = _read(path)
-        q = np.asarray(arrays["q"])
-        kin, note = _load_joints(str(attrs.get("robot", "")), attrs.get("ee_frame"),
-                                 q.shape[1] if q.ndim == 2 else 0, cache)
-        metrics = rollout_metrics(arrays, attrs, dataset, kin, pos_tol, ori_tol, note)
-        rollouts.append({"file": str(path), **metrics})
+    names = [str(p) for p in paths]
+    if n_jobs == 1 and not dask_address:
+        rollouts = _metrics_of_files((names, dataset, pos_tol, ori_tol))
+    else:
+        from dsmp.sweep import run_jobs
+
+        size = max(1, math.ceil(len(names) / (4 * max(n_jobs, 1))))  # a few chunks per worker
+        chunks = [(names[i:i + size], dataset, pos_tol, ori_tol)
+                  for i in range(0, len(names), size)]
+        rollouts = [m for chunk in run_jobs(_metrics_of_files, chunks, n_jobs, dask_address,
+                                            label="rollout files") for m in chunk]
     return _clean({
         "format": FORMAT, "format_version": FORMAT_VERSION,
         "tolerances": {"position_m": pos_tol, "orientation_rad": ori_tol,

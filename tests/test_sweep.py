@@ -83,3 +83,35 @@ def test_an_unreachable_scheduler_is_one_clear_error(sample_files, tmp_path, cap
     code = run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "none",
                     "--jobs", "2", "-o", tmp_path / "one.h5"])
     assert code != 0 and "give --starts" in capsys.readouterr().err
+
+
+def test_a_200_rollout_sweep_has_the_same_metrics_on_1_2_processes_and_dask(
+        sample_files, tmp_path) -> None:
+    """The issue's acceptance: 200 rollouts, reproduced and evaluated with --jobs 1, --jobs 2
+    and --dask on a local cluster, give identical metrics (solver timings aside)."""
+    distributed = pytest.importorskip("distributed")
+    model = sample_files["katana_brick"]["model"]
+    sweep = ["--robot", "none", "--starts", "200", "--region", "2.0", "--seed", "5",
+             "--perturb", "random", "--duration", "1"]
+    reports = {}
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        for name, runner in (("jobs1", ["--jobs", "1"]), ("jobs2", ["--jobs", "2"]),
+                             ("dask", ["--dask", cluster.scheduler_address])):
+            folder = tmp_path / name
+            assert run_cli(["reproduce", model, *sweep, *runner, "-o", folder]) == 0
+            files = sorted(folder.glob("rollout_*.h5"))
+            assert len(files) == 200
+            metrics = tmp_path / f"{name}.json"
+            assert run_cli(["evaluate", *files, *runner, "--format", "json", "-o",
+                            metrics]) == 0
+            report = json.loads(metrics.read_text())
+            for entry in report["rollouts"]:
+                entry["file"] = Path(entry["file"]).name
+                entry.pop("qp")
+            report["aggregate"]["metrics"] = {k: v for k, v in
+                                              report["aggregate"]["metrics"].items()
+                                              if not k.startswith("qp.")}
+            reports[name] = report
+    assert reports["jobs1"] == reports["jobs2"] == reports["dask"]
+    assert reports["jobs1"]["aggregate"]["count"] == 200
