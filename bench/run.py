@@ -7,7 +7,8 @@
 * one DS query per stability mode, against plain GMR;
 * the control step on ur5, panda and kinova (pose read to joint command, every step timed):
   the compiled step against the same step in NumPy and against ``qpsolvers.solve_qp`` per call;
-* coupled against sequential position/orientation control (simulated time to the target).
+* coupled against sequential position/orientation control (simulated time to the target);
+* sweeps: rollouts per second of 5 s reproductions on 1 and 2 processes.
 
 Writes a JSON file and prints a Markdown table.  Times are medians of repeated runs on this
 machine; only the ratios travel between machines.
@@ -217,6 +218,40 @@ def bench_coupling() -> list[dict]:
     return rows
 
 
+def bench_sweep() -> list[dict]:
+    """Rollouts per second: 5 s reproductions at 500 Hz on the UR5, on 1 and 2 processes."""
+    from dsmp.formats.model import read_model
+    from dsmp.robots import load_robot, random_configuration
+    from dsmp.sim import reproduce as rp
+    from dsmp.sim.kinematics import ArmKinematics
+    from dsmp.sim.loop import LoopOptions
+    from dsmp.sweep import run_jobs
+
+    policy = read_model(ROOT / "out" / "katana_brick" / "model.h5")
+    kin = ArmKinematics(load_robot("ur5"))
+    rng = np.random.default_rng(4)
+    jobs = []
+    for _ in range(8):
+        q0 = random_configuration(kin.robot, rng, 0.2)
+        p, quat, _ = kin.pose_and_jacobian(q0)
+        target = rp.target_for_start(p, quat, *rp.relative_start(policy))
+        # the full 5 s: tolerances no rollout reaches, so none stops early
+        options = LoopOptions(duration=5.0, position_tolerance=0.0, orientation_tolerance=0.0)
+        jobs.append(rp.RolloutJob(policy, "ur5", None, q0, target, options, None))
+    run_jobs(rp.run_rollout_job, jobs[:1], 1, progress=False)  # warm-up: compilation, caches
+    rows = []
+    for workers in (1, 2):
+        start = time.perf_counter()
+        run_jobs(rp.run_rollout_job, jobs, workers, progress=False)
+        wall = time.perf_counter() - start
+        rows.append({"jobs": workers, "rollouts": len(jobs), "rollout_s": 5.0, "wall_s": wall,
+                     "rollouts_per_s": len(jobs) / wall})
+    rows[1]["speedup"] = rows[1]["rollouts_per_s"] / rows[0]["rollouts_per_s"]
+    print(f"  sweep: {rows[0]['rollouts_per_s']:.2f} rollouts/s on 1 process, "
+          f"{rows[1]['rollouts_per_s']:.2f} on 2", file=sys.stderr)
+    return rows
+
+
 def markdown(results: dict) -> str:
     lines = ["| GMR state dim | K | one query (us) | vs `gmr` | with covariance (us) | vs `gmr` "
              "| batch 10k (ms) | vs `gmr` |", "|---|---|---|---|---|---|---|---|"]
@@ -255,6 +290,12 @@ def markdown(results: dict) -> str:
             return "not within 20 s" if v is None else f"{v:.2f}"
         lines.append(f"| {r['task']} | {r['robot']} | {fmt(r['coupled'])} | "
                      f"{fmt(r['sequential'])} |")
+    lines += ["", "| sweep (ur5, 5 s at 500 Hz per rollout) | rollouts | wall (s) | rollouts/s "
+              "| speed-up |", "|---|---|---|---|---|"]
+    for r in results.get("sweep", []):
+        speedup = f"{r['speedup']:.2f}x" if "speedup" in r else "1x"
+        lines.append(f"| {r['jobs']} process{'es' if r['jobs'] > 1 else ''} | {r['rollouts']} | "
+                     f"{r['wall_s']:.1f} | {r['rollouts_per_s']:.2f} | {speedup} |")
     return "\n".join(lines)
 
 
@@ -275,6 +316,8 @@ def main() -> None:
     control_rows = bench_control_step(workdir)
     print("benchmarking coupled against sequential ...", file=sys.stderr)
     coupling_rows = bench_coupling()
+    print("benchmarking sweeps ...", file=sys.stderr)
+    sweep_rows = bench_sweep()
     results = {
         "machine": {"python": platform.python_version(), "processor": platform.machine(),
                     "numpy": np.__version__, "gmr": getattr(gmr, "__version__", "?")},
@@ -284,6 +327,7 @@ def main() -> None:
         "stable_query": stable_rows,
         "control_step": control_rows,
         "coupling": coupling_rows,
+        "sweep": sweep_rows,
     }
     out = Path(args.output)
     tmp = out.with_suffix(".json.tmp")
