@@ -3,7 +3,8 @@
 * GMR, one query and a batch of 10,000, against the ``gmr`` package (K = 4, 8, 16; 2-D, 3-D
   and 4-D states);
 * fit time of the sample tasks (``dsmp fit`` numerics), against scikit-learn's
-  ``GaussianMixture`` with its default initialisation at the same K;
+  ``GaussianMixture`` with its default initialisation at the same K; our EM against the
+  ``gmr`` package's EM; fit time against the number of samples (1k to 100k: the slope);
 * one DS query per stability mode, against plain GMR;
 * the control step on ur5, panda and kinova (pose read to joint command, every step timed):
   the compiled step against the same step in NumPy and against ``qpsolvers.solve_qp`` per call;
@@ -121,6 +122,49 @@ def bench_fit(workdir: Path, quick: bool) -> list[dict]:
             rows.append(row)
             print(f"  fit {task} K={row['components']}: {fit_s:.3f} s", file=sys.stderr)
     return rows
+
+
+def bench_fit_peers(workdir: Path, quick: bool) -> dict:
+    """Our EM against the ``gmr`` package's EM on the KATANA position data (K = 8), and how
+    our fit time grows with the number of samples (1k to 100k, synthetic 6-D mixture)."""
+    import warnings
+
+    from sklearn.exceptions import ConvergenceWarning
+
+    from dsmp.learn.gmm import fit_gmm
+
+    warnings.filterwarnings("ignore", category=ConvergenceWarning)  # tol = 0: fixed iterations
+    dataset = read_dataset(workdir / "katana_brick.h5")
+    data = dataset.stacked("position", "velocity")
+    repeats = 1 if quick else 3
+    ours, peer = [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fit_gmm(data, 8, init="kmeans++", seed=1)
+        ours.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        gmr.GMM(n_components=8, random_state=1).from_samples(data, n_iter=100)
+        peer.append(time.perf_counter() - start)
+    versus = {"samples": len(data), "K": 8, "ours_s": statistics.median(ours),
+              "gmr_em_s": statistics.median(peer)}
+    versus["ratio"] = versus["gmr_em_s"] / versus["ours_s"]
+    rng = np.random.default_rng(0)
+    priors, means, covs = random_mixture(rng, 8, 6)
+    scaling = []
+    for n in (1_000, 3_000, 10_000, 30_000, 100_000):
+        labels = rng.choice(8, size=n, p=priors)
+        x = np.array([rng.multivariate_normal(means[k], covs[k]) for k in range(8)
+                      for _ in range(int((labels == k).sum()))])
+        start = time.perf_counter()
+        result = fit_gmm(x, 8, init="kmeans++", seed=1, max_iter=100, tol=0.0)
+        wall = time.perf_counter() - start
+        scaling.append({"samples": n, "fit_s": wall, "iterations": int(result.n_iter)})
+    n = np.log([r["samples"] for r in scaling])
+    t = np.log([r["fit_s"] for r in scaling])
+    slope = float(np.polyfit(n, t, 1)[0])
+    print(f"  fit vs gmr EM: ours {versus['ours_s']:.2f} s, gmr {versus['gmr_em_s']:.2f} s; "
+          f"scaling slope {slope:.2f}", file=sys.stderr)
+    return {"versus_gmr": versus, "scaling": scaling, "scaling_slope": slope}
 
 
 def bench_stable_query(workdir: Path) -> list[dict]:
@@ -267,6 +311,18 @@ def markdown(results: dict) -> str:
             else "–"
         lines.append(f"| {r['task']} | {r['components']} | {r['samples']} | {r['fit_s']:.2f} | "
                      f"{ratio} |")
+    fp = results.get("fit_peers")
+    if fp:
+        v = fp["versus_gmr"]
+        lines += ["", "| fit, K = 8 | samples | ours (s) | `gmr` EM (s) | ratio |",
+                  "|---|---|---|---|---|",
+                  f"| katana_brick position | {v['samples']} | {v['ours_s']:.2f} | "
+                  f"{v['gmr_em_s']:.2f} | {v['ratio']:.1f}x faster |",
+                  "", "| fit scaling, K = 8, 6-D, 100 EM iterations | " + " | ".join(
+                      f"{r['samples']:,}" for r in fp["scaling"]) + " | log-log slope |",
+                  "|---|" + "---|" * (len(fp["scaling"]) + 1),
+                  "| time (s) | " + " | ".join(f"{r['fit_s']:.2f}" for r in fp["scaling"])
+                  + f" | {fp['scaling_slope']:.2f} |"]
     lines += ["", "| one DS query (velocity + covariance), katana, K = 8 | us | vs plain GMR |",
               "|---|---|---|"]
     for r in results.get("stable_query", []):
@@ -310,6 +366,8 @@ def main() -> None:
     gmr_rows = bench_gmr(args.quick)
     print("benchmarking fit ...", file=sys.stderr)
     fit_rows = bench_fit(workdir, args.quick)
+    print("benchmarking fit against gmr and its scaling ...", file=sys.stderr)
+    fit_peer = bench_fit_peers(workdir, args.quick)
     print("benchmarking the repaired field ...", file=sys.stderr)
     stable_rows = bench_stable_query(workdir)
     print("benchmarking the control step ...", file=sys.stderr)
@@ -324,6 +382,7 @@ def main() -> None:
         "command": "make bench",
         "gmr": gmr_rows,
         "fit": fit_rows,
+        "fit_peers": fit_peer,
         "stable_query": stable_rows,
         "control_step": control_rows,
         "coupling": coupling_rows,
