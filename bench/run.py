@@ -1,7 +1,7 @@
 """dsmp benchmarks: every figure is a ratio against a peer measured in the same run.
 
 * GMR, one query and a batch of 10,000, against the ``gmr`` package (K = 4, 8, 16; 2-D, 3-D
-  and 4-D states);
+  and 4-D states); batch time against its size (1 to 100,000 queries);
 * fit time of the sample tasks (``dsmp fit`` numerics), against scikit-learn's
   ``GaussianMixture`` with its default initialisation at the same K; our EM against the
   ``gmr`` package's EM; fit time against the number of samples (1k to 100k: the slope);
@@ -47,6 +47,23 @@ def per_call(fn, min_time: float = 0.2, repeat: int = 7) -> float:
     number, _ = timer.autorange()
     number = max(1, int(number * min_time / 0.2))
     return statistics.median(t / number for t in timer.repeat(repeat=repeat, number=number))
+
+
+def bench_gmr_scaling() -> dict:
+    """Time of a GMR batch against its size (K = 8, 3-D state), 1 to 100,000 queries."""
+    rng = np.random.default_rng(1)
+    priors, means, covs = random_mixture(rng, 8, 6)
+    ours = GaussianMixtureRegression(priors, means, covs, in_dim=3)
+    rows = []
+    for n in (1, 10, 100, 1_000, 10_000, 100_000):
+        x = rng.normal(size=(n, 3))
+        rows.append({"queries": n, "s": per_call(lambda x=x: ours.predict_batch(x),
+                                                 min_time=0.1, repeat=5)})
+    big = [r for r in rows if r["queries"] >= 1_000]
+    slope = float(np.polyfit(np.log([r["queries"] for r in big]),
+                             np.log([r["s"] for r in big]), 1)[0])
+    print(f"  GMR batch scaling slope (1k-100k) {slope:.2f}", file=sys.stderr)
+    return {"rows": rows, "slope_1k_100k": slope}
 
 
 def bench_gmr(quick: bool) -> list[dict]:
@@ -304,6 +321,13 @@ def markdown(results: dict) -> str:
             f"| {r['state_dim']} | {r['K']} | {r['single_us']:.1f} | {r['single_speedup']:.0f}x "
             f"| {r['single_cov_us']:.1f} | {r['single_cov_speedup']:.0f}x | {r['batch_ms']:.2f} "
             f"| {r['batch_speedup']:.1f}x |")
+    gs = results.get("gmr_scaling")
+    if gs:
+        lines += ["", "| GMR batch, K = 8, 3-D | " + " | ".join(f"{r['queries']:,}"
+                                                         for r in gs["rows"])
+                  + " | log-log slope (1k-100k) |", "|---|" + "---|" * (len(gs["rows"]) + 1),
+                  "| time (ms) | " + " | ".join(f"{r['s'] * 1e3:.3g}" for r in gs["rows"])
+                  + f" | {gs['slope_1k_100k']:.2f} |"]
     lines += ["", "| fit | K | samples | time (s, both DS) | per DS vs sklearn default init |",
               "|---|---|---|---|---|"]
     for r in results["fit"]:
@@ -364,6 +388,7 @@ def main() -> None:
     workdir.mkdir(parents=True, exist_ok=True)
     print("benchmarking GMR ...", file=sys.stderr)
     gmr_rows = bench_gmr(args.quick)
+    gmr_scaling = bench_gmr_scaling()
     print("benchmarking fit ...", file=sys.stderr)
     fit_rows = bench_fit(workdir, args.quick)
     print("benchmarking fit against gmr and its scaling ...", file=sys.stderr)
@@ -381,6 +406,7 @@ def main() -> None:
                     "numpy": np.__version__, "gmr": getattr(gmr, "__version__", "?")},
         "command": "make bench",
         "gmr": gmr_rows,
+        "gmr_scaling": gmr_scaling,
         "fit": fit_rows,
         "fit_peers": fit_peer,
         "stable_query": stable_rows,
