@@ -24,11 +24,12 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from dsmp.sweep import run_jobs
 
 ROOT = Path(__file__).resolve().parent.parent
 ROBOTS = {  # robot: (sample task, position tolerance m, orientation checked)
@@ -61,25 +62,21 @@ def setup(robot: str, n_starts: int, seed: int) -> dict[str, Any]:
         tp, tq, q_target = rp.place_target(kin, policy, seed)
     starts = rp.region_start_configurations(kin, policy, tp, tq, n_starts, 2.0, seed, True,
                                             q_seed=q_target)
-    return {"robot": robot, "model": str(model), "target": (tp, tq), "starts": starts}
+    poses = [np.concatenate(kin.pose_and_jacobian(q)[:2]) for q in starts]  # for "ideal"
+    return {"robot": robot, "model": str(model), "policy": policy, "target": (tp, tq),
+            "starts": starts, "start_poses": poses}
 
 
-def one(job: tuple[str, str, np.ndarray, tuple[np.ndarray, np.ndarray], int, str]
+def one(job: tuple[str, Any, np.ndarray, tuple[np.ndarray, np.ndarray], int, str]
         ) -> dict[str, Any]:
-    """One rollout: its success and the numbers the table needs."""
-    from dsmp.formats.model import read_model
+    """One rollout (:func:`dsmp.sim.reproduce.run_rollout_job`): its success and the numbers
+    the table needs.  ``q0`` is the start pose ``[p; quat]`` for the ideal end effector."""
     from dsmp.sim import reproduce as rp
-    from dsmp.sim.kinematics import IdealEndEffector
-    from dsmp.sim.loop import LoopOptions, run, summary
+    from dsmp.sim.loop import LoopOptions
     from dsmp.sim.scenario import random_scenario
 
-    robot, model, q0, (tp, tq), index, kind = job
+    robot, policy, q0, target, index, kind = job
     _, pos_tol, check_orientation = ROBOTS[robot]
-    policy = read_model(model)
-    kin, _ = rp.load_kinematics(robot, None)
-    if kind == "ideal":  # the DS alone: the ideal end effector from the arm's start pose
-        p, quat, _ = kin.pose_and_jacobian(q0)
-        kin, q0 = IdealEndEffector(), np.concatenate([p, quat])
     scenario = None
     if kind not in ("none", "ideal"):
         scenario = random_scenario(1000 * index + PERTURBATIONS.index(kind), EVENT_WINDOW,
@@ -88,16 +85,16 @@ def one(job: tuple[str, str, np.ndarray, tuple[np.ndarray, np.ndarray], int, str
                           orientation_tolerance=math.radians(1.0) if check_orientation
                           else math.inf, seed=index)
     start = time.perf_counter()
-    rollout = run(policy, kin, q0, tp, tq, options, scenario)
+    arrays, _, result = rp.run_rollout_job(rp.RolloutJob(
+        policy, "none" if kind == "ideal" else robot, None, q0, target, options, scenario))
     wall = time.perf_counter() - start
-    result = summary(rollout, options)
     success = result["converged"] and result["joint_limit_violations"] == 0
     return {"robot": robot, "start": index, "perturbation": kind, "success": success,
             "converged_time_s": result["converged_time_s"],
             "final_position_error_mm": result["final_position_error_m"] * 1000,
             "final_orientation_error_deg": result["final_orientation_error_deg"],
             "start_orientation_error_deg": result["orientation_angle_deg_start"],
-            "start_position_error_mm": float(np.linalg.norm(rollout.rel_position[0])) * 1000,
+            "start_position_error_mm": float(np.linalg.norm(arrays["rel_position"][0])) * 1000,
             "joint_limit_violations": result["joint_limit_violations"],
             "qp_failures": result["qp_failures"], "steps": result["steps"],
             "wall_s": wall}
@@ -134,10 +131,10 @@ def main() -> None:
         print(f"{robot}: target and {len(s['starts'])} starts ready", file=sys.stderr)
         for index, q0 in enumerate(s["starts"]):
             for kind in CASES:
-                jobs.append((robot, s["model"], q0, s["target"], index, kind))
+                start = s["start_poses"][index] if kind == "ideal" else q0
+                jobs.append((robot, s["policy"], start, s["target"], index, kind))
     start = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        records = list(pool.map(one, jobs, chunksize=1))
+    records = run_jobs(one, jobs, args.jobs, label="rollouts")
     wall = time.perf_counter() - start
     text = table(records)
     arm = [r for r in records if r["perturbation"] != "ideal"]

@@ -552,7 +552,10 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
     Example: dsmp plot out/katana_brick/rollout.h5 --dataset out/katana_brick/dataset.h5
              --model out/katana_brick/model.h5 -o out/katana_brick
     """
+    import numpy as np
+
     from dsmp import plot as figures
+    from dsmp.evaluation import rollout_kinematics
     from dsmp.formats.dataset import read_dataset
     from dsmp.formats.model import read_model
     from dsmp.formats.rollout import read_rollout
@@ -585,26 +588,14 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
     for path, (arrays, attrs) in rollouts:
         written.append(figures.plot_timeline(arrays, attrs,
                                              out / f"{path.stem}_timeline.png").path)
-        kin = _kinematics_of(attrs) if attrs.get("robot") not in ("none", None) else None
+        kin, _ = rollout_kinematics(str(attrs.get("robot", "")), attrs.get("ee_frame"),
+                                    np.asarray(arrays["q"]).shape[1], {})
         if kin is not None:
             written.append(figures.plot_joints(
                 arrays, attrs, kin.joints, out / f"{path.stem}_joints.png",
                 joint_names=list(kin.joint_names), theta=kin.theta))
     click.echo(f"wrote {len(written)} figures to {out}/: "
                + ", ".join(p.name for p in written), err=True)
-
-
-def _kinematics_of(attrs: dict[str, Any]) -> Any:
-    """The rollout's robot kinematics (None when its URDF is no longer loadable)."""
-    from dsmp.sim.kinematics import ArmKinematics
-
-    try:
-        from dsmp.robots import load_robot
-
-        frame = attrs.get("ee_frame")
-        return ArmKinematics(load_robot(str(attrs["robot"]), frame if frame != "-" else None))
-    except (DsmpError, ValueError, OSError):
-        return None
 
 
 @cli.command()

@@ -612,9 +612,10 @@ def aggregate(metrics_list: Sequence[dict[str, Any]]) -> dict[str, Any]:
                    "success_rate": successes / count if count else None, "metrics": stats})
 
 
-def _load_joints(robot: str, ee_frame: Any, nq: int,
-                 cache: dict[tuple[str, str | None], Any]) -> tuple[Any, str | None]:
-    """The robot's kinematics for the margins, or ``(None, why not)``."""
+def rollout_kinematics(robot: str, ee_frame: Any, nq: int,
+                       cache: dict[tuple[str, str | None], Any]) -> tuple[Any, str | None]:
+    """The kinematics of a rollout's robot (for joint margins and plots), or ``(None, why
+    not)``: the ideal end effector has no joints, a URDF may no longer load, ``nq`` must match."""
     from dsmp.sim.reproduce import IDEAL_NAMES
 
     if robot in IDEAL_NAMES:
@@ -671,7 +672,7 @@ def _metrics_of_files(job: tuple[list[str], Any, float, float]) -> list[dict[str
     for path in paths:
         arrays, attrs = _read(path)
         q = np.asarray(arrays["q"])
-        kin, note = _load_joints(str(attrs.get("robot", "")), attrs.get("ee_frame"),
+        kin, note = rollout_kinematics(str(attrs.get("robot", "")), attrs.get("ee_frame"),
                                  q.shape[1] if q.ndim == 2 else 0, _JOINTS_CACHE)
         metrics = rollout_metrics(arrays, attrs, dataset, kin, pos_tol, ori_tol, note)
         out.append({"file": str(path), **metrics})

@@ -39,6 +39,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.sparse as sp
 
+from dsmp.control.qp_kernel import qp_data
 from dsmp.rotations import Array
 
 OSQP_INFINITY = 1e30
@@ -180,14 +181,11 @@ class QpIk:
             self._osqp.setup(P=pattern, q=np.zeros(n), A=sp.identity(n, format="csc"),
                              l=-np.ones(n), u=np.ones(n), verbose=False, warm_starting=True,
                              polishing=False, eps_abs=1e-7, eps_rel=1e-7, max_iter=4000)
-            ext = getattr(self._osqp, "_solver", None)
-            self._ext = ext if hasattr(ext, "update_data_vec") else None
+            self._ext = self._osqp._solver  # the extension object (osqp >= 1.0)
 
     def data(self, task: IkTask, theta: Array) -> tuple[Array, Array, Array, Array, Array]:
         """``P``, its upper triangle in OSQP's order, ``q`` and the step's bounds."""
         if self.compiled:
-            from dsmp.control.qp_kernel import qp_data
-
             o, j = self.objective, self.joints
             return qp_data(task.jacobian, task.linear_velocity, task.angular_velocity,
                            task.linear_weight, task.angular_weight, theta, j.lower, j.upper,
@@ -207,15 +205,7 @@ class QpIk:
         if not math.isfinite(float(px.sum() + q.sum())):
             return IkResult(np.zeros(self.n), False, "invalid data", 0.0)
         start = time.perf_counter()
-        if self._osqp is not None and self._ext is None:  # osqp without the extension API
-            self._osqp.update(Px=px, q=q, l=np.maximum(lower, -OSQP_INFINITY),
-                              u=np.minimum(upper, OSQP_INFINITY))
-            result = self._osqp.solve(raise_error=False)
-            elapsed = time.perf_counter() - start
-            status = str(result.info.status)
-            x = result.x
-            ok = status in ("solved", "solved inaccurate") and x is not None
-        elif self._osqp is not None:
+        if self._osqp is not None:
             solver = self._ext  # the extension object: no per-call Python wrapping
             solver.update_data_vec(q=q, l=lower, u=upper)  # finite: velocity limits bound both
             solver.update_data_mat(P_x=px, P_i=None, A_x=None, A_i=None)
