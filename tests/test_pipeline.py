@@ -431,3 +431,28 @@ def test_plot_and_report_write_every_figure_into_one_page(sample_files, katana_r
     assert "<script" not in text and "src=\"http" not in text  # no network
     assert run_cli(["report", tmp_path / "missing", "-o", tmp_path / "r2.html"]) != 0
     assert not (tmp_path / "r2.html").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "phrases"),
+    [
+        (["plot", "-o", "OUT/figs"], ["nothing to plot"]),
+        (["plot", "--dataset", "DATASET", "-o", "OUT/missing/figs"], ["does not exist"]),
+        (["plot", "--model", "DATASET", "-o", "OUT/figs"], ["dataset.h5", "dsmp-model"]),
+        (["plot", "--model", "MODEL", "--region", "0", "-o", "OUT/figs"], ["--region"]),
+        (["evaluate", "ROLLOUT", "--jobs", "0"], ["--jobs"]),
+        (["report", "OUT/none", "-o", "OUT/r.html"], ["not a folder"]),
+    ],
+)
+def test_plot_report_and_parallel_evaluate_bad_input(sample_files, katana_rollout, tmp_path,
+                                                     capsys, argv, phrases) -> None:
+    names = {"DATASET": str(sample_files["katana_brick"]["dataset"]),
+             "MODEL": str(sample_files["katana_brick"]["model"]), "ROLLOUT": str(katana_rollout)}
+    args = [names.get(a, a.replace("OUT", str(tmp_path))) for a in argv]
+    capsys.readouterr()
+    code = run_cli(args)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0 and len(err) == 1 and err[0].startswith("error:"), err
+    for phrase in phrases:
+        assert phrase in err[0], err[0]
+    assert not (tmp_path / "figs").exists() and not (tmp_path / "r.html").exists()
