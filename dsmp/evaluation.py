@@ -112,8 +112,6 @@ PLANAR_EXTENT = 1e-9  # m: demonstrations with a z extent up to this are planar
 INSTANT_EVENTS = ("push", "joint_push", "target_shift")
 WORLD_JUMPS = ("push", "joint_push")  # events that move the end effector in the world
 RELATIVE_JUMPS = ("push", "joint_push", "target_shift")  # ... or relative to the target
-REQUIRED_ARRAYS = ("time", "q", "ee_position", "rel_position", "rel_rotvec", "qp_ok",
-                   "qp_time", "violations")
 
 # (column, path in a rollout entry, worst direction, unit): every numeric scalar of a rollout
 # entry; drives aggregate() and format_csv().  "max": larger is worse (errors, times, counts,
@@ -651,15 +649,9 @@ def _read(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         fmt = fmt.decode()
     if fmt != ROLLOUT:
         what = (f"a {fmt} file" if isinstance(fmt, str) and fmt.startswith("dsmp-")
-                else "an HDF5 file but not a dsmp file (no 'format' attribute)")
+                else "an HDF5 file but not a dsmp file (no dsmp 'format' attribute)")
         raise DsmpError(f"is {what}, not a rollout; give a file written by dsmp reproduce", path)
-    arrays, attrs = read_rollout(path)
-    for name in REQUIRED_ARRAYS:
-        if name not in arrays:
-            raise DsmpError(f"missing dataset '/{name}'; the rollout file is damaged", path)
-    if len(arrays["time"]) == 0:
-        raise DsmpError("the rollout holds no samples; the file is damaged", path)
-    return arrays, attrs
+    return read_rollout(path)
 
 
 _JOINTS_CACHE: dict[tuple[str, str | None], Any] = {}  # per process, for sweeps

@@ -49,6 +49,9 @@ ARRAYS = (
     "axis_angle_velocity", "angular_velocity", "world_position", "world_quaternion",
     "target_position", "target_quaternion",
 )
+POSITION_ARRAYS = ("position", "velocity")  # what every reader of a position needs
+ORIENTATION_ARRAYS = ("quaternion", "rotvec", "rotvec_velocity", "axis_angle",
+                      "axis_angle_velocity", "angular_velocity")
 WIDTH = {
     "quaternion": 4, "rotvec": 3, "rotvec_velocity": 3, "axis_angle": 4,
     "axis_angle_velocity": 4, "angular_velocity": 3, "world_quaternion": 4,
@@ -136,14 +139,19 @@ def read_dataset(path: str | Path) -> Dataset:
                     if value.shape != (n, width):
                         raise DsmpError(
                             f"'/demos/{name}/{key}' has shape {value.shape}, expected "
-                            f"({n}, {width})",
+                            f"({n}, {width}) like its time axis; the file is damaged",
                             path,
                         )
                     setattr(demo, key, value)
-            if position_dim and demo.position is None:
-                raise DsmpError(f"'/demos/{name}' has no position", path)
-            if has_orientation and demo.rotvec is None:
-                raise DsmpError(f"'/demos/{name}' has no orientation", path)
+            needed = (POSITION_ARRAYS if position_dim else ()) + (
+                ORIENTATION_ARRAYS if has_orientation else ())
+            for key in needed:
+                if getattr(demo, key) is None:
+                    raise DsmpError(f"missing dataset '/demos/{name}/{key}'; the file is "
+                                    "damaged: ingest the CSVs again", path)
+            if n < 2 or not np.all(np.diff(t) > 0):
+                raise DsmpError(f"'/demos/{name}/t' is not a strictly increasing time axis; the "
+                                "file is damaged: ingest the CSVs again", path)
             demos.append(demo)
         return Dataset(
             demos=demos,

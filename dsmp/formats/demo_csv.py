@@ -163,6 +163,27 @@ def _decode(raw: bytes, path: str) -> str:
         ) from None
 
 
+_BINARY_SIGNATURES = {b"PK\x03\x04": "a zip archive (an .xlsx or .ods spreadsheet?)",
+                      b"\xd0\xcf\x11\xe0": "an old Excel (.xls) workbook",
+                      b"\x89HDF": "an HDF5 file", b"%PDF": "a PDF document"}
+
+
+def _check_text_table(raw: bytes, header: str, path: str) -> None:
+    """Refuse binary files and tables with another separator, saying what they look like."""
+    for signature, what in _BINARY_SIGNATURES.items():
+        if raw.startswith(signature):
+            raise DsmpError(f"is {what}, not CSV text; export the data as a .csv file", path)
+    if any(not (ch.isprintable() or ch == "\t") for ch in header):
+        raise DsmpError("the header holds control characters: a binary file, not CSV text; "
+                        "export the data as a .csv file", path)
+    if "," not in header:
+        for separator, name in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars")):
+            if separator in header:
+                raise DsmpError(f"the columns are separated by {name}; dsmp reads comma-"
+                                "separated files with '.' decimals (save or export as such)",
+                                path)
+
+
 def header_columns(line: str) -> list[str]:
     """Column names of a header line, as the reader matches them (trimmed, unquoted, lower)."""
     return [c.strip().strip('"').lower() for c in line.split(",")]
@@ -208,11 +229,12 @@ def read_demo_csv(
     if not numbered:
         raise DsmpError(f"empty file; expected a header row and samples; {SCHEMA_HINT}", path)
     header_line, header_text = numbered[0]
+    _check_text_table(raw, header_text, path)
     header = header_columns(header_text)
     layout = _layout(header, path)
     body = numbered[1:]
     if not body:
-        raise DsmpError("header only, no samples", path)
+        raise DsmpError("header only, no samples; add one row per sample below it", path)
     ncol = len(header)
     demo_col = header.index(DEMO) if DEMO in header else None
     values = np.empty((len(body), ncol), dtype=float)
@@ -221,7 +243,8 @@ def read_demo_csv(
         cells = line.split(",")
         if len(cells) != ncol:
             raise DsmpError(
-                f"line {line_no}: {len(cells)} fields, the header has {ncol}", path
+                f"line {line_no}: {len(cells)} fields, the header has {ncol}; give one value "
+                "per column, with '.' as the decimal point", path
             )
         for c, cell in enumerate(cells):
             cell = cell.strip().strip('"')
@@ -231,12 +254,16 @@ def read_demo_csv(
                 demo_ids.append(cell)
                 values[r, c] = 0.0
                 continue
+            if cell == "":
+                raise DsmpError(f"line {line_no}, column '{header[c]}': empty cell; fill it or "
+                                "remove the sample", path)
             try:
                 v = float(cell)
             except ValueError:
                 shown = cell if len(cell) <= 20 else cell[:20] + "..."
                 raise DsmpError(
-                    f"line {line_no}, column '{header[c]}': '{shown}' is not a number", path
+                    f"line {line_no}, column '{header[c]}': {shown!r} is not a number; give a "
+                    "decimal number such as 0.25", path
                 ) from None
             if not math.isfinite(v):
                 raise DsmpError(

@@ -44,6 +44,7 @@ def check_output_path(path: str | Path, inputs: list[str] | None = None) -> Path
     return out
 
 
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
@@ -83,11 +84,11 @@ def file_format(path: str | Path) -> str:
 def _format_of(f: h5py.File, path: str | Path) -> str:
     fmt = f.attrs.get("format")
     if isinstance(fmt, bytes):
-        fmt = fmt.decode()
+        fmt = fmt.decode(errors="replace")
     if not isinstance(fmt, str) or not fmt.startswith("dsmp-"):
         raise DsmpError(
-            "an HDF5 file but not a dsmp file (no 'format' attribute); "
-            "give a file written by dsmp ingest or dsmp fit",
+            "an HDF5 file but not a dsmp file (no dsmp 'format' attribute); "
+            "give a file written by dsmp ingest, fit or reproduce",
             path,
         )
     return fmt
@@ -103,9 +104,18 @@ def open_hdf5(path: str | Path) -> h5py.File:
     try:
         return h5py.File(p, "r")
     except OSError:
-        raise DsmpError(
-            "not an HDF5 file (or truncated); give a file written by dsmp", path
-        ) from None
+        pass
+    try:
+        with open(p, "rb") as f:
+            head = f.read(8)
+    except OSError as exc:
+        raise DsmpError(f"cannot read ({exc.strerror})", path) from None
+    if not head:
+        raise DsmpError("empty file (0 bytes); give a file written by dsmp", path)
+    if head == HDF5_SIGNATURE:
+        raise DsmpError("an HDF5 file that is truncated or damaged; write it again with dsmp",
+                        path)
+    raise DsmpError("not an HDF5 file; give a file written by dsmp", path)
 
 
 def open_dsmp(path: str | Path, fmt: str, supported_version: int) -> h5py.File:
@@ -114,7 +124,8 @@ def open_dsmp(path: str | Path, fmt: str, supported_version: int) -> h5py.File:
     try:
         actual = _format_of(f, path)
         if actual != fmt:
-            made_by = {"dsmp-dataset": "dsmp ingest", "dsmp-model": "dsmp fit"}
+            made_by = {"dsmp-dataset": "dsmp ingest", "dsmp-model": "dsmp fit",
+                       "dsmp-rollout": "dsmp reproduce"}
             raise DsmpError(
                 f"is a {actual} file, expected {fmt} (written by {made_by.get(fmt, 'dsmp')})",
                 path,
@@ -182,15 +193,16 @@ def describe(path: str | Path) -> dict[str, Any]:
 
 def read_array(group: h5py.Group, name: str, path: str | Path) -> np.ndarray:
     """Read dataset ``name`` as float64, with a clear error if it is missing or non-finite."""
-    if name not in group:
-        raise DsmpError(f"missing dataset '{group.name.rstrip('/')}/{name}'; the file is damaged",
-                        path)
+    where = f"{group.name.rstrip('/')}/{name}"
+    if name not in group or not isinstance(group[name], h5py.Dataset):
+        raise DsmpError(f"missing dataset '{where}'; the file is damaged", path)
     try:
         value = np.asarray(group[name][()], dtype=float)
     except (TypeError, ValueError, OSError):
-        raise DsmpError(f"dataset '{group.name}/{name}' is not numeric", path) from None
+        raise DsmpError(f"dataset '{where}' is not numeric; the file is damaged", path) from None
     if not np.all(np.isfinite(value)):
-        raise DsmpError(f"dataset '{group.name}/{name}' holds NaN or infinite values", path)
+        raise DsmpError(f"dataset '{where}' holds NaN or infinite values; the file is damaged",
+                        path)
     return value
 
 

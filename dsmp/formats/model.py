@@ -128,7 +128,7 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
     if isinstance(mode, bytes):
         mode = mode.decode()
     if mode not in ("local", "global"):
-        raise DsmpError(f"{where}/stability has unknown mode {mode!r}", path)
+        raise _damaged(f"'{where}/stability' has unknown mode {mode!r}", path)
     d = len(attractor)
     eig = read_array(g, "local_eigenvalues", path)
     local = LocalFix(
@@ -140,7 +140,7 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
     )
     if (local.offset.shape != (d,) or local.shift.shape != (d, d) or local.radius.shape != (d,)
             or eig.shape != (d, 2) or np.any(local.radius <= 0)):
-        raise DsmpError(f"{where}/stability arrays have the wrong shape or sign", path)
+        raise _damaged(f"'{where}/stability' arrays have the wrong shape or sign", path)
     field = StableField(gmr, local, decay_rate=float(g.attrs.get("decay_rate", 0.0)),
                         v_near=float(g.attrs.get("v_near", np.inf)),
                         step_margin=float(g.attrs.get("step_margin", 0.0)))
@@ -157,8 +157,13 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
         )
         if field.lyapunov.centre.shape != (d,) or not np.allclose(field.lyapunov.centre,
                                                                    attractor):
-            raise DsmpError(f"{where}/stability: the Lyapunov centre is not the attractor", path)
+            raise _damaged(f"'{where}/stability': the Lyapunov centre is not the attractor", path)
     return field
+
+
+def _damaged(message: str, path: str | Path) -> DsmpError:
+    """A model that is damaged on disk (or was edited): the fix is to fit it again."""
+    return DsmpError(f"{message}; the file is damaged: refit with dsmp fit", path)
 
 
 def read_model(path: str | Path) -> Policy:
@@ -178,46 +183,46 @@ def read_model(path: str | Path) -> Policy:
 
 
 def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
-    where = f"'/{name}'"
+    where = f"/{name}"
     representation = g.attrs.get("representation")
     if isinstance(representation, bytes):
         representation = representation.decode()
     if representation not in REPRESENTATIONS:
-        raise DsmpError(f"{where} has unknown representation {representation!r}", path)
+        raise _damaged(f"'{where}' has unknown representation {representation!r}", path)
     priors = read_array(g, "priors", path)
     means = read_array(g, "means", path)
     covs = read_array(g, "covariances", path)
     if priors.ndim != 1 or len(priors) == 0:
-        raise DsmpError(f"{where}/priors must be a non-empty vector, shape {priors.shape}", path)
+        raise _damaged(f"'{where}/priors' must be a non-empty vector, shape {priors.shape}", path)
     k = len(priors)
     if means.ndim != 2 or means.shape[0] != k or means.shape[1] % 2 or means.shape[1] < 2:
-        raise DsmpError(
-            f"{where}/means has shape {means.shape}, expected ({k}, 2d) for {k} priors", path
+        raise _damaged(
+            f"'{where}/means' has shape {means.shape}, expected ({k}, 2d) for {k} priors", path
         )
     dim = means.shape[1]
     if covs.shape != (k, dim, dim):
-        raise DsmpError(
-            f"{where}/covariances has shape {covs.shape}, expected ({k}, {dim}, {dim})", path
+        raise _damaged(
+            f"'{where}/covariances' has shape {covs.shape}, expected ({k}, {dim}, {dim})", path
         )
     if np.any(priors <= 0) or abs(priors.sum() - 1.0) > 1e-6:
-        raise DsmpError(
-            f"{where}/priors must be positive and sum to one (sum {priors.sum():.9g})", path
+        raise _damaged(
+            f"'{where}/priors' must be positive and sum to one (sum {priors.sum():.9g})", path
         )
     for i, cov in enumerate(covs):
         if not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-12 * max(1.0, np.abs(cov).max())):
-            raise DsmpError(f"{where}/covariances[{i}] is not symmetric", path)
+            raise _damaged(f"'{where}/covariances[{i}]' is not symmetric", path)
         try:
             np.linalg.cholesky(cov)
         except np.linalg.LinAlgError:
-            raise DsmpError(f"{where}/covariances[{i}] is not positive definite", path) from None
+            raise _damaged(f"'{where}/covariances[{i}]' is not positive definite", path) from None
     d = dim // 2
     state_dim = int(g.attrs.get("state_dim", d))
     if state_dim != d:
-        raise DsmpError(f"{where} state_dim {state_dim} does not match means ({d})", path)
+        raise _damaged(f"'{where}' state_dim {state_dim} does not match means ({d})", path)
     attractor = read_array(g, "attractor", path) if "attractor" in g else np.zeros(d)
     box = read_array(g, "bounding_box", path)
     if attractor.shape != (d,) or box.shape != (2, d):
-        raise DsmpError(f"{where} attractor or bounding_box has the wrong shape", path)
+        raise _damaged(f"'{where}' attractor or bounding_box has the wrong shape", path)
     gmr = GaussianMixtureRegression(priors, means, covs, in_dim=d)
     stability = g.attrs.get("stability", "none")
     if isinstance(stability, bytes):
@@ -225,15 +230,15 @@ def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
     field = StableField(gmr)
     if stability != "none":
         if "stability" not in g:
-            raise DsmpError(f"{where} says stability {stability!r} but has no certificate", path)
+            raise _damaged(f"'{where}' says stability {stability!r} but has no certificate", path)
         field = _read_stability(g["stability"], gmr, attractor, where, path)
         if field.mode != stability:
-            raise DsmpError(f"{where} stability {stability!r} does not match its certificate",
+            raise _damaged(f"'{where}' stability {stability!r} does not match its certificate",
                             path)
         why = check_field(field, box)
         if why:
             raise DsmpError(
-                f"{where}: the {stability} stability certificate does not hold ({why}); "
+                f"'{where}': the {stability} stability certificate does not hold ({why}); "
                 "the file was altered or damaged: refit with dsmp fit",
                 path,
             )
@@ -246,7 +251,7 @@ def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
             try:
                 value = json.loads(value)
             except ValueError:
-                raise DsmpError(f"{where} attribute {key!r} is not valid JSON", path) from None
+                raise _damaged(f"'{where}' attribute {key!r} is not valid JSON", path) from None
         info[key] = value
     if "reg_diagonal" in g:
         info["reg_diagonal"] = read_array(g, "reg_diagonal", path)

@@ -31,7 +31,15 @@ from typing import Any
 import h5py
 import numpy as np
 
-from dsmp.formats.hdf5 import atomic_output, open_dsmp, provenance_of, stamp_root, write_array
+from dsmp.errors import DsmpError
+from dsmp.formats.hdf5 import (
+    atomic_output,
+    open_dsmp,
+    provenance_of,
+    read_array,
+    stamp_root,
+    write_array,
+)
 
 FORMAT = "dsmp-rollout"
 FORMAT_VERSION = 1
@@ -55,16 +63,55 @@ def write_rollout(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict[s
                 write_array(f, name, value)
 
 
+# Arrays every rollout holds: name -> width of each row (None: a vector; 0: any width).
+COLUMNS: dict[str, int | None] = {
+    "time": None, "q": 0, "v": 0, "ee_position": 3, "ee_quaternion": 4, "target_position": 3,
+    "target_quaternion": 4, "rel_position": 3, "rel_rotvec": 3, "command": 6, "qp_ok": None,
+    "qp_time": None, "violations": None,
+}
+JSON_ATTRS = ("scenario", "events", "summary")
+
+
 def read_rollout(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Arrays and attributes (JSON ones decoded) of a rollout file."""
+    """Arrays and attributes (JSON ones decoded) of a rollout file, checked.
+
+    Every array of :data:`COLUMNS` must be there, finite, with one row per step of ``time``
+    (strictly increasing, at least one step); a damaged file raises :class:`DsmpError`.
+    """
     with open_dsmp(path, FORMAT, FORMAT_VERSION) as f:
-        arrays = {name: np.asarray(f[name][()]) for name in f}
+        arrays = {name: read_array(f, name, path) for name in COLUMNS}
+        arrays.update({name: np.asarray(f[name][()]) for name in f
+                       if name not in COLUMNS and isinstance(f[name], h5py.Dataset)})
+        for name in INT_ARRAYS:
+            arrays[name] = arrays[name].astype(np.int64)
         attrs: dict[str, Any] = {}
         for key, value in f.attrs.items():
             if isinstance(value, bytes):
-                value = value.decode()
-            if key in ("scenario", "events", "summary") and isinstance(value, str):
-                value = json.loads(value)
+                value = value.decode(errors="replace")
+            if key in JSON_ATTRS and isinstance(value, str):
+                try:
+                    value = json.loads(value)
+                except ValueError:
+                    raise DsmpError(f"attribute '{key}' is not valid JSON; the file is damaged",
+                                    path) from None
             attrs[key] = value.item() if isinstance(value, np.generic) else value
         attrs["provenance"] = provenance_of(f)
-        return arrays, attrs
+    _check_shapes(arrays, path)
+    return arrays, attrs
+
+
+def _check_shapes(arrays: dict[str, np.ndarray], path: str | Path) -> None:
+    t = arrays["time"]
+    if t.ndim != 1 or len(t) == 0:
+        raise DsmpError("the rollout holds no steps ('/time' is empty); the file is damaged",
+                        path)
+    if len(t) > 1 and not np.all(np.diff(t) > 0):
+        raise DsmpError("'/time' does not increase; the file is damaged", path)
+    for name, width in COLUMNS.items():
+        shape = arrays[name].shape
+        ok = (shape == (len(t),) if width is None
+              else len(shape) == 2 and shape[0] == len(t) and (width == 0 or shape[1] == width))
+        if not ok:
+            want = f"({len(t)},)" if width is None else f"({len(t)}, {width or 'n'})"
+            raise DsmpError(f"'/{name}' has shape {shape}, expected {want} like '/time'; "
+                            "the file is damaged", path)

@@ -317,6 +317,15 @@ def _build_from_urdf(path: Path) -> pinocchio.Model:
             raise DsmpError(f"joint {model.names[j]!r} is a {joint.shortname()} joint; dsmp "
                             "robot arms have a fixed base and revolute, continuous or "
                             "prismatic joints only", path)
+        if joint.nq == 1:
+            lo = model.lowerPositionLimit[joint.idx_q]
+            hi = model.upperPositionLimit[joint.idx_q]
+            if not lo < hi:
+                raise DsmpError(f"joint {model.names[j]!r} has lower limit {lo:g} >= upper "
+                                f"limit {hi:g}; fix its <limit lower=... upper=...>", path)
+    if model.nv == 0:
+        raise DsmpError("has no movable joint (only fixed ones); a robot arm needs revolute or "
+                        "prismatic joints", path)
     return model
 
 
