@@ -49,23 +49,23 @@ SCENARIO_hoap3_grasp  := sample_data/scenarios/hold.toml
 
 $(OUT)/%/dataset.h5: $(STAMP) $(SOURCES)
 	@mkdir -p $(@D)
-	$(DSMP) ingest $(sort $(wildcard sample_data/$*/*.csv)) $(INGEST_$*) -o $@
+	$(DSMP) ingest $(sort $(wildcard sample_data/$*/*.csv)) $(INGEST_$*) --force -o $@
 
 $(OUT)/%/model.h5: $(OUT)/%/dataset.h5
-	$(DSMP) fit $< $(FIT_$*) --seed $(SEED) -o $@
+	$(DSMP) fit $< $(FIT_$*) --seed $(SEED) --force -o $@
 
 $(OUT)/%/region.json: $(OUT)/%/model.h5
-	$(DSMP) evaluate --model $< --region 2.0 --starts 100 --format json -o $@
+	$(DSMP) evaluate --model $< --region 2.0 --starts 100 --format json --force -o $@
 
 $(OUT)/%/rollout.h5: $(OUT)/%/model.h5 sample_data/scenarios/push.toml sample_data/scenarios/hold.toml
-	$(DSMP) reproduce $< --robot $(ROBOT_$*) --scenario $(SCENARIO_$*) -o $@
+	$(DSMP) reproduce $< --robot $(ROBOT_$*) --scenario $(SCENARIO_$*) --force -o $@
 
 # metrics of the rollout against the demonstrations; the pipeline stops if it missed the target
 $(OUT)/%/metrics.json: $(OUT)/%/rollout.h5 $(OUT)/%/dataset.h5
-	$(DSMP) evaluate $< --dataset $(OUT)/$*/dataset.h5 --require-success -o $@
+	$(DSMP) evaluate $< --dataset $(OUT)/$*/dataset.h5 --require-success --force -o $@
 
 $(OUT)/%/figures.stamp: $(OUT)/%/rollout.h5 $(OUT)/%/dataset.h5 $(OUT)/%/model.h5
-	$(DSMP) plot $< --dataset $(OUT)/$*/dataset.h5 --model $(OUT)/$*/model.h5 -o $(@D)
+	$(DSMP) plot $< --dataset $(OUT)/$*/dataset.h5 --model $(OUT)/$*/model.h5 --force -o $(@D)
 	touch $@
 
 $(OUT)/%/summary.txt: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json $(OUT)/%/rollout.h5 $(OUT)/%/metrics.json
@@ -78,7 +78,7 @@ $(OUT)/%/summary.txt: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json
 	mv $@.tmp $@
 
 $(OUT)/report.html: $(foreach t,$(TASKS),$(OUT)/$(t)/summary.txt $(OUT)/$(t)/figures.stamp)
-	$(DSMP) report $(foreach t,$(TASKS),$(OUT)/$(t)) --title "dsmp demo: sample tasks" -o $@
+	$(DSMP) report $(foreach t,$(TASKS),$(OUT)/$(t)) --title "dsmp demo: sample tasks" --force -o $@
 
 # the CSVs of a task are inputs of its dataset
 $(OUT)/katana_brick/dataset.h5: $(wildcard sample_data/katana_brick/*.csv)

@@ -6,6 +6,7 @@ import hashlib
 import json
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +15,11 @@ import click
 from dsmp import __version__
 from dsmp.errors import DsmpError
 from dsmp.formats.demo_csv import ANGLE_UNITS, LENGTH_UNITS, TIME_UNITS
+
+force_option = click.option(
+    "--force", is_flag=True,
+    help="Replace existing output files (each only once its replacement is complete); "
+         "without it an existing output is an error.")
 
 
 def _sha256(path: str | Path) -> str:
@@ -58,9 +64,10 @@ def cli() -> None:
               help="Below this angular speed (rad/s) the end effector counts as still.")
 @click.option("--axis-hold-angle", default=5.0, show_default=True, type=float,
               help="Degrees below which the axis-angle axis is held (it is undefined at 0).")
+@force_option
 def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit: str,
            time_unit: str, window: float, order: int, trim: str, still_speed: float,
-           still_angular_speed: float, axis_hold_angle: float) -> None:
+           still_angular_speed: float, axis_hold_angle: float, force: bool) -> None:
     """Read demonstration CSVs into one dataset (poses in the target's frame).
 
     Example: dsmp ingest sample_data/katana_brick/*.csv -o out/katana_brick/dataset.h5
@@ -70,7 +77,7 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
     from dsmp.formats.demo_csv import read_demo_csv
     from dsmp.formats.hdf5 import check_output_path
 
-    check_output_path(output, list(csv_files))
+    check_output_path(output, list(csv_files), force)
     if window <= 0 or order < 1 or order > 5:
         raise DsmpError("--window must be positive and --order between 1 and 5")
     if still_speed < 0 or still_angular_speed < 0 or axis_hold_angle < 0:
@@ -158,10 +165,11 @@ def _components(value: str) -> int | None:
                    "[default: 3 / median demonstration duration].")
 @click.option("--local-radius", default=0.1, show_default=True, type=float,
               help="Radius of the local repair, in standard deviations of the states.")
+@force_option
 def fit(dataset_file: str, output: str, components: str, min_components: int,
         max_components: int, init: str, seed: int, reg_covar: float, orientation: str,
         which: str, stability: str, lyapunov: str, lyapunov_terms: int,
-        decay_rate: float | None, local_radius: float) -> None:
+        decay_rate: float | None, local_radius: float, force: bool) -> None:
     """Learn the position and orientation DS (GMM + GMR) of a dataset.
 
     Example: dsmp fit out/katana_brick/dataset.h5 -o out/katana_brick/model.h5 --seed 1
@@ -171,7 +179,7 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
     from dsmp.formats.model import write_model
     from dsmp.learn.fit import FitOptions, fit_policy
 
-    check_output_path(output, [dataset_file])
+    check_output_path(output, [dataset_file], force)
     k = _components(components)
     if not 1 <= min_components <= max_components:
         raise DsmpError("need 1 <= --min-components <= --max-components")
@@ -247,10 +255,11 @@ def inspect(file: str, as_json: bool) -> None:
               help="Rollout files evaluated in parallel processes [default: all cores].")
 @click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
               help="Evaluate on this Dask scheduler (the workers must see the files).")
+@force_option
 def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: str | None,
              factor: float, starts: int, seed: int, time_budget: float | None, pos_tol: float,
              ori_tol: float, fmt: str, output: str | None, require_success: bool,
-             n_jobs: int | None, dask_address: str | None) -> None:
+             n_jobs: int | None, dask_address: str | None, force: bool) -> None:
     """Metrics of rollouts, or the region of applicability of a model.
 
     \b
@@ -267,7 +276,7 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
         raise DsmpError("give rollout files (ROLLOUT.h5...) or --model MODEL.h5")
     inputs = [*rollout_files, *(f for f in (dataset_file, model_file) if f)]
     if output:
-        check_output_path(output, inputs)
+        check_output_path(output, inputs, force)
     if rollout_files:
         from dsmp import evaluation
 
@@ -341,8 +350,8 @@ def _region_csv(results: list[dict[str, Any]]) -> str:
 @click.argument("model_file", metavar="MODEL.h5")
 @click.option("--robot", required=True, help="Robot name (see dsmp robots), 'none', or a URDF.")
 @click.option("--ee-frame", default=None, help="End-effector frame (required with a URDF).")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="Rollout file to write (HDF5).")
+@click.option("-o", "--output", required=True, type=click.Path(),
+              help="Rollout file to write (HDF5); with --starts, a folder.")
 @click.option("--target-pose", default=None,
               help="Target pose x,y,z,qw,qx,qy,qz in the world frame, or 'auto': placed in "
                    "the robot's workspace so the --region box is within reach (for a robot "
@@ -379,26 +388,27 @@ def _region_csv(results: list[dict[str, Any]]) -> str:
 @click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
               help="With --starts: run the rollouts on this Dask scheduler "
                    "(e.g. tcp://10.0.0.5:8786).")
+@force_option
 def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
               target_pose: str | None, start_q: str | None, start_pose: str | None, dt: float,
               duration: float, scenario: str | None, perturb: str | None, seed: int, ik: str,
               coupling: str, qp_solver: str, motor_lag: float, position_only: bool,
               n_starts: int | None, factor: float, n_jobs: int | None,
-              dask_address: str | None) -> None:
+              dask_address: str | None, force: bool) -> None:
     """Closed-loop reproduction on a robot arm (Table I) with optional perturbations.
 
     Example: dsmp reproduce out/katana_brick/model.h5 --robot katana -o out/katana_brick/rollout.h5
     """
     import numpy as np
 
-    from dsmp.formats.hdf5 import check_output_path
+    from dsmp.formats.hdf5 import REPLACE_HINT, check_output_path
     from dsmp.formats.model import read_model
     from dsmp.formats.rollout import write_rollout
     from dsmp.sim import reproduce as rp
     from dsmp.sim.loop import LoopOptions, run, summary
 
     if n_starts is None:
-        check_output_path(output, [model_file])
+        check_output_path(output, [model_file], force)
         if n_jobs is not None or dask_address:
             raise DsmpError("--jobs and --dask parallelise a sweep; give --starts N")
     else:
@@ -414,6 +424,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                             f"first (mkdir -p {out_dir.parent})", out_dir)
         if out_dir.exists() and not out_dir.is_dir():
             raise DsmpError("exists and is not a directory; --starts writes a directory", out_dir)
+        if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
+            raise DsmpError(f"exists; {REPLACE_HINT}", out_dir)
     if not (dt > 0 and duration > 0 and motor_lag >= 0):
         raise DsmpError("--dt and --duration must be positive, --motor-lag >= 0")
     if scenario and perturb:
@@ -495,24 +507,26 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         return result
 
     if n_starts is not None:
-        from dsmp.formats.hdf5 import atomic_output
+        from dsmp.formats.hdf5 import atomic_directory
         from dsmp.sweep import run_jobs
 
         jobs = [rp.RolloutJob(policy, robot, ee_frame, q_start, (tp, tq), options, loaded)
                 for q_start in starts]
         outcomes = run_jobs(rp.run_rollout_job, jobs, n_jobs, dask_address, label="rollouts")
-        out_dir.mkdir(exist_ok=True)
-        results = []
-        for i, (q_start, outcome) in enumerate(zip(starts, outcomes, strict=True)):
-            name = f"rollout_{i:03d}.h5"
-            results.append({"file": name, **save(q_start, out_dir / name, *outcome)})
-        converged = sum(r["converged"] for r in results)
-        report = {"model": Path(model_file).name, "robot": robot, "starts": n_starts,
-                  "region": factor, "seed": seed, "converged": converged,
-                  "joint_limit_violations": sum(r["joint_limit_violations"] for r in results),
-                  "qp_failures": sum(r["qp_failures"] for r in results), "rollouts": results}
-        with atomic_output(out_dir / "summary.json") as tmp:
-            tmp.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        with atomic_directory(out_dir) as folder:  # all rollouts and the summary, or nothing
+            results = []
+            for i, (q_start, outcome) in enumerate(zip(starts, outcomes, strict=True)):
+                name = f"rollout_{i:03d}.h5"
+                results.append({"file": name, **save(q_start, folder / name, *outcome)})
+            converged = sum(r["converged"] for r in results)
+            report = {"model": Path(model_file).name, "robot": robot, "starts": n_starts,
+                      "region": factor, "seed": seed, "converged": converged,
+                      "joint_limit_violations": sum(r["joint_limit_violations"]
+                                                    for r in results),
+                      "qp_failures": sum(r["qp_failures"] for r in results),
+                      "rollouts": results}
+            (folder / "summary.json").write_text(json.dumps(report, indent=2, sort_keys=True)
+                                                 + "\n", encoding="utf-8")
         click.echo(f"wrote {output}/: {converged} of {n_starts} rollouts converged, "
                    f"{report['joint_limit_violations']} limit violations, "
                    f"{report['qp_failures']} QP fallbacks", err=True)
@@ -537,8 +551,9 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
               help="Folder for the PNG files (created if its parent exists).")
 @click.option("--region", "factor", default=2.0, show_default=True, type=float,
               help="Region box drawn on the streamlines (x the demonstrations' extent).")
+@force_option
 def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: str | None,
-         output_dir: str, factor: float) -> None:
+         output_dir: str, factor: float, force: bool) -> None:
     """Figures (PNG) of the paper: paths in 3-D, phase plots, streamlines, joints, timelines.
 
     \b
@@ -557,6 +572,7 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
     from dsmp import plot as figures
     from dsmp.evaluation import rollout_kinematics
     from dsmp.formats.dataset import read_dataset
+    from dsmp.formats.hdf5 import REPLACE_HINT
     from dsmp.formats.model import read_model
     from dsmp.formats.rollout import read_rollout
 
@@ -571,29 +587,33 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
     dataset = read_dataset(dataset_file) if dataset_file else None
     policy = read_model(model_file) if model_file else None
     rollouts = [(Path(f), read_rollout(f)) for f in rollout_files]
-    out.mkdir(exist_ok=True)
-    written: list[Path] = []
+    # the figures the inputs allow, planned before any is drawn (to refuse replacing one)
+    plan: list[tuple[str, Callable[[Path], Any]]] = []
     if dataset is not None and dataset.position_dim:
-        written.append(figures.plot_paths_3d(dataset, [r for _, r in rollouts],
-                                             out / "paths.png"))
+        plan.append(("paths.png", lambda p: figures.plot_paths_3d(
+            dataset, [r for _, r in rollouts], p)))
     if policy is not None:
-        if dataset is not None:
-            for system in ("position", "orientation"):
-                if getattr(policy, system) is not None:
-                    written.append(figures.plot_phase(dataset, policy,
-                                                      out / f"phase_{system}.png", system))
+        for system in ("position", "orientation"):
+            if dataset is not None and getattr(policy, system) is not None:
+                plan.append((f"phase_{system}.png",
+                             lambda p, s=system: figures.plot_phase(dataset, policy, p, s)))
         if policy.position is not None:
-            written.append(figures.plot_streamlines(policy, out / "streamlines.png", dataset,
-                                                    factor))
+            plan.append(("streamlines.png",
+                         lambda p: figures.plot_streamlines(policy, p, dataset, factor)))
     for path, (arrays, attrs) in rollouts:
-        written.append(figures.plot_timeline(arrays, attrs,
-                                             out / f"{path.stem}_timeline.png").path)
+        plan.append((f"{path.stem}_timeline.png",
+                     lambda p, a=arrays, t=attrs: figures.plot_timeline(a, t, p).path))
         kin, _ = rollout_kinematics(str(attrs.get("robot", "")), attrs.get("ee_frame"),
                                     np.asarray(arrays["q"]).shape[1], {})
         if kin is not None:
-            written.append(figures.plot_joints(
-                arrays, attrs, kin.joints, out / f"{path.stem}_joints.png",
-                joint_names=list(kin.joint_names), theta=kin.theta))
+            plan.append((f"{path.stem}_joints.png", lambda p, a=arrays, t=attrs, k=kin:
+                         figures.plot_joints(a, t, k.joints, p, joint_names=list(k.joint_names),
+                                             theta=k.theta)))
+    existing = [name for name, _ in plan if (out / name).exists()]
+    if existing and not force:
+        raise DsmpError(f"exists; {REPLACE_HINT}", out / existing[0])
+    out.mkdir(exist_ok=True)
+    written: list[Path] = [draw(out / name) for name, draw in plan]
     click.echo(f"wrote {len(written)} figures to {out}/: "
                + ", ".join(p.name for p in written), err=True)
 
@@ -603,7 +623,8 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="HTML file to write (one self-contained page).")
 @click.option("--title", default="dsmp report", show_default=True, help="Page title.")
-def report(folders: tuple[str, ...], output: str, title: str) -> None:
+@force_option
+def report(folders: tuple[str, ...], output: str, title: str, force: bool) -> None:
     """One static HTML page of each task folder's figures and metrics (no server, no network).
 
     Example: dsmp report out/katana_brick out/hoap3_grasp -o out/report.html
@@ -611,7 +632,7 @@ def report(folders: tuple[str, ...], output: str, title: str) -> None:
     from dsmp.formats.hdf5 import atomic_output, check_output_path
     from dsmp.report import build_report
 
-    check_output_path(output, [])
+    check_output_path(output, [], force)
     page = build_report([Path(f) for f in folders], title)
     with atomic_output(output) as tmp:
         tmp.write_text(page, encoding="utf-8")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from datetime import UTC, datetime
@@ -23,9 +24,16 @@ import numpy as np
 from dsmp import __version__
 from dsmp.errors import DsmpError
 
+REPLACE_HINT = "pass --force to replace it (the old one stays until the new one is complete)"
 
-def check_output_path(path: str | Path, inputs: list[str] | None = None) -> Path:
-    """Fail early (before any work) if ``path`` cannot be written."""
+
+def check_output_path(path: str | Path, inputs: list[str] | None = None,
+                      force: bool = False) -> Path:
+    """Fail early (before any work) if ``path`` cannot be written or would be replaced.
+
+    An existing output is replaced only with ``force`` (``--force``), and then only once the
+    new one is complete (:func:`atomic_output`).
+    """
     out = Path(path)
     parent = out.parent if str(out.parent) != "" else Path(".")
     if not parent.exists():
@@ -41,6 +49,8 @@ def check_output_path(path: str | Path, inputs: list[str] | None = None) -> Path
         with contextlib.suppress(OSError):
             if out.exists() and os.path.samefile(name, out):
                 raise DsmpError("the output would overwrite an input file; choose another", out)
+    if out.exists() and not force:
+        raise DsmpError(f"exists; {REPLACE_HINT}", out)
     return out
 
 
@@ -49,11 +59,49 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
+def _temporary_prefix(out: Path) -> str:
+    return f".{out.name}."
+
+
+def remove_stale_temporaries(out: Path) -> None:
+    """Delete temporaries of ``out`` left by a process that died (killed mid-write).
+
+    A temporary is ``.NAME.PID.RANDOM.tmp`` beside ``NAME``; one whose PID no longer runs on
+    this machine is stale.
+    """
+    parent = out.parent if str(out.parent) != "" else Path(".")
+    for tmp in parent.glob(f"{_temporary_prefix(out)}*.tmp"):
+        pid_text = tmp.name[len(_temporary_prefix(out)):].split(".", 1)[0]
+        if not pid_text.isdigit() or _running(int(pid_text)):
+            continue
+        with contextlib.suppress(OSError):
+            if tmp.is_dir():
+                shutil.rmtree(tmp)
+            else:
+                tmp.unlink()
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # exists but is not ours
+        return True
+    return True
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it over ``path`` only on success."""
+    """Yield a temporary path beside ``path``; rename it over ``path`` only on success.
+
+    Readers see the old file or the complete new one, never a partial one, whatever kills
+    the process (the rename is atomic on POSIX file systems).
+    """
     out = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent or ".")
+    remove_stale_temporaries(out)
+    fd, tmp = tempfile.mkstemp(prefix=f"{_temporary_prefix(out)}{os.getpid()}.", suffix=".tmp",
+                               dir=out.parent or ".")
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -63,6 +111,33 @@ def atomic_output(path: str | Path) -> Iterator[Path]:
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
+        raise
+
+
+@contextlib.contextmanager
+def atomic_directory(path: str | Path) -> Iterator[Path]:
+    """Like :func:`atomic_output` for a folder of files: fill the yielded one, then it moves in.
+
+    An existing folder at ``path`` is moved aside and deleted only after the new one is in
+    place (the two renames are each atomic; between them ``path`` is briefly absent).
+    """
+    out = Path(path)
+    remove_stale_temporaries(out)
+    tmp_path = Path(tempfile.mkdtemp(prefix=f"{_temporary_prefix(out)}{os.getpid()}.",
+                                     suffix=".tmp", dir=out.parent or "."))
+    try:
+        yield tmp_path
+        os.chmod(tmp_path, 0o777 & ~_UMASK)
+        old = None
+        if out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f"{_temporary_prefix(out)}{os.getpid()}.",
+                                        suffix=".tmp", dir=out.parent or "."))
+            os.replace(out, old / out.name)
+        os.replace(tmp_path, out)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp_path, ignore_errors=True)
         raise
 
 
