@@ -248,3 +248,20 @@ def test_every_perturbation_type_on_every_arm(sample_files, tmp_path, robot: str
     assert arrays["violations"].sum() == 0 and np.all(np.isfinite(arrays["v"]))
     assert {e["type"] for e in attrs["events"]} == {"push", "joint_push", "target_shift",
                                                     "target_motion", "hold", "sensor_noise"}
+
+
+def test_overlapping_interval_events_add_up(katana_policy) -> None:
+    """Two target motions at once move the target by the sum of their velocities."""
+    from dsmp.sim.scenario import scenario_from_dict
+
+    scenario = scenario_from_dict({"event": [
+        {"type": "target_motion", "time": 0.1, "duration": 0.2, "velocity": [0.05, 0.0, 0.0]},
+        {"type": "target_motion", "time": 0.2, "duration": 0.2, "velocity": [0.0, 0.05, 0.0]},
+    ]}, "overlap")
+    kin = IdealEndEffector()
+    q0 = np.array([0.4, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0])
+    tp, tq = target_for(kin, q0, katana_policy)
+    options = LoopOptions(duration=0.5, dt=0.01)
+    rollout = run(katana_policy, kin, q0, tp, tq, options, scenario)
+    moved = rollout.arrays()["target_position"][-1] - tp
+    np.testing.assert_allclose(moved, [0.05 * 0.2, 0.05 * 0.2, 0.0], atol=0.05 * 0.011)

@@ -196,15 +196,17 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
                 fired.add(id(event))
                 q, tp, tq = _apply_event(event, kin, q, tp, tq, rng)
                 out.events.append({"applied_at": t, **event.to_dict()})
-            for event in scenario.active(t):
+            for event in scenario.active(t):  # overlapping ones: velocities and variances add
                 kind = type(event).__name__
                 if kind == "TargetMotion":
-                    target_v = np.asarray(event.velocity, float)
-                    target_w = np.asarray(getattr(event, "angular_velocity", zero3), float)
+                    target_v = target_v + np.asarray(event.velocity, float)
+                    target_w = target_w + np.asarray(getattr(event, "angular_velocity", zero3),
+                                                     float)
                 elif kind == "Hold":
                     holding = True
                 elif kind == "SensorNoise":
-                    noise_p, noise_r = event.position_std, event.angle_std
+                    noise_p = float(np.hypot(noise_p, event.position_std))
+                    noise_r = float(np.hypot(noise_r, event.angle_std))
         t_prev = t
         p, quat, jac = kin.pose_and_jacobian(q)
         meas_p, meas_q = p, quat
