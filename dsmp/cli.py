@@ -495,6 +495,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         attrs = {
             "robot": robot, "ee_frame": frame, "dt": dt, "ik": ik, "coupling": coupling,
             "qp_solver": qp_solver, "motor_lag": motor_lag, "position_only": position_only,
+            "position_tolerance": options.position_tolerance,
+            "orientation_tolerance": options.orientation_tolerance,
             "scenario": loaded.to_dict() if loaded is not None else None,
             "events": events, "summary": result,
         }

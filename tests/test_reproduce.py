@@ -87,6 +87,8 @@ def test_reproduce_cli_records_a_scenario(sample_files, tmp_path: Path) -> None:
                     "--scenario", SCENARIOS / "mixed.toml", "--duration", "12", "-o", out]) == 0
     arrays, attrs = read_rollout(out)
     assert attrs["format"] == "dsmp-rollout" and attrs["robot"] == "none"
+    assert attrs["position_tolerance"] == LoopOptions().position_tolerance  # what "converged"
+    assert attrs["orientation_tolerance"] == LoopOptions().orientation_tolerance  # meant
     applied = {e["type"] for e in attrs["events"]}
     assert applied == {e["type"] for e in attrs["scenario"]["event"]}
     assert attrs["summary"]["converged"], attrs["summary"]
