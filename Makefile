@@ -10,7 +10,7 @@ OUT    := out
 SEED   := 1
 SOURCES := $(wildcard dsmp/*.py dsmp/*/*.py)
 
-.PHONY: setup demo test lint bench bench-lasa bench-reproduce clean sample-data help
+.PHONY: setup demo test lint bench bench-lasa bench-reproduce soak clean sample-data help
 .DELETE_ON_ERROR:
 
 help:
@@ -19,6 +19,7 @@ help:
 	@echo "make bench   set up, then run the benchmarks (bench/results.json)"
 	@echo "make bench-lasa  the LASA handwriting benchmark (bench/results/lasa/)"
 	@echo "make bench-reproduce  20 region starts x robots x perturbation types (~6 min)"
+	@echo "make soak    400 random-perturbation rollouts on each of 6 arms, must all be clean (~10 min)"
 	@echo "make clean   remove $(OUT)/ and the virtual environment"
 
 $(STAMP): pyproject.toml
@@ -112,6 +113,9 @@ bench-lasa: $(BENCH_STAMP)
 # the reproduction study: 20 seeded region starts x 5 robots x 7 perturbation cases
 bench-reproduce: $(STAMP) $(OUT)/katana_brick/model.h5 $(OUT)/hoap3_grasp/model.h5
 	$(BIN)/python bench/reproduce_study.py --starts 20 --output bench/reproduce_study.json
+
+soak: $(STAMP)
+	$(BIN)/python bench/soak.py --rollouts 400 --duration 3 --output bench/soak.json
 
 clean:
 	rm -rf $(OUT) $(VENV)

@@ -294,3 +294,33 @@ def run_rollout_job(job: RolloutJob) -> tuple[dict[str, Array], list[dict[str, A
     rollout = run(job.policy, _KINEMATICS[key], job.q_start, *job.target, job.options,
                   job.scenario)
     return rollout.arrays(), rollout.events, summary(rollout, job.options)
+
+
+def random_perturbation_rollout(job: tuple[Policy, str, int, float]) -> dict[str, Any]:
+    """One soak rollout: ``(policy, robot, seed, duration)`` -> what must never go wrong.
+
+    The start is drawn anywhere in the joint ranges (5 % from the stops), the target placed so
+    the start is at the demonstrations' mean start relative to it, and a random scenario
+    (:func:`dsmp.sim.scenario.random_scenario`) perturbs the run.  Returns the counts of
+    joint-limit violations and QP failures and whether every joint and task command was finite.
+    """
+    from dsmp.robots import random_configuration
+    from dsmp.sim.loop import LoopOptions
+    from dsmp.sim.scenario import random_scenario
+
+    policy, robot, seed, duration = job
+    key = (robot, None)
+    if key not in _KINEMATICS:
+        _KINEMATICS[key] = load_kinematics(robot, None)[0]
+    kin = _KINEMATICS[key]
+    assert isinstance(kin, ArmKinematics)
+    q0 = random_configuration(kin.robot, np.random.default_rng(seed), 0.05)
+    p, quat, _ = kin.pose_and_jacobian(q0)
+    target = target_for_start(p, quat, *relative_start(policy))
+    options = LoopOptions(duration=duration, seed=seed)
+    arrays, _, result = run_rollout_job(RolloutJob(policy, robot, None, q0, target, options,
+                                                   random_scenario(seed, duration)))
+    return {"robot": robot, "seed": seed,
+            "joint_limit_violations": int(result["joint_limit_violations"]),
+            "qp_failures": int(result["qp_failures"]),
+            "finite": bool(all(np.all(np.isfinite(arrays[k])) for k in ("q", "v", "command")))}
