@@ -44,7 +44,11 @@ class FitOptions:
     decay_rate: float | None = None  # alpha (1/s); None: 3 / median demonstration duration
     local_radius: float = 0.1  # radius of the local repair, in std of the states
     near_fraction: float = 0.01  # V_near = near_fraction x median V of the demonstrations' starts
-    step_margin: float = 0.01  # tau (s): robust to explicit Euler steps up to tau
+    step_margin: float = 0.01  # tau (s): robust to explicit Euler steps up to tau ...
+    step_fraction: float = 0.005  # ... and at most this fraction of the median duration
+
+
+STILL_V_NEAR = 1e100  # V_near of a DS whose demonstrations never move: exponential decay
 
 
 def _phase(dataset: Dataset) -> np.ndarray:
@@ -106,14 +110,19 @@ def _system(name: str, representation: str, variables: tuple[list[str], list[str
                             n_terms=options.lyapunov_terms, seed=options.seed, phase=phase)
         field.lyapunov = lyap
         field.decay_rate = rate
-        field.v_near = options.near_fraction * float(
-            np.median(lyap.value_and_gradient_batch(starts)[0]))
-        field.step_margin = options.step_margin
-        # arrival-time bound from the region of applicability (the 2x box) into the tolerance
+        # V_near: a fraction of V at the demonstrations' starts, at least V at the tolerance;
+        # demonstrations that never leave the attractor (a held orientation) have no scale:
+        # then the decay is exponential everywhere, x_dot = -alpha x at the least
         tol = DEFAULT_TOLERANCE[representation]
+        v_end = float(np.linalg.eigvalsh(lyap.p0).min()) * (tol / lyap.scale) ** 2
+        still = float(np.sqrt(np.mean(np.sum((states - attractor) ** 2, axis=1)))) <= 1e-12
+        field.v_near = STILL_V_NEAR if still else max(options.near_fraction * float(
+            np.median(lyap.value_and_gradient_batch(starts)[0])), v_end)
+        # a fast motion (milliseconds) needs finer steps than a slow one
+        field.step_margin = min(options.step_margin, options.step_fraction * duration)
+        # arrival-time bound from the region of applicability (the 2x box) into the tolerance
         region = scaled_box_samples(box, 2.0, 4000, np.random.default_rng(options.seed))
         v_start = float(lyap.value_and_gradient_batch(region)[0].max())
-        v_end = float(np.linalg.eigvalsh(lyap.p0).min()) * (tol / lyap.scale) ** 2
         info["arrival_tolerance"] = tol
         info["arrival_time_bound"] = field.arrival_time_bound(v_start, v_end)
     if options.stability != "none":

@@ -224,10 +224,15 @@ def fit_lyapunov(
     d = states.shape[1]
     centre = np.asarray(attractor, float)
     scale = float(np.sqrt(np.mean(np.sum((states - centre) ** 2, axis=1))))
-    scale = scale if scale > 1e-12 else 1.0
+    still = scale <= 1e-12  # the demonstrations never leave the attractor (rounding aside)
+    scale = 1.0 if still else scale
     u = (states - centre) / scale
     speed = np.linalg.norm(velocities, axis=1)
     keep = speed > 1e-9 * max(float(speed.max()), 1e-300)
+    if still or not keep.any():  # nothing to agree with: V = |x|^2
+        kind = "identity"
+        keep = np.ones(len(u), dtype=bool)
+        speed = np.ones(len(u))
     u, vdir = u[keep], velocities[keep] / speed[keep, None]
     if phase is None:
         phase = np.linspace(0, 1, len(states))
