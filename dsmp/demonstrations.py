@@ -20,6 +20,7 @@ from dsmp.frames import orientation_in_target_frame, position_in_target_frame
 from dsmp.rotations import (
     Array,
     angular_velocity,
+    full_turn_continuous,
     make_continuous,
     quat_to_rotvec,
     rotvec_to_axis_angle,
@@ -104,7 +105,7 @@ def process_demonstration(
     if raw.quaternion is not None:
         q_rel = make_continuous(orientation_in_target_frame(demo.world_quaternion, tq), IDENTITY)
         demo.quaternion = q_rel
-        demo.rotvec = quat_to_rotvec(q_rel)
+        demo.rotvec = full_turn_continuous(quat_to_rotvec(q_rel))
         demo.rotvec_velocity = local_polynomial_derivative(t, demo.rotvec, win, options.order)
         q_dot = local_polynomial_derivative(t, q_rel, win, options.order)
         demo.angular_velocity = angular_velocity(q_rel, q_dot)

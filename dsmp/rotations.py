@@ -109,24 +109,46 @@ def quat_to_rotvec(q: Array) -> Array:
     """Rotation vector ``r = 2 atan2(|v|, w) v/|v|`` of ``q = [w, v]``.
 
     No sign canonicalisation is done: for a sign-continuous sequence ending near ``+1`` the
-    result is continuous, with angles up to ``2 pi`` when the path goes past a half turn.
+    result is continuous, with angles up to ``2 pi`` when the path goes past a half turn.  At
+    ``q = -1`` exactly (a full turn) the axis is undefined and the result is 0; a sequence
+    through it is mended by :func:`full_turn_continuous`.
     """
     q = np.asarray(q, dtype=float)
     if q.ndim == 1:
         w = float(q[0])
         v = q[1:]
         n = math.sqrt(float(v @ v))
-        if n < _SMALL_ANGLE:
+        if n < _SMALL_ANGLE and w > 0:
             return v * (2.0 / w)
-        return v * (2.0 * math.atan2(n, w) / n)
+        return v * (2.0 * math.atan2(n, w) / n) if n > 0 else np.zeros(3)
     w = q[..., 0]
     v = q[..., 1:]
     n = np.linalg.norm(v, axis=-1)
     angle = 2.0 * np.arctan2(n, w)
-    # angle / n -> 2 / w as n -> 0 (w -> +-1 for a unit quaternion)
-    small = n < _SMALL_ANGLE
-    scale = np.where(small, 2.0 / np.where(small, w, 1.0), angle / np.where(small, 1.0, n))
+    # angle / n -> 2 / w as n -> 0 near w = +1; near w = -1 angle -> 2 pi (long way round)
+    small = (n < _SMALL_ANGLE) & (w > 0)
+    safe_n = np.where(n > 0, n, 1.0)
+    scale = np.where(small, 2.0 / np.where(small, w, 1.0),
+                     np.where(n > 0, angle / safe_n, 0.0))
     return v * scale[..., None]
+
+
+def full_turn_continuous(r: Array) -> Array:
+    """Mend the samples of a rotation-vector sequence ``(N, 3)`` that sit exactly on a full
+    turn (``|r| = 2 pi`` maps to ``q = -1``, whose axis is undefined, so
+    :func:`quat_to_rotvec` gives 0 there): they take ``2 pi`` times the nearest sample's axis.
+    """
+    r = np.array(r, dtype=float)
+    angle = np.linalg.norm(r, axis=1)
+    defined = angle > 0
+    for i in np.flatnonzero(~defined):
+        neighbours = np.flatnonzero(defined)
+        if neighbours.size == 0:
+            break
+        j = neighbours[np.argmin(np.abs(neighbours - i))]
+        if angle[j] > math.pi:  # the neighbour is on the long branch: so is this sample
+            r[i] = r[j] * (2.0 * math.pi / angle[j])
+    return r
 
 
 def rotvec_to_quat(r: Array) -> Array:
