@@ -105,6 +105,7 @@ def step_bounds(theta: Array, joints: JointSpace, dt: float) -> tuple[Array, Arr
 CENTERING_MODES = ("nullspace", "paper")
 NULLSPACE_DAMPING = 1e-3  # damping of the pseudo-inverse in the null-space projector
 TASK_DAMPING = 1e-3  # Levenberg damping of the task term, relative to its mean diagonal
+DAMPING_SPREAD = 10.0  # ... which counts for at most this multiple of the weaker task's
 
 
 class _Objective:
@@ -122,7 +123,9 @@ class _Objective:
 
     def build(self, task: IkTask, theta: Array) -> tuple[Array, Array]:
         jl, ja = task.jacobian[:3], task.jacobian[3:]
-        p = jl.T @ task.linear_weight @ jl + ja.T @ task.angular_weight @ ja
+        p_lin = jl.T @ task.linear_weight @ jl
+        p_ang = ja.T @ task.angular_weight @ ja
+        p = p_lin + p_ang
         q = -(jl.T @ task.linear_weight @ task.linear_velocity
               + ja.T @ task.angular_weight @ task.angular_velocity)
         # centering is scaled against the weaker of the two task terms, so it never outweighs
@@ -135,8 +138,13 @@ class _Objective:
         centre = away
         if self.centering == "nullspace":
             centre = self._null_space_part(task, away)
-        # damped least squares: bounded joint speeds through singularities
-        damping = TASK_DAMPING * float(np.mean(np.diag(p))) + 1e-9 * max(task_scale, 1.0)
+        # damped least squares: bounded joint speeds through singularities; scaled like the
+        # task term, but at most DAMPING_SPREAD x the weaker task's (a far more confident task
+        # would otherwise damp the other one away)
+        parts = [float(np.mean(np.diag(part))) for part, weight in
+                 ((p_lin, task.linear_weight), (p_ang, task.angular_weight)) if np.any(weight)]
+        scale = min(float(np.mean(np.diag(p))), DAMPING_SPREAD * min(parts)) if parts else 0.0
+        damping = TASK_DAMPING * scale + 1e-9 * max(task_scale, 1.0)
         p = p + np.diag(w + damping)
         q = q - w * centre
         return 0.5 * (p + p.T), q
@@ -191,7 +199,8 @@ class QpIk:
                            task.linear_weight, task.angular_weight, theta, j.lower, j.upper,
                            j.velocity_limit, j.middle, self._bounded, self.dt,
                            o.centering_weight, o.centering_gain, o.centering == "nullspace",
-                           CENTERING_POWER, CENTERING_FLOOR, TASK_DAMPING, NULLSPACE_DAMPING,
+                           CENTERING_POWER, CENTERING_FLOOR, TASK_DAMPING, DAMPING_SPREAD,
+                           NULLSPACE_DAMPING,
                            self._rows, self._cols)
         p, q = self.objective.build(task, theta)
         lower, upper = step_bounds(theta, self.joints, self.dt)

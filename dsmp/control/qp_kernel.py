@@ -61,12 +61,14 @@ def _dot(a: Array, b: Array) -> float:
 def qp_data(jac: Array, p_dot: Array, omega: Array, w_x: Array, w_w: Array, theta: Array,
             lower: Array, upper: Array, velocity_limit: Array, middle: Array, bounded: Array,
             dt: float, centering_weight: float, centering_gain: float, nullspace: bool,
-            power: int, floor: float, damping: float, ns_damping: float, rows: Array,
-            cols: Array) -> tuple:
+            power: int, floor: float, damping: float, spread: float, ns_damping: float,
+            rows: Array, cols: Array) -> tuple:
     """Eq. 9-10's ``P`` (its upper triangle in OSQP's order), ``q`` and the step's bounds."""
     n = len(theta)
     jl, ja = jac[:3], jac[3:]
-    p = _mm(_mm(jl.T, w_x), jl) + _mm(_mm(ja.T, w_w), ja)
+    p_lin = _mm(_mm(jl.T, w_x), jl)
+    p_ang = _mm(_mm(ja.T, w_w), ja)
+    p = p_lin + p_ang
     q = -(_mtv(jl, _mv(w_x, p_dot)) + _mtv(ja, _mv(w_w, omega)))
     has_x = np.any(w_x != 0.0)
     has_w = np.any(w_w != 0.0)
@@ -101,11 +103,15 @@ def qp_data(jac: Array, p_dot: Array, omega: Array, w_x: Array, w_w: Array, thet
         for i in range(gram.shape[0]):
             gram[i, i] += ns_damping * ns_damping
         centre = away - _mtv(j, np.linalg.solve(gram, _mv(j, away)))
-    mean_diag = 0.0
-    for i in range(n):
-        mean_diag += p[i, i]
-    mean_diag /= n
-    reg = damping * mean_diag + 1e-9 * max(task_scale, 1.0)
+    weaker = np.inf  # the smaller mean diagonal of the two task terms present
+    if has_x:
+        weaker = min(weaker, np.trace(p_lin) / n)
+    if has_w:
+        weaker = min(weaker, np.trace(p_ang) / n)
+    scale = 0.0
+    if n_traces > 0:
+        scale = min(np.trace(p) / n, spread * weaker)
+    reg = damping * scale + 1e-9 * max(task_scale, 1.0)
     for i in range(n):
         p[i, i] += w[i] + reg
         q[i] -= w[i] * centre[i]

@@ -199,10 +199,18 @@ def _left_jacobian(r: Array) -> Array:
     return np.eye(3) + (1 - math.cos(t)) / t**2 * k + (t - math.sin(t)) / t**3 * _mm(k, k)
 
 
+# Each task's covariance gets RELATIVE_FLOOR x its trace added before inversion, so a weight's
+# condition number stays below (1 + RELATIVE_FLOOR) / RELATIVE_FLOOR: demonstrations that never
+# vary in some direction (straight lines, a fixed rotation axis) give near-zero variances there,
+# whose huge precisions would otherwise swamp the motion itself (through the IK's damping).
+RELATIVE_FLOOR = 1e-2
+
+
 @njit(cache=True)
 def _weight(cov: Array, floor: float) -> Array:
-    """``(sym(cov) + floor I)^-1`` of a 3 x 3 covariance, by cofactors."""
-    c = 0.5 * (cov + cov.T) + floor * np.eye(3)
+    """``(sym(cov) + (floor + RELATIVE_FLOOR tr cov) I)^-1`` of a 3 x 3 covariance, by
+    cofactors."""
+    c = 0.5 * (cov + cov.T) + (floor + RELATIVE_FLOOR * np.trace(cov)) * np.eye(3)
     inv = np.empty((3, 3))
     inv[0, 0] = c[1, 1] * c[2, 2] - c[1, 2] * c[2, 1]
     inv[0, 1] = c[0, 2] * c[2, 1] - c[0, 1] * c[2, 2]

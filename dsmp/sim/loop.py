@@ -115,7 +115,11 @@ def _rotvec_rate(ds: DynamicalSystem, state: Array, rate: Array, cov: Array) -> 
 
 
 def _weight(cov: Array) -> Array:
-    c = 0.5 * (cov + cov.T) + COVARIANCE_FLOOR * np.eye(len(cov))
+    """``W = (sym(cov) + (floor + kappa tr cov) I)^-1``, kappa = ``kernel.RELATIVE_FLOOR``."""
+    from dsmp.sim.kernel import RELATIVE_FLOOR
+
+    shift = COVARIANCE_FLOOR + RELATIVE_FLOOR * float(np.trace(cov))
+    c = 0.5 * (cov + cov.T) + shift * np.eye(len(cov))
     return np.linalg.inv(c)
 
 
@@ -225,12 +229,17 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
                 orientation_on, sequential, options.sequential_switch)
         prev_rel_q = rel_q
         theta = kin.theta(q)
+        if not (math.isfinite(float(p_dot.sum())) and math.isfinite(float(omega.sum()))):
+            p_dot, omega = np.zeros(3), np.zeros(3)  # a diverged DS: stop (counted as failure)
+            ds_failed = True
+        else:
+            ds_failed = False
         if ik is None:
             v_cmd, ok, solve_time = np.concatenate([p_dot, omega]), True, 0.0
         else:
             result = ik.solve(IkTask(jac, p_dot, omega, w_x, w_w), theta)
             v_cmd, ok, solve_time = result.velocity, result.ok, result.solve_time
-        if not ok or not math.isfinite(float(v_cmd.sum())):  # a NaN or inf anywhere
+        if ds_failed or not ok or not math.isfinite(float(v_cmd.sum())):  # NaN or inf
             v_cmd, ok = np.zeros(kin.nv), False
         if options.motor_lag > 0:
             v_applied = v_applied + min(1.0, options.dt / options.motor_lag) * (v_cmd - v_applied)
