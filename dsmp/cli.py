@@ -437,6 +437,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             raise DsmpError(f"unknown --qp-solver '{qp_solver}'; installed: "
                             f"{', '.join(qpsolvers.available_solvers)}")
     policy = read_model(model_file)
+    rp.check_control_period(policy, dt, model_file)
     if policy.position is None or policy.position.dim != 3:
         raise DsmpError("has no 3-D position DS; reproduce needs one (fit a 3-D dataset)",
                         model_file)

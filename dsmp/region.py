@@ -21,6 +21,7 @@ if TYPE_CHECKING:  # the stability certificate check uses this module: no import
 DEFAULT_TOLERANCE = {"cartesian": 1e-3, "rotvec": math.radians(1.0),
                      "axis-angle": math.radians(1.0)}
 MAX_STEP = 0.002  # s: the rollout step is at most the control period of a 500 Hz loop
+MAX_STEPS = 20_000  # per rollout: bounds the time of a region study of a very slow motion
 
 
 def scaled_box(box: Array, factor: float) -> Array:
@@ -56,7 +57,12 @@ def region_of_applicability(
     duration = float(ds.info.get("demo_duration", 5.0))
     budget = 10.0 * duration if time_budget is None else time_budget
     dt = min(float(ds.info.get("demo_dt", MAX_STEP)), MAX_STEP)
+    if ds.field.step_margin > 0:
+        dt = min(dt, ds.field.step_margin)  # within the certified Euler step
     steps = max(1, math.ceil(budget / dt))
+    if steps > MAX_STEPS:  # a slow motion (minutes): coarser steps, still << 1 / decay rate
+        steps = MAX_STEPS
+        dt = budget / steps
     x = region_starts(ds, factor, n_starts, seed)
     finite = np.ones(len(x), dtype=bool)
     for _ in range(steps):
