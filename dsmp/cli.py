@@ -456,7 +456,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         else:
             tp, tq = rp.default_target(policy, model_file)
         q_target = rp.check_reachable(kin, tp, tq if use_orientation else None,
-                                      "the target pose", rng)
+                                      "the target pose", rng,
+                                      source=None if target_pose else model_file)
     if n_starts is not None:
         starts = rp.region_start_configurations(kin, policy, tp, tq, n_starts, factor, seed,
                                                 use_orientation, q_seed=q_target)
@@ -473,7 +474,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         else:
             sp, sq = rp.to_world(tp, tq, *rp.relative_start(policy))
         q0 = rp.check_reachable(kin, sp, sq if use_orientation else None, "the start pose", rng,
-                                q_target)
+                                q_target, source=None if start_pose else model_file)
     loaded = None
     if scenario:
         from dsmp.sim.scenario import load_scenario

@@ -482,7 +482,8 @@ def test_huge_and_tiny_lengths_on_the_ur5(name: str, tmp_path, capsys) -> None:
     argv = ["reproduce", built.model, "--robot", "ur5", "--duration", "6",
             "--target-pose", robot_pose("ur5", UR5_TARGET_Q), "-o", out]
     if name == "km":
-        run_fails(argv, capsys, out, ("out of reach",))
+        # the start comes from the model's demonstrations: the line names the model
+        run_fails(argv, capsys, out, (f"error: {built.model}: the start pose is out of reach",))
         return
     run_ok(argv, capsys)
     _, summary = rollout_result(out)

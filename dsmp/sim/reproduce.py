@@ -109,8 +109,10 @@ def target_for_start(start_p: Array, start_q: Array, rel_p: Array,
 
 
 def check_reachable(kin: ArmKinematics | IdealEndEffector, position: Array, quat: Array | None,
-                    what: str, rng: np.random.Generator, q0: Array | None = None) -> Array:
-    """A configuration reaching the pose, or a DsmpError saying by how much it is missed."""
+                    what: str, rng: np.random.Generator, q0: Array | None = None,
+                    source: str | None = None) -> Array:
+    """A configuration reaching the pose, or a DsmpError saying by how much it is missed
+    (naming ``source``, the model file, when the pose comes from its demonstrations)."""
     if isinstance(kin, IdealEndEffector):
         return np.concatenate([position, quat if quat is not None else [1.0, 0, 0, 0]])
     start = kin.robot.q_middle if q0 is None else q0
@@ -123,7 +125,7 @@ def check_reachable(kin: ArmKinematics | IdealEndEffector, position: Array, quat
         raise DsmpError(
             f"{what} is out of reach of {kin.name}: the closest configuration misses it by "
             f"{err_p * 1000:.1f} mm and {math.degrees(err_r):.1f} degrees; move the target "
-            "(--target-pose), the start, or use another robot"
+            "(--target-pose, or 'auto'), the start, or use another robot", source
         )
     return q
 
