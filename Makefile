@@ -19,7 +19,7 @@ help:
 	@echo "make bench   set up, then run the benchmarks (bench/results.json)"
 	@echo "make bench-lasa  the LASA handwriting benchmark (bench/results/lasa/)"
 	@echo "make bench-reproduce  20 region starts x robots x perturbation types (~6 min)"
-	@echo "make soak    400 random-perturbation rollouts on each of 6 arms, must all be clean (~10 min)"
+	@echo "make soak    400 random-perturbation rollouts on each of 6 arms, must all be clean (~4 min)"
 	@echo "make clean   remove $(OUT)/ and the virtual environment"
 
 $(STAMP): pyproject.toml
