@@ -27,7 +27,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
 from dsmp.demonstrations import Demonstration
@@ -35,9 +34,11 @@ from dsmp.derivatives import METHOD_NAME
 from dsmp.errors import DsmpError
 from dsmp.formats.hdf5 import (
     atomic_output,
+    create_hdf5,
     open_dsmp,
     provenance_of,
     read_array,
+    reader,
     stamp_root,
     write_array,
 )
@@ -83,7 +84,7 @@ class Dataset:
 def write_dataset(path: str | Path, dataset: Dataset, derivative_order: int,
                   window_seconds: float) -> None:
     """Write ``dataset`` atomically to ``path``."""
-    with atomic_output(path) as tmp, h5py.File(tmp, "w") as f:
+    with atomic_output(path) as tmp, create_hdf5(tmp) as f:
         stamp_root(f, FORMAT, FORMAT_VERSION, dataset.provenance)
         f.attrs["position_dim"] = np.int64(dataset.position_dim)
         f.attrs["has_orientation"] = bool(dataset.has_orientation)
@@ -107,6 +108,7 @@ def write_dataset(path: str | Path, dataset: Dataset, derivative_order: int,
                     write_array(g, name, value)
 
 
+@reader
 def read_dataset(path: str | Path) -> Dataset:
     """Load and check a dataset file; raise :class:`DsmpError` naming what is wrong."""
     with open_dsmp(path, FORMAT, FORMAT_VERSION) as f:

@@ -9,14 +9,15 @@ validate.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import h5py
 import numpy as np
@@ -141,6 +142,43 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
         raise
 
 
+# The HDF5 1.8 file format: superblock v2 and object headers v2 carry checksums of their
+# metadata, so a damaged file fails to open with an error instead of sending the library into
+# an endless loop (seen with the 'earliest' format); HDF5 >= 1.8 (2008) reads it.
+LIBVER = ("v108", "v108")
+
+
+def create_hdf5(path: str | Path) -> h5py.File:
+    """A new HDF5 file for writing (checksummed metadata, :data:`LIBVER`)."""
+    return h5py.File(path, "w", libver=LIBVER)
+
+
+# What a damaged or hand-altered file raises from inside h5py (which reads metadata lazily) or
+# from converting its values: turned into one "damaged" line by :func:`reader`.
+READ_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError, AttributeError,
+               OverflowError, UnicodeDecodeError, IndexError)
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def reader(function: _F) -> _F:
+    """Decorate a reader whose first argument is the file's path: any low-level error while
+    it reads becomes a :class:`DsmpError` naming the file."""
+
+    @functools.wraps(function)
+    def guarded(path: str | Path, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return function(path, *args, **kwargs)
+        except DsmpError:
+            raise
+        except READ_ERRORS as exc:
+            reason = " ".join(str(exc).split())[:120] or type(exc).__name__
+            raise DsmpError(f"the file is damaged or was altered ({reason}); write it again "
+                            "with dsmp", path) from None
+
+    return guarded  # type: ignore[return-value]
+
+
 def stamp_root(f: h5py.File, fmt: str, version: int, provenance: dict[str, Any]) -> None:
     """Write the root attributes every dsmp file carries."""
     f.attrs["format"] = fmt
@@ -150,6 +188,7 @@ def stamp_root(f: h5py.File, fmt: str, version: int, provenance: dict[str, Any])
     f.attrs["provenance"] = json.dumps(provenance, sort_keys=True)
 
 
+@reader
 def file_format(path: str | Path) -> str:
     """The ``format`` attribute of a dsmp HDF5 file, with clear errors otherwise."""
     with open_hdf5(path) as f:
@@ -234,7 +273,7 @@ def provenance_of(f: h5py.File) -> dict[str, Any]:
 
 def _attr_value(value: Any) -> Any:
     if isinstance(value, bytes):
-        return value.decode()
+        return value.decode(errors="replace")
     if isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, np.generic):
@@ -242,6 +281,7 @@ def _attr_value(value: Any) -> Any:
     return value
 
 
+@reader
 def describe(path: str | Path) -> dict[str, Any]:
     """JSON-able tree of the file: ``{"attrs": ..., "groups": ..., "datasets": ...}``."""
 

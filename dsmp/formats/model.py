@@ -31,6 +31,7 @@ certificate does not hold.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -40,9 +41,11 @@ import numpy as np
 from dsmp.errors import DsmpError
 from dsmp.formats.hdf5 import (
     atomic_output,
+    create_hdf5,
     open_dsmp,
     provenance_of,
     read_array,
+    reader,
     stamp_root,
     write_array,
 )
@@ -62,7 +65,7 @@ REGULARISATION_TEXT = (
 
 def write_model(path: str | Path, policy: Policy) -> None:
     """Write ``policy`` atomically to ``path``."""
-    with atomic_output(path) as tmp, h5py.File(tmp, "w") as f:
+    with atomic_output(path) as tmp, create_hdf5(tmp) as f:
         stamp_root(f, FORMAT, FORMAT_VERSION, policy.provenance)
         for ds in policy.systems:
             g = f.create_group(ds.name)
@@ -161,11 +164,38 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
     return field
 
 
+# The fit's record in a system's attributes that later steps compute with: what each must be.
+_INFO_INTEGERS = ("n_components", "n_samples", "seed", "n_iter", "state_dim")
+_INFO_FINITE = ("log_likelihood", "bic", "reg_covar", "arrival_tolerance", "arrival_time_bound")
+_INFO_POSITIVE = ("demo_duration", "demo_dt")
+
+
+def _check_info(info: dict[str, Any], d: int, where: str, path: str | Path) -> None:
+    def number(value: Any) -> bool:
+        return isinstance(value, (int, float)) and not isinstance(value, bool) \
+            and math.isfinite(value)
+
+    for key in _INFO_INTEGERS:
+        if key in info and not (isinstance(info[key], int) and not isinstance(info[key], bool)):
+            raise _damaged(f"'{where}' attribute {key!r} is not an integer", path)
+    for key in _INFO_FINITE + _INFO_POSITIVE:
+        if key in info and not (number(info[key]) and (key not in _INFO_POSITIVE
+                                                       or info[key] > 0)):
+            raise _damaged(f"'{where}' attribute {key!r} is not a finite"
+                           f"{' positive' if key in _INFO_POSITIVE else ''} number", path)
+    start = info.get("demo_start")
+    if start is not None and not (isinstance(start, list) and len(start) == d
+                                  and all(number(v) for v in start)):
+        raise _damaged(f"'{where}' attribute 'demo_start' is not a list of {d} finite numbers",
+                       path)
+
+
 def _damaged(message: str, path: str | Path) -> DsmpError:
     """A model that is damaged on disk (or was edited): the fix is to fit it again."""
     return DsmpError(f"{message}; the file is damaged: refit with dsmp fit", path)
 
 
+@reader
 def read_model(path: str | Path) -> Policy:
     """Load and check a model file; raise :class:`DsmpError` naming what is wrong."""
     with open_dsmp(path, FORMAT, FORMAT_VERSION) as f:
@@ -246,13 +276,14 @@ def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
     for key, value in g.attrs.items():
         value = value.item() if isinstance(value, np.generic) else value
         if isinstance(value, bytes):
-            value = value.decode()
+            value = value.decode(errors="replace")
         if isinstance(value, str) and value[:1] in "[{":  # lists and dicts are stored as JSON
             try:
                 value = json.loads(value)
             except ValueError:
                 raise _damaged(f"'{where}' attribute {key!r} is not valid JSON", path) from None
         info[key] = value
+    _check_info(info, d, where, path)
     if "reg_diagonal" in g:
         info["reg_diagonal"] = read_array(g, "reg_diagonal", path)
     if "bic_curve" in g:

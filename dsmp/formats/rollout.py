@@ -25,6 +25,7 @@ Layout::
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -34,9 +35,11 @@ import numpy as np
 from dsmp.errors import DsmpError
 from dsmp.formats.hdf5 import (
     atomic_output,
+    create_hdf5,
     open_dsmp,
     provenance_of,
     read_array,
+    reader,
     stamp_root,
     write_array,
 )
@@ -49,7 +52,7 @@ INT_ARRAYS = ("qp_ok", "violations")
 def write_rollout(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict[str, Any],
                   provenance: dict[str, Any]) -> None:
     """Write one rollout atomically."""
-    with atomic_output(path) as tmp, h5py.File(tmp, "w") as f:
+    with atomic_output(path) as tmp, create_hdf5(tmp) as f:
         stamp_root(f, FORMAT, FORMAT_VERSION, provenance)
         for key, value in attrs.items():
             if isinstance(value, (dict, list)) or value is None:
@@ -72,6 +75,7 @@ COLUMNS: dict[str, int | None] = {
 JSON_ATTRS = ("scenario", "events", "summary")
 
 
+@reader
 def read_rollout(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Arrays and attributes (JSON ones decoded) of a rollout file, checked.
 
@@ -97,7 +101,63 @@ def read_rollout(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any
             attrs[key] = value.item() if isinstance(value, np.generic) else value
         attrs["provenance"] = provenance_of(f)
     _check_shapes(arrays, path)
+    _check_attrs(attrs, path)
     return arrays, attrs
+
+
+def _number(value: Any, minimum: float | None = None) -> bool:
+    return (isinstance(value, (int, float)) and not isinstance(value, bool)
+            and math.isfinite(value) and (minimum is None or value >= minimum))
+
+
+SUMMARY_NUMBERS = ("duration_s", "final_position_error_m", "final_orientation_error_deg")
+SUMMARY_COUNTS = ("steps", "qp_failures", "joint_limit_violations")
+
+
+def _check_attrs(attrs: dict[str, Any], path: str | Path) -> None:
+    """The attributes later steps compute with: types, ranges, and the events and scenario
+    parsed again by the scenario format's own checks."""
+    from dsmp.sim.scenario import scenario_from_dict
+
+    def damaged(what: str) -> DsmpError:
+        return DsmpError(f"attribute {what}; the file is damaged", path)
+
+    for key in ("robot", "ee_frame", "qp_solver"):
+        if key in attrs and not isinstance(attrs[key], str):
+            raise damaged(f"'{key}' is not text")
+    if not _number(attrs.get("dt"), 0.0) or attrs["dt"] <= 0:
+        raise damaged("'dt' is not a positive number")
+    if not _number(attrs.get("motor_lag", 0.0), 0.0):
+        raise damaged("'motor_lag' is not a number >= 0")
+    for key, allowed in (("ik", ("qp", "clip", "pinv")), ("coupling", ("coupled", "sequential"))):
+        if attrs.get(key) not in allowed:
+            raise damaged(f"'{key}' is {attrs.get(key)!r}, not one of {', '.join(allowed)}")
+    if "position_only" in attrs and not isinstance(attrs["position_only"], (bool, np.bool_)):
+        raise damaged("'position_only' is not true or false")
+    for key in ("position_tolerance", "orientation_tolerance"):
+        if key in attrs and not (_number(attrs[key]) and attrs[key] > 0):
+            raise damaged(f"'{key}' is not a positive number")
+    summary = attrs.get("summary")
+    if not (isinstance(summary, dict)
+            and all(_number(summary.get(k), 0.0) for k in SUMMARY_NUMBERS)
+            and all(isinstance(summary.get(k), int) and summary[k] >= 0 for k in SUMMARY_COUNTS)
+            and isinstance(summary.get("converged"), bool)
+            and (summary.get("converged_time_s") is None
+                 or _number(summary["converged_time_s"], 0.0))):
+        raise damaged("'summary' is not a rollout summary")
+    scenario, events = attrs.get("scenario"), attrs.get("events")
+    if not (isinstance(events, list) and all(isinstance(e, dict) and _number(
+            e.get("applied_at"), 0.0) for e in events)):
+        raise damaged("'events' is not a list of applied events")
+    try:
+        if scenario is not None:
+            if not isinstance(scenario, dict):
+                raise damaged("'scenario' is not a scenario")
+            scenario_from_dict(scenario)
+        scenario_from_dict({"event": [{k: v for k, v in e.items() if k != "applied_at"}
+                                      for e in events]})
+    except DsmpError as exc:
+        raise damaged(f"'scenario' or 'events' does not parse ({exc.message})") from None
 
 
 def _check_shapes(arrays: dict[str, np.ndarray], path: str | Path) -> None:

@@ -72,7 +72,7 @@ def _fit_one(data: np.ndarray, phase: np.ndarray, options: FitOptions, label: st
         raise DsmpError(f"{label} model: {exc.message}", exc.path or path or None) from None
 
 
-def _system(name: str, representation: str, variables: tuple[list[str], list[str]],
+def _build_system(name: str, representation: str, variables: tuple[list[str], list[str]],
             data: np.ndarray, phase: np.ndarray, result: FitResult, attractor: np.ndarray,
             starts: np.ndarray, durations: np.ndarray, dt: float,
             options: FitOptions) -> DynamicalSystem:
@@ -127,8 +127,8 @@ def _system(name: str, representation: str, variables: tuple[list[str], list[str
         info["arrival_time_bound"] = field.arrival_time_bound(v_start, v_end)
     if options.stability != "none":
         why = check_field(field, box)
-        if why:  # by construction this cannot happen: a bug, not a user error
-            raise RuntimeError(f"{name} DS: the {options.stability} certificate fails: {why}")
+        if why:  # by construction only on degenerate data (outliers, overflowing values)
+            raise np.linalg.LinAlgError(f"the {options.stability} certificate fails: {why}")
     return DynamicalSystem(
         name=name,
         representation=representation,
@@ -138,6 +138,17 @@ def _system(name: str, representation: str, variables: tuple[list[str], list[str
         info=info,
         field=field,
     )
+
+
+def _system(*args: Any, path: str) -> DynamicalSystem:
+    """:func:`_build_system`, with numerical failures on degenerate data reported as one line
+    naming the dataset."""
+    try:
+        return _build_system(*args)
+    except (np.linalg.LinAlgError, FloatingPointError, ValueError, ZeroDivisionError) as exc:
+        raise DsmpError(f"{args[0]} DS: cannot be fitted to these demonstrations ({exc}); check "
+                        "them for outliers and unit mistakes, or try --stability local",
+                        path) from None
 
 
 def reference_target(dataset: Dataset) -> dict[str, list[float]] | None:
@@ -187,7 +198,7 @@ def fit_policy(dataset: Dataset, options: FitOptions) -> Policy:
         names = VARIABLES["cartesian" if d == 3 else "cartesian2"]
         starts = np.stack([demo.position[0] for demo in dataset.demos])
         position = _system("position", "cartesian", names, data, phase, result, np.zeros(d),
-                           starts, durations, dt, options)
+                           starts, durations, dt, options, path=dataset.path)
     if want_ori and dataset.has_orientation:
         if options.orientation == "rotvec":
             data = dataset.stacked("rotvec", "rotvec_velocity")
@@ -204,7 +215,7 @@ def fit_policy(dataset: Dataset, options: FitOptions) -> Policy:
         result = _fit_one(data, phase, options, "orientation", dataset.path)
         orientation = _system("orientation", options.orientation,
                               VARIABLES[options.orientation], data, phase, result, attractor,
-                              starts, durations, dt, options)
+                              starts, durations, dt, options, path=dataset.path)
     provenance = {
         "dataset": dataset.provenance.get("output", ""),
         "fit_options": asdict(options),
