@@ -484,7 +484,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         from dsmp.sim.scenario import random_scenario
 
         loaded = random_scenario(seed, duration)
-    if loaded is not None and hasattr(kin, "robot"):
+    if loaded is not None:  # (the ideal end effector's joints are its 6 motion coordinates)
         loaded.check_joints(len(kin.joint_names), list(kin.joint_names))
     options = LoopOptions(dt=dt, duration=duration, ik=ik, coupling=coupling,
                           qp_solver=qp_solver, motor_lag=motor_lag, seed=seed,

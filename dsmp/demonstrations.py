@@ -75,8 +75,20 @@ class Demonstration:
 def process_demonstration(
     raw: RawDemonstration, name: str, options: IngestOptions
 ) -> Demonstration:
-    """Target frame, continuity, derivatives and trimming for one recorded demonstration."""
+    """Target frame, continuity, derivatives and trimming for one recorded demonstration.
+
+    Overflow is not warned about but checked: a non-finite result is a :class:`DsmpError`.
+    """
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        return _process(raw, name, options)
+
+
+def _process(raw: RawDemonstration, name: str, options: IngestOptions) -> Demonstration:
     t = raw.t - raw.t[0]
+    if not np.all(np.diff(t) > 0):  # increasing as read, equal once shifted: too large
+        raise DsmpError(f"demo '{raw.demo_id}': times too large to tell apart once shifted to "
+                        "start at 0 (rounding); give times in seconds from the start",
+                        raw.source)
     dt = float(np.median(np.diff(t)))
     win = window_samples(options.window, dt, options.order)
     demo = Demonstration(
@@ -113,6 +125,10 @@ def process_demonstration(
             t, demo.rotvec, demo.rotvec_velocity, win, options
         )
 
+    for key, value in vars(demo).items():
+        if isinstance(value, np.ndarray) and not np.all(np.isfinite(value)):
+            raise DsmpError(f"demo '{raw.demo_id}': the {key.replace('_', ' ')} overflows (values "
+                            "too large); check the numbers and the unit options", raw.source)
     if options.trim != "none":
         _trim(demo, options, dt, raw)
     return demo
