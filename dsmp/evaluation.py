@@ -639,6 +639,12 @@ def rollout_kinematics(robot: str, ee_frame: Any, nq: int,
 
 def _read(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """read_rollout with rollout-specific messages for files that are not rollouts."""
+    from dsmp.formats.hdf5 import reader
+
+    return reader(_read_checked)(path)
+
+
+def _read_checked(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     from dsmp.formats.hdf5 import open_hdf5
     from dsmp.formats.rollout import FORMAT as ROLLOUT
     from dsmp.formats.rollout import read_rollout

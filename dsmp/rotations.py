@@ -165,6 +165,7 @@ def axis_angle_to_quat(s: Array, phi: Array) -> Array:
     """Quaternion of a rotation by ``phi`` about unit axis ``s`` (``s`` normalised here)."""
     s = np.asarray(s, dtype=float)
     phi = np.asarray(phi, dtype=float)
+    s = s / np.abs(s).max(axis=-1, keepdims=True)  # first to order 1: no overflow in the norm
     s = s / np.linalg.norm(s, axis=-1, keepdims=True)
     return np.concatenate([np.cos(phi / 2.0)[..., None], np.sin(phi / 2.0)[..., None] * s], -1)
 

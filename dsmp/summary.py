@@ -12,11 +12,12 @@ from dsmp.errors import DsmpError
 from dsmp.formats import dataset as dataset_format
 from dsmp.formats import model as model_format
 from dsmp.formats import rollout as rollout_format
-from dsmp.formats.hdf5 import file_format
+from dsmp.formats.hdf5 import file_format, reader
 
 BYTES_PER_FLOAT = 8
 
 
+@reader
 def summarise(path: str | Path) -> dict[str, Any]:
     """A JSON-able summary of a dsmp dataset or model file."""
     fmt = file_format(path)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -52,3 +53,21 @@ def random_mixture(rng: np.random.Generator, k: int, dim: int) -> tuple[np.ndarr
         a = rng.normal(0.0, 1.0, (dim, dim))
         covs[i] = a @ a.T / dim + 0.1 * np.eye(dim)
     return priors, means, covs
+
+
+def valid_demo_rows(n: int = 30, dt: float = 0.05, orientation: str = "quaternion",
+                    t0: float = 0.0) -> list[list[str]]:
+    """Rows (as text) of a smooth 3-D reach that keeps moving (nothing trimmed) and turns to
+    the identity: ``t,x,y,z`` then ``qw,qx,qy,qz`` or ``sx,sy,sz,phi`` (``orientation``)."""
+    rows = []
+    for i in range(n):
+        s = i / (n - 1)
+        pos = (0.30 - 0.20 * s, 0.10 * math.sin(math.pi * s), 0.05 + 0.10 * (1 - s))
+        angle = 0.8 * (1 - s)
+        axis = (0.0, 0.6, 0.8)
+        if orientation == "axis-angle":
+            ori: tuple[float, ...] = (*axis, angle)
+        else:
+            ori = (math.cos(angle / 2), *(a * math.sin(angle / 2) for a in axis))
+        rows.append([f"{t0 + i * dt:.4f}", *(f"{v:.6f}" for v in (*pos, *ori))])
+    return rows

@@ -18,7 +18,6 @@ The contract checked for every case (:func:`assert_user_error`):
 from __future__ import annotations
 
 import json
-import math
 import shutil
 import subprocess
 import sys
@@ -29,6 +28,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from conftest import valid_demo_rows
 
 from dsmp.cli import main
 
@@ -52,17 +52,7 @@ class DemoCsv:
               t0: float = 0.0) -> DemoCsv:
         """A smooth 3-D reach that keeps moving (nothing trimmed) and turns to identity."""
         header = list(QUAT_HEADER if orientation == "quaternion" else AXIS_HEADER)
-        rows = []
-        for i in range(n):
-            s = i / (n - 1)
-            pos = (0.30 - 0.20 * s, 0.10 * math.sin(math.pi * s), 0.05 + 0.10 * (1 - s))
-            angle = 0.8 * (1 - s)
-            axis = (0.0, 0.6, 0.8)
-            if orientation == "quaternion":
-                ori = (math.cos(angle / 2), *(a * math.sin(angle / 2) for a in axis))
-            else:
-                ori = (*axis, angle)
-            rows.append([f"{t0 + i * dt:.4f}", *(f"{v:.6f}" for v in (*pos, *ori))])
+        rows = valid_demo_rows(n, dt, orientation, t0)
         return cls(header, rows)
 
     def row(self, line: int) -> list[str]:

@@ -40,6 +40,7 @@ from dsmp.formats.hdf5 import (
     read_array,
     reader,
     stamp_root,
+    text_attr,
     write_array,
 )
 
@@ -128,8 +129,8 @@ def read_dataset(path: str | Path) -> Dataset:
             n = len(t)
             demo = Demonstration(
                 name=name,
-                source=str(g.attrs.get("source", "")),
-                source_demo_id=str(g.attrs.get("source_demo_id", "")),
+                source=text_attr(g, "source"),
+                source_demo_id=text_attr(g, "source_demo_id"),
                 t=t,
                 window_samples=int(g.attrs.get("window_samples", 0)),
                 trimmed=(int(g.attrs.get("trimmed_head", 0)), int(g.attrs.get("trimmed_tail", 0))),

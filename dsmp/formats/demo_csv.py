@@ -295,7 +295,8 @@ def read_demo_csv(
         orientation_kind = "axis-angle"
         aa = cols(AXIS_ANGLE)
         assert aa is not None
-        norms = np.linalg.norm(aa[:, :3], axis=1)
+        with np.errstate(over="ignore"):
+            norms = np.linalg.norm(aa[:, :3], axis=1)
         bad = np.flatnonzero(norms < 1e-9)
         if bad.size:
             raise DsmpError(
@@ -370,7 +371,8 @@ def read_demo_csv(
 
 def _unit_quaternions(q: Array | None, line_numbers: np.ndarray, label: str, path: str) -> Array:
     assert q is not None
-    norms = np.linalg.norm(q, axis=1)
+    with np.errstate(over="ignore"):  # a huge cell gives an infinite norm, refused below
+        norms = np.linalg.norm(q, axis=1)
     bad = np.flatnonzero(norms < 1e-9)
     if bad.size:
         raise DsmpError(

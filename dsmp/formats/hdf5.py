@@ -143,14 +143,33 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
 
 
 # The HDF5 1.8 file format: superblock v2 and object headers v2 carry checksums of their
-# metadata, so a damaged file fails to open with an error instead of sending the library into
-# an endless loop (seen with the 'earliest' format); HDF5 >= 1.8 (2008) reads it.
+# metadata, and text attributes are stored as fixed-length strings inside those headers (a
+# variable-length string lives in the unchecksummed global heap, where a few damaged bytes
+# send libhdf5 into an endless loop).  So a damaged file fails with an error, not a hang;
+# HDF5 >= 1.8 (2008) reads it.
 LIBVER = ("v108", "v108")
 
 
-def create_hdf5(path: str | Path) -> h5py.File:
-    """A new HDF5 file for writing (checksummed metadata, :data:`LIBVER`)."""
-    return h5py.File(path, "w", libver=LIBVER)
+@contextlib.contextmanager
+def create_hdf5(path: str | Path) -> Iterator[h5py.File]:
+    """A new HDF5 file for writing (:data:`LIBVER`); text attributes become fixed-length
+    UTF-8 strings when it is complete."""
+    with h5py.File(path, "w", libver=LIBVER) as f:
+        yield f
+        _fixed_length_text(f)
+
+
+def _fixed_length_text(f: h5py.File) -> None:
+    objects: list[h5py.HLObject] = [f]
+    f.visititems(lambda _name, obj: objects.append(obj))
+    for obj in objects:
+        for key in list(obj.attrs):
+            value = obj.attrs[key]
+            if isinstance(value, str):
+                raw = value.encode("utf-8")
+                del obj.attrs[key]
+                obj.attrs.create(key, np.array(raw, dtype=h5py.string_dtype("utf-8",
+                                                                           max(1, len(raw)))))
 
 
 # What a damaged or hand-altered file raises from inside h5py (which reads metadata lazily) or
@@ -261,6 +280,14 @@ def open_dsmp(path: str | Path, fmt: str, supported_version: int) -> h5py.File:
     return f
 
 
+def text_attr(obj: h5py.HLObject, name: str, default: str = "") -> str:
+    """A text attribute, whether stored as a fixed- or variable-length string."""
+    value = obj.attrs.get(name, default)
+    if isinstance(value, bytes):
+        return value.decode("utf-8", errors="replace")
+    return str(value)
+
+
 def provenance_of(f: h5py.File) -> dict[str, Any]:
     """The root ``provenance`` JSON attribute as a dict (empty if absent or unreadable)."""
     raw = f.attrs.get("provenance", "{}")
@@ -312,7 +339,10 @@ def read_array(group: h5py.Group, name: str, path: str | Path) -> np.ndarray:
     if name not in group or not isinstance(group[name], h5py.Dataset):
         raise DsmpError(f"missing dataset '{where}'; the file is damaged", path)
     try:
-        value = np.asarray(group[name][()], dtype=float)
+        raw = np.asarray(group[name][()])
+        if raw.dtype.kind not in "fiub":  # text, complex, compound: not what dsmp wrote
+            raise TypeError(raw.dtype)
+        value = raw.astype(float)
     except (TypeError, ValueError, OSError):
         raise DsmpError(f"dataset '{where}' is not numeric; the file is damaged", path) from None
     if not np.all(np.isfinite(value)):
