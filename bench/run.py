@@ -107,7 +107,8 @@ def bench_fit(workdir: Path, quick: bool) -> list[dict]:
     for task, (csvs, ingest_opts, fit_opts) in TASKS.items():
         dataset_path = workdir / f"{task}.h5"
         try:
-            dsmp_main(["ingest", *map(str, csvs), *ingest_opts, "-o", str(dataset_path)])
+            dsmp_main(["ingest", *map(str, csvs), *ingest_opts, "--force", "-o",
+                       str(dataset_path)])
         except SystemExit as exc:
             if exc.code:
                 raise
