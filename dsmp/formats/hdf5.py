@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -278,6 +279,12 @@ def open_dsmp(path: str | Path, fmt: str, supported_version: int) -> h5py.File:
         f.close()
         raise
     return f
+
+
+def finite_number(value: Any, minimum: float | None = None) -> bool:
+    """Whether an attribute's value is a finite int or float (not a bool), ``>= minimum``."""
+    return (isinstance(value, (int, float)) and not isinstance(value, bool)
+            and math.isfinite(value) and (minimum is None or value >= minimum))
 
 
 def text_attr(obj: h5py.HLObject, name: str, default: str = "") -> str:

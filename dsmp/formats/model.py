@@ -31,7 +31,6 @@ certificate does not hold.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -42,11 +41,13 @@ from dsmp.errors import DsmpError
 from dsmp.formats.hdf5 import (
     atomic_output,
     create_hdf5,
+    finite_number,
     open_dsmp,
     provenance_of,
     read_array,
     reader,
     stamp_root,
+    text_attr,
     write_array,
 )
 from dsmp.learn.gmr import GaussianMixtureRegression
@@ -127,9 +128,7 @@ def _write_stability(g: h5py.Group, ds: DynamicalSystem) -> None:
 
 def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np.ndarray,
                     where: str, path: str | Path) -> StableField:
-    mode = g.attrs.get("mode")
-    if isinstance(mode, bytes):
-        mode = mode.decode()
+    mode = text_attr(g, "mode")
     if mode not in ("local", "global"):
         raise _damaged(f"'{where}/stability' has unknown mode {mode!r}", path)
     d = len(attractor)
@@ -148,9 +147,8 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
                         v_near=float(g.attrs.get("v_near", np.inf)),
                         step_margin=float(g.attrs.get("step_margin", 0.0)))
     if mode == "global":
-        kind = g.attrs.get("lyapunov_kind", "")
         field.lyapunov = Lyapunov(
-            kind=kind.decode() if isinstance(kind, bytes) else str(kind),
+            kind=text_attr(g, "lyapunov_kind"),
             p0=read_array(g, "lyapunov_p0", path),
             p=read_array(g, "lyapunov_p", path).reshape(-1, d, d),
             mu=read_array(g, "lyapunov_mu", path).reshape(-1, d),
@@ -171,21 +169,17 @@ _INFO_POSITIVE = ("demo_duration", "demo_dt")
 
 
 def _check_info(info: dict[str, Any], d: int, where: str, path: str | Path) -> None:
-    def number(value: Any) -> bool:
-        return isinstance(value, (int, float)) and not isinstance(value, bool) \
-            and math.isfinite(value)
-
     for key in _INFO_INTEGERS:
         if key in info and not (isinstance(info[key], int) and not isinstance(info[key], bool)):
             raise _damaged(f"'{where}' attribute {key!r} is not an integer", path)
     for key in _INFO_FINITE + _INFO_POSITIVE:
-        if key in info and not (number(info[key]) and (key not in _INFO_POSITIVE
+        if key in info and not (finite_number(info[key]) and (key not in _INFO_POSITIVE
                                                        or info[key] > 0)):
             raise _damaged(f"'{where}' attribute {key!r} is not a finite"
                            f"{' positive' if key in _INFO_POSITIVE else ''} number", path)
     start = info.get("demo_start")
     if start is not None and not (isinstance(start, list) and len(start) == d
-                                  and all(number(v) for v in start)):
+                                  and all(finite_number(v) for v in start)):
         raise _damaged(f"'{where}' attribute 'demo_start' is not a list of {d} finite numbers",
                        path)
 
@@ -214,9 +208,7 @@ def read_model(path: str | Path) -> Policy:
 
 def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
     where = f"/{name}"
-    representation = g.attrs.get("representation")
-    if isinstance(representation, bytes):
-        representation = representation.decode()
+    representation = text_attr(g, "representation")
     if representation not in REPRESENTATIONS:
         raise _damaged(f"'{where}' has unknown representation {representation!r}", path)
     priors = read_array(g, "priors", path)
@@ -254,9 +246,7 @@ def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
     if attractor.shape != (d,) or box.shape != (2, d):
         raise _damaged(f"'{where}' attractor or bounding_box has the wrong shape", path)
     gmr = GaussianMixtureRegression(priors, means, covs, in_dim=d)
-    stability = g.attrs.get("stability", "none")
-    if isinstance(stability, bytes):
-        stability = stability.decode()
+    stability = text_attr(g, "stability", "none")
     field = StableField(gmr)
     if stability != "none":
         if "stability" not in g:

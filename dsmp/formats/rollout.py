@@ -25,7 +25,6 @@ Layout::
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +35,7 @@ from dsmp.errors import DsmpError
 from dsmp.formats.hdf5 import (
     atomic_output,
     create_hdf5,
+    finite_number,
     open_dsmp,
     provenance_of,
     read_array,
@@ -105,11 +105,6 @@ def read_rollout(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any
     return arrays, attrs
 
 
-def _number(value: Any, minimum: float | None = None) -> bool:
-    return (isinstance(value, (int, float)) and not isinstance(value, bool)
-            and math.isfinite(value) and (minimum is None or value >= minimum))
-
-
 SUMMARY_NUMBERS = ("duration_s", "final_position_error_m", "final_orientation_error_deg")
 SUMMARY_COUNTS = ("steps", "qp_failures", "joint_limit_violations")
 
@@ -125,9 +120,9 @@ def _check_attrs(attrs: dict[str, Any], path: str | Path) -> None:
     for key in ("robot", "ee_frame", "qp_solver"):
         if key in attrs and not isinstance(attrs[key], str):
             raise damaged(f"'{key}' is not text")
-    if not _number(attrs.get("dt"), 0.0) or attrs["dt"] <= 0:
+    if not finite_number(attrs.get("dt"), 0.0) or attrs["dt"] <= 0:
         raise damaged("'dt' is not a positive number")
-    if not _number(attrs.get("motor_lag", 0.0), 0.0):
+    if not finite_number(attrs.get("motor_lag", 0.0), 0.0):
         raise damaged("'motor_lag' is not a number >= 0")
     for key, allowed in (("ik", ("qp", "clip", "pinv")), ("coupling", ("coupled", "sequential"))):
         if attrs.get(key) not in allowed:
@@ -135,18 +130,18 @@ def _check_attrs(attrs: dict[str, Any], path: str | Path) -> None:
     if "position_only" in attrs and not isinstance(attrs["position_only"], (bool, np.bool_)):
         raise damaged("'position_only' is not true or false")
     for key in ("position_tolerance", "orientation_tolerance"):
-        if key in attrs and not (_number(attrs[key]) and attrs[key] > 0):
+        if key in attrs and not (finite_number(attrs[key]) and attrs[key] > 0):
             raise damaged(f"'{key}' is not a positive number")
     summary = attrs.get("summary")
     if not (isinstance(summary, dict)
-            and all(_number(summary.get(k), 0.0) for k in SUMMARY_NUMBERS)
+            and all(finite_number(summary.get(k), 0.0) for k in SUMMARY_NUMBERS)
             and all(isinstance(summary.get(k), int) and summary[k] >= 0 for k in SUMMARY_COUNTS)
             and isinstance(summary.get("converged"), bool)
             and (summary.get("converged_time_s") is None
-                 or _number(summary["converged_time_s"], 0.0))):
+                 or finite_number(summary["converged_time_s"], 0.0))):
         raise damaged("'summary' is not a rollout summary")
     scenario, events = attrs.get("scenario"), attrs.get("events")
-    if not (isinstance(events, list) and all(isinstance(e, dict) and _number(
+    if not (isinstance(events, list) and all(isinstance(e, dict) and finite_number(
             e.get("applied_at"), 0.0) for e in events)):
         raise damaged("'events' is not a list of applied events")
     try:

@@ -229,13 +229,13 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
                 orientation_on, sequential, options.sequential_switch)
         prev_rel_q = rel_q
         theta = kin.theta(q)
-        if not (math.isfinite(float(p_dot.sum())) and math.isfinite(float(omega.sum()))):
-            p_dot, omega = np.zeros(3), np.zeros(3)  # a diverged DS: stop (counted as failure)
-            ds_failed = True
-        else:
-            ds_failed = False
+        command = np.concatenate([p_dot, omega])
+        ds_failed = not math.isfinite(float(command.sum()))
+        if ds_failed:  # a diverged DS: stop (counted as a failure), record zeros, not inf
+            command = np.zeros(6)
+            p_dot, omega = command[:3], command[3:]
         if ik is None:
-            v_cmd, ok, solve_time = np.concatenate([p_dot, omega]), True, 0.0
+            v_cmd, ok, solve_time = command, True, 0.0
         else:
             result = ik.solve(IkTask(jac, p_dot, omega, w_x, w_w), theta)
             v_cmd, ok, solve_time = result.velocity, result.ok, result.solve_time
@@ -259,7 +259,7 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
                           else relative_pose(p, quat, tp, tq))
         out.rel_position.append(true_x)
         out.rel_rotvec.append(true_r)
-        out.command.append(np.concatenate([p_dot, omega]))
+        out.command.append(command)
         out.qp_ok.append(ok)
         out.qp_time.append(solve_time)
         out.violations.append(kin.joints.violations(theta))
