@@ -64,15 +64,20 @@ def cli() -> None:
               help="Below this angular speed (rad/s) the end effector counts as still.")
 @click.option("--axis-hold-angle", default=5.0, show_default=True, type=float,
               help="Degrees below which the axis-angle axis is held (it is undefined at 0).")
+@click.option("--position-frame", default="mean", show_default=True,
+              type=click.Choice(["mean", "demo"]),
+              help="Without target columns (the final pose is the target): express positions "
+                   "in one frame, the demos' mean final orientation, or each in its own.")
 @force_option
 def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit: str,
            time_unit: str, window: float, order: int, trim: str, still_speed: float,
-           still_angular_speed: float, axis_hold_angle: float, force: bool) -> None:
+           still_angular_speed: float, axis_hold_angle: float, position_frame: str,
+           force: bool) -> None:
     """Read demonstration CSVs into one dataset (poses in the target's frame).
 
     Example: dsmp ingest sample_data/katana_brick/*.csv -o out/katana_brick/dataset.h5
     """
-    from dsmp.demonstrations import IngestOptions, check_consistent, process_demonstration
+    from dsmp.demonstrations import IngestOptions, check_consistent, process_demonstrations
     from dsmp.formats.dataset import Dataset, write_dataset
     from dsmp.formats.demo_csv import read_demo_csv
     from dsmp.formats.hdf5 import check_output_path
@@ -85,13 +90,12 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
     options = IngestOptions(
         window=window, order=order, trim=trim, still_speed=still_speed,
         still_angular_speed=still_angular_speed, axis_hold_angle=math.radians(axis_hold_angle),
+        position_frame=position_frame,
     )
     files = [read_demo_csv(p, length_unit, angle_unit, time_unit) for p in csv_files]
     raws = [raw for f in files for raw in f.demonstrations]
     check_consistent(raws)
-    demos = [
-        process_demonstration(raw, f"demo_{i + 1:03d}", options) for i, raw in enumerate(raws)
-    ]
+    demos = process_demonstrations(raws, options)
     first = raws[0]
     provenance: dict[str, Any] = {
         "command": "ingest",
@@ -102,6 +106,7 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
             "length_unit": length_unit, "angle_unit": angle_unit, "time_unit": time_unit,
             "window_s": window, "order": order, "trim": trim, "still_speed": still_speed,
             "still_angular_speed": still_angular_speed, "axis_hold_angle_deg": axis_hold_angle,
+            "position_frame": position_frame,
             "derivative": "local-polynomial (Savitzky-Golay)",
         },
     }

@@ -22,6 +22,7 @@ from dsmp.rotations import (
     angular_velocity,
     full_turn_continuous,
     make_continuous,
+    mean_quaternion,
     quat_to_rotvec,
     rotvec_to_axis_angle,
 )
@@ -41,6 +42,12 @@ class IngestOptions:
     still_angular_speed: float = 0.2  # rad/s
     trim_window: float = 0.3  # s, smoothing window of the speeds used for trimming
     axis_hold_angle: float = math.radians(5.0)  # rad, below it the axis-angle axis is held
+    # position frame when the target is each demo's final pose (no target columns):
+    # "mean" (one frame for all demos, the mean final orientation) or "demo" (its own)
+    position_frame: str = "mean"
+
+
+POSITION_FRAMES = ("mean", "demo")
 
 
 @dataclass
@@ -72,18 +79,48 @@ class Demonstration:
         return len(self.t)
 
 
+def process_demonstrations(raws: list[RawDemonstration], options: IngestOptions,
+                           names: list[str] | None = None) -> list[Demonstration]:
+    """:func:`process_demonstration` for every demonstration of a dataset.
+
+    Where a demonstration has no target columns its final pose is the target.  The final
+    orientations of a person's demonstrations scatter (several degrees, up to ~25 on real
+    recordings) although the task's target is one: with ``position_frame = "mean"`` their
+    positions are then expressed in one frame, rotated by the mean final orientation
+    ``q_m``, ``x = R(q_m)^T (p - p*)``, instead of each in its own final orientation's frame
+    (which would rotate the paths apart about the target by that scatter).  The orientation
+    stays relative to each demonstration's own final orientation, so every demonstration
+    ends at the identity (a re-alignment of its orientations to the common target).
+    """
+    if options.position_frame not in POSITION_FRAMES:
+        raise DsmpError(f"unknown position frame '{options.position_frame}'; use one of "
+                        f"{', '.join(POSITION_FRAMES)}")
+    frame = None
+    finals = [r.quaternion[-1] for r in raws
+              if r.quaternion is not None and r.target_quaternion is None]
+    if options.position_frame == "mean" and finals:
+        frame = mean_quaternion(np.stack(finals))
+    names = names or [f"demo_{i + 1:03d}" for i in range(len(raws))]
+    return [process_demonstration(raw, name, options, frame)
+            for raw, name in zip(raws, names, strict=True)]
+
+
 def process_demonstration(
-    raw: RawDemonstration, name: str, options: IngestOptions
+    raw: RawDemonstration, name: str, options: IngestOptions,
+    frame_quaternion: Array | None = None,
 ) -> Demonstration:
     """Target frame, continuity, derivatives and trimming for one recorded demonstration.
 
+    ``frame_quaternion``: the orientation of the position frame where the target is the final
+    pose (see :func:`process_demonstrations`); None: the target's own orientation.
     Overflow is not warned about but checked: a non-finite result is a :class:`DsmpError`.
     """
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        return _process(raw, name, options)
+        return _process(raw, name, options, frame_quaternion)
 
 
-def _process(raw: RawDemonstration, name: str, options: IngestOptions) -> Demonstration:
+def _process(raw: RawDemonstration, name: str, options: IngestOptions,
+             frame_quaternion: Array | None) -> Demonstration:
     t = raw.t - raw.t[0]
     if not np.all(np.diff(t) > 0):  # increasing as read, equal once shifted: too large
         raise DsmpError(f"demo '{raw.demo_id}': times too large to tell apart once shifted to "
@@ -111,7 +148,10 @@ def _process(raw: RawDemonstration, name: str, options: IngestOptions) -> Demons
             tp = np.repeat(raw.position[-1:], len(t), axis=0)
         demo.world_position = raw.position
         demo.target_position = tp
-        demo.position = position_in_target_frame(raw.position, tp, tq)
+        frame = tq
+        if frame_quaternion is not None and raw.target_quaternion is None:
+            frame = np.repeat(np.asarray(frame_quaternion, float)[None], len(t), axis=0)
+        demo.position = position_in_target_frame(raw.position, tp, frame)
         demo.velocity = local_polynomial_derivative(t, demo.position, win, options.order)
 
     if raw.quaternion is not None:

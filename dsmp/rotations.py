@@ -61,6 +61,16 @@ def quat_multiply(a: Array, b: Array) -> Array:
     )
 
 
+def mean_quaternion(quats: Array) -> Array:
+    """Normalised mean of unit quaternions (rows), signs aligned with the first: the chordal
+    L2 mean, close to the geodesic mean for rotations a few tens of degrees apart."""
+    quats = np.atleast_2d(np.asarray(quats, float))
+    aligned = np.where((quats @ quats[0])[:, None] >= 0, quats, -quats)
+    mean = aligned.mean(axis=0)
+    norm = float(np.linalg.norm(mean))
+    return mean / norm if norm > 1e-12 else quats[0] / np.linalg.norm(quats[0])
+
+
 def quat_to_matrix(q: Array) -> Array:
     """Rotation matrix ``R(q)`` with ``R v = q ⊗ [0, v] ⊗ q*``."""
     q = np.asarray(q, dtype=float)

@@ -19,6 +19,7 @@ from dsmp.learn.lyapunov import KINDS, fit_lyapunov
 from dsmp.learn.stability import MODES, StableField, check_field, make_local_fix
 from dsmp.policy import VARIABLES, DynamicalSystem, Policy
 from dsmp.region import DEFAULT_TOLERANCE, scaled_box_samples
+from dsmp.rotations import mean_quaternion
 
 ORIENTATIONS = ("rotvec", "axis-angle")
 WHICH = ("both", "position", "orientation")
@@ -46,6 +47,12 @@ class FitOptions:
     near_fraction: float = 0.01  # V_near = near_fraction x median V of the demonstrations' starts
     step_margin: float = 0.01  # tau (s): robust to explicit Euler steps up to tau ...
     step_fraction: float = 0.005  # ... and at most this fraction of the median duration
+
+
+def fit_options(**overrides: Any) -> FitOptions:
+    """:class:`FitOptions` with ``dsmp fit``'s defaults (a certified global DS), then
+    ``overrides``."""
+    return FitOptions(**{"stability": "global", "lyapunov": "quadratic", **overrides})
 
 
 STILL_V_NEAR = 1e100  # V_near of a DS whose demonstrations never move: exponential decay
@@ -159,10 +166,7 @@ def reference_target(dataset: Dataset) -> dict[str, list[float]] | None:
     position = np.mean([d.target_position[-1] for d in demos], axis=0)
     quats = [d.target_quaternion[-1] for d in demos if d.target_quaternion is not None]
     if quats:
-        ref = quats[0]
-        aligned = [q if np.dot(q, ref) >= 0 else -q for q in quats]
-        mean = np.mean(aligned, axis=0)
-        quat = mean / np.linalg.norm(mean)
+        quat = mean_quaternion(np.stack(quats))
     else:
         quat = np.array([1.0, 0.0, 0.0, 0.0])
     return {"position": [float(v) for v in position], "quaternion": [float(v) for v in quat]}
