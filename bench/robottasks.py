@@ -57,10 +57,15 @@ POS_TOL, ORI_TOL = 2e-3, math.radians(1.0)
 
 # name: FitOptions keyword arguments on top of dsmp fit's defaults (dsmp.learn.fit.CLI_DEFAULTS)
 VARIANTS: dict[str, dict[str, Any]] = {
-    "default": {},
-    "wsaqf": {"lyapunov": "wsaqf"},
-    "local": {"stability": "local"},
-    "plain-gmr": {"stability": "none"},
+    "default": {},  # dsmp fit's defaults
+    "decoupled": {"orientation_coupling": "none"},  # the paper's independent orientation DS
+    "global": {"stability": "global"},  # only the repaired GMR
+    "lpv": {"stability": "lpv"},  # only the mixture of stable linear systems
+    "bic": {"selection": "bic", "stability": "global"},  # K by BIC (cannot choose a mode)
+    # before this work: BIC, repaired GMR, decoupled, every sample, no background, old rates
+    "paper": {"selection": "bic", "stability": "global", "orientation_coupling": "none",
+              "samples_per_demo": 0, "background": 0.0, "decay_rate_factor": 3.0,
+              "near_fraction": 0.01, "tol": 1e-6},
 }
 ROBOTS = ("none", "panda")
 
@@ -146,7 +151,7 @@ def load_task(path: Path) -> np.ndarray:
     return data
 
 
-def raw_demos(data: np.ndarray, which: range, name: str) -> list[Any]:
+def raw_demos(data: np.ndarray, which: Sequence[int], name: str) -> list[Any]:
     from dsmp.formats.demo_csv import RawDemonstration
 
     n = data.shape[1]
@@ -177,6 +182,17 @@ class Job:
     options: dict[str, Any]
     duration: float
     robots: tuple[str, ...]
+    train: tuple[int, ...] = tuple(TRAIN)
+    test: tuple[int, ...] = tuple(TEST)
+
+
+def splits(protocol: str) -> list[tuple[tuple[int, ...], tuple[int, ...]]]:
+    """``split``: the data's protocol (0-5 train, 6-8 test); ``cv``: three folds, every
+    demonstration tested once (for choosing defaults on more than three test starts)."""
+    if protocol == "split":
+        return [(tuple(TRAIN), tuple(TEST))]
+    return [(tuple(i for i in range(9) if i % 3 != f), tuple(i for i in range(9) if i % 3 == f))
+            for f in range(3)]
 
 
 def run_job(job: Job) -> dict[str, Any]:
@@ -189,11 +205,15 @@ def run_job(job: Job) -> dict[str, Any]:
     from dsmp.sim.loop import LoopOptions, run
 
     data = load_task(Path(job.data_path))
-    dataset = make_dataset(raw_demos(data, TRAIN, job.task))
+    dataset = make_dataset(raw_demos(data, job.train, job.task))
     started = time.perf_counter()
+    options = dict(job.options)
+    factor = options.pop("decay_rate_factor", None)
+    if factor is not None:  # a rate given per demonstration duration
+        options["decay_rate"] = factor / DEMO_DURATION
     try:
         with threadpool_limits(limits=1):
-            policy = fit_policy(dataset, fit_options(seed=1, **job.options))
+            policy = fit_policy(dataset, fit_options(seed=1, **options))
     except Exception as exc:  # a variant failing is a result, not a crash of the benchmark
         return {"task": job.task, "variant": job.variant, "error": str(exc)}
     fit_time = time.perf_counter() - started
@@ -204,7 +224,7 @@ def run_job(job: Job) -> dict[str, Any]:
     for robot in job.robots:
         kin, _ = rp.load_kinematics(robot, None)
         dt = 0.005 if robot == "none" else 0.002
-        for i in TEST:
+        for i in job.test:
             p_demo = data[i, :, :3] / 100.0
             q_demo = data[i, :, 3:] / np.linalg.norm(data[i, :, 3:], axis=1, keepdims=True)
             tp, tq = rp.default_target(policy, job.task)  # the training demos' mean end
@@ -221,7 +241,7 @@ def run_job(job: Job) -> dict[str, Any]:
             p_roll, q_roll = a["ee_position"], a["ee_quaternion"]
             dtw, ori = imitation(p_roll, q_roll, p_demo, q_demo)
             floors = [imitation(data[j, :, :3] / 100.0, data[j, :, 3:], p_demo, q_demo)
-                      for j in TRAIN]
+                      for j in job.train]
             nearest = min(floors, key=lambda f: f[0])
             rel = quat_multiply(quat_conjugate(tq), q_roll[-1])
             record.update({
@@ -247,27 +267,29 @@ def _fmt(x: float | None, spec: str = ".2f") -> str:
 
 
 def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
-    """Per variant and robot: means over tasks and test demos, and per task."""
+    """Per variant, robot and task: means over the test demos (of every fold)."""
     table: dict[str, Any] = {}
+    groups: dict[tuple[str, str, str], list[tuple[dict[str, Any], dict[str, Any]]]] = {}
     for res in results:
         if "error" in res:
             table.setdefault(res["variant"], {})["error"] = res["error"]
             continue
-        for robot in ROBOTS:
-            rows = [r for r in res["rollouts"] if r["robot"] == robot and "error" not in r]
-            if not rows:
-                continue
-            entry = table.setdefault(res["variant"], {}).setdefault(robot, {})
-            entry[res["task"]] = {
-                "position_dtw_ratio": float(np.mean([r["position_dtw_ratio"] for r in rows])),
-                "orientation_ratio": float(np.mean([r["orientation_ratio"] for r in rows])),
-                "first_reach_s": [r["first_reach_s"] for r in rows],
-                "path_length_ratio": float(np.mean([r["path_length_ratio"] for r in rows])),
-                "converged": sum(r["converged"] for r in rows),
-                "rollouts": len(rows),
-                "fit_time_s": res["fit_time_s"],
-                "components": res["components"],
-            }
+        for r in res["rollouts"]:
+            if "error" not in r:
+                groups.setdefault((res["variant"], r["robot"], res["task"]), []).append((res, r))
+    for (variant, robot, task), pairs in groups.items():
+        rows = [r for _, r in pairs]
+        fits = {id(res): res for res, _ in pairs}.values()
+        table.setdefault(variant, {}).setdefault(robot, {})[task] = {
+            "position_dtw_ratio": float(np.mean([r["position_dtw_ratio"] for r in rows])),
+            "orientation_ratio": float(np.mean([r["orientation_ratio"] for r in rows])),
+            "first_reach_s": [r["first_reach_s"] for r in rows],
+            "path_length_ratio": float(np.mean([r["path_length_ratio"] for r in rows])),
+            "converged": sum(r["converged"] for r in rows),
+            "rollouts": len(rows),
+            "fit_time_s": float(np.mean([f["fit_time_s"] for f in fits])),
+            "components": next(iter(fits))["components"],
+        }
     return table
 
 
@@ -344,6 +366,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "robottasks")
     parser.add_argument("--figure-variant", default="default")
+    parser.add_argument("--protocol", choices=("split", "cv"), default="split",
+                        help="split: the data's (0-5 train, 6-8 test); cv: 3 folds over all 9")
     return parser.parse_args(argv)
 
 
@@ -356,7 +380,8 @@ def main(argv: Sequence[str] | None = None) -> int:
               "ROBOTTASKS=PATH)", file=sys.stderr)
         return 2
     jobs = [Job(task, str(args.data / f"{task}.npy"), v, VARIANTS[v], args.duration,
-                tuple(args.robots)) for task in args.tasks for v in args.variants]
+                tuple(args.robots), train, test)
+            for task in args.tasks for v in args.variants for train, test in splits(args.protocol)]
     started = time.perf_counter()
     if args.jobs == 1:
         results = list(map(run_job, jobs))

@@ -139,7 +139,14 @@ def _components(value: str) -> int | None:
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="Model file to write (HDF5).")
 @click.option("--components", default="auto", show_default=True,
-              help="Number of Gaussians K, or 'auto' to choose by BIC.")
+              help="Number of Gaussians K, or 'auto' to choose it by --select.")
+@click.option("--select", "selection", default="rollout", show_default=True,
+              type=click.Choice(["rollout", "bic"]),
+              help="How 'auto' K (and --stability auto) are chosen: rollouts from left-out "
+                   "demonstrations' starts scored against them, or BIC (K only).")
+@click.option("--samples-per-demo", default=200, show_default=True, type=int,
+              help="Fit on at most this many samples of each demonstration, evenly spaced "
+                   "(0: all).")
 @click.option("--min-components", default=1, show_default=True, type=int,
               help="Smallest K tried by --components auto.")
 @click.option("--max-components", default=10, show_default=True, type=int,
@@ -156,10 +163,12 @@ def _components(value: str) -> int | None:
 @click.option("--only", "which", default="both", show_default=True,
               type=click.Choice(["both", "position", "orientation"]),
               help="Fit only one of the two DS.")
-@click.option("--stability", default="global", show_default=True,
-              type=click.Choice(["none", "local", "global"]),
-              help="none: Eq. 7 alone; local: f(0) = 0 and a Hurwitz Jacobian there; global: "
-                   "convergence from everywhere with a Lyapunov certificate.")
+@click.option("--stability", default="auto", show_default=True,
+              type=click.Choice(["auto", "global", "lpv", "local", "none"]),
+              help="global: GMR repaired to converge from everywhere (Lyapunov certificate); "
+                   "lpv: a mixture of stable linear systems (exact certificate); auto: the "
+                   "better of the two by --select rollout; local: f(0) = 0 and a Hurwitz "
+                   "Jacobian there; none: Eq. 7 alone.")
 @click.option("--lyapunov", default="quadratic", show_default=True,
               type=click.Choice(["identity", "quadratic", "wsaqf"]),
               help="Lyapunov candidate of --stability global.")
@@ -170,11 +179,24 @@ def _components(value: str) -> int | None:
                    "[default: 3 / median demonstration duration].")
 @click.option("--local-radius", default=0.1, show_default=True, type=float,
               help="Radius of the local repair, in standard deviations of the states.")
+@click.option("--orientation-coupling", default="position", show_default=True,
+              type=click.Choice(["position", "none"]),
+              help="position: the orientation follows the position's progress (the desired "
+                   "orientation learned as a function of position, tracked); none: the "
+                   "paper's independent orientation DS.")
+@click.option("--coupling-gain", default=10.0, show_default=True, type=float,
+              help="Tracking gain of --orientation-coupling position, in e-folds of the "
+                   "tracking error per demonstration duration.")
+@click.option("--background", default=1e-3, show_default=True, type=float,
+              help="Weight of the broad mixture component that heads for the target where "
+                   "the demonstrations thin out (0: none).")
 @force_option
 def fit(dataset_file: str, output: str, components: str, min_components: int,
         max_components: int, init: str, seed: int, reg_covar: float, orientation: str,
         which: str, stability: str, lyapunov: str, lyapunov_terms: int,
-        decay_rate: float | None, local_radius: float, force: bool) -> None:
+        decay_rate: float | None, local_radius: float, selection: str,
+        samples_per_demo: int, orientation_coupling: str, coupling_gain: float,
+        background: float, force: bool) -> None:
     """Learn the position and orientation DS (GMM + GMR) of a dataset.
 
     Example: dsmp fit out/katana_brick/dataset.h5 -o out/katana_brick/model.h5 --seed 1
@@ -182,7 +204,7 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
     from dsmp.formats.dataset import read_dataset
     from dsmp.formats.hdf5 import check_output_path
     from dsmp.formats.model import write_model
-    from dsmp.learn.fit import FitOptions, fit_policy
+    from dsmp.learn.fit import fit_options, fit_policy
 
     check_output_path(output, [dataset_file], force)
     k = _components(components)
@@ -190,14 +212,21 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
         raise DsmpError("need 1 <= --min-components <= --max-components")
     if not (reg_covar > 0 and math.isfinite(reg_covar)):
         raise DsmpError(f"--reg-covar must be a positive number, got {reg_covar}")
+    if samples_per_demo < 0 or samples_per_demo == 1:
+        raise DsmpError(f"--samples-per-demo must be 0 (all) or at least 2, got "
+                        f"{samples_per_demo}")
+    if not (0 <= background < 0.5):
+        raise DsmpError(f"--background must be in [0, 0.5), got {background}")
     if lyapunov_terms < 0 or not (local_radius > 0 and math.isfinite(local_radius)):
         raise DsmpError("--lyapunov-terms must be >= 0 and --local-radius positive")
     dataset = read_dataset(dataset_file)
-    options = FitOptions(
+    options = fit_options(
         components=k, min_components=min_components, max_components=max_components, init=init,
         seed=seed, reg_covar=reg_covar, orientation=orientation, which=which,
         stability=stability, lyapunov=lyapunov, lyapunov_terms=lyapunov_terms,
-        decay_rate=decay_rate, local_radius=local_radius,
+        decay_rate=decay_rate, local_radius=local_radius, selection=selection,
+        samples_per_demo=samples_per_demo, orientation_coupling=orientation_coupling,
+        coupling_gain=coupling_gain, background=background,
     )
     policy = fit_policy(dataset, options)
     policy.provenance = {
@@ -208,7 +237,10 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
         "reference_target": policy.provenance["reference_target"],
     }
     write_model(output, policy)
-    parts = [f"{ds.name} K={ds.gmr.n_components} ({ds.stability})" for ds in policy.systems]
+    parts = [f"{ds.name} K={ds.info.get('n_components', ds.gmr.n_components)} "
+             f"({ds.stability})" for ds in policy.systems]
+    if policy.coupling is not None:
+        parts.append("orientation coupled to position")
     click.echo(f"wrote {output}: {', '.join(parts)}", err=True)
 
 

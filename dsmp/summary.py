@@ -100,9 +100,24 @@ def model_summary(path: str | Path) -> dict[str, Any]:
             "bounding_box": [[round(float(v), 9) for v in row] for row in ds.bounding_box],
             "parameter_bytes": floats * BYTES_PER_FLOAT,
         }
+        entry["fitted_components"] = int(ds.info.get("n_components", k))
         if ds.info.get("bic_curve"):
             entry["bic_curve"] = [[int(a), round(float(b), 6)] for a, b in ds.info["bic_curve"]]
+        selection = ds.info.get("selection")
+        if isinstance(selection, dict):
+            entry["selection"] = selection
         systems[ds.name] = entry
+    coupling = policy.coupling
+    if coupling is not None:
+        floats = coupling.gmr.n_components * (1 + 6 + 21) + 3
+        parameter_floats += floats
+        systems["coupling"] = {
+            "kind": "orientation follows position",
+            "n_components": coupling.gmr.n_components,
+            "gain_per_s": round(float(coupling.gain), 9),
+            "max_angle_deg": round(float(np.degrees(coupling.max_angle)), 6),
+            "parameter_bytes": floats * BYTES_PER_FLOAT,
+        }
     return {
         "file": str(path),
         "format": model_format.FORMAT,
@@ -177,8 +192,15 @@ def render_text(summary: dict[str, Any]) -> str:
                      f"{summary['demonstration_bytes']} bytes")
     else:
         for name, s in summary["systems"].items():
+            if name == "coupling":
+                lines.append(f"  coupling: the orientation follows the position (K = "
+                             f"{s['n_components']}, tracking gain {s['gain_per_s']:.3g}/s, "
+                             f"desired angle at most {s['max_angle_deg']:.1f} deg)")
+                continue
+            fitted = s.get("fitted_components", s["n_components"])
+            k_text = f"{fitted}" + (" + background" if s["n_components"] > fitted else "")
             lines.append(
-                f"  {name}: {s['representation']} ({s['state_dim']}-D), K = {s['n_components']}, "
+                f"  {name}: {s['representation']} ({s['state_dim']}-D), K = {k_text}, "
                 f"{s['n_samples']} samples, log-likelihood {s['log_likelihood']:.1f}, "
                 f"BIC {s['bic']:.1f}, init {s['init']}, seed {s['seed']}, "
                 f"reg_covar {s['reg_covar']:g}, stability {s['stability']}"
@@ -186,6 +208,12 @@ def render_text(summary: dict[str, Any]) -> str:
             if "bic_curve" in s:
                 curve = ", ".join(f"{k}:{b:.0f}" for k, b in s["bic_curve"])
                 lines.append(f"    BIC by K: {curve}")
+            if "selection" in s:
+                scores = ", ".join(
+                    f"{c['stability']} K={c['components']}:"
+                    + (f"{c['score']:.3f}" if c.get("score") is not None else "failed")
+                    for c in s["selection"].get("candidates", []))
+                lines.append(f"    held-out rollout score (lower is better): {scores}")
         lines.append(
             f"  parameters {summary['parameter_bytes']} bytes vs demonstrations "
             f"{summary['demonstration_bytes']} bytes "

@@ -20,6 +20,10 @@ TASKS = {
 }
 
 
+PAPER_FIT = ["--select", "bic", "--stability", "global", "--orientation-coupling", "none",
+             "--samples-per-demo", "0", "--background", "0"]
+
+
 def run_cli(argv: list[str]) -> int:
     """Run ``dsmp`` in-process; return its exit code (0 when it returns normally)."""
     try:
@@ -39,7 +43,10 @@ def sample_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str
         model = base / f"{task}-model.h5"
         assert run_cli(["ingest", *csvs, *ingest_opts, "-o", dataset]) == 0
         assert run_cli(["fit", dataset, *fit_opts, "--seed", "1", "-o", model]) == 0
-        out[task] = {"dataset": dataset, "model": model}
+        # the paper's model: BIC, the repaired GMR, orientation DS independent of position
+        paper = base / f"{task}-paper-model.h5"
+        assert run_cli(["fit", dataset, *fit_opts, "--seed", "1", *PAPER_FIT, "-o", paper]) == 0
+        out[task] = {"dataset": dataset, "model": model, "paper_model": paper}
     return out
 
 

@@ -63,7 +63,8 @@ def test_task_matches_the_reference(policies, variant: str) -> None:
         ref = task_reference(pos, ori, p, meas_p, quat, tp, tq, target_v, target_w, prev, on,
                              sequential, 0.05)
         got = kernel.task(p, meas_p, quat, tp, tq, target_v, target_w, prev, *packs, True, on,
-                          sequential, 0.05, np.sin(0.1), COVARIANCE_FLOOR, axis)
+                          sequential, 0.05, np.sin(0.1), COVARIANCE_FLOOR, axis,
+                          *kernel.pack_coupling(None), False)
         for a, b in zip(got[:5], ref[:5], strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
         assert got[5] == ref[5]

@@ -253,7 +253,9 @@ def test_fit_only_one_system(tmp_path: Path, sample_files) -> None:
     assert run_cli(["fit", dataset, "--only", "position", "--components", "3",
                     "-o", tmp_path / "p.h5"]) == 0
     policy = read_model(tmp_path / "p.h5")
-    assert policy.orientation is None and policy.position.gmr.n_components == 3
+    # K = 3 fitted components, and the broad background one (--background, default 1e-3)
+    assert policy.orientation is None and policy.position.info["n_components"] == 3
+    assert policy.position.gmr.n_components == 4
 
 
 def test_axis_angle_model_has_a_documented_attractor(sample_files, tmp_path: Path) -> None:
@@ -280,10 +282,11 @@ def test_inspect_json_is_stable(sample_files, capsys) -> None:
 
 @pytest.mark.parametrize("task", sorted(TASKS))
 def test_global_reaches_the_target_from_the_2x_region(sample_files, task: str) -> None:
-    """The default fit (stability global) converges from every start in the 2x region."""
+    """The default fit (a certified mode for each DS) converges from every start in the 2x
+    region."""
     policy = read_model(sample_files[task]["model"])
     for ds in policy.systems:
-        assert ds.stability == "global"
+        assert ds.stability in ("global", "lpv")
         result = region_of_applicability(ds, factor=2.0, n_starts=40, seed=0)
         assert result["reached_fraction"] == 1.0, result
 

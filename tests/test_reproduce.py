@@ -207,8 +207,9 @@ def test_coupled_reaches_the_target_sooner_than_sequential(sample_files) -> None
 
 def test_clipped_joint_sticks_to_its_limit_and_the_qp_leaves_it(sample_files, tmp_path) -> None:
     """The paper's argument (§V-A): a joint merely set to its boundary sticks there; the QP
-    with hard limits and centering leaves the stop and completes the task."""
-    model = sample_files["katana_brick"]["model"]
+    with hard limits and centering leaves the stop and completes the task (the paper's model:
+    its orientation DS drives the wrist on into the stop)."""
+    model = sample_files["katana_brick"]["paper_model"]
     scenario = SCENARIOS / "joint_limit.toml"
     kin = ArmKinematics(load_robot("katana"))
     lower = kin.joints.lower[4]

@@ -16,16 +16,21 @@ Layout::
         attractor     (d,)
         bounding_box  (2, d)       min and max of the demonstrated states
         bic_curve     (n, 2)       [K, BIC] rows, when --components auto
-        stability/    (stability local or global) the repair and its certificate
+        stability/    (stability local, global or lpv) the repair and its certificate
             attrs: mode, decay_rate (alpha, 1/s), v_near, step_margin (tau, s), lyapunov_kind,
                    lyapunov_scale, lyapunov_agreement, arrival_time_bound (s),
                    arrival_tolerance
             local_offset (d,), local_shift (d, d), local_radius (d,),
             local_eigenvalues (d, 2) [real, imag] of the Jacobian at the attractor,
             lyapunov_p0 (d, d), lyapunov_p (L, d, d), lyapunov_mu (L, d), lyapunov_centre (d,)
+            lpv: attrs mode="lpv", decay_rate, step_margin, lpv_step; array lpv_p (d, d)
+    /coupling         (format_version 2; orientation coupled to position, dsmp.learn.coupling)
+        attrs: kind ("position"), gain (k, 1/s), max_angle (rad), step (m)
+        priors (K,), means (K, 6), covariances (K, 6, 6)   GMM over [x; r]
+        offset (3,)   E[r | x = 0], subtracted
 
 Loading re-checks the certificate (dsmp.learn.stability.check_field) and refuses a model whose
-certificate does not hold.
+certificate does not hold.  Version 2 adds the lpv mode and /coupling; version 1 files load.
 """
 
 from __future__ import annotations
@@ -50,13 +55,15 @@ from dsmp.formats.hdf5 import (
     text_attr,
     write_array,
 )
+from dsmp.learn.coupling import OrientationCoupling, check_coupling
 from dsmp.learn.gmr import GaussianMixtureRegression
+from dsmp.learn.lpv import LpvCertificate
 from dsmp.learn.lyapunov import Lyapunov
 from dsmp.learn.stability import LocalFix, StableField, check_field
 from dsmp.policy import REPRESENTATIONS, DynamicalSystem, Policy
 
 FORMAT = "dsmp-model"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 GROUPS = ("position", "orientation")
 REGULARISATION_TEXT = (
     "diagonal: reg_covar x per-dimension data variance added to every covariance during EM "
@@ -97,16 +104,60 @@ def write_model(path: str | Path, policy: Policy) -> None:
             g.attrs["stability"] = ds.stability
             if ds.field is not None and ds.stability != "none":
                 _write_stability(g.create_group("stability"), ds)
+        if policy.coupling is not None:
+            _write_coupling(f.create_group("coupling"), policy.coupling)
+
+
+def _write_coupling(g: h5py.Group, c: OrientationCoupling) -> None:
+    g.attrs["kind"] = "position"
+    g.attrs["gain"] = float(c.gain)
+    g.attrs["max_angle"] = float(c.max_angle)
+    g.attrs["step"] = float(c.step)
+    write_array(g, "priors", c.gmr.priors)
+    write_array(g, "means", c.gmr.means)
+    write_array(g, "covariances", c.gmr.covariances)
+    write_array(g, "offset", c.offset)
+
+
+def _read_coupling(g: h5py.Group, path: str | Path) -> OrientationCoupling:
+    if text_attr(g, "kind") != "position":
+        raise _damaged(f"'/coupling' has unknown kind {text_attr(g, 'kind')!r}", path)
+    priors, means, covs = (read_array(g, k, path) for k in ("priors", "means", "covariances"))
+    k = len(priors) if priors.ndim == 1 else 0
+    if not k or means.shape != (k, 6) or covs.shape != (k, 6, 6) or np.any(priors <= 0) \
+            or abs(float(priors.sum()) - 1.0) > 1e-6:
+        raise _damaged("'/coupling' mixture arrays have the wrong shape or weights", path)
+    try:
+        gmr = GaussianMixtureRegression(priors, means, 0.5 * (covs + covs.transpose(0, 2, 1)),
+                                        in_dim=3)
+    except np.linalg.LinAlgError:
+        raise _damaged("'/coupling' covariances are not positive definite", path) from None
+    attrs = {key: g.attrs.get(key) for key in ("gain", "max_angle", "step")}
+    if not all(finite_number(v) for v in attrs.values()):
+        raise _damaged("'/coupling' attributes gain, max_angle, step must be numbers", path)
+    coupling = OrientationCoupling(gmr=gmr, offset=read_array(g, "offset", path),
+                                   gain=float(attrs["gain"]), max_angle=float(attrs["max_angle"]),
+                                   step=float(attrs["step"]))
+    why = check_coupling(coupling)
+    if why:
+        raise _damaged(f"'/coupling': {why}", path)
+    return coupling
 
 
 def _write_stability(g: h5py.Group, ds: DynamicalSystem) -> None:
     field = ds.field
-    assert field is not None and field.local is not None
+    assert field is not None
     g.attrs["mode"] = field.mode
+    g.attrs["step_margin"] = float(field.step_margin)
+    if field.lpv is not None:
+        g.attrs["decay_rate"] = float(field.lpv.alpha)
+        g.attrs["lpv_step"] = float(field.lpv.step)
+        write_array(g, "lpv_p", field.lpv.p)
+        return
     g.attrs["decay_rate"] = float(field.decay_rate)
     g.attrs["v_near"] = float(field.v_near)
-    g.attrs["step_margin"] = float(field.step_margin)
     local = field.local
+    assert local is not None
     write_array(g, "local_offset", local.offset)
     write_array(g, "local_shift", local.shift)
     write_array(g, "local_radius", local.radius)
@@ -129,9 +180,17 @@ def _write_stability(g: h5py.Group, ds: DynamicalSystem) -> None:
 def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np.ndarray,
                     where: str, path: str | Path) -> StableField:
     mode = text_attr(g, "mode")
-    if mode not in ("local", "global"):
+    if mode not in ("local", "global", "lpv"):
         raise _damaged(f"'{where}/stability' has unknown mode {mode!r}", path)
     d = len(attractor)
+    if mode == "lpv":
+        values = [g.attrs.get(k) for k in ("decay_rate", "lpv_step", "step_margin")]
+        if not all(finite_number(v) for v in values):
+            raise _damaged(f"'{where}/stability' decay_rate, lpv_step and step_margin must be "
+                           "finite numbers", path)
+        cert = LpvCertificate(p=read_array(g, "lpv_p", path), alpha=float(values[0]),
+                              step=float(values[1]), attractor=attractor)
+        return StableField(gmr, lpv=cert, step_margin=float(values[2]))
     eig = read_array(g, "local_eigenvalues", path)
     local = LocalFix(
         attractor=attractor,
@@ -199,10 +258,16 @@ def read_model(path: str | Path) -> Policy:
                 systems[name] = _read_system(f[name], name, path)
         if not systems:
             raise DsmpError("holds neither a 'position' nor an 'orientation' model", path)
+        coupling = None
+        if "coupling" in f:
+            if "position" not in systems or "orientation" not in systems:
+                raise _damaged("'/coupling' needs both a position and an orientation DS", path)
+            coupling = _read_coupling(f["coupling"], path)
         return Policy(
             position=systems.get("position"),
             orientation=systems.get("orientation"),
             provenance=provenance_of(f),
+            coupling=coupling,
         )
 
 

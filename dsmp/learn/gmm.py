@@ -68,6 +68,44 @@ class GaussianMixture:
         return (peak + np.log(np.exp(out - peak).sum(axis=1, keepdims=True)))[:, 0]
 
 
+def with_background(gmm: GaussianMixture, states: Array, velocities: Array, attractor: Array,
+                    prior: float, spread: float = 2.0, min_rate: float = 0.0) -> GaussianMixture:
+    """``gmm`` and one more component, broad, whose linear system heads for the attractor.
+
+    The added component has state mean ``m`` and covariance ``spread^2 Cov[x] + eps I`` (the
+    demonstrations' spread, ``spread`` times wider), weight ``prior`` (the others are scaled
+    by ``1 - prior``), and the linear system ``x_dot = -a (x - x*)`` with
+    ``a = median |x_dot| / median |x - x*|`` over the demonstrations (their typical speed at
+    their typical distance; at least ``min_rate``) and the demonstrations' velocity
+    covariance as its conditional covariance.  Its density falls off slowest, so GMR (Eq. 7)
+    weighs it in where the data thin out: near the demonstrations the field is theirs; far
+    from them it blends, by the mixture's own density, into a straight approach at a
+    demonstration-like speed instead of extrapolating the outermost local system (which can
+    turn away or run off).
+    """
+    states = np.asarray(states, float)
+    velocities = np.asarray(velocities, float)
+    d = states.shape[1]
+    offset = states - np.asarray(attractor, float)
+    distance = float(np.median(np.linalg.norm(offset, axis=1)))
+    speed = float(np.median(np.linalg.norm(velocities, axis=1)))
+    rate = max(speed / distance if distance > 0 and speed > 0 else 1.0, min_rate)
+    cov_x = np.atleast_2d(np.cov(states.T)) if len(states) > 1 else np.eye(d)
+    eps = 1e-6 * max(float(np.trace(cov_x)) / d, 1e-300)
+    cov_x = spread**2 * cov_x + eps * np.eye(d)
+    cov_v = np.atleast_2d(np.cov(velocities.T)) if len(states) > 1 else np.eye(d)
+    cov_v = cov_v + 1e-6 * max(float(np.trace(cov_v)) / d, 1e-300) * np.eye(d)
+    gain = -rate * np.eye(d)
+    mean_x = states.mean(axis=0)
+    mean = np.concatenate([mean_x, gain @ (mean_x - np.asarray(attractor, float))])
+    cov = np.block([[cov_x, cov_x @ gain.T], [gain @ cov_x, cov_v + gain @ cov_x @ gain.T]])
+    return GaussianMixture(
+        priors=np.append((1.0 - prior) * gmm.priors, prior),
+        means=np.vstack([gmm.means, mean]),
+        covariances=np.concatenate([gmm.covariances, 0.5 * (cov + cov.T)[None]]),
+    )
+
+
 def n_parameters(n_components: int, dim: int) -> int:
     """Free parameters of a full-covariance mixture: ``K-1 + K D + K D (D+1) / 2``."""
     return n_components - 1 + n_components * dim + n_components * dim * (dim + 1) // 2

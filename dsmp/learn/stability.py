@@ -42,11 +42,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from dsmp.learn.gmr import GaussianMixtureRegression
+from dsmp.learn.lpv import LpvCertificate, check_lpv
 from dsmp.learn.lyapunov import Lyapunov, check_certificate
 from dsmp.region import scaled_box_samples
 from dsmp.rotations import Array
 
-MODES = ("none", "local", "global")
+MODES = ("none", "local", "global", "lpv")
 
 
 @dataclass
@@ -99,9 +100,13 @@ class StableField:
     decay_rate: float = 0.0  # alpha, 1/s
     v_near: float = float("inf")  # V below which the decay is exponential
     step_margin: float = 0.0  # tau (s): Euler steps up to tau keep the decrease
+    # lpv: the GMR is itself a mixture of stable linear systems (dsmp.learn.lpv), no repair
+    lpv: LpvCertificate | None = None
 
     @property
     def mode(self) -> str:
+        if self.lpv is not None:
+            return "lpv"
         if self.lyapunov is not None:
             return "global"
         return "local" if self.local is not None else "none"
@@ -189,6 +194,13 @@ def check_field(field: StableField, box: Array, samples: int = 2000, seed: int =
     candidate, ``alpha > 0``, and ``dV/dt <= -rho < 0`` on ``samples`` seeded states
     in ``box`` scaled by 2 about its centre, plus a shell around the attractor.
     """
+    if field.lpv is not None:
+        why = check_lpv(field.gmr, field.lpv)
+        if why:
+            return why
+        if not 0 < field.step_margin <= field.lpv.step * (1 + 1e-9):
+            return "the step margin is not within the LPV certificate's Euler step"
+        return None
     if field.local is not None:
         x_star = field.local.attractor
         extent = float(np.max(box[1] - box[0])) or 1.0

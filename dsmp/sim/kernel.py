@@ -21,6 +21,9 @@ import numpy as np
 from numba import njit
 
 from dsmp.control.qp_kernel import _dot, _mm, _mtv, _mv
+from dsmp.learn.coupling import OrientationCoupling
+from dsmp.learn.gmr import GaussianMixtureRegression
+from dsmp.learn.stability import StableField
 from dsmp.policy import DynamicalSystem
 from dsmp.rotations import Array
 
@@ -35,8 +38,21 @@ def pack_ds(ds: DynamicalSystem | None) -> tuple[Array, Array]:
     covariances; the local fix; the Lyapunov function and the decay margin parameters."""
     if ds is None:
         return _NO_DS
-    g, field = ds.gmr, ds.field
-    assert field is not None
+    assert ds.field is not None
+    return _pack(ds.gmr, ds.field, ds.representation == "axis-angle")
+
+
+def pack_coupling(c: OrientationCoupling | None) -> tuple[Array, Array, Array]:
+    """``(floats, ints, params)`` of an orientation coupling: its GMR ``E[r | x]`` packed as
+    a DS without repairs, and ``[offset (3), gain, max_angle, step]``."""
+    if c is None:
+        return (*_NO_DS, np.zeros(6))
+    floats, ints = _pack(c.gmr, StableField(c.gmr), False)
+    return floats, ints, np.concatenate([c.offset, [c.gain, c.max_angle, c.step]])
+
+
+def _pack(g: GaussianMixtureRegression, field: StableField,
+          axis_angle: bool) -> tuple[Array, Array]:
     k, d, e = g.n_components, g.in_dim, g.out_dim
     parts: list[Array] = [g._whiten.ravel(), g._whiten_offset, g._log_norm, g._gain.ravel(),
                           g._offset, g._cond_flat.ravel()]
@@ -58,8 +74,7 @@ def pack_ds(ds: DynamicalSystem | None) -> tuple[Array, Array]:
                   np.array([1.0, 0.0, 0.0, np.inf, 0.0]), np.zeros(0)]
     offsets = np.cumsum([0] + [len(p) for p in parts])
     ints = np.zeros(_N_INTS, dtype=np.int64)
-    ints[:7] = (k, d, e, local is not None, lyap is not None, n_terms,
-                ds.representation == "axis-angle")
+    ints[:7] = (k, d, e, local is not None, lyap is not None, n_terms, axis_angle)
     ints[7:7 + len(offsets)] = offsets
     floats = np.concatenate(parts).astype(float)
     return floats, ints
@@ -144,6 +159,93 @@ def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
         if need > 0.0:
             f -= (need / norm2) * grad
     return f, cov
+
+
+@njit(cache=True)
+def _gmr_jacobian(x: Array, fl: Array, it: Array) -> Array:
+    """``d E[y | x] / dx`` of a packed GMR (no repairs), ``(e, d)``:
+    ``sum_k h_k A_k + sum_k h_k y_k (g_k - sum_j h_j g_j)^T``, ``g_k = -W_k^T z_k``."""
+    k, d, e = it[_K], it[_D], it[_E]
+    o = it[7:]
+    whiten = fl[o[0]:o[1]].reshape(k * d, d)
+    gain = fl[o[3]:o[4]].reshape(k * e, d)
+    z = _mv(whiten, x) - fl[o[1]:o[2]]
+    log_norm = fl[o[2]:o[3]]
+    logw = np.empty(k)
+    for i in range(k):
+        s = 0.0
+        for j in range(d):
+            s += z[i * d + j] * z[i * d + j]
+        logw[i] = log_norm[i] - 0.5 * s
+    h = np.exp(logw - logw.max())
+    h /= h.sum()
+    y = _mv(gain, x) + fl[o[4]:o[5]]
+    g = np.zeros((k, d))
+    g_mean = np.zeros(d)
+    for i in range(k):
+        for b in range(d):
+            acc = 0.0
+            for a in range(d):
+                acc -= whiten[i * d + a, b] * z[i * d + a]
+            g[i, b] = acc
+            g_mean[b] += h[i] * acc
+    jac = np.zeros((e, d))
+    for i in range(k):
+        for a in range(e):
+            for b in range(d):
+                jac[a, b] += h[i] * (gain[i * e + a, b] + y[i * e + a] * (g[i, b] - g_mean[b]))
+    return jac
+
+
+@njit(cache=True)
+def _desired(x: Array, fl: Array, it: Array, params: Array) -> Array:
+    r, _ = _ds_query(x, fl, it)
+    r = r - params[:3]
+    angle = math.sqrt(_dot(r, r))
+    if angle > params[4]:
+        r = r * (params[4] / angle)
+    return r
+
+
+@njit(cache=True)
+def coupled_rate(x: Array, x_dot: Array, r: Array, cov_x: Array, fl: Array, it: Array,
+                 params: Array) -> tuple[Array, Array]:
+    """:meth:`dsmp.learn.coupling.OrientationCoupling.rate` of a packed coupling."""
+    gain, step = params[3], params[5]
+    speed = math.sqrt(_dot(x_dot, x_dot))
+    feed = np.zeros(3)
+    if speed > 0.0:
+        u = (step / speed) * x_dot
+        feed = (_desired(x + u, fl, it, params) - _desired(x - u, fl, it, params)) * (
+            speed / (2.0 * step))
+    r_d = _desired(x, fl, it, params)
+    _, cond = _ds_query(x, fl, it)
+    jac = _gmr_jacobian(x, fl, it)
+    cov = _mm(_mm(jac, cov_x), jac.T) + gain * gain * cond
+    return feed - gain * (r - r_d), 0.5 * (cov + cov.T)
+
+
+@njit(cache=True)
+def heun_rollout(x0: Array, attractor: Array, dt: float, steps: int, reach: float,
+                 fl: Array, it: Array) -> tuple[Array, int, bool]:
+    """Rollout of a packed DS from ``x0`` by Heun's method (explicit trapezoidal, second
+    order): ``(states, n, finite)``, stopped once within ``reach`` of the attractor
+    (``states[:n]`` are the visited states)."""
+    out = np.empty((steps + 1, x0.shape[0]))
+    x = x0.copy()
+    out[0] = x
+    for i in range(steps):
+        f, _ = _ds_query(x, fl, it)
+        g, _ = _ds_query(x + dt * f, fl, it)
+        x = x + 0.5 * dt * (f + g)
+        for j in range(x.shape[0]):
+            if not math.isfinite(x[j]):
+                return out, i + 1, False
+        out[i + 1] = x
+        d = x - attractor
+        if math.sqrt(_dot(d, d)) <= reach:
+            return out, i + 2, True
+    return out, steps + 1, True
 
 
 @njit(cache=True)
@@ -236,7 +338,8 @@ def task(p: Array, meas_p: Array, meas_q: Array, tp: Array, tq: Array, target_v:
          target_w: Array,
          prev_rel_q: Array, pos_f: Array, pos_i: Array, ori_f: Array, ori_i: Array,
          use_orientation: bool, orientation_on: bool, sequential: bool, switch: float,
-         hysteresis: float, floor: float, attractor_axis: Array) -> tuple:
+         hysteresis: float, floor: float, attractor_axis: Array, coup_f: Array,
+         coup_i: Array, coup_params: Array, coupled: bool) -> tuple:
     """Steps 2-4 of Table I from the measured pose (``p`` the true position, for the target's
     own motion): the pose in the target frame, both DS, the world-frame twist and the weights
     of Eq. 9.  Returns ``(p_dot, omega, W_x, W_w, rel_q, orientation_on)``."""
@@ -253,7 +356,13 @@ def task(p: Array, meas_p: Array, meas_q: Array, tp: Array, tq: Array, target_v:
     w_x = _weight(_mm(_mm(rot_t, cov_x), rot_t.T), floor)
     omega = np.zeros(3)
     w_w = np.zeros((3, 3))
-    if use_orientation:
+    if coupled:  # the orientation in step with the position (dsmp.learn.coupling)
+        r = _rotvec(rel_q)
+        r_dot, cov_r = coupled_rate(x, x_dot, r, cov_x, coup_f, coup_i, coup_params)
+        jl = _mm(rot_t, _left_jacobian(r))
+        omega = target_w + _mv(jl, r_dot)
+        w_w = _weight(_mm(_mm(jl, cov_r), jl.T), floor)
+    elif use_orientation:
         r = _rotvec(rel_q)
         if ori_i[_AXIS_ANGLE]:
             phi = math.sqrt(_dot(r, r))

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from dsmp.control.ik import IkTask, make_ik
+from dsmp.learn.coupling import OrientationCoupling
 from dsmp.policy import DynamicalSystem, Policy
 from dsmp.rotations import (
     Array,
@@ -155,12 +156,27 @@ def task_reference(pos_ds: DynamicalSystem, ori_ds: DynamicalSystem | None, p: A
     return p_dot, omega, w_x, w_w, rel_q, orientation_on
 
 
+def coupled_orientation(coupling: OrientationCoupling, pos_ds: DynamicalSystem, x: Array,
+                        rel_q: Array, rot_t: Array, target_w: Array) -> tuple[Array, Array]:
+    """``omega`` and ``W_w`` of an orientation coupled to the position
+    (:mod:`dsmp.learn.coupling`): ``r_dot = J_d(x) x_dot - k (r - r_d(x))``, then
+    ``omega = w* + R* J_l(r) r_dot`` as for the decoupled DS."""
+    r = quat_to_rotvec(rel_q)
+    x_dot, cov_x = pos_ds.velocity_and_covariance(x)
+    r_dot, cov_r = coupling.rate(x, x_dot, r, cov_x)
+    jl = rot_t @ so3_left_jacobian(r)
+    return target_w + jl @ r_dot, _weight(jl @ cov_r @ jl.T)
+
+
 def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         target_position: Array, target_quaternion: Array, options: LoopOptions,
         scenario: Any = None) -> Rollout:
     """Reproduce the task from ``q0`` towards the target, applying ``scenario``'s events."""
     pos_ds = policy.position
     ori_ds = policy.orientation if options.use_orientation else None
+    # orientation in step with position; the sequential baseline keeps the paper's DS
+    coupling = (policy.coupling if ori_ds is not None and pos_ds is not None
+                and options.coupling != "sequential" else None)
     ideal = isinstance(kin, IdealEndEffector)
     ik = None if ideal else make_ik(options.ik, kin.joints, options.dt, options.qp_solver,
                                     options.centering_weight, options.centering,
@@ -176,7 +192,9 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
     if compiled:
         from dsmp.sim import kernel
 
-        pos_pack, ori_pack = kernel.pack_ds(pos_ds), kernel.pack_ds(ori_ds)
+        pos_pack = kernel.pack_ds(pos_ds)
+        ori_pack = kernel.pack_ds(None if coupling is not None else ori_ds)
+        coupling_pack = kernel.pack_coupling(coupling)
         axis = (np.asarray(ori_ds.attractor[:3], float)
                 if ori_ds is not None and ori_ds.representation == "axis-angle" else zero3)
     out = Rollout()
@@ -221,12 +239,18 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         if compiled:
             p_dot, omega, w_x, w_w, rel_q, orientation_on = kernel.task(
                 p, meas_p, meas_q, tp, tq, target_v, target_w, prev_rel_q, *pos_pack,
-                *ori_pack, ori_ds is not None, orientation_on, sequential,
-                options.sequential_switch, _BRANCH_HYSTERESIS, COVARIANCE_FLOOR, axis)
+                *ori_pack, ori_ds is not None and coupling is None, orientation_on, sequential,
+                options.sequential_switch, _BRANCH_HYSTERESIS, COVARIANCE_FLOOR, axis,
+                *coupling_pack, coupling is not None)
         else:
             p_dot, omega, w_x, w_w, rel_q, orientation_on = task_reference(
-                pos_ds, ori_ds, p, meas_p, meas_q, tp, tq, target_v, target_w, prev_rel_q,
-                orientation_on, sequential, options.sequential_switch)
+                pos_ds, None if coupling is not None else ori_ds, p, meas_p, meas_q, tp, tq,
+                target_v, target_w, prev_rel_q, orientation_on, sequential,
+                options.sequential_switch)
+        if coupling is not None and not compiled:
+            rot_t = quat_to_matrix(tq)
+            omega, w_w = coupled_orientation(coupling, pos_ds, rot_t.T @ (meas_p - tp), rel_q,
+                                             rot_t, target_w)
         prev_rel_q = rel_q
         theta = kin.theta(q)
         command = np.concatenate([p_dot, omega])

@@ -48,7 +48,8 @@ def check_control_period(policy: Policy, dt: float, model_file: str) -> None:
     """Refuse a control period longer than the Euler step a DS's certificate covers."""
     for ds in policy.systems:
         tau = ds.field.step_margin
-        if ds.field.lyapunov is not None and tau > 0 and dt > tau * (1 + 1e-9):
+        certified = ds.field.lyapunov is not None or ds.field.lpv is not None
+        if certified and tau > 0 and dt > tau * (1 + 1e-9):
             duration = float(ds.info.get("demo_duration", float("nan")))
             raise DsmpError(f"--dt {dt:g} s is longer than the step the {ds.name} DS is "
                             f"certified for ({tau:g} s; its demonstrations last {duration:g} s); "

@@ -1,0 +1,103 @@
+r"""Model selection on what matters for a motion: held-out rollouts (``--select rollout``).
+
+BIC keeps falling with ``K`` on densely sampled trajectories (neighbouring samples are not
+independent), so it picks the top of its range; and the likelihood says nothing about where a
+DS *goes*.  Here each candidate (a number of components and a stability mode) is fitted on
+part of the demonstrations and rolled out from the first sample of each left-out one, and
+scored against it::
+
+    score = DTW(rollout, demo) / (n |demo|) + 0.1 [late] + 1 [not arrived]
+
+``DTW`` on both paths resampled to ``n = 100`` points (:func:`dsmp.metrics.dtw_distance`),
+divided by ``n`` and the demonstration's path length (so 0.05 is a mean distance of 5 % of
+the path); ``late``: the rollout first reaches 1 % of its start distance after 1.5x the
+demonstration's duration; ``not arrived``: not within 3x.  Folds: the demonstrations dealt
+round-robin into ``min(3, n_demos)`` groups (one demonstration: fitted and scored on itself).
+The candidate with the lowest mean score is refitted on all demonstrations; every score is
+stored in the model.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from dsmp.metrics import dtw_distance
+from dsmp.rotations import Array
+
+N_POINTS = 100
+MAX_FOLDS = 3
+STEPS = 400  # Heun steps over 3x the demonstration's duration
+
+
+def _resample(x: Array, n: int = N_POINTS) -> Array:
+    src = np.linspace(0.0, 1.0, len(x))
+    dst = np.linspace(0.0, 1.0, n)
+    return np.column_stack([np.interp(dst, src, x[:, i]) for i in range(x.shape[1])])
+
+
+def rollout_score(ds: Any, demo: Array, duration: float) -> float:
+    """Score of the DS ``ds``'s rollout from ``demo[0]`` against ``demo`` (see above);
+    the rollout runs in the compiled kernel (:func:`dsmp.sim.kernel.heun_rollout`)."""
+    from dsmp.sim.kernel import heun_rollout, pack_ds
+
+    attractor = np.asarray(ds.attractor, float)
+    dt = 3.0 * duration / STEPS
+    steps = STEPS
+    x0 = np.array(demo[0], float)
+    start = float(np.linalg.norm(x0 - attractor))
+    states, n, finite = heun_rollout(x0, attractor, dt, steps, 0.01 * start, *pack_ds(ds))
+    if not finite:
+        return math.inf
+    path = states[:n]
+    arrived = float(np.linalg.norm(path[-1] - attractor)) <= 0.01 * start
+    length = float(np.linalg.norm(np.diff(demo, axis=0), axis=1).sum())
+    scale = length if length > 0 else max(start, 1e-12)
+    score = dtw_distance(_resample(path), _resample(demo)) / (N_POINTS * scale)
+    if not arrived:
+        score += 1.0
+    elif (n - 1) * dt > 1.5 * duration:
+        score += 0.1
+    return score
+
+
+def folds(n_demos: int) -> list[tuple[list[int], list[int]]]:
+    """``(train, test)`` demonstration indices, round-robin."""
+    if n_demos < 2:
+        return [([0], [0])]
+    k = min(MAX_FOLDS, n_demos)
+    return [([i for i in range(n_demos) if i % k != f], [i for i in range(n_demos)
+                                                         if i % k == f]) for f in range(k)]
+
+
+def select(candidates: Sequence[tuple[int, str]], n_demos: int,
+           fit: Callable[[list[int], int, str], Any],
+           score: Callable[[Any, int], float]) -> tuple[tuple[int, str], list[dict[str, Any]]]:
+    """The candidate ``(K, mode)`` with the lowest mean held-out score, and every score.
+
+    ``fit(train_demos, K, mode)`` returns a model or raises (the candidate is then out);
+    ``score(model, demo)`` scores it on one left-out demonstration.
+    """
+    record = []
+    for k, mode in candidates:
+        scores = []
+        for train, test in folds(n_demos):
+            try:
+                model = fit(train, k, mode)
+            except Exception as exc:
+                record.append({"components": k, "stability": mode, "score": None,
+                               "error": str(exc)[:200]})
+                break
+            scores += [score(model, i) for i in test]
+        else:
+            value = float(np.mean(scores)) if scores else math.inf
+            record.append({"components": k, "stability": mode,
+                           "score": value if math.isfinite(value) else None})
+    valid = [r for r in record if r.get("score") is not None]
+    if not valid:
+        raise ValueError("no candidate model could be fitted and rolled out")
+    best = min(valid, key=lambda r: (r["score"], r["components"]))
+    return (int(best["components"]), str(best["stability"])), record
