@@ -20,8 +20,20 @@ TASKS = {
 }
 
 
-PAPER_FIT = ["--select", "bic", "--stability", "global", "--orientation-coupling", "none",
-             "--samples-per-demo", "0", "--background", "0"]
+def paper_model(dataset: Path, out: Path) -> Path:
+    """The paper's model, as dsmp fitted it before the fidelity work: K by BIC, the repaired
+    GMR with alpha = 3 / duration and V_near = 1 % of the starts' V, every sample, no
+    background, the orientation DS independent of the position."""
+    from dsmp.formats.dataset import read_dataset
+    from dsmp.formats.model import write_model
+    from dsmp.learn.fit import FitOptions, fit_policy
+
+    data = read_dataset(dataset)
+    duration = float(np.median([d.t[-1] for d in data.demos]))
+    options = FitOptions(stability="global", lyapunov="quadratic", seed=1,
+                         decay_rate=3.0 / duration, near_fraction=0.01)
+    write_model(out, fit_policy(data, options))
+    return out
 
 
 def run_cli(argv: list[str]) -> int:
@@ -43,10 +55,8 @@ def sample_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str
         model = base / f"{task}-model.h5"
         assert run_cli(["ingest", *csvs, *ingest_opts, "-o", dataset]) == 0
         assert run_cli(["fit", dataset, *fit_opts, "--seed", "1", "-o", model]) == 0
-        # the paper's model: BIC, the repaired GMR, orientation DS independent of position
-        paper = base / f"{task}-paper-model.h5"
-        assert run_cli(["fit", dataset, *fit_opts, "--seed", "1", *PAPER_FIT, "-o", paper]) == 0
-        out[task] = {"dataset": dataset, "model": model, "paper_model": paper}
+        out[task] = {"dataset": dataset, "model": model,
+                     "paper_model": paper_model(dataset, base / f"{task}-paper-model.h5")}
     return out
 
 

@@ -718,16 +718,9 @@ def assert_orientation_continuous(dataset_path: Path, start_angles: list[float])
         assert np.abs(demo.rotvec_velocity).max() < 3.0 * angle / DURATION
 
 
-EULER_OVERSHOOT = pytest.mark.xfail(
-    strict=True, reason="a known limit (README, Stability): the axis-angle DS of demonstrations "
-    "starting at exactly pi is steep near its target, and explicit Euler at the 4 ms this test "
-    "integrates with overshoots and stalls ~0.06 away (the loop's 2 ms converges); the Euler "
-    "margin covers the tangential part of a step only")
-
 
 @pytest.mark.parametrize("flip", [False, True], ids=["signs_kept", "signs_alternating"])
-@pytest.mark.parametrize("name", [pytest.param(n, marks=EULER_OVERSHOOT) if n == "pi" else n
-                                  for n in sorted(HALF_TURNS)])
+@pytest.mark.parametrize("name", sorted(HALF_TURNS))
 def test_orientation_near_half_a_turn(name: str, flip: bool, tmp_path, capsys) -> None:
     angles = HALF_TURNS[name]
     built = ingest_fit(tmp_path, name, half_turn_demos(angles, flip), capsys)
@@ -807,11 +800,7 @@ def _start_configurations() -> list[Any]:
     return [
         ("ur5", "zeros_stretched", np.zeros(6)),
         ("ur5", "all_lower", ur5.lower.copy()),
-        pytest.param("ur5", "all_upper", ur5.upper.copy(), marks=pytest.mark.xfail(
-            strict=True, reason="a known limit: with every joint on its upper stop the task "
-            "would move each one further up, so zero velocity is the optimum of Eq. 9-10 "
-            "under the step bounds (the QP solves, the arm holds still); getting off the stops "
-            "needs a homing move first (README, Limitations)")),
+        ("ur5", "all_upper", ur5.upper.copy()),
         ("ur5", "elbow_at_limit", elbow),
         ("katana", "zeros_stretched", np.zeros(6)),
         ("katana", "all_lower", lo.copy()),

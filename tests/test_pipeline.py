@@ -276,7 +276,7 @@ def test_inspect_json_is_stable(sample_files, capsys) -> None:
         outputs.append(capsys.readouterr().out)
     assert outputs[0] == outputs[1]
     summary = json.loads(outputs[0])
-    assert set(summary["systems"]) == {"position", "orientation"}
+    assert set(summary["systems"]) == {"position", "orientation", "coupling"}
     assert SAMPLE.exists()
 
 

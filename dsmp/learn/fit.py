@@ -271,14 +271,15 @@ def _fit_system(dataset: Dataset, name: str, representation: str,
         ks = [options.components]
 
     def score(ds: DynamicalSystem, i: int) -> float:
-        return rollout_score(ds, per_demo[i][:, :d], float(durations[i]))
+        return rollout_score(ds, per_demo[i][:, :d], float(durations[i]), per_demo[i][:, d:])
 
     try:
         (k, mode), record = select([(k, m) for m in modes for k in ks], len(per_demo),
                                    lambda idx, k, m: build(idx, replace(options, components=k,
                                                                         stability=m)), score)
-    except ValueError:  # no candidate fits: the smallest on everything says why, in one line
-        return build(everything, replace(options, components=min(ks), stability=modes[0]))
+    except ValueError:  # no candidate fits: BIC on everything (it says why, in one line)
+        return build(everything, replace(options, components=options.components,
+                                         stability=modes[0], selection="bic"))
     ds = build(everything, replace(options, components=k, stability=mode))
     ds.info["selection"] = {"criterion": "held-out rollouts (dsmp.learn.selection)",
                             "chosen": {"components": k, "stability": mode},

@@ -6,12 +6,16 @@ DS *goes*.  Here each candidate (a number of components and a stability mode) is
 part of the demonstrations and rolled out from the first sample of each left-out one, and
 scored against it::
 
-    score = DTW(rollout, demo) / (n |demo|) + 0.1 [late] + 1 [not arrived]
+    score = DTW(rollout, demo) / (n |demo|) + 0.05 |ln(T / T_demo)|
+            + 0.05 mean_i |f(x_i) - x_dot_i| / mean_i |x_dot_i|      (+ 1 if not arrived)
 
 ``DTW`` on both paths resampled to ``n = 100`` points (:func:`dsmp.metrics.dtw_distance`),
 divided by ``n`` and the demonstration's path length (so 0.05 is a mean distance of 5 % of
-the path); ``late``: the rollout first reaches 1 % of its start distance after 1.5x the
-demonstration's duration; ``not arrived``: not within 3x.  Folds: the demonstrations dealt
+the path); ``T`` the time the rollout first comes within 1 % of its start distance of the
+target, against the demonstration's duration (twice too fast or too slow costs 0.035); the
+last term the field's velocity error at the demonstration's own samples (its speed profile,
+which a path distance does not see); a rollout that has not arrived within 3x the duration
+scores 1 more.  Folds: the demonstrations dealt
 round-robin into ``min(3, n_demos)`` groups (one demonstration: fitted and scored on itself).
 The candidate with the lowest mean score is refitted on all demonstrations; every score is
 stored in the model.
@@ -31,6 +35,8 @@ from dsmp.rotations import Array
 N_POINTS = 100
 MAX_FOLDS = 3
 STEPS = 400  # Heun steps over 3x the demonstration's duration
+TIME_WEIGHT = 0.05  # of |ln(arrival time / demonstration duration)|
+VELOCITY_WEIGHT = 0.05  # of the field's mean velocity error on the demonstration, relative
 
 
 def _resample(x: Array, n: int = N_POINTS) -> Array:
@@ -39,7 +45,7 @@ def _resample(x: Array, n: int = N_POINTS) -> Array:
     return np.column_stack([np.interp(dst, src, x[:, i]) for i in range(x.shape[1])])
 
 
-def rollout_score(ds: Any, demo: Array, duration: float) -> float:
+def rollout_score(ds: Any, demo: Array, duration: float, velocity: Array | None = None) -> float:
     """Score of the DS ``ds``'s rollout from ``demo[0]`` against ``demo`` (see above);
     the rollout runs in the compiled kernel (:func:`dsmp.sim.kernel.heun_rollout`)."""
     from dsmp.sim.kernel import heun_rollout, pack_ds
@@ -57,11 +63,15 @@ def rollout_score(ds: Any, demo: Array, duration: float) -> float:
     length = float(np.linalg.norm(np.diff(demo, axis=0), axis=1).sum())
     scale = length if length > 0 else max(start, 1e-12)
     score = dtw_distance(_resample(path), _resample(demo)) / (N_POINTS * scale)
+    if velocity is not None and len(velocity):
+        predicted = ds.velocity_batch(demo)
+        speed = float(np.mean(np.linalg.norm(velocity, axis=1)))
+        if speed > 0:
+            score += VELOCITY_WEIGHT * float(
+                np.mean(np.linalg.norm(predicted - velocity, axis=1))) / speed
     if not arrived:
-        score += 1.0
-    elif (n - 1) * dt > 1.5 * duration:
-        score += 0.1
-    return score
+        return score + 1.0
+    return score + TIME_WEIGHT * abs(math.log(max((n - 1) * dt, dt) / duration))
 
 
 def folds(n_demos: int) -> list[tuple[list[int], list[int]]]:
