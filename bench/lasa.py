@@ -83,7 +83,7 @@ from threadpoolctl import threadpool_limits
 
 from dsmp.demonstrations import Demonstration
 from dsmp.formats.dataset import Dataset
-from dsmp.learn.fit import FitOptions, fit_policy
+from dsmp.learn.fit import FitOptions, fit_options, fit_policy
 from dsmp.metrics import convergence, direction_error, dtw_distance, swept_area, velocity_rmse
 from dsmp.region import region_of_applicability
 
@@ -98,6 +98,8 @@ SHAPES = (
 )  # the 26 single-pattern shapes, in the dataset's (case-insensitive) alphabetical order
 
 VARIANTS: dict[str, dict[str, Any]] = {
+    "default": {"cli_defaults": True},  # dsmp fit's defaults (dsmp.learn.fit.CLI_DEFAULTS)
+    "lpv": {"stability": "lpv"},
     "none": {"stability": "none"},
     "local": {"stability": "local"},
     "global-identity": {"stability": "global", "lyapunov": "identity"},
@@ -274,9 +276,12 @@ def run_shape(task: ShapeTask) -> ShapeResult:
         result = ShapeResult(task.name, {}, train=[d.position for d in train],
                              test=[d.position for d in test])
         for variant, kwargs in task.variants.items():
-            wanted = str(kwargs.get("stability", "none"))
+            kwargs = dict(kwargs)
+            cli = bool(kwargs.pop("cli_defaults", False))
+            wanted = "auto" if cli else str(kwargs.get("stability", "none"))
             try:
-                options = FitOptions(**{**task.common, **kwargs})
+                make = fit_options if cli else FitOptions
+                options = make(**{**task.common, **kwargs})
                 start = time.perf_counter()
                 policy = fit_policy(dataset, options)
                 fit_s = time.perf_counter() - start

@@ -256,6 +256,12 @@ def run_job(job: Job) -> dict[str, Any]:
                 "path_length_ratio": path_length(p_roll) / path_length(p_demo),
                 "joint_limit_violations": int(a["violations"].sum()),
             })
+            if robot == "none":  # for the figure
+                pick = np.unique(np.linspace(0, len(p_roll) - 1, 200).round().astype(int))
+                dots = np.clip(np.abs(q_roll[pick] @ q_demo[-1]), 0.0, 1.0)
+                record["path"] = p_roll[pick].tolist()
+                record["angle_time"] = a["time"][pick].tolist()
+                record["angle"] = (2.0 * np.arccos(dots)).tolist()
             record["position_dtw_ratio"] = dtw / nearest[0]
             record["orientation_ratio"] = ori / record["orientation_floor_rad"]
             out["rollouts"].append(record)
@@ -337,7 +343,8 @@ def figure(task: str, data: np.ndarray, results: list[dict[str, Any]], variant: 
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
-    ax.set_title(f"{task}: training demos (grey), test demos (dashed), {variant} (colour)")
+    ax.set_title(f"{task}: training demos (grey), test demos (dashed),\n"
+                 f"reproductions from the test starts ({variant}, colour)", fontsize=9)
     ax2 = fig.add_subplot(1, 2, 2)
     for r in res["rollouts"]:
         if r["robot"] == "none" and "angle" in r:
@@ -348,7 +355,8 @@ def figure(task: str, data: np.ndarray, results: list[dict[str, Any]], variant: 
         ang = 2 * np.arccos(np.clip(np.abs(q @ q[-1]), 0, 1))
         ax2.plot(np.arange(len(q)) * DEMO_DURATION / len(q), np.degrees(ang), "k--", lw=0.8)
     ax2.set_xlabel("time (s)")
-    ax2.set_ylabel("angle to the target orientation (deg)")
+    ax2.set_ylabel("angle to the test demo's final orientation (deg)")
+    ax2.set_title("orientation against time: reproductions (colour), test demos (dashed)")
     ax2.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / f"{task}.png", dpi=80)
@@ -398,6 +406,9 @@ def main(argv: Sequence[str] | None = None) -> int:
               "wall_s": wall, "variants": VARIANTS, "summary": table, "results": results}
     (args.out / "robottasks.json").write_text(json.dumps(report, indent=1, default=float))
     (args.out / "robottasks.md").write_text(text + "\n")
+    for task in args.tasks:
+        figure(task, load_task(args.data / f"{task}.npy"), results, args.figure_variant,
+               args.out)
     return 0
 
 

@@ -77,7 +77,13 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
 
     Example: dsmp ingest sample_data/katana_brick/*.csv -o out/katana_brick/dataset.h5
     """
-    from dsmp.demonstrations import IngestOptions, check_consistent, process_demonstrations
+    from dsmp.demonstrations import (
+        TARGET_SPREAD_WARNING,
+        IngestOptions,
+        check_consistent,
+        process_demonstrations,
+        target_offsets,
+    )
     from dsmp.formats.dataset import Dataset, write_dataset
     from dsmp.formats.demo_csv import read_demo_csv
     from dsmp.formats.hdf5 import check_output_path
@@ -117,6 +123,16 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
         provenance=provenance,
     )
     write_dataset(output, dataset, order, window)
+    # without target columns each demo's final pose is its target: a wide spread of them is
+    # worth a word (with target columns, different targets are what was recorded)
+    dist, angle = target_offsets(demos)
+    limit_p, limit_r = TARGET_SPREAD_WARNING
+    implicit = all(r.target_position is None and r.target_quaternion is None for r in raws)
+    if implicit and (dist.max(initial=0.0) > limit_p or angle.max(initial=0.0) > limit_r):
+        click.echo(f"warning: the demonstrations' targets (their final poses) differ by up to "
+                   f"{dist.max() * 1000:.1f} mm and {math.degrees(angle.max()):.1f} degrees "
+                   "from their mean (the model's reference target); dsmp inspect shows each",
+                   err=True)
     click.echo(f"wrote {output}: {len(demos)} demonstrations, {dataset.n_samples} samples",
                err=True)
 

@@ -79,6 +79,24 @@ class Demonstration:
         return len(self.t)
 
 
+TARGET_SPREAD_WARNING = (0.01, math.radians(5.0))  # m, rad: ingest warns beyond either
+
+
+def target_offsets(demos: list[Demonstration]) -> tuple[Array, Array]:
+    """Each demonstration's final target pose against the mean of them: the distance (m) and
+    the angle (rad).  Zeros where a demonstration has no position or orientation."""
+    dist, angle = np.zeros(len(demos)), np.zeros(len(demos))
+    positions = [d.target_position[-1] for d in demos if d.target_position is not None]
+    if positions and len(positions) == len(demos):
+        dist = np.linalg.norm(np.stack(positions) - np.mean(positions, axis=0), axis=1)
+    quats = [d.target_quaternion[-1] for d in demos if d.target_quaternion is not None]
+    if quats and len(quats) == len(demos):
+        mean = mean_quaternion(np.stack(quats))
+        dots = np.clip(np.abs(np.stack(quats) @ mean), 0.0, 1.0)
+        angle = 2.0 * np.arccos(dots)
+    return dist, angle
+
+
 def process_demonstrations(raws: list[RawDemonstration], options: IngestOptions,
                            names: list[str] | None = None) -> list[Demonstration]:
     """:func:`process_demonstration` for every demonstration of a dataset.

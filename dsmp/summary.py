@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from dsmp.demonstrations import target_offsets
 from dsmp.errors import DsmpError
 from dsmp.formats import dataset as dataset_format
 from dsmp.formats import model as model_format
@@ -39,7 +40,8 @@ def _demo_floats(dataset: dataset_format.Dataset) -> int:
 def dataset_summary(path: str | Path) -> dict[str, Any]:
     ds = dataset_format.read_dataset(path)
     demos = []
-    for d in ds.demos:
+    offsets = target_offsets(ds.demos)
+    for i, d in enumerate(ds.demos):
         entry: dict[str, Any] = {
             "name": d.name,
             "source": d.source,
@@ -58,6 +60,12 @@ def dataset_summary(path: str | Path) -> dict[str, Any]:
         if d.rotvec is not None:
             entry["start_angle_deg"] = round(math.degrees(float(np.linalg.norm(d.rotvec[0]))), 4)
             entry["end_angle_deg"] = round(math.degrees(float(np.linalg.norm(d.rotvec[-1]))), 4)
+        if d.target_position is not None:
+            entry["target_position_m"] = [round(float(v), 6) for v in d.target_position[-1]]
+            entry["target_offset_mm"] = round(1000.0 * float(offsets[0][i]), 4)
+        if d.target_quaternion is not None:
+            entry["target_quaternion"] = [round(float(v), 6) for v in d.target_quaternion[-1]]
+            entry["target_offset_deg"] = round(math.degrees(float(offsets[1][i])), 4)
         demos.append(entry)
     return {
         "file": str(path),
@@ -174,8 +182,9 @@ def render_text(summary: dict[str, Any]) -> str:
             f"  {summary['n_demos']} demonstrations, {summary['n_samples']} samples, "
             f"{' + '.join(dims)} in the target frame"
         )
-        header = f"  {'demo':<10} {'source':<22} {'samples':>7} {'dur s':>7} {'path m':>8} " \
-                 f"{'start m':>8} {'end mm':>7} {'start deg':>9} {'end deg':>8}"
+        header = (f"  {'demo':<10} {'source':<22} {'samples':>7} {'dur s':>7} {'path m':>8} "
+                  f"{'start m':>8} {'end mm':>7} {'start deg':>9} {'end deg':>8} "
+                  f"{'target mm':>9} {'target deg':>9}")
         lines.append(header)
         for d in summary["demos"]:
             def fmt(key: str, scale: float = 1.0, width: int = 8, prec: int = 3,
@@ -186,7 +195,8 @@ def render_text(summary: dict[str, Any]) -> str:
                 f"  {d['name']:<10} {src[-22:]:<22} {d['samples']:>7} {d['duration_s']:>7.2f} "
                 f"{fmt('path_length_m')} {fmt('start_distance_m')} "
                 f"{fmt('end_distance_m', 1000, 7, 2)} {fmt('start_angle_deg', 1, 9, 1)} "
-                f"{fmt('end_angle_deg', 1, 8, 2)}"
+                f"{fmt('end_angle_deg', 1, 8, 2)} {fmt('target_offset_mm', 1, 9, 2)} "
+                f"{fmt('target_offset_deg', 1, 9, 2)}"
             )
         lines.append(f"  demonstrations as [state; velocity] floats: "
                      f"{summary['demonstration_bytes']} bytes")
