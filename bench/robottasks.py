@@ -7,11 +7,14 @@ data are not part of dsmp: this script reads them from ``--data`` (default
 missing.
 
 Protocol (the data's README): 10 s per demonstration (100 Hz); demonstrations 0-5 train, 6-8
-test.  Each variant of :data:`VARIANTS` is fitted with ``dsmp fit``'s defaults plus its own
-options, then reproduced from the first sample of each test demonstration towards that
-demonstration's final pose, on the ideal end effector (the DS alone) and on the Panda
-(``panda``, the arm the data were recorded on: the IK of Eq. 9-10 in the closed loop).  Against
-the test demonstration:
+test (``--protocol cv``: three folds, every demonstration tested once, for choosing
+defaults on nine starts rather than three).  Each variant of :data:`VARIANTS` is fitted with
+``dsmp fit``'s defaults plus its own options (ingest's defaults before: one position frame),
+then reproduced from the first sample of each test demonstration towards the model's reference
+target (the training demonstrations' mean final pose, what ``dsmp reproduce`` uses by
+default), on the ideal end effector (the DS alone, 200 Hz) and on the Panda (``panda``, the arm
+the data were recorded on, in its base frame: the IK of Eq. 9-10 in the closed loop, 500 Hz).
+Against the test demonstration:
 
 * position DTW: both paths resampled to 1000 points, DTW on position (Euclidean, cm), the sum
   of distances along the warping path;
@@ -383,9 +386,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     missing = [t for t in args.tasks if not (args.data / f"{t}.npy").is_file()]
     if missing:
-        print(f"error: {args.data}: RoboTasks9 data not found ({', '.join(missing)}.npy "
-              "missing); give the folder with --data (make bench-robottasks "
-              "ROBOTTASKS=PATH)", file=sys.stderr)
+        names = ", ".join(f"{t}.npy" for t in missing)
+        print(f"error: {args.data}: RoboTasks9 data not found ({names} missing); give the "
+              "folder with --data (make bench-robottasks ROBOTTASKS=PATH)", file=sys.stderr)
         return 2
     jobs = [Job(task, str(args.data / f"{task}.npy"), v, VARIANTS[v], args.duration,
                 tuple(args.robots), train, test)

@@ -256,3 +256,15 @@ def test_cli_defaults_are_the_library_defaults() -> None:
         if key in defaults:
             assert defaults[key] == value, key
     assert math.isclose(defaults["coupling_gain"], fit_options().coupling_gain)
+
+
+def test_robottasks_benchmark_says_when_the_data_are_missing(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    bench = Path(__file__).resolve().parent.parent / "bench" / "robottasks.py"
+    done = subprocess.run([sys.executable, str(bench), "--data", str(tmp_path)],
+                          capture_output=True, text=True, timeout=120)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1, done.stderr
+    assert lines[0].startswith("error:") and "--data" in lines[0] and "pouring.npy" in lines[0]

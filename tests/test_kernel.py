@@ -7,7 +7,7 @@ import pytest
 
 from dsmp.control.ik import IkTask, QpIk
 from dsmp.formats.dataset import read_dataset
-from dsmp.learn.fit import FitOptions, fit_policy
+from dsmp.learn.fit import FitOptions, fit_options, fit_policy
 from dsmp.robots import load_robot, random_configuration
 from dsmp.rotations import quat_normalize
 from dsmp.sim import kernel
@@ -22,6 +22,8 @@ VARIANTS = {
     "global-wsaqf": FitOptions(components=5, stability="global", lyapunov="wsaqf", seed=1),
     "axis-angle": FitOptions(components=5, stability="global", orientation="axis-angle",
                              seed=1),
+    "coupled-lpv": fit_options(components=5, stability="lpv", seed=1),
+    "coupled-global": fit_options(components=5, stability="global", seed=1),
 }
 
 
@@ -90,8 +92,9 @@ def test_qp_data_matches_the_reference(robot: str, centering: str) -> None:
             np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-9)
 
 
-def test_compiled_rollout_equals_the_numpy_rollout(policies) -> None:
-    policy = policies["global-quadratic"]
+@pytest.mark.parametrize("variant", ["global-quadratic", "coupled-lpv", "coupled-global"])
+def test_compiled_rollout_equals_the_numpy_rollout(policies, variant: str) -> None:
+    policy = policies[variant]
     kin = ArmKinematics(load_robot("ur5"))
     q0 = random_configuration(kin.robot, np.random.default_rng(1), 0.2)
     p, quat, _ = kin.pose_and_jacobian(q0)
@@ -101,3 +104,20 @@ def test_compiled_rollout_equals_the_numpy_rollout(policies) -> None:
     for key in ("q", "v", "rel_position", "rel_rotvec", "command"):
         np.testing.assert_allclose(runs[0][key], runs[1][key], rtol=1e-7, atol=1e-9,
                                    err_msg=key)
+
+
+def test_coupled_rate_matches_the_reference(policies) -> None:
+    policy = policies["coupled-global"]
+    c, pos = policy.coupling, policy.position
+    assert c is not None
+    packed = kernel.pack_coupling(c)
+    rng = np.random.default_rng(3)
+    box = pos.bounding_box
+    for _ in range(100):  # inside, around and far outside the demonstrations
+        x = box.mean(axis=0) + (box[1] - box[0]) * rng.uniform(-2.0, 2.0, 3)
+        x_dot, cov_x = pos.velocity_and_covariance(x)
+        r = rng.normal(0, 0.5, 3)
+        ref = c.rate(x, x_dot, r, cov_x)
+        got = kernel.coupled_rate(x, x_dot, r, cov_x, *packed)
+        for a, b in zip(got, ref, strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-10)

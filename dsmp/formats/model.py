@@ -25,7 +25,7 @@ Layout::
             lyapunov_p0 (d, d), lyapunov_p (L, d, d), lyapunov_mu (L, d), lyapunov_centre (d,)
             lpv: attrs mode="lpv", decay_rate, step_margin, lpv_step; array lpv_p (d, d)
     /coupling         (format_version 2; orientation coupled to position, dsmp.learn.coupling)
-        attrs: kind ("position"), gain (k, 1/s), max_angle (rad), step (m)
+        attrs: kind ("position"), gain (k, 1/s), max_angle (rad), step (m), max_rate (rad/s)
         priors (K,), means (K, 6), covariances (K, 6, 6)   GMM over [x; r]
         offset (3,)   E[r | x = 0], subtracted
 
@@ -113,6 +113,7 @@ def _write_coupling(g: h5py.Group, c: OrientationCoupling) -> None:
     g.attrs["gain"] = float(c.gain)
     g.attrs["max_angle"] = float(c.max_angle)
     g.attrs["step"] = float(c.step)
+    g.attrs["max_rate"] = float(c.max_rate)
     write_array(g, "priors", c.gmr.priors)
     write_array(g, "means", c.gmr.means)
     write_array(g, "covariances", c.gmr.covariances)
@@ -132,12 +133,14 @@ def _read_coupling(g: h5py.Group, path: str | Path) -> OrientationCoupling:
                                         in_dim=3)
     except np.linalg.LinAlgError:
         raise _damaged("'/coupling' covariances are not positive definite", path) from None
-    attrs = {key: g.attrs.get(key) for key in ("gain", "max_angle", "step")}
+    attrs = {key: g.attrs.get(key) for key in ("gain", "max_angle", "step", "max_rate")}
     if not all(finite_number(v) for v in attrs.values()):
-        raise _damaged("'/coupling' attributes gain, max_angle, step must be numbers", path)
+        raise _damaged("'/coupling' attributes gain, max_angle, step, max_rate must be "
+                       "finite numbers", path)
     coupling = OrientationCoupling(gmr=gmr, offset=read_array(g, "offset", path),
                                    gain=float(attrs["gain"]), max_angle=float(attrs["max_angle"]),
-                                   step=float(attrs["step"]))
+                                   step=float(attrs["step"]),
+                                   max_rate=float(attrs["max_rate"]))
     why = check_coupling(coupling)
     if why:
         raise _damaged(f"'/coupling': {why}", path)

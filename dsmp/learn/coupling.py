@@ -14,9 +14,10 @@ is instead made a learned function of the position, tracked by a stable DS:
   change of ``r_d`` along the position's motion (feed-forward) and ``k > 0`` the gain.
 
 Then the tracking error ``e = r - r_d(x)`` obeys ``e_dot = -k e`` exactly: it decays as
-``exp(-k t)`` whatever the position does.  The position DS converges to ``x = 0`` (its own
-certificate), ``r_d`` is continuous with ``r_d(0) = 0``, so ``r = r_d(x) + e -> 0``: the
-orientation reaches the target, at the pace of the position.
+``exp(-k t)`` whatever the position does (while ``|r_dot|`` stays below ``max_rate``, twice
+the fastest demonstrated turn; beyond it the command is scaled down).  The position DS
+converges to ``x = 0`` (its own certificate), ``r_d`` is continuous with ``r_d(0) = 0``, so
+``r = r_d(x) + e -> 0``: the orientation reaches the target, at the pace of the position.
 
 The covariance the IK weights by (Eq. 9) is propagated through the same expression:
 ``Cov[r_dot] = J_d Cov[x_dot] J_d^T + k^2 Cov[r | x]``.
@@ -43,11 +44,14 @@ class OrientationCoupling:
     gain: float  # k (1/s)
     max_angle: float  # rad: |r_d| is capped here
     step: float  # m: finite-difference step of the feed-forward term
+    max_rate: float = np.inf  # rad/s: |r_dot| is capped here
 
     def desired(self, x: Array) -> Array:
-        """``r_d(x)``, capped at ``max_angle``."""
-        r = self.gmr.predict(np.asarray(x, float)) - self.offset
-        angle = float(np.sqrt(r @ r))
+        """``r_d(x)``, capped at ``max_angle`` (non-finite only for non-finite inputs or a
+        damaged model; the control loop turns a non-finite command into the safe one)."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            r = self.gmr.predict(np.asarray(x, float)) - self.offset
+            angle = float(np.sqrt(r @ r))
         return r * (self.max_angle / angle) if angle > self.max_angle else r
 
     def rate(self, x: Array, x_dot: Array, r: Array, cov_x: Array) -> tuple[Array, Array]:
@@ -67,22 +71,39 @@ class OrientationCoupling:
         _, cond = self.gmr.predict_with_covariance(x)
         jac = self.gmr.jacobian(x)
         cov = jac @ cov_x @ jac.T + self.gain**2 * cond
-        return feed - self.gain * (np.asarray(r, float) - r_d), 0.5 * (cov + cov.T)
+        r_dot = feed - self.gain * (np.asarray(r, float) - r_d)
+        rate = float(np.sqrt(r_dot @ r_dot))
+        if rate > self.max_rate:
+            r_dot = r_dot * (self.max_rate / rate)
+        return r_dot, 0.5 * (cov + cov.T)
+
+
+RATE_FACTOR = 2.0  # |r_dot| <= RATE_FACTOR x the fastest demonstrated turn
 
 
 def make_coupling(gmr: GaussianMixtureRegression, positions: Array, rotvecs: Array,
-                  duration: float, gain_factor: float) -> OrientationCoupling:
+                  rotvec_rates: Array, duration: float,
+                  gain_factor: float) -> OrientationCoupling:
     """The coupling for a GMR of ``r`` on ``x`` fitted to the demonstrations' samples.
 
     ``k = gain_factor / duration`` (the tracking error decays ``gain_factor`` e-folds over a
-    demonstration's duration); ``max_angle`` the largest demonstrated angle (at least 1e-6).
+    demonstration's duration); ``max_angle`` the largest demonstrated angle (at least 1e-6);
+    ``max_rate`` twice the fastest demonstrated ``|r_dot|``, and at least the rate that
+    turns ``max_angle`` in a duration: where ``r_d`` changes steeply in space (between
+    components, away from the data) the feed-forward would demand a spin no demonstration
+    made; the command is scaled down to it (the tracking then decays more slowly, and
+    exponentially again once the position slows near the target).
     """
     positions = np.asarray(positions, float)
     scale = float(np.sqrt(np.mean(np.sum(positions**2, axis=1))))
-    angle = float(np.max(np.linalg.norm(np.asarray(rotvecs, float), axis=1), initial=0.0))
+    angle = max(float(np.max(np.linalg.norm(np.asarray(rotvecs, float), axis=1),
+                             initial=0.0)), 1e-6)
+    fastest = float(np.max(np.linalg.norm(np.asarray(rotvec_rates, float), axis=1),
+                           initial=0.0))
     return OrientationCoupling(gmr=gmr, offset=gmr.predict(np.zeros(3)),
-                               gain=gain_factor / duration, max_angle=max(angle, 1e-6),
-                               step=max(1e-4 * scale, 1e-12))
+                               gain=gain_factor / duration, max_angle=angle,
+                               step=max(1e-4 * scale, 1e-12),
+                               max_rate=max(RATE_FACTOR * fastest, angle / duration))
 
 
 def check_coupling(c: OrientationCoupling) -> str | None:
@@ -92,7 +113,7 @@ def check_coupling(c: OrientationCoupling) -> str | None:
     if c.offset.shape != (3,) or not np.all(np.isfinite(c.offset)):
         return "the coupling offset must be 3 finite numbers"
     for name, value, top in (("gain", c.gain, 1e4), ("max_angle", c.max_angle, 4 * np.pi),
-                             ("step", c.step, 1e3)):
+                             ("step", c.step, 1e3), ("max_rate", c.max_rate, 1e4)):
         if not (np.isfinite(value) and 0.0 < value <= top):
             return f"the coupling {name} must be in (0, {top:g}], got {value!r}"
     if float(np.linalg.norm(c.desired(np.zeros(3)))) > 1e-9:

@@ -384,6 +384,7 @@ def _coupling(dataset: Dataset, phase: np.ndarray, durations: np.ndarray,
     ``--select rollout`` its K is the one predicting the left-out demonstrations' orientation
     from their positions best (mean error, :func:`dsmp.learn.selection.folds`)."""
     per_demo = [np.hstack([d.position, d.rotvec]) for d in dataset.demos]
+    rates = np.vstack([d.rotvec_velocity for d in dataset.demos])
     phases = [d.t / d.t[-1] for d in dataset.demos]
     data = np.vstack(per_demo)
     opts = options
@@ -411,5 +412,5 @@ def _coupling(dataset: Dataset, phase: np.ndarray, durations: np.ndarray,
     result = _fit_one(data, phase, opts, "coupling", dataset.path)
     gmm = result.gmm
     gmr = GaussianMixtureRegression(gmm.priors, gmm.means, gmm.covariances, in_dim=3)
-    return make_coupling(gmr, data[:, :3], data[:, 3:], float(np.median(durations)),
+    return make_coupling(gmr, data[:, :3], data[:, 3:], rates, float(np.median(durations)),
                          options.coupling_gain)

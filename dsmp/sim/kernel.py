@@ -44,11 +44,12 @@ def pack_ds(ds: DynamicalSystem | None) -> tuple[Array, Array]:
 
 def pack_coupling(c: OrientationCoupling | None) -> tuple[Array, Array, Array]:
     """``(floats, ints, params)`` of an orientation coupling: its GMR ``E[r | x]`` packed as
-    a DS without repairs, and ``[offset (3), gain, max_angle, step]``."""
+    a DS without repairs, and ``[offset (3), gain, max_angle, step, max_rate]``."""
     if c is None:
-        return (*_NO_DS, np.zeros(6))
+        return (*_NO_DS, np.zeros(7))
     floats, ints = _pack(c.gmr, StableField(c.gmr), False)
-    return floats, ints, np.concatenate([c.offset, [c.gain, c.max_angle, c.step]])
+    return floats, ints, np.concatenate([c.offset, [c.gain, c.max_angle, c.step,
+                                                    c.max_rate]])
 
 
 def _pack(g: GaussianMixtureRegression, field: StableField,
@@ -81,6 +82,20 @@ def _pack(g: GaussianMixtureRegression, field: StableField,
 
 
 @njit(cache=True)
+def _weights(z: Array, log_norm: Array, k: int, d: int) -> Array:
+    """GMR activations ``h_k`` from the whitened offsets ``z`` (log-sum-exp, sum to one)."""
+    logw = np.empty(k)
+    for i in range(k):
+        s = 0.0
+        for j in range(d):
+            s += z[i * d + j] * z[i * d + j]
+        logw[i] = log_norm[i] - 0.5 * s
+    h = np.exp(logw - logw.max())
+    h /= h.sum()
+    return h
+
+
+@njit(cache=True)
 def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
     """``f(x)`` (GMR, local fix, global repair) and ``Cov[y | x]`` of a packed DS."""
     k, d, e = it[_K], it[_D], it[_E]
@@ -93,14 +108,7 @@ def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
     cond = fl[o[5]:o[6]].reshape(k, e * e)
     # --- GMR (Eq. 7): weights by log-sum-exp, mean, exact mixture covariance
     z = _mv(whiten, x) - whiten_offset
-    logw = np.empty(k)
-    for i in range(k):
-        s = 0.0
-        for j in range(d):
-            s += z[i * d + j] * z[i * d + j]
-        logw[i] = log_norm[i] - 0.5 * s
-    h = np.exp(logw - logw.max())
-    h /= h.sum()
+    h = _weights(z, log_norm, k, d)
     y = _mv(gain, x) + offset
     mean = np.zeros(e)
     cov = np.zeros((e, e))
@@ -170,15 +178,7 @@ def _gmr_jacobian(x: Array, fl: Array, it: Array) -> Array:
     whiten = fl[o[0]:o[1]].reshape(k * d, d)
     gain = fl[o[3]:o[4]].reshape(k * e, d)
     z = _mv(whiten, x) - fl[o[1]:o[2]]
-    log_norm = fl[o[2]:o[3]]
-    logw = np.empty(k)
-    for i in range(k):
-        s = 0.0
-        for j in range(d):
-            s += z[i * d + j] * z[i * d + j]
-        logw[i] = log_norm[i] - 0.5 * s
-    h = np.exp(logw - logw.max())
-    h /= h.sum()
+    h = _weights(z, fl[o[2]:o[3]], k, d)
     y = _mv(gain, x) + fl[o[4]:o[5]]
     g = np.zeros((k, d))
     g_mean = np.zeros(d)
@@ -222,7 +222,11 @@ def coupled_rate(x: Array, x_dot: Array, r: Array, cov_x: Array, fl: Array, it: 
     _, cond = _ds_query(x, fl, it)
     jac = _gmr_jacobian(x, fl, it)
     cov = _mm(_mm(jac, cov_x), jac.T) + gain * gain * cond
-    return feed - gain * (r - r_d), 0.5 * (cov + cov.T)
+    r_dot = feed - gain * (r - r_d)
+    rate = math.sqrt(_dot(r_dot, r_dot))
+    if rate > params[6]:
+        r_dot = r_dot * (params[6] / rate)
+    return r_dot, 0.5 * (cov + cov.T)
 
 
 @njit(cache=True)
