@@ -57,19 +57,26 @@ class OrientationCoupling:
     def rate(self, x: Array, x_dot: Array, r: Array, cov_x: Array) -> tuple[Array, Array]:
         """``r_dot`` and its covariance at position ``x`` moving at ``x_dot``, orientation ``r``.
 
-        The feed-forward ``J_d x_dot`` is a central difference of ``r_d`` along ``x_dot``
-        (``step`` long); the covariance uses the GMR's analytic Jacobian.
+        The feed-forward ``J_d x_dot`` uses the GMR's analytic Jacobian (a central difference
+        of the capped ``r_d``, ``step`` long, where the cap is active); so does the
+        covariance.  ``|r_dot|`` is capped at ``max_rate``.
         """
         x = np.asarray(x, float)
         x_dot = np.asarray(x_dot, float)
-        speed = float(np.sqrt(x_dot @ x_dot))
-        feed = np.zeros(3)
-        if speed > 0.0:
-            u = (self.step / speed) * x_dot
-            feed = (self.desired(x + u) - self.desired(x - u)) * (speed / (2.0 * self.step))
-        r_d = self.desired(x)
-        _, cond = self.gmr.predict_with_covariance(x)
-        jac = self.gmr.jacobian(x)
+        with np.errstate(over="ignore", invalid="ignore"):
+            mean, cond = self.gmr.predict_with_covariance(x)
+            jac = self.gmr.jacobian(x)
+            r_d = mean - self.offset
+            angle = float(np.sqrt(r_d @ r_d))
+        if angle > self.max_angle:
+            r_d = r_d * (self.max_angle / angle)
+            speed = float(np.sqrt(x_dot @ x_dot))
+            feed = np.zeros(3)
+            if speed > 0.0:
+                u = (self.step / speed) * x_dot
+                feed = (self.desired(x + u) - self.desired(x - u)) * (speed / (2.0 * self.step))
+        else:
+            feed = jac @ x_dot
         cov = jac @ cov_x @ jac.T + self.gain**2 * cond
         r_dot = feed - self.gain * (np.asarray(r, float) - r_d)
         rate = float(np.sqrt(r_dot @ r_dot))

@@ -170,31 +170,43 @@ def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
 
 
 @njit(cache=True)
-def _gmr_jacobian(x: Array, fl: Array, it: Array) -> Array:
-    """``d E[y | x] / dx`` of a packed GMR (no repairs), ``(e, d)``:
-    ``sum_k h_k A_k + sum_k h_k y_k (g_k - sum_j h_j g_j)^T``, ``g_k = -W_k^T z_k``."""
+def _gmr_all(x: Array, fl: Array, it: Array) -> tuple[Array, Array, Array]:
+    """``E[y | x]``, ``Cov[y | x]`` and ``d E[y | x] / dx`` of a packed GMR (no repairs), in
+    one pass: ``J = sum_k h_k A_k + sum_k h_k y_k (g_k - sum_j h_j g_j)^T``,
+    ``g_k = -W_k^T z_k``."""
     k, d, e = it[_K], it[_D], it[_E]
     o = it[7:]
     whiten = fl[o[0]:o[1]].reshape(k * d, d)
     gain = fl[o[3]:o[4]].reshape(k * e, d)
+    cond = fl[o[5]:o[6]].reshape(k, e * e)
     z = _mv(whiten, x) - fl[o[1]:o[2]]
     h = _weights(z, fl[o[2]:o[3]], k, d)
     y = _mv(gain, x) + fl[o[4]:o[5]]
+    mean = np.zeros(e)
+    cov = np.zeros((e, e))
     g = np.zeros((k, d))
     g_mean = np.zeros(d)
     for i in range(k):
+        for a in range(e):
+            ya = y[i * e + a]
+            mean[a] += h[i] * ya
+            for b in range(e):
+                cov[a, b] += h[i] * (cond[i, a * e + b] + ya * y[i * e + b])
         for b in range(d):
             acc = 0.0
             for a in range(d):
                 acc -= whiten[i * d + a, b] * z[i * d + a]
             g[i, b] = acc
             g_mean[b] += h[i] * acc
+    for a in range(e):
+        for b in range(e):
+            cov[a, b] -= mean[a] * mean[b]
     jac = np.zeros((e, d))
     for i in range(k):
         for a in range(e):
             for b in range(d):
                 jac[a, b] += h[i] * (gain[i * e + a, b] + y[i * e + a] * (g[i, b] - g_mean[b]))
-    return jac
+    return mean, 0.5 * (cov + cov.T), jac
 
 
 @njit(cache=True)
@@ -212,15 +224,19 @@ def coupled_rate(x: Array, x_dot: Array, r: Array, cov_x: Array, fl: Array, it: 
                  params: Array) -> tuple[Array, Array]:
     """:meth:`dsmp.learn.coupling.OrientationCoupling.rate` of a packed coupling."""
     gain, step = params[3], params[5]
-    speed = math.sqrt(_dot(x_dot, x_dot))
-    feed = np.zeros(3)
-    if speed > 0.0:
-        u = (step / speed) * x_dot
-        feed = (_desired(x + u, fl, it, params) - _desired(x - u, fl, it, params)) * (
-            speed / (2.0 * step))
-    r_d = _desired(x, fl, it, params)
-    _, cond = _ds_query(x, fl, it)
-    jac = _gmr_jacobian(x, fl, it)
+    mean, cond, jac = _gmr_all(x, fl, it)
+    r_d = mean - params[:3]
+    angle = math.sqrt(_dot(r_d, r_d))
+    if angle > params[4]:  # capped: the rate of the capped r_d, by a central difference
+        r_d = r_d * (params[4] / angle)
+        speed = math.sqrt(_dot(x_dot, x_dot))
+        feed = np.zeros(3)
+        if speed > 0.0:
+            u = (step / speed) * x_dot
+            feed = (_desired(x + u, fl, it, params) - _desired(x - u, fl, it, params)) * (
+                speed / (2.0 * step))
+    else:
+        feed = _mv(jac, x_dot)
     cov = _mm(_mm(jac, cov_x), jac.T) + gain * gain * cond
     r_dot = feed - gain * (r - r_d)
     rate = math.sqrt(_dot(r_dot, r_dot))
