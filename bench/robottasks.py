@@ -221,7 +221,10 @@ def run_job(job: Job) -> dict[str, Any]:
         return {"task": job.task, "variant": job.variant, "error": str(exc)}
     fit_time = time.perf_counter() - started
     out: dict[str, Any] = {"task": job.task, "variant": job.variant, "fit_time_s": fit_time,
-                           "components": {ds.name: ds.gmr.n_components for ds in policy.systems},
+                           "components": {ds.name: int(ds.info.get("n_components",
+                                                                   ds.gmr.n_components))
+                                          for ds in policy.systems},
+                           "stability": {ds.name: ds.stability for ds in policy.systems},
                            "rollouts": []}
     rng = np.random.default_rng(0)
     for robot in job.robots:
@@ -323,6 +326,29 @@ def markdown(table: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def compact(table: dict[str, Any], tasks: Sequence[str]) -> str:
+    """One row per variant and robot: position / orientation ratio per task, the slowest
+    first reach, rollouts converged and the mean fit time."""
+    head = " | ".join(f"{t} pos / ori" for t in tasks)
+    lines = [f"| variant | robot | {head} | slowest first reach (s) | converged | fit (s) |",
+             "|---|---|" + "---|" * len(tasks) + "---|---|---|"]
+    for variant, by_robot in table.items():
+        for robot, by_task in by_robot.items():
+            if robot == "error":
+                continue
+            cells = [f"{_fmt(by_task[t]['position_dtw_ratio'])} / "
+                     f"{_fmt(by_task[t]['orientation_ratio'])}" if t in by_task else "-"
+                     for t in tasks]
+            reach = [r for t in tasks if t in by_task for r in by_task[t]["first_reach_s"]]
+            slowest = "never" if any(r is None for r in reach) else _fmt(max(reach), ".1f")
+            done = sum(by_task[t]["converged"] for t in tasks if t in by_task)
+            total = sum(by_task[t]["rollouts"] for t in tasks if t in by_task)
+            fit = np.mean([by_task[t]["fit_time_s"] for t in tasks if t in by_task])
+            lines.append(f"| {variant} | {robot} | {' | '.join(cells)} | {slowest} | "
+                         f"{done}/{total} | {fit:.1f} |")
+    return "\n".join(lines)
+
+
 def figure(task: str, data: np.ndarray, results: list[dict[str, Any]], variant: str,
            out: Path) -> None:
     """Demos, the variant's reproductions (ideal end effector), orientation against time."""
@@ -401,7 +427,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             results = list(pool.map(run_job, jobs))
     wall = time.perf_counter() - started
     table = summarise(results)
-    text = markdown(table)
+    text = compact(table, args.tasks) + "\n\n" + markdown(table)
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)
     report = {"benchmark": "RoboTasks9 imitation (4 tasks, demos 0-5 train, 6-8 test)",
