@@ -96,6 +96,24 @@ def _weights(z: Array, log_norm: Array, k: int, d: int) -> Array:
 
 
 @njit(cache=True)
+def _moments(h: Array, y: Array, cond: Array, k: int, e: int) -> tuple[Array, Array]:
+    """Mean ``sum h_k y_k`` and exact mixture covariance
+    ``sum h_k (C_k + y_k y_k^T) - f f^T`` (symmetrised) of the GMR's components."""
+    mean = np.zeros(e)
+    cov = np.zeros((e, e))
+    for i in range(k):
+        for a in range(e):
+            ya = y[i * e + a]
+            mean[a] += h[i] * ya
+            for b in range(e):
+                cov[a, b] += h[i] * (cond[i, a * e + b] + ya * y[i * e + b])
+    for a in range(e):
+        for b in range(e):
+            cov[a, b] -= mean[a] * mean[b]
+    return mean, 0.5 * (cov + cov.T)
+
+
+@njit(cache=True)
 def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
     """``f(x)`` (GMR, local fix, global repair) and ``Cov[y | x]`` of a packed DS."""
     k, d, e = it[_K], it[_D], it[_E]
@@ -110,18 +128,7 @@ def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
     z = _mv(whiten, x) - whiten_offset
     h = _weights(z, log_norm, k, d)
     y = _mv(gain, x) + offset
-    mean = np.zeros(e)
-    cov = np.zeros((e, e))
-    for i in range(k):
-        for a in range(e):
-            ya = y[i * e + a]
-            mean[a] += h[i] * ya
-            for b in range(e):
-                cov[a, b] += h[i] * (cond[i, a * e + b] + ya * y[i * e + b])
-    for a in range(e):
-        for b in range(e):
-            cov[a, b] -= mean[a] * mean[b]
-    cov = 0.5 * (cov + cov.T)
+    mean, cov = _moments(h, y, cond, k, e)
     f = mean.copy()
     # --- local fix: f -= w(x) (f(x*) + D (x - x*))
     if it[_LOCAL]:
@@ -182,31 +189,22 @@ def _gmr_all(x: Array, fl: Array, it: Array) -> tuple[Array, Array, Array]:
     z = _mv(whiten, x) - fl[o[1]:o[2]]
     h = _weights(z, fl[o[2]:o[3]], k, d)
     y = _mv(gain, x) + fl[o[4]:o[5]]
-    mean = np.zeros(e)
-    cov = np.zeros((e, e))
+    mean, cov = _moments(h, y, cond, k, e)
     g = np.zeros((k, d))
     g_mean = np.zeros(d)
     for i in range(k):
-        for a in range(e):
-            ya = y[i * e + a]
-            mean[a] += h[i] * ya
-            for b in range(e):
-                cov[a, b] += h[i] * (cond[i, a * e + b] + ya * y[i * e + b])
         for b in range(d):
             acc = 0.0
             for a in range(d):
                 acc -= whiten[i * d + a, b] * z[i * d + a]
             g[i, b] = acc
             g_mean[b] += h[i] * acc
-    for a in range(e):
-        for b in range(e):
-            cov[a, b] -= mean[a] * mean[b]
     jac = np.zeros((e, d))
     for i in range(k):
         for a in range(e):
             for b in range(d):
                 jac[a, b] += h[i] * (gain[i * e + a, b] + y[i * e + a] * (g[i, b] - g_mean[b]))
-    return mean, 0.5 * (cov + cov.T), jac
+    return mean, cov, jac
 
 
 @njit(cache=True)
