@@ -191,8 +191,8 @@ def _components(value: str) -> int | None:
 @click.option("--lyapunov-terms", default=3, show_default=True, type=int,
               help="Asymmetric terms of a wsaqf Lyapunov function.")
 @click.option("--decay-rate", default=None, type=float,
-              help="Minimum decay rate alpha (1/s) near the attractor "
-                   "[default: 3 / median demonstration duration].")
+              help="Minimum decay rate alpha (1/s) near the attractor [default: 12 / "
+                   "median demonstration duration for global, 3 / duration for lpv].")
 @click.option("--local-radius", default=0.1, show_default=True, type=float,
               help="Radius of the local repair, in standard deviations of the states.")
 @click.option("--orientation-coupling", default="position", show_default=True,
