@@ -51,6 +51,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from dsmp.metrics import resample
+
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "robottasks"
 TASKS = ("pouring", "openbox", "pan2stove", "wineglass")
@@ -118,25 +120,19 @@ def dtw_alignment(a: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray]:
     return acc[n - 1, m - 1], path[:length][::-1].copy()
 
 
-def _resample(x: np.ndarray, n: int = 1000) -> np.ndarray:
-    src = np.linspace(0.0, 1.0, len(x))
-    dst = np.linspace(0.0, 1.0, n)
-    return np.column_stack([np.interp(dst, src, x[:, i]) for i in range(x.shape[1])])
-
-
 def _resample_quat(q: np.ndarray, n: int = 1000) -> np.ndarray:
     q = q.copy()
     for i in range(1, len(q)):  # sign-continuous before interpolating
         if q[i] @ q[i - 1] < 0:
             q[i] = -q[i]
-    out = _resample(q, n)
+    out = resample(q, n)
     return out / np.linalg.norm(out, axis=1, keepdims=True)
 
 
 def imitation(p_a: np.ndarray, q_a: np.ndarray, p_b: np.ndarray,
               q_b: np.ndarray) -> tuple[float, float]:
     """Position DTW (cm) and mean orientation tracking angle (rad) of path a against path b."""
-    pa, pb = _resample(p_a * 100.0), _resample(p_b * 100.0)
+    pa, pb = resample(p_a * 100.0, 1000), resample(p_b * 100.0, 1000)
     qa, qb = _resample_quat(q_a), _resample_quat(q_b)
     dist, path = dtw_alignment(pa, pb)
     dots = np.abs(np.einsum("ij,ij->i", qa[path[:, 0]], qb[path[:, 1]]))

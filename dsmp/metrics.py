@@ -142,7 +142,7 @@ def dtw_distance(a: ArrayLike, b: ArrayLike, band: int | None = None) -> float:
     return result
 
 
-def _resample(curve: np.ndarray, n: int) -> np.ndarray:
+def resample(curve: np.ndarray, n: int) -> np.ndarray:
     """``curve`` linearly interpolated at ``n`` points evenly spaced in sample index."""
     if len(curve) == n:
         return curve
@@ -197,7 +197,7 @@ def swept_area(a: ArrayLike, b: ArrayLike) -> float:
     n = max(len(p), len(q))
     if n < 2:
         return 0.0
-    p, q = _resample(p, n), _resample(q, n)
+    p, q = resample(p, n), resample(q, n)
     return float(_quad_areas(p[:-1], p[1:], q[1:], q[:-1]).sum())
 
 

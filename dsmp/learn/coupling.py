@@ -50,9 +50,14 @@ class OrientationCoupling:
         """``r_d(x)``, capped at ``max_angle`` (non-finite only for non-finite inputs or a
         damaged model; the control loop turns a non-finite command into the safe one)."""
         with np.errstate(over="ignore", invalid="ignore"):
-            r = self.gmr.predict(np.asarray(x, float)) - self.offset
-            angle = float(np.sqrt(r @ r))
-        return r * (self.max_angle / angle) if angle > self.max_angle else r
+            return self._capped(self.gmr.predict(np.asarray(x, float)) - self.offset)[0]
+
+    def _capped(self, r: Array) -> tuple[Array, bool]:
+        """``r`` scaled down to ``max_angle`` if longer, and whether it was."""
+        angle = float(np.sqrt(r @ r))
+        if angle > self.max_angle:
+            return r * (self.max_angle / angle), True
+        return r, False
 
     def rate(self, x: Array, x_dot: Array, r: Array, cov_x: Array) -> tuple[Array, Array]:
         """``r_dot`` and its covariance at position ``x`` moving at ``x_dot``, orientation ``r``.
@@ -66,10 +71,8 @@ class OrientationCoupling:
         with np.errstate(over="ignore", invalid="ignore"):
             mean, cond = self.gmr.predict_with_covariance(x)
             jac = self.gmr.jacobian(x)
-            r_d = mean - self.offset
-            angle = float(np.sqrt(r_d @ r_d))
-        if angle > self.max_angle:
-            r_d = r_d * (self.max_angle / angle)
+            r_d, capped = self._capped(mean - self.offset)
+        if capped:
             speed = float(np.sqrt(x_dot @ x_dot))
             feed = np.zeros(3)
             if speed > 0.0:

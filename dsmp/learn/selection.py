@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from dsmp.metrics import dtw_distance
+from dsmp.metrics import dtw_distance, resample
 from dsmp.rotations import Array
 
 N_POINTS = 100
@@ -37,12 +37,6 @@ MAX_FOLDS = 3
 STEPS = 400  # Heun steps over 3x the demonstration's duration
 TIME_WEIGHT = 0.05  # of |ln(arrival time / demonstration duration)|
 VELOCITY_WEIGHT = 0.05  # of the field's mean velocity error on the demonstration, relative
-
-
-def _resample(x: Array, n: int = N_POINTS) -> Array:
-    src = np.linspace(0.0, 1.0, len(x))
-    dst = np.linspace(0.0, 1.0, n)
-    return np.column_stack([np.interp(dst, src, x[:, i]) for i in range(x.shape[1])])
 
 
 def rollout_score(ds: Any, demo: Array, duration: float, velocity: Array | None = None) -> float:
@@ -62,7 +56,7 @@ def rollout_score(ds: Any, demo: Array, duration: float, velocity: Array | None 
     arrived = float(np.linalg.norm(path[-1] - attractor)) <= 0.01 * start
     length = float(np.linalg.norm(np.diff(demo, axis=0), axis=1).sum())
     scale = length if length > 0 else max(start, 1e-12)
-    score = dtw_distance(_resample(path), _resample(demo)) / (N_POINTS * scale)
+    score = dtw_distance(resample(path, N_POINTS), resample(demo, N_POINTS)) / (N_POINTS * scale)
     if velocity is not None and len(velocity):
         predicted = ds.velocity_batch(demo)
         speed = float(np.mean(np.linalg.norm(velocity, axis=1)))

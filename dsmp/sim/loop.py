@@ -127,9 +127,12 @@ def _weight(cov: Array) -> Array:
 def task_reference(pos_ds: DynamicalSystem, ori_ds: DynamicalSystem | None, p: Array,
                    meas_p: Array, meas_q: Array, tp: Array, tq: Array, target_v: Array,
                    target_w: Array, prev_rel_q: Array, orientation_on: bool, sequential: bool,
-                   switch: float) -> tuple[Array, Array, Array, Array, Array, bool]:
+                   switch: float, coupling: OrientationCoupling | None = None
+                   ) -> tuple[Array, Array, Array, Array, Array, bool]:
     """Steps 2-4 of Table I in NumPy (the definition; :func:`dsmp.sim.kernel.task` is its
-    compiled twin): ``(p_dot, omega, W_x, W_w, rel_q, orientation_on)``."""
+    compiled twin): ``(p_dot, omega, W_x, W_w, rel_q, orientation_on)``.  With ``coupling``
+    the orientation follows the position (:mod:`dsmp.learn.coupling`,
+    ``r_dot = J_d(x) x_dot - k (r - r_d(x))``) instead of ``ori_ds``."""
     rot_t = quat_to_matrix(tq)
     x = rot_t.T @ (meas_p - tp)  # Fig. 1: the end effector in the target's frame
     rel_q = quat_multiply(quat_conjugate(tq), meas_q)
@@ -143,7 +146,12 @@ def task_reference(pos_ds: DynamicalSystem, ori_ds: DynamicalSystem | None, p: A
     w_x = _weight(rot_t @ cov_x @ rot_t.T)
     omega = np.zeros(3)
     w_w = np.zeros((3, 3))
-    if ori_ds is not None:
+    if coupling is not None:
+        r_dot, cov_r = coupling.rate(x, x_dot, r, cov_x)
+        jl = rot_t @ so3_left_jacobian(r)
+        omega = target_w + jl @ r_dot
+        w_w = _weight(jl @ cov_r @ jl.T)
+    elif ori_ds is not None:
         state = _orientation_state(ori_ds, r)
         rate, cov = ori_ds.velocity_and_covariance(state)
         r_dot, cov_r = _rotvec_rate(ori_ds, state, rate, cov)
@@ -154,18 +162,6 @@ def task_reference(pos_ds: DynamicalSystem, ori_ds: DynamicalSystem | None, p: A
         omega = target_w + jl @ r_dot if orientation_on else target_w
         w_w = _weight(jl @ cov_r @ jl.T)
     return p_dot, omega, w_x, w_w, rel_q, orientation_on
-
-
-def coupled_orientation(coupling: OrientationCoupling, pos_ds: DynamicalSystem, x: Array,
-                        rel_q: Array, rot_t: Array, target_w: Array) -> tuple[Array, Array]:
-    """``omega`` and ``W_w`` of an orientation coupled to the position
-    (:mod:`dsmp.learn.coupling`): ``r_dot = J_d(x) x_dot - k (r - r_d(x))``, then
-    ``omega = w* + R* J_l(r) r_dot`` as for the decoupled DS."""
-    r = quat_to_rotvec(rel_q)
-    x_dot, cov_x = pos_ds.velocity_and_covariance(x)
-    r_dot, cov_r = coupling.rate(x, x_dot, r, cov_x)
-    jl = rot_t @ so3_left_jacobian(r)
-    return target_w + jl @ r_dot, _weight(jl @ cov_r @ jl.T)
 
 
 def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
@@ -244,13 +240,8 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
                 *coupling_pack, coupling is not None)
         else:
             p_dot, omega, w_x, w_w, rel_q, orientation_on = task_reference(
-                pos_ds, None if coupling is not None else ori_ds, p, meas_p, meas_q, tp, tq,
-                target_v, target_w, prev_rel_q, orientation_on, sequential,
-                options.sequential_switch)
-        if coupling is not None and not compiled:
-            rot_t = quat_to_matrix(tq)
-            omega, w_w = coupled_orientation(coupling, pos_ds, rot_t.T @ (meas_p - tp), rel_q,
-                                             rot_t, target_w)
+                pos_ds, ori_ds, p, meas_p, meas_q, tp, tq, target_v, target_w, prev_rel_q,
+                orientation_on, sequential, options.sequential_switch, coupling)
         prev_rel_q = rel_q
         theta = kin.theta(q)
         command = np.concatenate([p_dot, omega])
