@@ -445,10 +445,38 @@ def f_too_few_samples(tmp_path: Path, p: Pipeline) -> Case:
                     ("--components", "auto"))
 
 
+def f_background_too_large(tmp_path: Path, p: Pipeline) -> Case:
+    src = copy_in(p.dataset, tmp_path)
+    return fit_case(tmp_path, src, ("--background", "[0, 0.5)", "0.7"), ("--background", "0.7"))
+
+
+def f_samples_per_demo_one(tmp_path: Path, p: Pipeline) -> Case:
+    src = copy_in(p.dataset, tmp_path)
+    return fit_case(tmp_path, src, ("--samples-per-demo", "at least 2"),
+                    ("--samples-per-demo", "1"))
+
+
+def f_coupling_gain_zero(tmp_path: Path, p: Pipeline) -> Case:
+    src = copy_in(p.dataset, tmp_path)
+    return fit_case(tmp_path, src, ("--coupling-gain", "(0, 1000]"), ("--coupling-gain", "0"))
+
+
+def f_unknown_select(tmp_path: Path, p: Pipeline) -> Case:
+    src = copy_in(p.dataset, tmp_path)
+    return fit_case(tmp_path, src, ("--select", "'aic'"), ("--select", "aic"))
+
+
+def f_lpv_axis_angle(tmp_path: Path, p: Pipeline) -> Case:
+    src = copy_in(p.dataset, tmp_path)
+    return fit_case(tmp_path, src, ("--stability lpv", "--orientation rotvec"),
+                    ("--stability", "lpv", "--orientation", "axis-angle", "--components", "2"))
+
+
 FIT_CASES = [
     f_not_dsmp, f_not_hdf5, f_newer_version, f_model_as_dataset, f_components_zero,
     f_components_abc, f_fit_no_output_dir, f_unknown_init, f_fit_missing_file,
-    f_components_too_many, f_too_few_samples,
+    f_components_too_many, f_too_few_samples, f_background_too_large, f_samples_per_demo_one,
+    f_coupling_gain_zero, f_unknown_select, f_lpv_axis_angle,
 ]
 
 
@@ -507,8 +535,31 @@ def i_priors_sum(tmp_path: Path, p: Pipeline) -> Case:
     return Case(["inspect", src], None, ("priors.h5", "priors", "sum to one"), inputs=[src])
 
 
+def i_coupling_without_offset(tmp_path: Path, p: Pipeline) -> Case:
+    src = copy_in(p.model, tmp_path, "coupling.h5")
+    with h5py.File(src, "a") as f:
+        del f["coupling/offset"]
+    return Case(["inspect", src], None, ("coupling.h5", "offset"), inputs=[src])
+
+
+def i_coupling_gain_nan(tmp_path: Path, p: Pipeline) -> Case:
+    src = copy_in(p.model, tmp_path, "gain.h5")
+    with h5py.File(src, "a") as f:
+        f["coupling"].attrs["max_rate"] = float("nan")
+    return Case(["inspect", src], None, ("gain.h5", "'/coupling'", "finite numbers", "refit"),
+                inputs=[src])
+
+
+def i_coupling_offset_moved(tmp_path: Path, p: Pipeline) -> Case:
+    src = copy_in(p.model, tmp_path, "moved.h5")
+    with h5py.File(src, "a") as f:
+        f["coupling/offset"][...] = f["coupling/offset"][()] + 0.1
+    return Case(["inspect", src], None, ("moved.h5", "not the identity", "refit"), inputs=[src])
+
+
 INSPECT_CASES = [i_not_dsmp, i_missing_file, i_not_positive_definite,
-                 i_not_positive_definite_json, i_priors_sum]
+                 i_not_positive_definite_json, i_priors_sum, i_coupling_without_offset,
+                 i_coupling_gain_nan, i_coupling_offset_moved]
 
 
 @pytest.mark.parametrize("build", INSPECT_CASES, ids=_case_id)
