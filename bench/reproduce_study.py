@@ -4,13 +4,18 @@ For each robot, 20 (``--starts``) seeded starts in the region twice the demonstr
 (:func:`dsmp.sim.reproduce.region_start_configurations`), each reproduced without perturbation
 and with one event of every perturbation type (a seeded draw of
 :func:`dsmp.sim.scenario.random_scenario` restricted to that type, within the first 4.8 s).
+Column ``motor_lag``: no perturbation, the joints behind a first-order lag of 50 ms.
 Success: the end effector ends within 2 mm and 1 degree of the target after the last event
 (5 mm, orientation reported only, on the 4-DOF HOAP-3 arm), with zero joint-limit violations
-on every step.  Column ``ideal``: the same start pose on the ideal end effector (the DS alone,
+on every step.  Every rollout records its outcome (:mod:`dsmp.sim.recovery`); one whose final
+target is out of the arm's reach (IK) is ``unreachable`` and not counted against the
+controller.  Column ``ideal``: the same start pose on the ideal end effector (the DS alone,
 no perturbation), to tell the arm's failures from the DS's.  ``katana`` and ``hoap3-arm``
-reproduce their own sample task at its recorded target; ``ur5``, ``panda`` and ``kinova``
-reproduce ``katana_brick`` at a target placed in their workspace by
-:func:`dsmp.sim.reproduce.place_target` (``--target-pose auto``).
+reproduce their own sample task at its recorded target; ``ur5``, ``panda``, ``kinova`` and
+``xarm7`` (an example-robot-data arm outside dsmp's registry, loaded from its URDF path with
+``ee_frame`` given, as a user would) reproduce ``katana_brick`` at a target placed in their
+workspace by :func:`dsmp.sim.reproduce.place_target` (``--target-pose auto``).
+``--recovery none`` runs the plain Eq. 9-10 step (no homing at stalls) for comparison.
 
 Writes ``bench/reproduce_study.json`` (per-rollout records and the table) and prints a Markdown
 table.  Needs the demo models (``make demo``).
@@ -38,10 +43,15 @@ ROBOTS = {  # robot: (sample task, position tolerance m, orientation checked)
     "panda": ("katana_brick", 2e-3, True),
     "kinova": ("katana_brick", 2e-3, True),
     "hoap3-arm": ("hoap3_grasp", 5e-3, False),
+    "xarm7": ("katana_brick", 2e-3, True),
 }
+# arms given by URDF path (outside the registry): relative path in example-robot-data, frame
+URDF_ARMS = {"xarm7": ("xarm_description/urdf/xarm7.urdf", "link_eef")}
 PERTURBATIONS = ("none", "push", "joint_push", "target_shift", "target_motion", "hold",
                  "sensor_noise")
-CASES = ("ideal", *PERTURBATIONS)  # "ideal": the same start pose on the ideal end effector
+MOTOR_LAG = 0.05  # s, column motor_lag
+# "ideal": the same start pose on the ideal end effector; "motor_lag": no event, lagged joints
+CASES = ("ideal", *PERTURBATIONS, "motor_lag")
 EVENT_WINDOW = 8.0  # s: random_scenario's duration argument (events in its first 60 %)
 DURATION = 40.0  # s: budget of one rollout
 
@@ -54,7 +64,7 @@ def setup(robot: str, n_starts: int, seed: int) -> dict[str, Any]:
     task, _, _ = ROBOTS[robot]
     model = ROOT / "out" / task / "model.h5"
     policy = read_model(model)
-    kin, _ = rp.load_kinematics(robot, None)
+    kin, _ = rp.load_kinematics(*robot_spec(robot))
     if robot in ("katana", "hoap3-arm"):
         tp, tq = rp.default_target(policy, str(model))
         q_target = rp.check_reachable(kin, tp, tq, "the target", np.random.default_rng(seed))
@@ -67,7 +77,17 @@ def setup(robot: str, n_starts: int, seed: int) -> dict[str, Any]:
             "starts": starts, "start_poses": poses}
 
 
-def one(job: tuple[str, Any, np.ndarray, tuple[np.ndarray, np.ndarray], int, str]
+def robot_spec(robot: str) -> tuple[str, str | None]:
+    """``(name or URDF path, ee_frame)`` as ``dsmp reproduce --robot ... --ee-frame ...``."""
+    if robot in URDF_ARMS:
+        from dsmp.robots import example_robot_data_robots_dir
+
+        relative, frame = URDF_ARMS[robot]
+        return str(example_robot_data_robots_dir() / relative), frame
+    return robot, None
+
+
+def one(job: tuple[str, Any, np.ndarray, tuple[np.ndarray, np.ndarray], int, str, str]
         ) -> dict[str, Any]:
     """One rollout (:func:`dsmp.sim.reproduce.run_rollout_job`): its success and the numbers
     the table needs.  ``q0`` is the start pose ``[p; quat]`` for the ideal end effector."""
@@ -75,21 +95,28 @@ def one(job: tuple[str, Any, np.ndarray, tuple[np.ndarray, np.ndarray], int, str
     from dsmp.sim.loop import LoopOptions
     from dsmp.sim.scenario import random_scenario
 
-    robot, policy, q0, target, index, kind = job
+    robot, policy, q0, target, index, kind, recovery = job
     _, pos_tol, check_orientation = ROBOTS[robot]
     scenario = None
-    if kind not in ("none", "ideal"):
+    if kind in PERTURBATIONS and kind != "none":
         scenario = random_scenario(1000 * index + PERTURBATIONS.index(kind), EVENT_WINDOW,
                                    n_events=1, kinds=(kind,))
     options = LoopOptions(duration=DURATION, position_tolerance=pos_tol,
                           orientation_tolerance=math.radians(1.0) if check_orientation
-                          else math.inf, seed=index)
+                          else math.inf, seed=index, recovery=recovery,
+                          motor_lag=MOTOR_LAG if kind == "motor_lag" else 0.0)
     start = time.perf_counter()
+    name, frame = ("none", None) if kind == "ideal" else robot_spec(robot)
     arrays, _, result = rp.run_rollout_job(rp.RolloutJob(
-        policy, "none" if kind == "ideal" else robot, None, q0, target, options, scenario))
+        policy, name, frame, q0, target, options, scenario))
     wall = time.perf_counter() - start
     success = result["converged"] and result["joint_limit_violations"] == 0
+    detail = result["outcome_detail"]
     return {"robot": robot, "start": index, "perturbation": kind, "success": success,
+            "outcome": result["outcome"] if result["joint_limit_violations"] == 0
+            else "limit_violation",
+            "stopped_joints": [j["joint"] for j in detail.get("joints_at_stop", [])],
+            "homings": sum(1 for e in result["stalls"] if e.get("homing")),
             "converged_time_s": result["converged_time_s"],
             "final_position_error_mm": result["final_position_error_m"] * 1000,
             "final_orientation_error_deg": result["final_orientation_error_deg"],
@@ -100,20 +127,48 @@ def one(job: tuple[str, Any, np.ndarray, tuple[np.ndarray, np.ndarray], int, str
             "wall_s": wall}
 
 
+def _cell(group: list[dict[str, Any]]) -> str:
+    unreachable = sum(r["outcome"] == "unreachable" for r in group)
+    text = f"{sum(r['success'] for r in group)}/{len(group)}"
+    return text + (f" ({unreachable} unr.)" if unreachable else "")
+
+
 def table(records: list[dict[str, Any]]) -> str:
+    """Successes per robot and case (``unr.``: target out of reach), the success rate among
+    the arm rollouts with a reachable target, the failures by cause, the hard guarantees."""
     robots = list(dict.fromkeys(r["robot"] for r in records))
-    lines = ["| robot | " + " | ".join(CASES) + " | limit violations | QP fallbacks |",
-             "|---|" + "---:|" * (len(CASES) + 2)]
+    lines = ["| robot | " + " | ".join(CASES) + " | reachable: success | failures by cause "
+             "| limit violations | QP fallbacks |",
+             "|---|" + "---:|" * (len(CASES) + 1) + "---|---:|---:|"]
     for robot in robots:
         mine = [r for r in records if r["robot"] == robot]
-        cells = []
-        for kind in CASES:
-            group = [r for r in mine if r["perturbation"] == kind]
-            cells.append(f"{sum(r['success'] for r in group)}/{len(group)}")
+        cells = [_cell([r for r in mine if r["perturbation"] == kind]) for kind in CASES]
+        arm = [r for r in mine if r["perturbation"] != "ideal"]
+        reachable = [r for r in arm if r["outcome"] != "unreachable"]
+        ok = sum(r["success"] for r in reachable)
+        causes = outcome_summary([r for r in reachable if not r["success"]])
         lines.append(f"| {robot} | " + " | ".join(cells)
-                     + f" | {sum(r['joint_limit_violations'] for r in mine)}"
+                     + f" | {ok}/{len(reachable)} ({100 * ok / max(len(reachable), 1):.1f} %)"
+                     f" | {causes or '-'}"
+                     f" | {sum(r['joint_limit_violations'] for r in mine)}"
                      f" | {sum(r['qp_failures'] for r in mine)} |")
     return "\n".join(lines)
+
+
+def outcome_summary(failed: list[dict[str, Any]]) -> str:
+    """``joint_stop 3 (katana_motor2_lift_joint 2, ...), timeout 1``."""
+    causes: dict[str, list[dict[str, Any]]] = {}
+    for r in failed:
+        causes.setdefault(r["outcome"], []).append(r)
+    parts = []
+    for cause, group in sorted(causes.items(), key=lambda kv: -len(kv[1])):
+        joints: dict[str, int] = {}
+        for r in group:
+            for name in r.get("stopped_joints", []):
+                joints[name] = joints.get(name, 0) + 1
+        which = f" ({', '.join(f'{k} {v}' for k, v in joints.items())})" if joints else ""
+        parts.append(f"{cause} {len(group)}{which}")
+    return ", ".join(parts)
 
 
 def main() -> None:
@@ -122,6 +177,7 @@ def main() -> None:
     parser.add_argument("--robots", default=",".join(ROBOTS))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--recovery", default="home", choices=("home", "none"))
     parser.add_argument("--output", default=str(ROOT / "bench" / "reproduce_study.json"))
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -132,16 +188,21 @@ def main() -> None:
         for index, q0 in enumerate(s["starts"]):
             for kind in CASES:
                 start = s["start_poses"][index] if kind == "ideal" else q0
-                jobs.append((robot, s["policy"], start, s["target"], index, kind))
+                jobs.append((robot, s["policy"], start, s["target"], index, kind,
+                             args.recovery))
     start = time.perf_counter()
     records = run_jobs(one, jobs, args.jobs, label="rollouts")
     wall = time.perf_counter() - start
     text = table(records)
     arm = [r for r in records if r["perturbation"] != "ideal"]
-    failures = [r for r in arm if not r["success"]]
+    reachable = [r for r in arm if r["outcome"] != "unreachable"]
+    successes = sum(r["success"] for r in arm)
     report = {"command": "make bench-reproduce", "starts": args.starts, "seed": args.seed,
+              "recovery": args.recovery, "motor_lag_s": MOTOR_LAG,
               "duration_s": DURATION, "event_window_s": EVENT_WINDOW, "wall_s": wall,
-              "rollouts": len(arm), "successes": len(arm) - len(failures),
+              "rollouts": len(arm), "successes": successes, "reachable": len(reachable),
+              "joint_limit_violations": sum(r["joint_limit_violations"] for r in records),
+              "qp_failures": sum(r["qp_failures"] for r in records),
               "ideal_successes": sum(r["success"] for r in records
                                      if r["perturbation"] == "ideal"),
               "table": text, "records": records}
@@ -150,8 +211,11 @@ def main() -> None:
     tmp.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
     tmp.replace(out)
     print(text)
-    print(f"\n{len(arm) - len(failures)} of {len(arm)} rollouts on the arms succeeded "
-          f"({wall:.0f} s wall, {args.jobs} jobs)")
+    print(f"\n{successes} of {len(arm)} rollouts on the arms succeeded; {successes} of "
+          f"{len(reachable)} with a reachable target "
+          f"({100 * successes / max(len(reachable), 1):.1f} %); "
+          f"{report['joint_limit_violations']} limit violations, {report['qp_failures']} QP "
+          f"fallbacks ({wall:.0f} s wall, {args.jobs} jobs, recovery {args.recovery})")
 
 
 if __name__ == "__main__":

@@ -248,6 +248,7 @@ def run_job(job: Job) -> dict[str, Any]:
             rel = quat_multiply(quat_conjugate(tq), q_roll[-1])
             record.update({
                 "converged": r.converged_time is not None,
+                "outcome": r.outcome, "homings": sum(1 for e in r.stalls if e.get("homing")),
                 "first_reach_s": r.converged_time,
                 "final_position_error_mm": 1000 * float(np.linalg.norm(p_roll[-1] - tp)),
                 "final_orientation_error_deg": math.degrees(

@@ -431,6 +431,11 @@ def _region_csv(results: list[dict[str, Any]]) -> str:
               help="osqp (persistent, warm-started) or any solver qpsolvers offers.")
 @click.option("--motor-lag", default=0.0, show_default=True, type=float,
               help="First-order lag (s) of the joints behind the command.")
+@click.option("--recovery", default="home", show_default=True,
+              type=click.Choice(["home", "none"]),
+              help="At a stall (a joint on its stop, a singularity): home: move in joint space "
+                   "towards an IK solution of the target, then the DS again; none: the plain "
+                   "Eq. 9-10 step throughout (the paper's comparisons).")
 @click.option("--position-only", is_flag=True, help="Control the position only.")
 @click.option("--starts", "n_starts", default=None, type=int,
               help="Reproduce from N seeded starts in the --region box; -o is then a directory.")
@@ -445,8 +450,8 @@ def _region_csv(results: list[dict[str, Any]]) -> str:
 def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
               target_pose: str | None, start_q: str | None, start_pose: str | None, dt: float,
               duration: float, scenario: str | None, perturb: str | None, seed: int, ik: str,
-              coupling: str, qp_solver: str, motor_lag: float, position_only: bool,
-              n_starts: int | None, factor: float, n_jobs: int | None,
+              coupling: str, qp_solver: str, motor_lag: float, recovery: str,
+              position_only: bool, n_starts: int | None, factor: float, n_jobs: int | None,
               dask_address: str | None, force: bool) -> None:
     """Closed-loop reproduction on a robot arm (Table I) with optional perturbations.
 
@@ -454,6 +459,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     """
     import numpy as np
 
+    from dsmp.evaluation import describe_outcome, outcome_counts
     from dsmp.formats.hdf5 import REPLACE_HINT, check_output_path
     from dsmp.formats.model import read_model
     from dsmp.formats.rollout import write_rollout
@@ -541,7 +547,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         loaded.check_joints(len(kin.joint_names), list(kin.joint_names))
     options = LoopOptions(dt=dt, duration=duration, ik=ik, coupling=coupling,
                           qp_solver=qp_solver, motor_lag=motor_lag, seed=seed,
-                          use_orientation=use_orientation)
+                          use_orientation=use_orientation, recovery=recovery)
     model_ref = {"file": Path(model_file).name, "sha256": _sha256(model_file),
                  "provenance": policy.provenance}
 
@@ -550,6 +556,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         attrs = {
             "robot": robot, "ee_frame": frame, "dt": dt, "ik": ik, "coupling": coupling,
             "qp_solver": qp_solver, "motor_lag": motor_lag, "position_only": position_only,
+            "recovery": recovery,
             "position_tolerance": options.position_tolerance,
             "orientation_tolerance": options.orientation_tolerance,
             "scenario": loaded.to_dict() if loaded is not None else None,
@@ -576,8 +583,11 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                 name = f"rollout_{i:03d}.h5"
                 results.append({"file": name, **save(q_start, folder / name, *outcome)})
             converged = sum(r["converged"] for r in results)
+            outcomes = outcome_counts(results)
             report = {"model": Path(model_file).name, "robot": robot, "starts": n_starts,
                       "region": factor, "seed": seed, "converged": converged,
+                      "outcomes": outcomes,
+                      "reachable": n_starts - outcomes.get("unreachable", 0),
                       "joint_limit_violations": sum(r["joint_limit_violations"]
                                                     for r in results),
                       "qp_failures": sum(r["qp_failures"] for r in results),
@@ -587,10 +597,16 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         click.echo(f"wrote {output}/: {converged} of {n_starts} rollouts converged, "
                    f"{report['joint_limit_violations']} limit violations, "
                    f"{report['qp_failures']} QP fallbacks", err=True)
+        if converged < n_starts:
+            click.echo("outcomes: " + ", ".join(f"{k} {v}" for k, v in outcomes.items()),
+                       err=True)
+            for r in results:
+                if not r["converged"]:
+                    click.echo(f"  {r['file']}: {describe_outcome(r)}", err=True)
         return
     rollout = run(policy, kin, q0, tp, tq, options, loaded)
     result = save(q0, output, rollout.arrays(), rollout.events, summary(rollout, options))
-    state = "converged" if result["converged"] else "did not converge"
+    state = "converged" if result["converged"] else f"did not converge: {describe_outcome(result)}"
     click.echo(
         f"wrote {output}: {state} in {result['duration_s']:.2f} s, final error "
         f"{result['final_position_error_m'] * 1000:.2f} mm / "

@@ -532,6 +532,8 @@ def rollout_metrics(arrays: dict[str, np.ndarray], attrs: dict[str, Any],
     if not position_only:
         success = success and math.isfinite(final_r) and final_r <= ori_tol
     scenario = attrs.get("scenario")
+    recorded = attrs.get("summary") if isinstance(attrs.get("summary"), dict) else {}
+    outcome = rollout_outcome(bool(success), recorded.get("outcome"))
     out: dict[str, Any] = {
         "robot": str(attrs.get("robot", "")),
         "ik": attrs.get("ik"),
@@ -541,6 +543,8 @@ def rollout_metrics(arrays: dict[str, np.ndarray], attrs: dict[str, Any],
         "steps": len(time),
         "duration_s": float(time[-1]),
         "success": bool(success),
+        "outcome": outcome,
+        "outcome_detail": recorded.get("outcome_detail") if outcome != "converged" else None,
         "final_position_error_m": final_p,
         "final_orientation_error_deg": math.degrees(final_r),
         "converge_time_s": time_to_converge(time, e_p, e_r, pos_tol, ori_tol, after=last_end),
@@ -556,6 +560,30 @@ def rollout_metrics(arrays: dict[str, np.ndarray], attrs: dict[str, Any],
         out["dataset"] = _dataset_block(time, rel, _jump_mask(time, events, RELATIVE_JUMPS),
                                         dataset)
     return _clean(out)
+
+
+OUTCOME_OUTSIDE_TOLERANCE = "outside_tolerance"
+
+
+def rollout_outcome(success: bool, recorded: Any) -> str:
+    """Why the rollout ended, at these tolerances: ``converged`` on success, else the cause
+    the rollout recorded (:data:`dsmp.sim.recovery.OUTCOMES`), ``outside_tolerance`` when it
+    stopped as converged at looser tolerances than these, ``timeout`` for a rollout written
+    before causes were recorded."""
+    if success:
+        return "converged"
+    if recorded == "converged":
+        return OUTCOME_OUTSIDE_TOLERANCE
+    return str(recorded) if isinstance(recorded, str) and recorded else "timeout"
+
+
+def outcome_counts(metrics_list: Sequence[dict[str, Any]]) -> dict[str, int]:
+    """How many rollouts ended with each outcome (most frequent first)."""
+    counts: dict[str, int] = {}
+    for m in metrics_list:
+        key = str(m.get("outcome") or ("converged" if m.get("success") else "timeout"))
+        counts[key] = counts.get(key, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def _deg(rad: float | None) -> float | None:
@@ -586,6 +614,8 @@ def aggregate(metrics_list: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """
     count = len(metrics_list)
     successes = sum(1 for m in metrics_list if m.get("success"))
+    outcomes = outcome_counts(metrics_list)
+    reachable = count - outcomes.get("unreachable", 0)
     stats: dict[str, Any] = {}
     for column, path, worst_is, unit in SCALAR_METRICS:
         values, where = [], []
@@ -607,7 +637,10 @@ def aggregate(metrics_list: Sequence[dict[str, Any]]) -> dict[str, Any]:
                          worst_index=where[k])
         stats[column] = entry
     return _clean({"count": count, "successes": successes,
-                   "success_rate": successes / count if count else None, "metrics": stats})
+                   "success_rate": successes / count if count else None,
+                   "outcomes": outcomes, "reachable": reachable,
+                   "reachable_success_rate": successes / reachable if reachable else None,
+                   "metrics": stats})
 
 
 def rollout_kinematics(robot: str, ee_frame: Any, nq: int,
@@ -768,6 +801,21 @@ _TABLE = (
 )
 
 
+def describe_outcome(metrics: dict[str, Any]) -> str:
+    """``joint_stop (joint2 lower, joint5 upper)``, ``unreachable (misses by 12.3 mm)``, ..."""
+    outcome = str(metrics.get("outcome") or "timeout")
+    detail = metrics.get("outcome_detail") or {}
+    if outcome == "joint_stop" and detail.get("joints_at_stop"):
+        stops = ", ".join(f"{j.get('joint')} {j.get('side')}" for j in detail["joints_at_stop"])
+        return f"{outcome} ({stops})"
+    if outcome == "unreachable" and "reach_miss_m" in detail:
+        return (f"{outcome} (misses by {_fmt(detail['reach_miss_m'], 1e3)} mm, "
+                f"{_fmt(math.degrees(float(detail.get('reach_miss_rad', 0.0))))} deg)")
+    if outcome == "singular" and "singular_value_ratio" in detail:
+        return f"{outcome} (sigma ratio {_fmt(detail['singular_value_ratio'], 1.0, 4)})"
+    return outcome
+
+
 def format_table(report: dict[str, Any]) -> str:
     """A plain-text table, one row per rollout (success, final errors in mm and deg, time to
     converge, path length, smallest joint-limit margin, worst recovery time, QP p99 solve
@@ -809,6 +857,15 @@ def format_table(report: dict[str, Any]) -> str:
     share = f" ({_fmt(rate, 100.0, 1)} %)" if rate is not None else ""
     out.append(f"{count} rollout{'s' if count != 1 else ''}: {agg.get('successes', 0)} "
                f"succeeded{share}")
+    outcomes = agg.get("outcomes") or outcome_counts(rollouts)
+    if outcomes:
+        out.append("  outcomes   " + ", ".join(f"{k} {v}" for k, v in outcomes.items()))
+    if outcomes.get("unreachable"):
+        out.append(f"  of the {agg.get('reachable')} with a reachable target: "
+                   f"{_fmt(agg.get('reachable_success_rate'), 100.0, 1)} % succeeded")
+    for i, r in enumerate(rollouts):
+        if not r.get("success"):
+            out.append(f"  why {r.get('file', i)}: {describe_outcome(r)}")
     stats = agg.get("metrics", {})
     for head, column, scale, digits in _TABLE:
         s = stats.get(column)

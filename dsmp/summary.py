@@ -159,9 +159,11 @@ def render_text(summary: dict[str, Any]) -> str:
     """The summary as a few readable lines."""
     lines = [f"{summary['file']}: {summary['format']}, {summary['file_bytes']} bytes on disk"]
     if summary["format"] == rollout_format.FORMAT:
+        from dsmp.evaluation import describe_outcome
+
         s = summary["summary"]
         state = f"converged at {s['converged_time_s']:.2f} s" if s.get("converged") else \
-            f"not converged after {s['duration_s']:.2f} s"
+            f"not converged after {s['duration_s']:.2f} s ({describe_outcome(s)})"
         lines.append(
             f"  robot {summary['robot']}, IK {summary['ik']}, {summary['coupling']}, dt "
             f"{summary['dt']} s, scenario {summary['scenario'] or 'none'} "

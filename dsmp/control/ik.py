@@ -56,6 +56,9 @@ class IkTask:
     angular_velocity: Array  # (3,) desired angular velocity (world)
     linear_weight: Array  # (3, 3) W_x (zeros to ignore)
     angular_weight: Array  # (3, 3) W_omega
+    # where the joint limits are checked (``theta + v dt`` within them): None for theta itself;
+    # behind a motor lag, the position the joints would drift to (:func:`lagged_limit_theta`)
+    limit_theta: Array | None = None
 
 
 @dataclass
@@ -89,8 +92,25 @@ def centering_weights(theta: Array, joints: JointSpace, scale: float) -> Array:
     return np.where(joints.bounded, scale * (CENTERING_FLOOR + zeta**CENTERING_POWER), 0.0)
 
 
+def lagged_limit_theta(theta: Array, applied: Array, lag: float, dt: float) -> Array:
+    r"""The position at which a command's joint limits are checked behind a motor lag.
+
+    The joints follow the command ``c`` with a first-order lag ``tau``:
+    ``v' = v + a (c - v)``, ``a = dt / tau``, ``theta' = theta + v' dt``.  If every later
+    command were zero the joint would come to rest at ``theta' + (tau - dt) v'``
+    ``= theta + (tau - dt) v + c dt``.  Keeping that point within the limits (one step's box
+    around ``theta~ = theta + (tau - dt) v``) keeps every lagged position within them, for
+    ever: a zero command is always admissible and ``theta'`` lies between ``theta`` and the
+    rest point.  Without lag (``tau <= dt``) ``theta~ = theta``.
+    """
+    if lag <= dt:
+        return theta
+    return theta + (lag - dt) * applied
+
+
 def step_bounds(theta: Array, joints: JointSpace, dt: float) -> tuple[Array, Array]:
-    """Box on ``v``: velocity limits and the joint limits reached within one step."""
+    """Box on ``v``: velocity limits and the joint limits reached within one step from
+    ``theta`` (or from :func:`lagged_limit_theta` behind a motor lag)."""
     lower = -joints.velocity_limit.copy()
     upper = joints.velocity_limit.copy()
     b = joints.bounded
@@ -193,17 +213,19 @@ class QpIk:
 
     def data(self, task: IkTask, theta: Array) -> tuple[Array, Array, Array, Array, Array]:
         """``P``, its upper triangle in OSQP's order, ``q`` and the step's bounds."""
+        limit_theta = theta if task.limit_theta is None else task.limit_theta
         if self.compiled:
             o, j = self.objective, self.joints
             return qp_data(task.jacobian, task.linear_velocity, task.angular_velocity,
-                           task.linear_weight, task.angular_weight, theta, j.lower, j.upper,
+                           task.linear_weight, task.angular_weight, theta, limit_theta,
+                           j.lower, j.upper,
                            j.velocity_limit, j.middle, self._bounded, self.dt,
                            o.centering_weight, o.centering_gain, o.centering == "nullspace",
                            CENTERING_POWER, CENTERING_FLOOR, TASK_DAMPING, DAMPING_SPREAD,
                            NULLSPACE_DAMPING,
                            self._rows, self._cols)
         p, q = self.objective.build(task, theta)
-        lower, upper = step_bounds(theta, self.joints, self.dt)
+        lower, upper = step_bounds(limit_theta, self.joints, self.dt)
         return p, p[self._rows, self._cols], q, lower, upper
 
     def solve(self, task: IkTask, theta: Array) -> IkResult:
@@ -261,7 +283,8 @@ class ClipIk:
         except np.linalg.LinAlgError:
             return IkResult(np.zeros(len(q)), False, "singular", time.perf_counter() - start)
         v = np.clip(v, -self.joints.velocity_limit, self.joints.velocity_limit)
-        v = clip_to_limits(v, theta, self.joints, self.dt)
+        v = clip_to_limits(v, theta if task.limit_theta is None else task.limit_theta,
+                           self.joints, self.dt)
         return IkResult(v, bool(np.all(np.isfinite(v))), "solved", time.perf_counter() - start)
 
 
@@ -280,7 +303,8 @@ class PinvIk:
         gram = jac @ jac.T + self.damping**2 * np.eye(len(jac))
         v = jac.T @ np.linalg.solve(gram, want)
         v = np.clip(v, -self.joints.velocity_limit, self.joints.velocity_limit)
-        v = clip_to_limits(v, theta, self.joints, self.dt)
+        v = clip_to_limits(v, theta if task.limit_theta is None else task.limit_theta,
+                           self.joints, self.dt)
         return IkResult(v, bool(np.all(np.isfinite(v))), "solved", time.perf_counter() - start)
 
 

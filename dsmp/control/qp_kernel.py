@@ -59,11 +59,14 @@ def _dot(a: Array, b: Array) -> float:
 
 @njit(cache=True)
 def qp_data(jac: Array, p_dot: Array, omega: Array, w_x: Array, w_w: Array, theta: Array,
-            lower: Array, upper: Array, velocity_limit: Array, middle: Array, bounded: Array,
-            dt: float, centering_weight: float, centering_gain: float, nullspace: bool,
-            power: int, floor: float, damping: float, spread: float, ns_damping: float,
+            theta_limit: Array, lower: Array, upper: Array, velocity_limit: Array,
+            middle: Array, bounded: Array, dt: float, centering_weight: float,
+            centering_gain: float, nullspace: bool, power: int, floor: float, damping: float,
+            spread: float, ns_damping: float,
             rows: Array, cols: Array) -> tuple:
-    """Eq. 9-10's ``P`` (its upper triangle in OSQP's order), ``q`` and the step's bounds."""
+    """Eq. 9-10's ``P`` (its upper triangle in OSQP's order), ``q`` and the step's bounds
+    (the limits checked at ``theta_limit + v dt``: ``theta`` itself, or with a motor lag the
+    position the lagged joint would come to rest at, see :func:`dsmp.control.ik.step_bounds`)."""
     n = len(theta)
     jl, ja = jac[:3], jac[3:]
     p_lin = _mm(_mm(jl.T, w_x), jl)
@@ -123,8 +126,8 @@ def qp_data(jac: Array, p_dot: Array, omega: Array, w_x: Array, w_w: Array, thet
     ub = velocity_limit.copy()
     for i in range(n):
         if bounded[i]:
-            lb[i] = max(lb[i], (lower[i] - theta[i]) / dt)
-            ub[i] = min(ub[i], (upper[i] - theta[i]) / dt)
+            lb[i] = max(lb[i], (lower[i] - theta_limit[i]) / dt)
+            ub[i] = min(ub[i], (upper[i] - theta_limit[i]) / dt)
     for i in range(n):
         lo, hi = lb[i], ub[i]
         lb[i] = min(lo, max(hi, 0.0))

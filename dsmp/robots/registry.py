@@ -439,6 +439,13 @@ def integrate(robot: Robot, q: Array, v_dt: Array) -> Array:
     return np.array(pin.integrate(robot.model, q, v_dt))
 
 
+def difference(robot: Robot, q0: Array, q1: Array) -> Array:
+    """The velocity ``v`` (nv,) with ``integrate(robot, q0, v) = q1`` (``pinocchio.difference``:
+    continuous joints the short way round)."""
+    pin = _pinocchio()
+    return np.array(pin.difference(robot.model, _check_q(robot, q0), _check_q(robot, q1)))
+
+
 def random_configuration(robot: Robot, rng: np.random.Generator, margin: float = 0.0) -> Array:
     """Uniform in the limits (shrunk by ``margin`` of each range at both ends); continuous joints
     at a uniform angle.  Joints without finite limits get their ``q_middle`` value."""

@@ -11,7 +11,13 @@ from __future__ import annotations
 import numpy as np
 
 from dsmp.control.ik import JointSpace
-from dsmp.robots import Robot, ee_pose_and_jacobian, integrate, random_configuration
+from dsmp.robots import (
+    Robot,
+    difference,
+    ee_pose_and_jacobian,
+    integrate,
+    random_configuration,
+)
 from dsmp.rotations import (
     Array,
     quat_conjugate,
@@ -66,6 +72,10 @@ class ArmKinematics:
 
     def integrate(self, q: Array, v: Array, dt: float) -> Array:
         return integrate(self.robot, q, v * dt)
+
+    def difference(self, q0: Array, q1: Array) -> Array:
+        """``v`` with ``integrate(q0, v, 1) = q1``."""
+        return difference(self.robot, q0, q1)
 
     def joint_position_fraction(self, q: Array) -> Array:
         """``zeta = (theta - middle) / half range`` per bounded joint (-1, 1 at the limits)."""

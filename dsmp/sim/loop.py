@@ -12,6 +12,14 @@ Every control period ``dt``:
 5. solve the IK (Eq. 9-10) for the joint velocity, fall back to zero velocity if it fails;
 6. apply it (through an optional first-order motor lag) and integrate the joints.
 
+On an arm a stall monitor watches the errors and the realised command; at a stall (a joint on
+its stop, a singularity) the QP arm homes in joint space towards an IK solution of the target,
+then follows the DS again (:mod:`dsmp.sim.recovery`, ``recovery="none"`` to turn it off).
+Behind a motor lag the joint limits are checked at the position the lagged joints would come
+to rest at (:func:`dsmp.control.ik.lagged_limit_theta`), so no lagged joint crosses them.
+Every rollout ends with an outcome: converged, timeout, joint_stop, singular, stalled or
+unreachable.
+
 The loop runs until both errors are within tolerance after the last scheduled perturbation, or
 until ``duration``.
 """
@@ -25,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from dsmp.control.ik import IkTask, make_ik
+from dsmp.control.ik import IkTask, clip_to_limits, lagged_limit_theta, make_ik
 from dsmp.learn.coupling import OrientationCoupling
 from dsmp.policy import DynamicalSystem, Policy
 from dsmp.rotations import (
@@ -65,6 +73,7 @@ class LoopOptions:
     seed: int = 0  # sensor noise
     use_orientation: bool = True
     compiled: bool = True  # numba hot path (dsmp.sim.kernel); False: the NumPy reference
+    recovery: str = "home"  # home | none: what an arm does at a stall (dsmp.sim.recovery)
 
 
 @dataclass
@@ -87,6 +96,9 @@ class Rollout:
     step_time: list[float] = field(default_factory=list)  # s, pose read to command (not saved)
     events: list[dict[str, Any]] = field(default_factory=list)
     converged_time: float | None = None
+    outcome: str = "timeout"  # dsmp.sim.recovery.OUTCOMES
+    outcome_detail: dict[str, Any] = field(default_factory=dict)
+    stalls: list[dict[str, Any]] = field(default_factory=list)  # each stall, its cause, homing
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {}
@@ -193,6 +205,14 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         coupling_pack = kernel.pack_coupling(coupling)
         axis = (np.asarray(ori_ds.attractor[:3], float)
                 if ori_ds is not None and ori_ds.representation == "axis-angle" else zero3)
+    recovery = None
+    if not ideal:  # stalls are watched on every arm; homing is the QP's (baselines stay pure)
+        from dsmp.sim.recovery import Recovery
+
+        recovery = Recovery(kin, options.dt, options.position_tolerance,
+                            options.orientation_tolerance, ori_ds is not None,
+                            options.recovery if options.ik == "qp" else "none", options.seed)
+    lag = options.motor_lag
     out = Rollout()
     steps = round(options.duration / options.dt)
     last_event_end = 0.0
@@ -205,13 +225,14 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         started = time.perf_counter()
         t = step * options.dt
         target_v, target_w = zero3, zero3
-        holding = False
+        holding = fired_now = False
         noise_p, noise_r = 0.0, 0.0
         if scenario is not None:
             for event in scenario.events_at(t_prev, t):
                 if id(event) in fired:  # each event fires once
                     continue
                 fired.add(id(event))
+                fired_now = True
                 q, tp, tq = _apply_event(event, kin, q, tp, tq, rng)
                 out.events.append({"applied_at": t, **event.to_dict()})
             for event in scenario.active(t):  # overlapping ones: velocities and variances add
@@ -249,15 +270,20 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         if ds_failed:  # a diverged DS: stop (counted as a failure), record zeros, not inf
             command = np.zeros(6)
             p_dot, omega = command[:3], command[3:]
+        limit_theta = lagged_limit_theta(theta, v_applied, lag, options.dt)
+        homing = None if recovery is None else recovery.command(q)
         if ik is None:
             v_cmd, ok, solve_time = command, True, 0.0
+        elif homing is not None:  # a straight joint-space line inside the limits
+            v_cmd, ok, solve_time = clip_to_limits(homing, limit_theta, kin.joints,
+                                                   options.dt), True, 0.0
         else:
-            result = ik.solve(IkTask(jac, p_dot, omega, w_x, w_w), theta)
+            result = ik.solve(IkTask(jac, p_dot, omega, w_x, w_w, limit_theta), theta)
             v_cmd, ok, solve_time = result.velocity, result.ok, result.solve_time
         if ds_failed or not ok or not math.isfinite(float(v_cmd.sum())):  # NaN or inf
             v_cmd, ok = np.zeros(kin.nv), False
-        if options.motor_lag > 0:
-            v_applied = v_applied + min(1.0, options.dt / options.motor_lag) * (v_cmd - v_applied)
+        if lag > 0:
+            v_applied = v_applied + min(1.0, options.dt / lag) * (v_cmd - v_applied)
         else:
             v_applied = v_cmd
         if holding:
@@ -284,11 +310,21 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         if reached and t >= last_event_end:
             out.converged_time = t
             break
+        if recovery is not None:
+            recovery.observe(t, q, (tp, tq), math.sqrt(float(true_x @ true_x)),
+                             math.sqrt(float(true_r @ true_r)), jac, v_applied, command,
+                             holding or fired_now)
         if step < steps:
             q = kin.integrate(q, v_applied, options.dt)
             if target_v.any() or target_w.any():
                 tp = tp + target_v * options.dt
                 tq = quat_normalize(quat_multiply(rotvec_to_quat(target_w * options.dt), tq))
+    converged = out.converged_time is not None
+    if recovery is not None:
+        out.outcome, out.outcome_detail = recovery.outcome(converged, out.q[-1], (tp, tq))
+        out.stalls = recovery.events
+    else:
+        out.outcome = "converged" if converged else "timeout"
     return out
 
 
@@ -338,6 +374,9 @@ def summary(rollout: Rollout, options: LoopOptions) -> dict[str, Any]:
         "qp_time_us": {k: float(np.percentile(times, q) * 1e6) if len(times) else 0.0
                        for k, q in (("p50", 50), ("p99", 99), ("max", 100))},
         "events": len(rollout.events),
+        "outcome": rollout.outcome,
+        "outcome_detail": rollout.outcome_detail,
+        "stalls": rollout.stalls,
         # rel_rotvec is taken from the w >= 0 quaternion: its norm is the angle, in [0, pi]
         "orientation_angle_deg_start": math.degrees(float(np.linalg.norm(a["rel_rotvec"][0]))),
     }

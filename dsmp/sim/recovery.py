@@ -1,0 +1,254 @@
+r"""Stalls of the arm, the way out of them, and why a rollout ended.
+
+The DS converges from every start; the arm following it through Eq. 9-10 need not: with a
+joint on its stop or the arm stretched into a singularity, the QP's best joint velocity can
+be zero while the task is still far.  Such a fixed point is a **stall**: over the last
+``window`` seconds (with no event and no hold in them)
+
+* neither error that is still outside its tolerance (position ``|x|``, orientation ``|r|``)
+  fell by ``progress`` of itself, and
+* the arm realised less than half of the commanded task velocity on average
+  (``|J v - u| / |u| > 1/2`` for the commanded twist ``u``, position and orientation apart).
+
+**Cause** of a stall: ``joint_stop`` when a bounded joint is within ``STOP_FRACTION`` of its
+range from a limit (the joints are named), else ``singular`` when the task Jacobian's
+smallest singular value is below ``SINGULAR_RATIO`` of its largest (angular rows scaled by
+``LENGTH_SCALE``), else ``stalled``.
+
+**Recovery** (``home``): a straight line in joint space, inside the joint box so inside the
+limits, towards a configuration that reaches the current target with the joints as far from
+their stops as the IK finds (:func:`dsmp.sim.reproduce._centred_solution`), at most
+``HOMING_SPEED`` of each joint's velocity limit.  The first homing of a rollout hands back to
+the DS half way there (the rest of the motion is the learned one, from a posture on the
+target's IK branch); a later one goes all the way.  Recovery is for the arm only; the ideal
+end effector never stalls.
+
+**Outcome** of a rollout: ``converged``; ``unreachable`` when the final target is out of the
+arm's reach (IK misses it by more than the tolerances; not a failure of the controller);
+``joint_stop`` / ``singular`` / ``stalled`` when it ended stalled; ``timeout`` when time ran
+out while it was still approaching.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dsmp.rotations import Array
+from dsmp.sim.kinematics import ArmKinematics
+
+OUTCOMES = ("converged", "timeout", "joint_stop", "singular", "stalled", "unreachable")
+FAILURES = ("timeout", "joint_stop", "singular", "stalled")  # the controller's failures
+RECOVERY_MODES = ("home", "none")
+STALL_WINDOW = 1.0  # s without progress
+STALL_PROGRESS = 0.02  # relative decrease of an error that counts as progress over the window
+UNREALISED = 0.5  # mean |J v - u| / |u| above which the command is not being realised
+STOP_FRACTION = 0.01  # of the joint range: a joint this close to a limit is on its stop
+SINGULAR_RATIO = 1e-2  # sigma_min / sigma_max of [J_p; L J_w]
+LENGTH_SCALE = 0.3  # m per rad: angular rows of the Jacobian against linear ones
+HOMING_SPEED = 0.5  # fraction of each joint's velocity limit
+HOMING_RATE = 2.0  # 1/s: the homing velocity is at most this times the remaining distance
+HOMING_MAX_SPEED = 1.0  # rad/s (or m/s) cap for joints with no (or a huge) velocity limit
+HOMED = 1e-3  # rad: joint-space distance at which a full homing is done
+
+
+@dataclass
+class StallMonitor:
+    """Windowed progress of the two errors and of the realised command (see module doc)."""
+
+    steps: int  # window length in control steps
+    position_tolerance: float
+    orientation_tolerance: float
+    _errors: deque[tuple[float, float]] = field(default_factory=deque)
+    _unrealised: deque[float] = field(default_factory=deque)
+    _unrealised_sum: float = 0.0
+
+    @classmethod
+    def for_period(cls, dt: float, position_tolerance: float, orientation_tolerance: float,
+                   window: float = STALL_WINDOW) -> StallMonitor:
+        return cls(max(2, round(window / dt)), position_tolerance, orientation_tolerance)
+
+    def reset(self) -> None:
+        """Forget the window (after an event, during a hold or a homing)."""
+        self._errors.clear()
+        self._unrealised.clear()
+        self._unrealised_sum = 0.0
+
+    def observe(self, err_p: float, err_r: float, jac: Array, v: Array, command: Array) -> None:
+        realised = jac @ v
+        ratio = 0.0
+        for rows in (slice(0, 3), slice(3, 6)):
+            want = float(np.linalg.norm(command[rows]))
+            if want > 1e-9:
+                ratio = max(ratio, float(np.linalg.norm(realised[rows] - command[rows])) / want)
+        ratio = min(ratio, 10.0)
+        self._errors.append((err_p, err_r))
+        self._unrealised.append(ratio)
+        self._unrealised_sum += ratio
+        if len(self._errors) > self.steps + 1:
+            self._errors.popleft()
+            self._unrealised_sum -= self._unrealised.popleft()
+
+    def stalled(self) -> bool:
+        """A full window with no progress and the command not realised."""
+        if len(self._errors) <= self.steps:
+            return False
+        (p0, r0), (p1, r1) = self._errors[0], self._errors[-1]
+        progressed = ((p1 > self.position_tolerance and p1 < (1 - STALL_PROGRESS) * p0)
+                      or (r1 > self.orientation_tolerance and r1 < (1 - STALL_PROGRESS) * r0))
+        return not progressed and self._unrealised_sum / len(self._unrealised) > UNREALISED
+
+
+def stall_cause(kin: ArmKinematics, q: Array, use_orientation: bool) -> tuple[str, dict[str, Any]]:
+    """``(cause, detail)`` of a stall at ``q``: ``joint_stop`` (which joints, which side),
+    ``singular`` (the singular-value ratio) or ``stalled``."""
+    j = kin.joints
+    theta = kin.theta(q)
+    stops = []
+    for i in np.flatnonzero(j.bounded):
+        margin = STOP_FRACTION * (j.upper[i] - j.lower[i])
+        side = ("lower" if theta[i] <= j.lower[i] + margin else
+                "upper" if theta[i] >= j.upper[i] - margin else None)
+        if side is not None:
+            stops.append({"joint": kin.joint_names[i], "index": int(i), "side": side,
+                          "value": float(theta[i])})
+    ratio = jacobian_ratio(kin, q, use_orientation)
+    detail: dict[str, Any] = {"joints_at_stop": stops, "singular_value_ratio": ratio}
+    if stops:
+        return "joint_stop", detail
+    if ratio < SINGULAR_RATIO:
+        return "singular", detail
+    return "stalled", detail
+
+
+def jacobian_ratio(kin: ArmKinematics, q: Array, use_orientation: bool) -> float:
+    """``sigma_k / sigma_1`` of the task Jacobian ``[J_p; L J_w]`` (or ``J_p``), ``k`` the
+    rank the arm could have (rows or joints, the fewer)."""
+    _, _, jac = kin.pose_and_jacobian(q)
+    task = np.vstack([jac[:3], LENGTH_SCALE * jac[3:]]) if use_orientation else jac[:3]
+    s = np.linalg.svd(task, compute_uv=False)
+    k = min(task.shape) - 1
+    return float(s[k] / s[0]) if s[0] > 0 else 0.0
+
+
+def goal_configuration(kin: ArmKinematics, tp: Array, tq: Array | None, q_seed: Array,
+                       rng: np.random.Generator, position_tolerance: float,
+                       orientation_tolerance: float) -> tuple[Array, bool, float, float]:
+    """A configuration reaching the target, joints far from their stops, and whether the target
+    is reachable: ``(q, reachable, position miss m, angle miss rad)``.  Unreachable: the
+    closest configuration the IK finds."""
+    from dsmp.sim.reproduce import UNREACHABLE_POSITION, _centred_solution
+
+    pos_tol = max(position_tolerance, UNREACHABLE_POSITION)
+    quat = tq if math.isfinite(orientation_tolerance) else None
+    angle_tol = max(orientation_tolerance, math.radians(1.0)) if quat is not None else None
+    q = _centred_solution(kin, tp, quat, q_seed, rng, attempts=8, angle_tolerance=angle_tol)
+    if q is not None:
+        return q, True, 0.0, 0.0
+    q, err_p, err_r = kin.solve_pose(tp, quat, q_seed, rng, restarts=8, iterations=200)
+    reachable = err_p <= pos_tol and (angle_tol is None or err_r <= angle_tol)
+    return q, reachable, err_p, err_r
+
+
+@dataclass
+class Homing:
+    """A straight joint-space move from ``start`` to ``goal`` (see module doc)."""
+
+    kin: ArmKinematics
+    start: Array
+    goal: Array
+    full: bool  # all the way (True) or hand back half way
+
+    def __post_init__(self) -> None:
+        self.distance0 = float(np.linalg.norm(self.kin.difference(self.start, self.goal)))
+        limit = self.kin.joints.velocity_limit
+        self.speed = np.minimum(HOMING_SPEED * limit, HOMING_MAX_SPEED)
+
+    def done(self, q: Array) -> bool:
+        left = float(np.linalg.norm(self.kin.difference(q, self.goal)))
+        return left <= (HOMED if self.full else max(HOMED, 0.5 * self.distance0))
+
+    def velocity(self, q: Array) -> Array:
+        """The joint velocity along the line: ``delta`` scaled so no joint exceeds its speed."""
+        delta = self.kin.difference(q, self.goal)
+        scale = HOMING_RATE
+        with np.errstate(divide="ignore"):
+            per_joint = np.where(np.abs(delta) > 0, self.speed / np.abs(delta), np.inf)
+        scale = min(scale, float(np.min(per_joint)))
+        return delta * scale
+
+
+class Recovery:
+    """The stall monitor, the homing it starts and the outcome of one rollout on an arm."""
+
+    def __init__(self, kin: ArmKinematics, dt: float, position_tolerance: float,
+                 orientation_tolerance: float, use_orientation: bool, mode: str,
+                 seed: int) -> None:
+        if mode not in RECOVERY_MODES:
+            raise ValueError(f"unknown recovery {mode!r}")
+        self.kin, self.mode, self.use_orientation = kin, mode, use_orientation
+        self.position_tolerance = position_tolerance
+        self.orientation_tolerance = orientation_tolerance if use_orientation else math.inf
+        self.monitor = StallMonitor.for_period(dt, position_tolerance,
+                                               self.orientation_tolerance)
+        self.rng = np.random.default_rng([seed, 13])  # IK restarts: apart from sensor noise
+        self.homing: Homing | None = None
+        self.events: list[dict[str, Any]] = []
+        self._recorded = False  # the current stall is in events already
+
+    @property
+    def homing_now(self) -> bool:
+        return self.homing is not None
+
+    def command(self, q: Array) -> Array | None:
+        """The homing joint velocity, or None when the DS is in charge."""
+        if self.homing is not None and self.homing.done(q):
+            self.homing = None
+            self.monitor.reset()
+        return None if self.homing is None else self.homing.velocity(q)
+
+    def observe(self, t: float, q: Array, target: tuple[Array, Array], err_p: float,
+                err_r: float, jac: Array, v: Array, command: Array, quiet: bool) -> None:
+        """One step's errors and realised twist; at a stall, record it and start homing."""
+        if quiet or self.homing is not None:
+            self.monitor.reset()
+            return
+        self.monitor.observe(err_p, err_r if self.use_orientation else 0.0, jac, v, command)
+        if not self.monitor.stalled():
+            self._recorded = False
+            return
+        if self._recorded:  # the same stall, still going on
+            return
+        self._recorded = True
+        cause, detail = stall_cause(self.kin, q, self.use_orientation)
+        event: dict[str, Any] = {"time": t, "cause": cause, **detail,
+                                 "position_error_m": err_p, "orientation_error_rad": err_r}
+        if self.mode == "home":
+            goal, reachable, _, _ = goal_configuration(
+                self.kin, *target, q, self.rng, self.position_tolerance,
+                self.orientation_tolerance)
+            homing = Homing(self.kin, q, goal, full=any(e.get("homing") for e in self.events))
+            if homing.distance0 > HOMED:
+                self.homing = homing
+                event.update(homing="full" if homing.full else "half",
+                             joint_distance=homing.distance0, target_reachable=reachable)
+                self.monitor.reset()
+                self._recorded = False
+        self.events.append(event)
+
+    def outcome(self, converged: bool, q: Array, target: tuple[Array, Array]
+                ) -> tuple[str, dict[str, Any]]:
+        """``(outcome, detail)`` at the end of the rollout (see module doc)."""
+        if converged:
+            return "converged", {}
+        _, reachable, miss_p, miss_r = goal_configuration(
+            self.kin, *target, q, self.rng, self.position_tolerance, self.orientation_tolerance)
+        if not reachable:
+            return "unreachable", {"reach_miss_m": miss_p, "reach_miss_rad": miss_r}
+        if self.homing is None and self.monitor.stalled():
+            return stall_cause(self.kin, q, self.use_orientation)
+        return "timeout", {}
