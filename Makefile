@@ -19,7 +19,7 @@ help:
 	@echo "make test    set up, then lint and run the test suite"
 	@echo "make bench   set up, then run the benchmarks (bench/results.json)"
 	@echo "make bench-lasa  the LASA handwriting benchmark (bench/results/lasa/)"
-	@echo "make bench-reproduce  20 region starts x robots x perturbation types (~6 min)"
+	@echo "make bench-reproduce  20 region starts x 6 arms x perturbation types and motor lag (~3 min)"
 	@echo "make bench-robottasks  imitation of real demonstrations (RoboTasks9; ROBOTTASKS=folder)"
 	@echo "make soak    400 random-perturbation rollouts on each of 6 arms, must all be clean (~4 min)"
 	@echo "make clean   remove $(OUT)/ and the virtual environment"
@@ -118,7 +118,7 @@ ROBOTTASKS ?= ../shared/data/robottasks
 bench-robottasks: $(BENCH_STAMP)
 	$(BIN)/python bench/robottasks.py --data $(ROBOTTASKS) --out bench/results/robottasks
 
-# the reproduction study: 20 seeded region starts x 5 robots x 7 perturbation cases
+# the reproduction study: 20 seeded region starts x 6 arms x 7 perturbation cases + motor lag
 bench-reproduce: $(STAMP) $(OUT)/katana_brick/model.h5 $(OUT)/hoap3_grasp/model.h5
 	$(BIN)/python bench/reproduce_study.py --starts 20 --output bench/reproduce_study.json
 

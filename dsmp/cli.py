@@ -399,6 +399,10 @@ def _region_csv(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+MIN_DT = 1e-5  # s: reproduce's shortest control period
+MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arrays)
+
+
 @cli.command()
 @click.argument("model_file", metavar="MODEL.h5")
 @click.option("--robot", required=True, help="Robot name (see dsmp robots), 'none', or a URDF.")
@@ -485,8 +489,14 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             raise DsmpError("exists and is not a directory; --starts writes a directory", out_dir)
         if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
             raise DsmpError(f"exists; {REPLACE_HINT}", out_dir)
-    if not (dt > 0 and duration > 0 and motor_lag >= 0):
-        raise DsmpError("--dt and --duration must be positive, --motor-lag >= 0")
+    if not (math.isfinite(dt) and math.isfinite(duration) and math.isfinite(motor_lag)
+            and dt > 0 and duration > 0 and motor_lag >= 0):
+        raise DsmpError("--dt and --duration must be positive and finite, --motor-lag finite "
+                        "and >= 0")
+    if dt < MIN_DT or duration / dt > MAX_STEPS:
+        raise DsmpError(f"--dt {dt:g} s over --duration {duration:g} s is {duration / dt:.3g} "
+                        f"steps; dsmp records at most {MAX_STEPS:,} (--dt at least "
+                        f"{MIN_DT:g} s): raise --dt or lower --duration")
     if scenario and perturb:
         raise DsmpError("give --scenario or --perturb random, not both")
     if qp_solver != "osqp":

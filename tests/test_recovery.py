@@ -145,19 +145,29 @@ def test_out_of_time_while_approaching_is_a_timeout(katana) -> None:
     assert result["outcome"] == "timeout" and not result["stalls"]
 
 
-def test_the_monitor_needs_no_progress_and_an_unrealised_command() -> None:
-    monitor = StallMonitor.for_period(0.01, 2e-3, math.radians(1), window=0.1)
-    jac, command = np.eye(6), np.array([0.1, 0, 0, 0, 0, 0])
+def test_the_monitor_needs_no_progress_and_an_arm_standing_still() -> None:
+    dt = 0.01
+    monitor = StallMonitor.for_period(dt, 2e-3, math.radians(1), window=0.1)
+    command = np.array([0.1, 0, 0, 0, 0, 0])
+    x, r = np.array([0.3, 0.0, 0.0]), np.array([0.0, 0.0, 0.5])
     for _ in range(20):  # standing still though told to move: a stall
-        monitor.observe(0.3, 0.5, jac, np.zeros(6), command)
+        monitor.observe(x, r, command)
     assert monitor.stalled()
     monitor.reset()
-    for _ in range(20):  # moving as told, but the target moves away as fast: no stall
-        monitor.observe(0.3, 0.5, jac, command, command)
+    for k in range(20):  # chattering on the spot: a stall too
+        monitor.observe(x + (k % 2) * np.array([0.0, 1e-3, 0.0]), r, command)
+    assert monitor.stalled()
+    monitor.reset()
+    for k in range(20):  # moving as told, sideways (the error does not fall): no stall
+        monitor.observe(x + k * dt * np.array([0.0, 0.1, 0.0]), r, command)
     assert not monitor.stalled()
     monitor.reset()
     for k in range(20):  # standing still but the error falls (the target comes): no stall
-        monitor.observe(0.3 * 0.9**k, 0.5, jac, np.zeros(6), command)
+        monitor.observe(x * 0.9**k, r, command)
+    assert not monitor.stalled()
+    monitor.reset()
+    for _ in range(20):  # not told to move: no stall
+        monitor.observe(x, r, np.zeros(6))
     assert not monitor.stalled()
 
 

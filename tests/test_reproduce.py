@@ -131,6 +131,10 @@ def bad_toml(tmp_path: Path) -> Path:
         (["--robot", "none", "--scenario", "BAD", "--perturb", "random"], ["not both"]),
         (["--robot", "none", "--qp-solver", "magic"], ["magic", "osqp"]),
         (["--robot", "none", "--dt", "0"], ["--dt"]),
+        (["--robot", "katana", "--motor-lag", "inf"], ["--motor-lag finite"]),
+        (["--robot", "none", "--duration", "inf"], ["positive and finite"]),
+        (["--robot", "none", "--dt", "1e-300"], ["at least 1e-05 s", "steps"]),
+        (["--robot", "none", "--dt", "0.001", "--duration", "1e6"], ["1e+09 steps", "lower"]),
     ],
 )
 def test_reproduce_bad_input(sample_files, tmp_path: Path, capsys, extra, phrases) -> None:

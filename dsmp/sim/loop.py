@@ -311,9 +311,7 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
             out.converged_time = t
             break
         if recovery is not None:
-            recovery.observe(t, q, (tp, tq), math.sqrt(float(true_x @ true_x)),
-                             math.sqrt(float(true_r @ true_r)), jac, v_applied, command,
-                             holding or fired_now)
+            recovery.observe(t, q, (tp, tq), true_x, true_r, command, holding or fired_now)
         if step < steps:
             q = kin.integrate(q, v_applied, options.dt)
             if target_v.any() or target_w.any():

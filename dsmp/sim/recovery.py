@@ -7,8 +7,11 @@ be zero while the task is still far.  Such a fixed point is a **stall**: over th
 
 * neither error that is still outside its tolerance (position ``|x|``, orientation ``|r|``)
   fell by ``progress`` of itself, and
-* the arm realised less than half of the commanded task velocity on average
-  (``|J v - u| / |u| > 1/2`` for the commanded twist ``u``, position and orientation apart).
+* the arm hardly moved, net, although told to: its pose in the target frame moved by less
+  than ``STILL`` of the path the commanded twists ``u`` asked for,
+  ``|x(t) - x(t - w), r(t) - r(t - w)|_L < STILL * integral |u|_L dt``, with
+  ``|(v, w)|_L = sqrt(|v|^2 + (L |w|)^2)`` (``L = LENGTH_SCALE``).  A slow phase in which the
+  arm moves, even badly, is not a stall; an arm chattering on the spot is.
 
 **Cause** of a stall: ``joint_stop`` when a bounded joint is within ``STOP_FRACTION`` of its
 range from a limit (the joints are named), else ``singular`` when the task Jacobian's
@@ -46,7 +49,7 @@ FAILURES = ("timeout", "joint_stop", "singular", "stalled")  # the controller's 
 RECOVERY_MODES = ("home", "none")
 STALL_WINDOW = 1.0  # s without progress
 STALL_PROGRESS = 0.02  # relative decrease of an error that counts as progress over the window
-UNREALISED = 0.5  # mean |J v - u| / |u| above which the command is not being realised
+STILL = 0.2  # net motion / commanded path below which the arm stands still against the command
 STOP_FRACTION = 0.01  # of the joint range: a joint this close to a limit is on its stop
 SINGULAR_RATIO = 1e-2  # sigma_min / sigma_max of [J_p; L J_w]
 LENGTH_SCALE = 0.3  # m per rad: angular rows of the Jacobian against linear ones
@@ -58,49 +61,58 @@ HOMED = 1e-3  # rad: joint-space distance at which a full homing is done
 
 @dataclass
 class StallMonitor:
-    """Windowed progress of the two errors and of the realised command (see module doc)."""
+    """Windowed progress of the two errors and the net motion against the command (see
+    module doc)."""
 
     steps: int  # window length in control steps
+    dt: float
     position_tolerance: float
     orientation_tolerance: float
-    _errors: deque[tuple[float, float]] = field(default_factory=deque)
-    _unrealised: deque[float] = field(default_factory=deque)
-    _unrealised_sum: float = 0.0
+    _poses: deque[tuple[Array, Array]] = field(default_factory=deque)
+    _asked: deque[float] = field(default_factory=deque)
+    _asked_sum: float = 0.0
 
     @classmethod
     def for_period(cls, dt: float, position_tolerance: float, orientation_tolerance: float,
                    window: float = STALL_WINDOW) -> StallMonitor:
-        return cls(max(2, round(window / dt)), position_tolerance, orientation_tolerance)
+        return cls(max(2, round(window / dt)), dt, position_tolerance, orientation_tolerance)
+
+    @property
+    def _turns(self) -> bool:
+        """Whether the orientation counts (it has a finite tolerance)."""
+        return math.isfinite(self.orientation_tolerance)
 
     def reset(self) -> None:
         """Forget the window (after an event, during a hold or a homing)."""
-        self._errors.clear()
-        self._unrealised.clear()
-        self._unrealised_sum = 0.0
+        self._poses.clear()
+        self._asked.clear()
+        self._asked_sum = 0.0
 
-    def observe(self, err_p: float, err_r: float, jac: Array, v: Array, command: Array) -> None:
-        realised = jac @ v
-        ratio = 0.0
-        for rows in (slice(0, 3), slice(3, 6)):
-            want = float(np.linalg.norm(command[rows]))
-            if want > 1e-9:
-                ratio = max(ratio, float(np.linalg.norm(realised[rows] - command[rows])) / want)
-        ratio = min(ratio, 10.0)
-        self._errors.append((err_p, err_r))
-        self._unrealised.append(ratio)
-        self._unrealised_sum += ratio
-        if len(self._errors) > self.steps + 1:
-            self._errors.popleft()
-            self._unrealised_sum -= self._unrealised.popleft()
+    def observe(self, x: Array, r: Array, command: Array) -> None:
+        """The pose in the target frame (position, rotation vector) and the commanded twist."""
+        turn = float(command[3:] @ command[3:]) if self._turns else 0.0
+        asked = math.sqrt(float(command[:3] @ command[:3]) + LENGTH_SCALE**2 * turn) * self.dt
+        self._poses.append((x.copy(), r.copy()))
+        self._asked.append(asked)
+        self._asked_sum += asked
+        if len(self._poses) > self.steps + 1:
+            self._poses.popleft()
+            self._asked_sum -= self._asked.popleft()
 
     def stalled(self) -> bool:
-        """A full window with no progress and the command not realised."""
-        if len(self._errors) <= self.steps:
+        """A full window with no progress and (net) no motion although motion was commanded."""
+        if len(self._poses) <= self.steps:
             return False
-        (p0, r0), (p1, r1) = self._errors[0], self._errors[-1]
+        (x0, r0), (x1, r1) = self._poses[0], self._poses[-1]
+        p0, p1 = float(np.linalg.norm(x0)), float(np.linalg.norm(x1))
+        a0, a1 = float(np.linalg.norm(r0)), float(np.linalg.norm(r1))
         progressed = ((p1 > self.position_tolerance and p1 < (1 - STALL_PROGRESS) * p0)
-                      or (r1 > self.orientation_tolerance and r1 < (1 - STALL_PROGRESS) * r0))
-        return not progressed and self._unrealised_sum / len(self._unrealised) > UNREALISED
+                      or (a1 > self.orientation_tolerance and a1 < (1 - STALL_PROGRESS) * a0))
+        if progressed:
+            return False
+        dx, dr = x1 - x0, (r1 - r0) if self._turns else 0.0 * r0
+        moved = math.sqrt(float(dx @ dx) + LENGTH_SCALE**2 * float(dr @ dr))
+        return moved < STILL * (self._asked_sum - self._asked[0])
 
 
 def stall_cause(kin: ArmKinematics, q: Array, use_orientation: bool) -> tuple[str, dict[str, Any]]:
@@ -211,13 +223,14 @@ class Recovery:
             self.monitor.reset()
         return None if self.homing is None else self.homing.velocity(q)
 
-    def observe(self, t: float, q: Array, target: tuple[Array, Array], err_p: float,
-                err_r: float, jac: Array, v: Array, command: Array, quiet: bool) -> None:
-        """One step's errors and realised twist; at a stall, record it and start homing."""
+    def observe(self, t: float, q: Array, target: tuple[Array, Array], x: Array, r: Array,
+                command: Array, quiet: bool) -> None:
+        """One step's pose in the target frame and command; at a stall, record it and start
+        homing."""
         if quiet or self.homing is not None:
             self.monitor.reset()
             return
-        self.monitor.observe(err_p, err_r if self.use_orientation else 0.0, jac, v, command)
+        self.monitor.observe(x, r, command)
         if not self.monitor.stalled():
             self._recorded = False
             return
@@ -226,7 +239,8 @@ class Recovery:
         self._recorded = True
         cause, detail = stall_cause(self.kin, q, self.use_orientation)
         event: dict[str, Any] = {"time": t, "cause": cause, **detail,
-                                 "position_error_m": err_p, "orientation_error_rad": err_r}
+                                 "position_error_m": float(np.linalg.norm(x)),
+                                 "orientation_error_rad": float(np.linalg.norm(r))}
         if self.mode == "home":
             goal, reachable, _, _ = goal_configuration(
                 self.kin, *target, q, self.rng, self.position_tolerance,

@@ -315,7 +315,8 @@ def random_perturbation_rollout(job: tuple[Policy, str, int, float]) -> dict[str
 
     The start is drawn anywhere in the joint ranges (5 % from the stops), the target placed so
     the start is at the demonstrations' mean start relative to it, and a random scenario
-    (:func:`dsmp.sim.scenario.random_scenario`) perturbs the run.  Returns the counts of
+    (:func:`dsmp.sim.scenario.random_scenario`) perturbs the run; odd seeds put the joints
+    behind a seeded motor lag of 10-300 ms.  Returns the counts of
     joint-limit violations and QP failures and whether every joint and task command was finite.
     """
     from dsmp.robots import random_configuration
@@ -328,13 +329,15 @@ def random_perturbation_rollout(job: tuple[Policy, str, int, float]) -> dict[str
         _KINEMATICS[key] = load_kinematics(robot, None)[0]
     kin = _KINEMATICS[key]
     assert isinstance(kin, ArmKinematics)
-    q0 = random_configuration(kin.robot, np.random.default_rng(seed), 0.05)
+    rng = np.random.default_rng(seed)
+    q0 = random_configuration(kin.robot, rng, 0.05)
     p, quat, _ = kin.pose_and_jacobian(q0)
     target = target_for_start(p, quat, *relative_start(policy))
-    options = LoopOptions(duration=duration, seed=seed)
+    lag = float(rng.uniform(0.01, 0.3)) if seed % 2 else 0.0  # odd seeds: lagged joints
+    options = LoopOptions(duration=duration, seed=seed, motor_lag=lag)
     arrays, _, result = run_rollout_job(RolloutJob(policy, robot, None, q0, target, options,
                                                    random_scenario(seed, duration)))
-    return {"robot": robot, "seed": seed,
+    return {"robot": robot, "seed": seed, "motor_lag": lag,
             "joint_limit_violations": int(result["joint_limit_violations"]),
             "qp_failures": int(result["qp_failures"]),
             "finite": bool(all(np.all(np.isfinite(arrays[k])) for k in ("q", "v", "command")))}
