@@ -21,7 +21,7 @@ help:
 	@echo "make bench-lasa  the LASA handwriting benchmark (bench/results/lasa/)"
 	@echo "make bench-reproduce  20 region starts x 6 arms x perturbation types and motor lag (~3 min)"
 	@echo "make bench-robottasks  imitation of real demonstrations (RoboTasks9; ROBOTTASKS=folder)"
-	@echo "make soak    400 random-perturbation rollouts on each of 6 arms, must all be clean (~4 min)"
+	@echo "make soak    400 random-perturbation rollouts on each of 6 arms, must all be clean (~6 min)"
 	@echo "make clean   remove $(OUT)/ and the virtual environment"
 
 $(STAMP): pyproject.toml

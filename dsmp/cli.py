@@ -418,8 +418,17 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
               help="Start pose x,y,z,qw,qx,qy,qz in the world frame, solved by IK [default: "
                    "the demonstrations' mean start relative to the target].")
 @click.option("--dt", default=0.002, show_default=True, type=float, help="Control period (s).")
-@click.option("--duration", default=10.0, show_default=True, type=float,
-              help="Longest rollout (s); it stops earlier once converged.")
+@click.option("--duration", "duration_text", default="auto", show_default=True,
+              help="Longest rollout (s), or auto: 10 x the demonstrations' duration, at least "
+                   "10 s; a rollout stops earlier once converged (see --settle).")
+@click.option("--pos-tol", default=0.002, show_default=True, type=float,
+              help="Position tolerance of convergence (m), as evaluate's.")
+@click.option("--ori-tol", default=1.0, show_default=True, type=float,
+              help="Orientation tolerance of convergence (degrees), as evaluate's.")
+@click.option("--settle", default=0.0, show_default=True, type=float,
+              help="Seconds to run on after the first reach (to record the steady state).")
+@click.option("--require-success", is_flag=True,
+              help="Exit non-zero (the files still written) when a rollout did not converge.")
 @click.option("--scenario", default=None, type=click.Path(dir_okay=False),
               help="Perturbation scenario (TOML, schemas/scenario.schema.json).")
 @click.option("--perturb", default=None, type=click.Choice(["random"]),
@@ -453,7 +462,8 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
 @force_option
 def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
               target_pose: str | None, start_q: str | None, start_pose: str | None, dt: float,
-              duration: float, scenario: str | None, perturb: str | None, seed: int, ik: str,
+              duration_text: str, pos_tol: float, ori_tol: float, settle: float,
+              require_success: bool, scenario: str | None, perturb: str | None, seed: int, ik: str,
               coupling: str, qp_solver: str, motor_lag: float, recovery: str,
               position_only: bool, n_starts: int | None, factor: float, n_jobs: int | None,
               dask_address: str | None, force: bool) -> None:
@@ -489,11 +499,23 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             raise DsmpError("exists and is not a directory; --starts writes a directory", out_dir)
         if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
             raise DsmpError(f"exists; {REPLACE_HINT}", out_dir)
+    auto_duration = duration_text.strip().lower() == "auto"
+    duration = 1.0 if auto_duration else rp.parse_duration(duration_text, None)
+    if not (pos_tol > 0 and math.isfinite(pos_tol) and ori_tol > 0 and math.isfinite(ori_tol)
+            and settle >= 0 and math.isfinite(settle)):
+        raise DsmpError("--pos-tol and --ori-tol must be positive and finite, --settle finite "
+                        "and >= 0")
     if not (math.isfinite(dt) and math.isfinite(duration) and math.isfinite(motor_lag)
             and dt > 0 and duration > 0 and motor_lag >= 0):
         raise DsmpError("--dt and --duration must be positive and finite, --motor-lag finite "
                         "and >= 0")
-    if dt < MIN_DT or duration / dt > MAX_STEPS:
+    if dt < MIN_DT:
+        raise DsmpError(f"--dt {dt:g} s is shorter than dsmp's shortest control period "
+                        f"({MIN_DT:g} s); raise --dt")
+    policy = read_model(model_file)
+    if auto_duration:
+        duration = rp.parse_duration(duration_text, policy)
+    if duration / dt > MAX_STEPS:
         raise DsmpError(f"--dt {dt:g} s over --duration {duration:g} s is {duration / dt:.3g} "
                         f"steps; dsmp records at most {MAX_STEPS:,} (--dt at least "
                         f"{MIN_DT:g} s): raise --dt or lower --duration")
@@ -505,7 +527,6 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         if qp_solver.removeprefix("qpsolvers:") not in qpsolvers.available_solvers:
             raise DsmpError(f"unknown --qp-solver '{qp_solver}'; installed: "
                             f"{', '.join(qpsolvers.available_solvers)}")
-    policy = read_model(model_file)
     rp.check_control_period(policy, dt, model_file)
     if policy.position is None or policy.position.dim != 3:
         raise DsmpError("has no 3-D position DS; reproduce needs one (fit a 3-D dataset)",
@@ -519,6 +540,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     if target_pose == "auto":
         tp, tq, q_target = rp.place_target(kin, policy, seed, factor,
                                            use_orientation=use_orientation)
+        click.echo("target pose (auto): " + ",".join(f"{v:.6g}" for v in (*tp, *tq)),
+                   err=True)
     else:
         if target_pose:
             tp, tq = rp.parse_pose(target_pose, "--target-pose")
@@ -552,12 +575,16 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     elif perturb == "random":
         from dsmp.sim.scenario import random_scenario
 
-        loaded = random_scenario(seed, duration)
+        # events while the motion is under way: with --duration auto, within 2 x the
+        # demonstrations' duration (random_scenario puts them in the first 60 %)
+        loaded = random_scenario(seed, rp.event_window(policy) if auto_duration else duration)
     if loaded is not None:  # (the ideal end effector's joints are its 6 motion coordinates)
         loaded.check_joints(len(kin.joint_names), list(kin.joint_names))
     options = LoopOptions(dt=dt, duration=duration, ik=ik, coupling=coupling,
                           qp_solver=qp_solver, motor_lag=motor_lag, seed=seed,
-                          use_orientation=use_orientation, recovery=recovery)
+                          use_orientation=use_orientation, recovery=recovery,
+                          position_tolerance=pos_tol,
+                          orientation_tolerance=math.radians(ori_tol), settle=settle)
     model_ref = {"file": Path(model_file).name, "sha256": _sha256(model_file),
                  "provenance": policy.provenance}
 
@@ -574,7 +601,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         }
         provenance = {
             "command": "reproduce", "model": model_ref,
-            "options": {"duration": duration, "seed": seed, "target_pose": [*tp, *tq],
+            "options": {"duration": duration, "duration_option": duration_text, "seed": seed,
+                        "settle": settle, "target_pose": [*tp, *tq],
                         "start_q": [float(v) for v in q_start]},
         }
         write_rollout(path, arrays, attrs, provenance)
@@ -613,6 +641,10 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             for r in results:
                 if not r["converged"]:
                     click.echo(f"  {r['file']}: {describe_outcome(r)}", err=True)
+        if require_success and converged < n_starts:
+            raise DsmpError(f"{n_starts - converged} of {n_starts} rollouts did not converge "
+                            f"to {pos_tol * 1000:g} mm / {ori_tol:g} deg within {duration:g} s "
+                            "(the files are written; the outcomes above say why)")
         return
     rollout = run(policy, kin, q0, tp, tq, options, loaded)
     result = save(q0, output, rollout.arrays(), rollout.events, summary(rollout, options))
@@ -622,6 +654,10 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         f"{result['final_position_error_m'] * 1000:.2f} mm / "
         f"{result['final_orientation_error_deg']:.2f} deg, {result['qp_failures']} QP "
         f"fallbacks, {result['joint_limit_violations']} limit violations", err=True)
+    if require_success and not result["converged"]:
+        raise DsmpError(f"did not converge to {pos_tol * 1000:g} mm / {ori_tol:g} deg within "
+                        f"{duration:g} s: {describe_outcome(result)} (the file is written)",
+                        output)
 
 
 @cli.command()

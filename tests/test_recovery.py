@@ -202,3 +202,47 @@ def test_sweep_and_evaluate_count_outcomes_by_cause(sample_files, tmp_path: Path
         str(out) + "/", "")
     _, attrs = read_rollout(out / "rollout_000.h5")
     assert attrs["summary"]["outcome"] == "timeout" and attrs["recovery"] == "home"
+
+
+def test_reproduce_defaults_tell_the_truth(sample_files, tmp_path: Path, capsys) -> None:
+    """--duration auto (10 x the demonstrations' duration), tolerances, --settle, and
+    --require-success failing with the file written."""
+    model = sample_files["katana_brick"]["model"]
+    policy = read_model(model)
+    demo = max(float(ds.info["demo_duration"]) for ds in policy.systems)
+    out = tmp_path / "tight.h5"
+    assert run_cli(["reproduce", model, "--robot", "katana", "--pos-tol", "0.0005",
+                    "--ori-tol", "0.5", "--settle", "0.5", "-o", out]) == 0
+    arrays, attrs = read_rollout(out)
+    result = attrs["summary"]
+    assert attrs["provenance"]["options"]["duration"] == pytest.approx(max(10.0, 10 * demo))
+    assert attrs["position_tolerance"] == 0.0005
+    assert attrs["orientation_tolerance"] == pytest.approx(math.radians(0.5))
+    reached = result["converged_time_s"]
+    assert reached is not None and result["final_position_error_m"] <= 0.0005
+    assert result["final_orientation_error_deg"] <= 0.5
+    assert arrays["time"][-1] == pytest.approx(reached + 0.5, abs=0.003)  # ran on 0.5 s
+    capsys.readouterr()
+    missed = tmp_path / "missed.h5"
+    code = run_cli(["reproduce", model, "--robot", "katana", "--duration", "0.3",
+                    "--require-success", "-o", missed])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0 and err[-1].startswith("error:") and "timeout" in err[-1], err
+    assert "file is written" in err[-1] and missed.exists()
+    sweep = tmp_path / "sweep"
+    code = run_cli(["reproduce", model, "--robot", "katana", "--starts", "2", "--duration",
+                    "0.3", "--require-success", "-o", sweep])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0 and err[-1].startswith("error:") and "2 of 2" in err[-1], err
+    assert (sweep / "summary.json").exists()
+
+
+def test_an_auto_target_is_printed_and_stored(sample_files, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "auto.h5"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "ur5",
+                    "--target-pose", "auto", "--duration", "0.2", "-o", out]) == 0
+    line = next(t for t in capsys.readouterr().err.splitlines()
+                if t.startswith("target pose (auto): "))
+    printed = [float(v) for v in line.removeprefix("target pose (auto): ").split(",")]
+    _, attrs = read_rollout(out)
+    assert np.allclose(printed, attrs["provenance"]["options"]["target_pose"], atol=1e-5)

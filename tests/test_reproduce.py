@@ -133,7 +133,7 @@ def bad_toml(tmp_path: Path) -> Path:
         (["--robot", "none", "--dt", "0"], ["--dt"]),
         (["--robot", "katana", "--motor-lag", "inf"], ["--motor-lag finite"]),
         (["--robot", "none", "--duration", "inf"], ["positive and finite"]),
-        (["--robot", "none", "--dt", "1e-300"], ["at least 1e-05 s", "steps"]),
+        (["--robot", "none", "--dt", "1e-300"], ["1e-05 s", "raise --dt"]),
         (["--robot", "none", "--dt", "0.001", "--duration", "1e6"], ["1e+09 steps", "lower"]),
     ],
 )

@@ -74,6 +74,7 @@ class LoopOptions:
     use_orientation: bool = True
     compiled: bool = True  # numba hot path (dsmp.sim.kernel); False: the NumPy reference
     recovery: str = "home"  # home | none: what an arm does at a stall (dsmp.sim.recovery)
+    settle: float = 0.0  # s to run on after the first reach (after the last event)
 
 
 @dataclass
@@ -234,6 +235,8 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
                 fired.add(id(event))
                 fired_now = True
                 q, tp, tq = _apply_event(event, kin, q, tp, tq, rng)
+                if type(event).__name__ in ("Push", "JointPush"):
+                    v_applied = np.zeros(kin.nv)  # displaced, and released at rest
                 out.events.append({"applied_at": t, **event.to_dict()})
             for event in scenario.active(t):  # overlapping ones: velocities and variances add
                 kind = type(event).__name__
@@ -307,8 +310,9 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         reached = (math.sqrt(float(true_x @ true_x)) <= options.position_tolerance
                    and (ori_ds is None or math.sqrt(float(true_r @ true_r))
                         <= options.orientation_tolerance))
-        if reached and t >= last_event_end:
+        if reached and t >= last_event_end and out.converged_time is None:
             out.converged_time = t
+        if out.converged_time is not None and t >= out.converged_time + options.settle - 1e-12:
             break
         if recovery is not None:
             recovery.observe(t, q, (tp, tq), true_x, true_r, command, holding or fired_now)

@@ -149,15 +149,21 @@ def jacobian_ratio(kin: ArmKinematics, q: Array, use_orientation: bool) -> float
 
 def goal_configuration(kin: ArmKinematics, tp: Array, tq: Array | None, q_seed: Array,
                        rng: np.random.Generator, position_tolerance: float,
-                       orientation_tolerance: float) -> tuple[Array, bool, float, float]:
-    """A configuration reaching the target, joints far from their stops, and whether the target
-    is reachable: ``(q, reachable, position miss m, angle miss rad)``.  Unreachable: the
-    closest configuration the IK finds."""
+                       orientation_tolerance: float, centred: bool = True
+                       ) -> tuple[Array, bool, float, float]:
+    """A configuration reaching the target (``centred``: with the joints as far from their
+    stops as 8 IK attempts find; else the first that reaches it), and whether the target is
+    reachable: ``(q, reachable, position miss m, angle miss rad)``.  Unreachable: the closest
+    configuration the IK finds."""
     from dsmp.sim.reproduce import UNREACHABLE_POSITION, _centred_solution
 
     pos_tol = max(position_tolerance, UNREACHABLE_POSITION)
     quat = tq if math.isfinite(orientation_tolerance) else None
     angle_tol = max(orientation_tolerance, math.radians(1.0)) if quat is not None else None
+    if not centred:  # a reachability check: from where the arm is, first
+        q, err_p, err_r = kin.solve_pose(tp, quat, q_seed, rng, restarts=0, iterations=150)
+        if err_p <= pos_tol and (angle_tol is None or err_r <= angle_tol):
+            return q, True, err_p, err_r
     q = _centred_solution(kin, tp, quat, q_seed, rng, attempts=8, angle_tolerance=angle_tol)
     if q is not None:
         return q, True, 0.0, 0.0
@@ -260,7 +266,8 @@ class Recovery:
         if converged:
             return "converged", {}
         _, reachable, miss_p, miss_r = goal_configuration(
-            self.kin, *target, q, self.rng, self.position_tolerance, self.orientation_tolerance)
+            self.kin, *target, q, self.rng, self.position_tolerance, self.orientation_tolerance,
+            centred=False)
         if not reachable:
             return "unreachable", {"reach_miss_m": miss_p, "reach_miss_rad": miss_r}
         if self.homing is None and self.monitor.stalled():

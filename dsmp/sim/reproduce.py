@@ -56,6 +56,36 @@ def check_control_period(policy: Policy, dt: float, model_file: str) -> None:
                             f"give --dt {tau:g} or less", model_file)
 
 
+AUTO_DURATION_FACTOR = 10.0  # --duration auto: this many times the demonstrations' duration
+AUTO_DURATION_MIN = 10.0  # s
+
+
+def demo_duration(policy: Policy) -> float:
+    """The longest of the DS's (median) demonstration durations, 0 if none is recorded."""
+    durations = [float(ds.info.get("demo_duration", 0.0)) for ds in policy.systems]
+    return max((d for d in durations if math.isfinite(d) and d > 0), default=0.0)
+
+
+def event_window(policy: Policy) -> float:
+    """Span of ``--perturb random`` with ``--duration auto``: 2 x the demonstrations'
+    duration (10 s if unknown)."""
+    duration = demo_duration(policy)
+    return 2.0 * duration if duration > 0 else AUTO_DURATION_MIN
+
+
+def parse_duration(text: str, policy: Policy | None) -> float:
+    """``--duration``: seconds, or ``auto`` = max(10 s, 10 x the demonstrations' duration)
+    -- the region study's budget; a rollout that converges stops sooner, so a long budget
+    costs only the rollouts that fail."""
+    if text.strip().lower() == "auto":
+        assert policy is not None
+        return max(AUTO_DURATION_MIN, AUTO_DURATION_FACTOR * demo_duration(policy))
+    try:
+        return float(text)
+    except ValueError:
+        raise DsmpError(f"--duration takes seconds or 'auto', got '{text}'") from None
+
+
 def parse_pose(text: str, option: str) -> tuple[Array, Array]:
     """``x,y,z[,qw,qx,qy,qz]`` (m, unit quaternion scalar first) from the command line."""
     try:

@@ -17,8 +17,10 @@ The event types and their fields (``time`` is required everywhere, ``duration`` 
 is listed; of a pair joined by "and/or" at least one must be given, the other defaults to 0):
 
 =================  =====================================================================
-``push``           ``displacement`` (m) and/or ``rotation`` (rad) of the end effector
-``joint_push``     ``joint`` (index from 0, or the joint's name), ``delta`` (rad, or m)
+``push``           ``displacement`` (m) and/or ``rotation`` (rad) of the end effector; the
+                   arm is released at rest (behind a motor lag, its velocity is zero)
+``joint_push``     ``joint`` (index from 0, or the joint's name), ``delta`` (rad, or m);
+                   released at rest likewise
 ``target_shift``   the target jumps: ``displacement`` (m) and/or ``rotation`` (rad)
 ``target_motion``  ``duration`` (s); the target moves at ``velocity`` (m/s) and/or
                    ``angular_velocity`` (rad/s)
