@@ -77,7 +77,7 @@ $(OUT)/%/summary.txt: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json
 	$(DSMP) inspect $(OUT)/$*/rollout.h5 >> $@.tmp
 	$(DSMP) evaluate --model $(OUT)/$*/model.h5 --region 2.0 --starts 100 >> $@.tmp
 	$(DSMP) evaluate $(OUT)/$*/rollout.h5 --dataset $(OUT)/$*/dataset.h5 >> $@.tmp
-	$(DSMP) validate $(OUT)/$*/dataset.h5 $(OUT)/$*/model.h5 $(OUT)/$*/rollout.h5 $(OUT)/$*/metrics.json $(SCENARIO_$*) >> $@.tmp
+	$(DSMP) validate $(OUT)/$*/dataset.h5 $(OUT)/$*/model.h5 $(OUT)/$*/rollout.h5 $(OUT)/$*/metrics.json $(OUT)/$*/region.json $(SCENARIO_$*) >> $@.tmp
 	mv $@.tmp $@
 
 $(OUT)/report.html: $(foreach t,$(TASKS),$(OUT)/$(t)/summary.txt $(OUT)/$(t)/figures.stamp)

@@ -361,7 +361,8 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
         policy = read_model(model_file)
         results = [region_of_applicability(ds, factor, starts, seed, time_budget=time_budget)
                    for ds in policy.systems]
-        report = {"model": Path(model_file).name, "region": results}
+        report = {"format": "dsmp-region", "format_version": 1,
+                  "model": Path(model_file).name, "region": results}
         text = json.dumps(report, indent=2, sort_keys=True) + "\n"
         printed = {"json": text.rstrip("\n"), "csv": _region_csv(results),
                    "table": _region_table(results)}[fmt]
@@ -622,7 +623,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                 results.append({"file": name, **save(q_start, folder / name, *outcome)})
             converged = sum(r["converged"] for r in results)
             outcomes = outcome_counts(results)
-            report = {"model": Path(model_file).name, "robot": robot, "starts": n_starts,
+            report = {"format": "dsmp-sweep", "format_version": 1,
+                      "model": Path(model_file).name, "robot": robot, "starts": n_starts,
                       "region": factor, "seed": seed, "converged": converged,
                       "outcomes": outcomes,
                       "reachable": n_starts - outcomes.get("unreachable", 0),
@@ -648,9 +650,10 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         return
     rollout = run(policy, kin, q0, tp, tq, options, loaded)
     result = save(q0, output, rollout.arrays(), rollout.events, summary(rollout, options))
-    state = "converged" if result["converged"] else f"did not converge: {describe_outcome(result)}"
+    state = (f"converged in {result['duration_s']:.2f} s" if result["converged"] else
+             f"did not converge in {result['duration_s']:.2f} s ({describe_outcome(result)})")
     click.echo(
-        f"wrote {output}: {state} in {result['duration_s']:.2f} s, final error "
+        f"wrote {output}: {state}, final error "
         f"{result['final_position_error_m'] * 1000:.2f} mm / "
         f"{result['final_orientation_error_deg']:.2f} deg, {result['qp_failures']} QP "
         f"fallbacks, {result['joint_limit_violations']} limit violations", err=True)
@@ -759,13 +762,26 @@ def report(folders: tuple[str, ...], output: str, title: str, force: bool) -> No
 
 
 @cli.command()
+@click.argument("robot", required=False, metavar="[NAME|FILE.urdf]")
 @click.option("--json", "as_json", is_flag=True, help="Print JSON instead of text.")
-def robots(as_json: bool) -> None:
-    """List the robot models: DOF, end-effector frame and joint ranges.
+def robots(robot: str | None, as_json: bool) -> None:
+    """List the robot models (DOF, end-effector frame, joint ranges), or describe one robot
+    or URDF: its joints with their limits, its links, the end-effector frame.
 
-    Example: dsmp robots
+    \b
+    Examples:
+      dsmp robots
+      dsmp robots path/to/arm.urdf
     """
-    from dsmp.robots import list_robots, load_robot
+    from dsmp.robots import describe_robot, list_robots, load_robot
+
+    if robot is not None:
+        described = describe_robot(robot)
+        if as_json:
+            click.echo(json.dumps(described, indent=2, sort_keys=True))
+            return
+        click.echo(_robot_text(described))
+        return
 
     entries = []
     for info in list_robots():
@@ -793,6 +809,27 @@ def robots(as_json: bool) -> None:
             click.echo(f"{'':<12} joint ranges (deg): {ranges}")
 
 
+def _robot_text(d: dict[str, Any]) -> str:
+    """``dsmp robots ROBOT`` as text: joints (angles in degrees), links, end-effector frame."""
+    lines = [f"{d['name']}: {d['nv']} joints (nq = {d['nq']}), {d['urdf']}",
+             f"  {'joint':<28} {'type':<10} {'lower':>9} {'upper':>9} {'max speed':>10}"]
+    for j in d["joints"]:
+        deg = j["type"] != "prismatic"
+        unit = math.degrees if deg else (lambda v: v)
+        lo = "-" if j["lower"] is None else f"{unit(j['lower']):.4g}"
+        hi = "-" if j["upper"] is None else f"{unit(j['upper']):.4g}"
+        speed = "-" if j["velocity_limit"] is None else f"{unit(j['velocity_limit']):.4g}"
+        lines.append(f"  {j['name']:<28} {j['type']:<10} {lo:>9} {hi:>9} {speed:>10}")
+    lines.append("  (limits in degrees and deg/s; prismatic joints in m and m/s)")
+    lines.append(f"  links: {', '.join(d['links'])}")
+    if d["ee_frame"]:
+        lines.append(f"  end-effector frame: {d['ee_frame']} (default; --ee-frame to change)")
+    else:
+        lines.append(f"  end-effector frame: give --ee-frame; the last link is "
+                     f"{d['suggested_ee_frame']}")
+    return "\n".join(lines)
+
+
 @cli.command()
 @click.argument("files", nargs=-1, required=True, metavar="FILE...")
 def validate(files: tuple[str, ...]) -> None:
@@ -802,9 +839,17 @@ def validate(files: tuple[str, ...]) -> None:
     """
     from dsmp.validate import validate_file
 
-    for name in files:
-        kind = validate_file(name)
+    bad = 0
+    for name in files:  # every file is checked; each bad one gets its own error line
+        try:
+            kind = validate_file(name)
+        except DsmpError as exc:
+            click.echo(f"error: {exc}", err=True)
+            bad += 1
+            continue
         click.echo(f"{name}: valid {kind}")
+    if bad:
+        sys.exit(1)
 
 
 def main(argv: list[str] | None = None) -> None:

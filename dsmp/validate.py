@@ -24,6 +24,8 @@ SCHEMAS = {
     "scenario": "scenario.schema.json",
     "demo-csv": "demo-csv.schema.json",
     "dsmp-metrics": "metrics.schema.json",
+    "dsmp-region": "region.schema.json",
+    "dsmp-sweep": "sweep.schema.json",
 }
 
 
@@ -74,8 +76,9 @@ def validate_file(path: str | Path) -> str:
             raise DsmpError(f"is not JSON ({exc})", path) from None
         kind = report.get("format") if isinstance(report, dict) else None
         if kind not in SCHEMAS:
-            raise DsmpError("is not a dsmp JSON file (no known 'format'); dsmp evaluate "
-                            "writes metrics.json", path)
+            raise DsmpError("is not a dsmp JSON file (no known 'format'); dsmp writes "
+                            "metrics.json (evaluate), region.json (evaluate --model) and "
+                            "summary.json (reproduce --starts)", path)
         check(report, SCHEMAS[kind], path)
         return str(kind)
     if p.suffix.lower() == ".csv":

@@ -246,3 +246,47 @@ def test_an_auto_target_is_printed_and_stored(sample_files, tmp_path: Path, caps
     printed = [float(v) for v in line.removeprefix("target pose (auto): ").split(",")]
     _, attrs = read_rollout(out)
     assert np.allclose(printed, attrs["provenance"]["options"]["target_pose"], atol=1e-5)
+
+
+def test_validate_accepts_every_json_dsmp_writes_and_checks_every_file(
+        sample_files, tmp_path: Path, capsys) -> None:
+    model = sample_files["katana_brick"]["model"]
+    region = tmp_path / "region.json"
+    assert run_cli(["evaluate", "--model", model, "--region", "1.0", "--starts", "4",
+                    "--format", "json", "-o", region]) == 0
+    sweep = tmp_path / "sweep"
+    assert run_cli(["reproduce", model, "--robot", "none", "--starts", "2", "-o", sweep]) == 0
+    metrics = tmp_path / "metrics.json"
+    assert run_cli(["evaluate", *sorted(sweep.glob("rollout_*.h5")), "-o", metrics]) == 0
+    broken = tmp_path / "broken.json"
+    report = json.loads((sweep / "summary.json").read_text())
+    report["outcomes"] = {"teleported": 2}
+    broken.write_text(json.dumps(report))
+    capsys.readouterr()
+    code = run_cli(["validate", broken, region, sweep / "summary.json", metrics,
+                    tmp_path / "missing.json"])
+    out, err = capsys.readouterr()
+    assert code != 0
+    assert f"{region}: valid dsmp-region" in out and "valid dsmp-sweep" in out
+    assert "valid dsmp-metrics" in out
+    lines = err.strip().splitlines()  # one error line per bad file, every file checked
+    assert len(lines) == 2 and all(line.startswith("error:") for line in lines), lines
+    assert "broken.json" in lines[0] and "outcomes" in lines[0]
+    assert "missing.json" in lines[1]
+
+
+def test_robots_describes_a_urdf_and_a_named_arm(capsys) -> None:
+    from dsmp.robots import example_robot_data_robots_dir
+
+    urdf = example_robot_data_robots_dir() / "ur_description/urdf/ur3_robot.urdf"
+    capsys.readouterr()
+    assert run_cli(["robots", urdf, "--json"]) == 0
+    described = json.loads(capsys.readouterr().out)
+    assert described["nv"] == 6 and len(described["joints"]) == 6
+    assert described["ee_frame"] is None and described["suggested_ee_frame"] in described["links"]
+    assert all(j["type"] == "revolute" and j["lower"] < j["upper"] for j in described["joints"])
+    assert run_cli(["robots", "kinova"]) == 0
+    text = capsys.readouterr().out
+    assert "continuous" in text and "end-effector frame: j2s6s200_end_effector" in text
+    assert run_cli(["robots", "r2d2"]) != 0
+    assert capsys.readouterr().err.startswith("error: unknown robot 'r2d2'")

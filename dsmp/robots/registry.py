@@ -198,6 +198,43 @@ def load_robot(name_or_path: str | os.PathLike[str], ee_frame: str | None = None
     return _make_robot(path.stem, model, ee_frame, path)
 
 
+def describe_robot(name_or_path: str | os.PathLike[str]) -> dict[str, Any]:
+    """A named robot's or a URDF's joints (type, limits, velocity limit), links and
+    end-effector frame (the registry's default, or for a URDF the last link, a suggestion):
+    what ``--ee-frame`` and ``--start-q`` need.  Limits in the joint's units (rad or m)."""
+    raw = os.fspath(name_or_path)
+    entry = _ENTRIES.get(_normalise(raw))
+    if entry is not None:
+        robot = _load_entry(entry, None)
+        default = robot.ee_frame
+    elif _normalise(raw) == IDEAL or not _looks_like_path(raw):
+        raise DsmpError(f"unknown robot {raw!r}; known robots (with models): "
+                        f"{', '.join(_ENTRIES)}, or the path of a .urdf file")
+    else:
+        path = Path(raw).expanduser()
+        model = _build_from_urdf(path)
+        links = _link_names(model)
+        robot = _make_robot(path.stem, model, links[-1], path)
+        default = None
+    model = robot.model
+    joints = []
+    for j in range(1, model.njoints):
+        iq, iv = int(model.idx_qs[j]), int(model.idx_vs[j])
+        prismatic = model.joints[j].shortname().startswith("JointModelP")
+        kind = ("continuous" if model.nqs[j] == 2 else "prismatic" if prismatic
+                else "revolute")
+        bounded = kind != "continuous" and bool(np.isfinite(robot.lower[iq]))
+        joints.append({"name": model.names[j], "type": kind, "q_index": iq, "v_index": iv,
+                       "lower": float(robot.lower[iq]) if bounded else None,
+                       "upper": float(robot.upper[iq]) if bounded else None,
+                       "velocity_limit": (float(robot.velocity_limit[iv])
+                                          if np.isfinite(robot.velocity_limit[iv]) else None)})
+    links = _link_names(model)
+    return {"name": robot.name, "urdf": robot.urdf, "nq": robot.nq, "nv": robot.nv,
+            "joints": joints, "links": links, "ee_frame": default,
+            "suggested_ee_frame": default or links[-1]}
+
+
 def _load_entry(entry: _Entry, ee_frame: str | None) -> Robot:
     info = entry.info
     if info.source == "dsmp":
