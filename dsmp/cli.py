@@ -430,7 +430,7 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
               help="Seconds to run on after the first reach (to record the steady state).")
 @click.option("--require-success", is_flag=True,
               help="Exit non-zero (the files still written) when a rollout did not converge.")
-@click.option("--scenario", default=None, type=click.Path(dir_okay=False),
+@click.option("--scenario", default=None,
               help="Perturbation scenario (TOML, schemas/scenario.schema.json).")
 @click.option("--perturb", default=None, type=click.Choice(["random"]),
               help="Draw a random perturbation scenario (with --seed).")
@@ -570,9 +570,10 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                                 q_target, source=None if start_pose else model_file)
     loaded = None
     if scenario:
+        from dsmp.samples import resolve_scenario
         from dsmp.sim.scenario import load_scenario
 
-        loaded = load_scenario(scenario)
+        loaded = load_scenario(resolve_scenario(scenario))
     elif perturb == "random":
         from dsmp.sim.scenario import random_scenario
 
@@ -807,6 +808,32 @@ def robots(robot: str | None, as_json: bool) -> None:
             ranges = ", ".join("free" if lo is None else f"{lo:g}..{hi:g}"
                                for lo, hi in e["joint_ranges_deg"])
             click.echo(f"{'':<12} joint ranges (deg): {ranges}")
+
+
+@cli.command()
+@click.argument("name", required=False, metavar="[TASK|scenarios]")
+def samples(name: str | None) -> None:
+    """The sample data shipped with dsmp: with a task (or 'scenarios'), its files one per
+    line, for the shell; without, everything.  A scenario is usable by name: --scenario push.
+
+    \b
+    Examples:
+      dsmp samples
+      dsmp ingest $(dsmp samples katana_brick) -o dataset.h5
+    """
+    from dsmp.samples import sample_dir, sample_files
+
+    files = sample_files()
+    if name is not None:
+        if name not in files:
+            raise DsmpError(f"no sample '{name}'; the samples: {', '.join(files)}")
+        for path in files[name]:
+            click.echo(str(path))
+        return
+    click.echo(f"sample data in {sample_dir()}")
+    for key, paths in files.items():
+        names = ", ".join(p.stem if key == "scenarios" else p.name for p in paths)
+        click.echo(f"  {key:<13} {names}")
 
 
 def _robot_text(d: dict[str, Any]) -> str:

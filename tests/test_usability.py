@@ -1,0 +1,151 @@
+"""What a new user meets: reproduce's defaults and options, validate, robots, the shipped
+samples (in the wheel, usable by name)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ROOT, run_cli
+
+from dsmp.formats.model import read_model
+from dsmp.formats.rollout import read_rollout
+
+
+def test_reproduce_defaults_tell_the_truth(sample_files, tmp_path: Path, capsys) -> None:
+    """--duration auto (10 x the demonstrations' duration), tolerances, --settle, and
+    --require-success failing with the file written."""
+    model = sample_files["katana_brick"]["model"]
+    policy = read_model(model)
+    demo = max(float(ds.info["demo_duration"]) for ds in policy.systems)
+    out = tmp_path / "tight.h5"
+    assert run_cli(["reproduce", model, "--robot", "katana", "--pos-tol", "0.0005",
+                    "--ori-tol", "0.5", "--settle", "0.5", "-o", out]) == 0
+    arrays, attrs = read_rollout(out)
+    result = attrs["summary"]
+    assert attrs["provenance"]["options"]["duration"] == pytest.approx(max(10.0, 10 * demo))
+    assert attrs["position_tolerance"] == 0.0005
+    assert attrs["orientation_tolerance"] == pytest.approx(math.radians(0.5))
+    reached = result["converged_time_s"]
+    assert reached is not None and result["final_position_error_m"] <= 0.0005
+    assert result["final_orientation_error_deg"] <= 0.5
+    assert arrays["time"][-1] == pytest.approx(reached + 0.5, abs=0.003)  # ran on 0.5 s
+    capsys.readouterr()
+    missed = tmp_path / "missed.h5"
+    code = run_cli(["reproduce", model, "--robot", "katana", "--duration", "0.3",
+                    "--require-success", "-o", missed])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0 and err[-1].startswith("error:") and "timeout" in err[-1], err
+    assert "file is written" in err[-1] and missed.exists()
+    sweep = tmp_path / "sweep"
+    code = run_cli(["reproduce", model, "--robot", "katana", "--starts", "2", "--duration",
+                    "0.3", "--require-success", "-o", sweep])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0 and err[-1].startswith("error:") and "2 of 2" in err[-1], err
+    assert (sweep / "summary.json").exists()
+
+
+def test_an_auto_target_is_printed_and_stored(sample_files, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "auto.h5"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "ur5",
+                    "--target-pose", "auto", "--duration", "0.2", "-o", out]) == 0
+    line = next(t for t in capsys.readouterr().err.splitlines()
+                if t.startswith("target pose (auto): "))
+    printed = [float(v) for v in line.removeprefix("target pose (auto): ").split(",")]
+    _, attrs = read_rollout(out)
+    assert np.allclose(printed, attrs["provenance"]["options"]["target_pose"], atol=1e-5)
+
+
+def test_validate_accepts_every_json_dsmp_writes_and_checks_every_file(
+        sample_files, tmp_path: Path, capsys) -> None:
+    model = sample_files["katana_brick"]["model"]
+    region = tmp_path / "region.json"
+    assert run_cli(["evaluate", "--model", model, "--region", "1.0", "--starts", "4",
+                    "--format", "json", "-o", region]) == 0
+    sweep = tmp_path / "sweep"
+    assert run_cli(["reproduce", model, "--robot", "none", "--starts", "2", "-o", sweep]) == 0
+    metrics = tmp_path / "metrics.json"
+    assert run_cli(["evaluate", *sorted(sweep.glob("rollout_*.h5")), "-o", metrics]) == 0
+    broken = tmp_path / "broken.json"
+    report = json.loads((sweep / "summary.json").read_text())
+    report["outcomes"] = {"teleported": 2}
+    broken.write_text(json.dumps(report))
+    capsys.readouterr()
+    code = run_cli(["validate", broken, region, sweep / "summary.json", metrics,
+                    tmp_path / "missing.json"])
+    out, err = capsys.readouterr()
+    assert code != 0
+    assert f"{region}: valid dsmp-region" in out and "valid dsmp-sweep" in out
+    assert "valid dsmp-metrics" in out
+    lines = err.strip().splitlines()  # one error line per bad file, every file checked
+    assert len(lines) == 2 and all(line.startswith("error:") for line in lines), lines
+    assert "broken.json" in lines[0] and "outcomes" in lines[0]
+    assert "missing.json" in lines[1]
+
+
+def test_robots_describes_a_urdf_and_a_named_arm(capsys) -> None:
+    from dsmp.robots import example_robot_data_robots_dir
+
+    urdf = example_robot_data_robots_dir() / "ur_description/urdf/ur3_robot.urdf"
+    capsys.readouterr()
+    assert run_cli(["robots", urdf, "--json"]) == 0
+    described = json.loads(capsys.readouterr().out)
+    assert described["nv"] == 6 and len(described["joints"]) == 6
+    assert described["ee_frame"] is None and described["suggested_ee_frame"] in described["links"]
+    assert all(j["type"] == "revolute" and j["lower"] < j["upper"] for j in described["joints"])
+    assert run_cli(["robots", "kinova"]) == 0
+    text = capsys.readouterr().out
+    assert "continuous" in text and "end-effector frame: j2s6s200_end_effector" in text
+    assert run_cli(["robots", "r2d2"]) != 0
+    assert capsys.readouterr().err.startswith("error: unknown robot 'r2d2'")
+
+
+
+def test_the_wheel_ships_the_samples_and_schemas_usable_by_name(tmp_path: Path) -> None:
+    """Built as pip builds it; the unpacked wheel (what an install puts in site-packages)
+    finds its scenarios by name and its sample CSVs."""
+    subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps",
+                    "--no-build-isolation", "-q", "-w", str(tmp_path)], check=True)
+    wheel = next(tmp_path.glob("dsmp-*.whl"))
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for needed in ("dsmp/sample_data/scenarios/push.toml", "dsmp/sample_data/hoap3_grasp/demos.csv",
+                   "dsmp/sample_data/katana_brick/demo_1.csv", "dsmp/schemas/sweep.schema.json",
+                   "dsmp/schemas/region.schema.json", "dsmp/robots/urdf/katana_6dof.urdf"):
+        assert needed in names, needed
+    site = tmp_path / "site"
+    zipfile.ZipFile(wheel).extractall(site)
+    probe = ("from dsmp.samples import resolve_scenario, sample_files;"
+             "from dsmp.sim.scenario import load_scenario;"
+             "print(resolve_scenario('push'));"
+             "print(len(load_scenario(resolve_scenario('push')).events));"
+             "print(len(sample_files()['katana_brick']))")
+    result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                            env={"PYTHONPATH": str(site), "PATH": ""}, cwd=tmp_path, check=True)
+    push, events, csvs = result.stdout.split()
+    assert Path(push).is_relative_to(site) and int(events) >= 1 and int(csvs) == 4, result.stdout
+
+
+def test_scenarios_by_name_and_the_samples_command(sample_files, tmp_path: Path,
+                                                   capsys) -> None:
+    out = tmp_path / "pushed.h5"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "none",
+                    "--scenario", "push", "-o", out]) == 0
+    _, attrs = read_rollout(out)
+    assert attrs["events"] and attrs["events"][0]["type"] == "push"
+    capsys.readouterr()
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "none",
+                    "--scenario", "shove", "-o", tmp_path / "x.h5"]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "shove" in err[0] and "push" in err[0], err
+    assert not (tmp_path / "x.h5").exists()
+    assert run_cli(["samples", "katana_brick"]) == 0
+    paths = capsys.readouterr().out.split()
+    assert len(paths) == 4 and all(Path(p).is_file() for p in paths)
+    dataset = tmp_path / "d.h5"
+    assert run_cli(["ingest", *paths, "-o", dataset]) == 0
