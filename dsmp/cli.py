@@ -420,8 +420,9 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
                    "the demonstrations' mean start relative to the target].")
 @click.option("--dt", default=0.002, show_default=True, type=float, help="Control period (s).")
 @click.option("--duration", "duration_text", default="auto", show_default=True,
-              help="Longest rollout (s), or auto: 10 x the demonstrations' duration, at least "
-                   "10 s; a rollout stops earlier once converged (see --settle).")
+              help="Longest rollout (s), or auto: the largest of 10 s, 10 x the "
+                   "demonstrations' duration and 1.5 x the model's certified arrival bound; a "
+                   "rollout stops earlier once converged (see --settle).")
 @click.option("--pos-tol", default=0.002, show_default=True, type=float,
               help="Position tolerance of convergence (m), as evaluate's.")
 @click.option("--ori-tol", default=1.0, show_default=True, type=float,

@@ -24,12 +24,14 @@ def test_reproduce_defaults_tell_the_truth(sample_files, tmp_path: Path, capsys)
     model = sample_files["katana_brick"]["model"]
     policy = read_model(model)
     demo = max(float(ds.info["demo_duration"]) for ds in policy.systems)
+    bound = max(float(ds.info.get("arrival_time_bound", 0.0)) for ds in policy.systems)
     out = tmp_path / "tight.h5"
     assert run_cli(["reproduce", model, "--robot", "katana", "--pos-tol", "0.0005",
                     "--ori-tol", "0.5", "--settle", "0.5", "-o", out]) == 0
     arrays, attrs = read_rollout(out)
     result = attrs["summary"]
-    assert attrs["provenance"]["options"]["duration"] == pytest.approx(max(10.0, 10 * demo))
+    assert attrs["provenance"]["options"]["duration"] == pytest.approx(
+        max(10.0, 10 * demo, 1.5 * bound))
     assert attrs["position_tolerance"] == 0.0005
     assert attrs["orientation_tolerance"] == pytest.approx(math.radians(0.5))
     reached = result["converged_time_s"]

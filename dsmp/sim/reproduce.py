@@ -73,13 +73,20 @@ def event_window(policy: Policy) -> float:
     return 2.0 * duration if duration > 0 else AUTO_DURATION_MIN
 
 
+AUTO_BOUND_FACTOR = 1.5  # --duration auto: at least this times the certified arrival bound
+
+
 def parse_duration(text: str, policy: Policy | None) -> float:
-    """``--duration``: seconds, or ``auto`` = max(10 s, 10 x the demonstrations' duration)
-    -- the region study's budget; a rollout that converges stops sooner, so a long budget
-    costs only the rollouts that fail."""
+    """``--duration``: seconds, or ``auto`` = the largest of 10 s, 10 x the demonstrations'
+    duration (the region study's budget) and 1.5 x the DS's certified arrival-time bound from
+    the 2x region (``global`` models store it), room for the arm's stalls and homing; a
+    rollout that converges stops sooner, so a long budget costs only the rollouts that fail."""
     if text.strip().lower() == "auto":
         assert policy is not None
-        return max(AUTO_DURATION_MIN, AUTO_DURATION_FACTOR * demo_duration(policy))
+        bounds = [float(ds.info.get("arrival_time_bound", 0.0)) for ds in policy.systems]
+        bound = max((b for b in bounds if math.isfinite(b) and b > 0), default=0.0)
+        return max(AUTO_DURATION_MIN, AUTO_DURATION_FACTOR * demo_duration(policy),
+                   AUTO_BOUND_FACTOR * bound)
     try:
         return float(text)
     except ValueError:
