@@ -12,8 +12,8 @@ target is out of the arm's reach (IK) is ``unreachable`` and not counted against
 controller.  Column ``ideal``: the same start pose on the ideal end effector (the DS alone,
 no perturbation), to tell the arm's failures from the DS's.  ``katana`` and ``hoap3-arm``
 reproduce their own sample task at its recorded target; ``ur5``, ``panda``, ``kinova`` and
-``xarm7`` (an example-robot-data arm outside dsmp's registry, loaded from its URDF path with
-``ee_frame`` given, as a user would) reproduce ``katana_brick`` at a target placed in their
+``xarm7`` (loaded from its URDF path with ``ee_frame`` given, as a user loads an arm dsmp
+does not name) reproduce ``katana_brick`` at a target placed in their
 workspace by :func:`dsmp.sim.reproduce.place_target` (``--target-pose auto``).
 ``--recovery none`` runs the plain Eq. 9-10 step (no homing at stalls) for comparison.
 

@@ -42,9 +42,13 @@ EXPECTED = {
     "ur5": (6, 6, "tool0"),
     "panda": (7, 7, "panda_hand_tcp"),
     "kinova": (9, 6, "j2s6s200_end_effector"),
+    "ur3": (6, 6, "tool0"),
+    "ur10": (6, 6, "tool0"),
+    "xarm7": (7, 7, "link_eef"),
+    "z1": (6, 6, "gripperStator"),
 }
-ROBOTS = [pytest.param(n, marks=needs_erd) if n in ("ur5", "panda", "kinova") else n
-          for n in EXPECTED]
+ROBOTS = [n if n in ("katana", "katana-6m180", "hoap3-arm") else
+          pytest.param(n, marks=needs_erd) for n in EXPECTED]
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +79,7 @@ def test_robot_loads_with_expected_dof_and_limits(robots, name):
     robot = robots(name)
     nq, nv, ee = EXPECTED[name]
     assert (robot.nq, robot.nv, robot.ee_frame) == (nq, nv, ee)
-    assert robot.model.getFrameId(ee) == robot.ee_frame_id
+    assert robot.model.frames[robot.ee_frame_id].name == ee  # the link, where a joint shares it
     assert robot.lower.shape == robot.upper.shape == robot.q_middle.shape == (nq,)
     assert robot.velocity_limit.shape == robot.continuous.shape == (nv,)
     assert len(robot.joint_names) == robot.model.njoints - 1
@@ -250,9 +254,10 @@ def test_hoap3_reaches_the_sample_workspace():
 # ---- user mistakes ---------------------------------------------------------------------------
 
 def test_unknown_name_lists_the_robots():
-    with pytest.raises(DsmpError, match=r"unknown robot 'ur10'; known robots: katana, "
-                                        r"katana-6m180, hoap3-arm, ur5, panda, kinova, none"):
-        load_robot("ur10")
+    with pytest.raises(DsmpError, match=r"unknown robot 'ur7'; known robots: katana, "
+                                        r"katana-6m180, hoap3-arm, ur5, panda, kinova, ur3, "
+                                        r"ur10, xarm7, z1, none"):
+        load_robot("ur7")
 
 
 def test_none_has_no_model():

@@ -151,3 +151,13 @@ def test_scenarios_by_name_and_the_samples_command(sample_files, tmp_path: Path,
     assert len(paths) == 4 and all(Path(p).is_file() for p in paths)
     dataset = tmp_path / "d.h5"
     assert run_cli(["ingest", *paths, "-o", dataset]) == 0
+
+
+@pytest.mark.parametrize("robot", ["ur3", "ur10", "xarm7", "z1"])
+def test_more_example_robot_data_arms_by_name(sample_files, tmp_path: Path, robot: str) -> None:
+    out = tmp_path / f"{robot}.h5"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", robot,
+                    "--target-pose", "auto", "--require-success", "-o", out]) == 0
+    _, attrs = read_rollout(out)
+    assert attrs["summary"]["outcome"] == "converged"
+    assert attrs["summary"]["joint_limit_violations"] == 0

@@ -7,9 +7,10 @@ Names (``list_robots()``):
 * ``katana-6m180``  the KATANA 6M180 as built, 6 joints (5 arm joints + the gripper motor,
                 which does not move the tool centre point), ``urdf/katana_6m180.urdf``;
 * ``hoap3-arm`` Fujitsu HOAP-3 right arm, 4 joints, bundled URDF ``urdf/hoap3_arm.urdf``;
-* ``ur5``, ``panda``, ``kinova``  the URDFs shipped by the ``example-robot-data`` package
-                (Panda with its two finger joints locked open: a 7-joint arm; Kinova JACO2
-                j2s6s200 with three continuous joints: nq = 9, nv = 6);
+* ``ur5``, ``panda``, ``kinova``, ``ur3``, ``ur10``, ``xarm7``, ``z1``  the URDFs shipped by
+                the ``example-robot-data`` package (Panda with its two finger joints locked
+                open: a 7-joint arm; Kinova JACO2 j2s6s200 with three continuous joints:
+                nq = 9, nv = 6; Z1 with its gripper joint locked);
 * ``none``      the ideal free-flying end effector (it follows the learned DS exactly).  It is
                 listed but has no model: ``load_robot("none")`` raises ``ValueError`` -- the
                 caller must handle it before loading (``RobotInfo.has_model`` is False).
@@ -147,6 +148,20 @@ _ENTRIES: dict[str, _Entry] = {
         RobotInfo("kinova", "Kinova JACO2 6-DOF (j2s6s200), joints 1, 4, 6 continuous", 9, 6,
                   "j2s6s200_end_effector", _ERD_DIST),
         "kinova_description/robots/kinova.urdf"),
+    "ur3": _Entry(
+        RobotInfo("ur3", "Universal Robots UR3, 6 revolute joints", 6, 6, "tool0", _ERD_DIST),
+        "ur_description/urdf/ur3_robot.urdf"),
+    "ur10": _Entry(
+        RobotInfo("ur10", "Universal Robots UR10, 6 revolute joints", 6, 6, "tool0",
+                  _ERD_DIST),
+        "ur_description/urdf/ur10_robot.urdf"),
+    "xarm7": _Entry(
+        RobotInfo("xarm7", "UFACTORY xArm7, 7 revolute joints", 7, 7, "link_eef", _ERD_DIST),
+        "xarm_description/urdf/xarm7.urdf"),
+    "z1": _Entry(
+        RobotInfo("z1", "Unitree Z1, 6 revolute joints (gripper locked closed)", 6, 6,
+                  "gripperStator", _ERD_DIST),
+        "z1_description/urdf/z1.urdf", ("jointGripper",), (0.0,)),
 }
 
 _IDEAL_INFO = RobotInfo(IDEAL, "ideal free-flying end effector: follows the learned dynamics "
@@ -385,6 +400,15 @@ def _link_names(model: pinocchio.Model) -> list[str]:
     return [f.name for f in model.frames if f.type == pin.FrameType.BODY]
 
 
+def _frame_id(model: pinocchio.Model, name: str) -> int:
+    """The frame called ``name``: its link (BODY) frame when a joint has the same name."""
+    pin = _pinocchio()
+    if model.existFrame(name, pin.FrameType.BODY):
+        return int(model.getFrameId(name, pin.FrameType.BODY))
+    ids = [i for i, f in enumerate(model.frames) if f.name == name]
+    return int(ids[0])
+
+
 def _make_robot(name: str, model: pinocchio.Model, ee_frame: str, urdf: Path) -> Robot:
     if not ee_frame or not model.existFrame(ee_frame) or ee_frame == "universe":
         raise DsmpError(f"end-effector frame {ee_frame!r} is not in the model; its links: "
@@ -409,7 +433,7 @@ def _make_robot(name: str, model: pinocchio.Model, ee_frame: str, urdf: Path) ->
     for a in (lower, upper, velocity, q_middle, continuous):
         a.setflags(write=False)
     return Robot(name=name, model=model, ee_frame=ee_frame,
-                 ee_frame_id=int(model.getFrameId(ee_frame)), nq=int(model.nq),
+                 ee_frame_id=_frame_id(model, ee_frame), nq=int(model.nq),
                  nv=int(model.nv), lower=lower, upper=upper, velocity_limit=velocity,
                  q_middle=q_middle, joint_names=tuple(joint_names), continuous=continuous,
                  urdf=str(urdf), data=model.createData())
