@@ -95,7 +95,7 @@ sample-data: $(STAMP)
 
 # ---- checks ---------------------------------------------------------------------------------
 lint: $(STAMP)
-	$(BIN)/ruff check dsmp tests bench sample_data
+	$(BIN)/ruff check dsmp tests bench sample_data examples
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest -q

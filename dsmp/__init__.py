@@ -6,4 +6,17 @@ over ``[state; velocity]`` read out by Gaussian Mixture Regression (Eq. 4-7), on
 system for the end-effector's position and one for its orientation (Eq. 8).
 """
 
+from typing import Any
+
 __version__ = "0.1.0"
+__all__ = ["Controller", "Policy", "Twist", "load_policy"]
+
+
+def __getattr__(name: str) -> Any:
+    """The Python API (:mod:`dsmp.api`), imported on first use so ``import dsmp`` stays
+    light."""
+    if name in __all__:
+        from dsmp import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'dsmp' has no attribute {name!r}")

@@ -43,9 +43,12 @@ def test_every_readme_command_block_runs_in_order(tmp_path: Path) -> None:
             assert result.returncode == 0, f"{command[-1][:200]}\n{output}"
             printed[command[-1]] = result.stdout + result.stderr
     # the Python example converges
-    python_out = printed[next(b for lang, b in blocks if lang == "python")]
+    python_out = printed[next(b for lang, b in blocks if lang == "python" and "integrate(x0" in b)]
     millimetres, degrees = (float(v) for v in re.findall(r"([\d.]+) (?:mm|deg)", python_out))
     assert millimetres <= 1.0 and degrees <= 1.0, python_out
+    # the Python API example reaches the target
+    api_out = printed[next(b for lang, b in blocks if lang == "python" and "Controller" in b)]
+    assert float(re.findall(r"([\d.]+) mm from the target", api_out)[0]) <= 2.0, api_out
     # the model-size figure stated beside the inspect example is the one inspect prints
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     stated = re.search(r"([\d,]+) bytes of parameters against ([\d,]+) bytes of .*?\(([\d.]+)x",

@@ -1,0 +1,193 @@
+r"""The Python API for one's own control loop: a learned policy read out as a world-frame
+twist, and the Eq. 9-10 step as joint velocities.
+
+.. code-block:: python
+
+    import dsmp
+
+    policy = dsmp.load_policy("model.h5")        # target: the demonstrations' mean target
+    twist = policy.twist(position, quaternion)   # world frame: linear (m/s), angular (rad/s)
+    controller = dsmp.Controller(policy, robot="ur5")
+    q_dot = controller.step(q)                   # the QP of Eq. 9-10, within the joint limits
+
+Conventions as everywhere in dsmp: metres, radians, seconds; quaternions scalar first
+``[w, x, y, z]``; poses in the robot's base (world) frame.  :meth:`Policy.twist` is steps 2-4
+of the paper's Table I (the same compiled code as ``dsmp reproduce``): the end effector in
+the target's frame, both DS (the orientation coupled to the position when the model has the
+coupling), mapped back to the world,
+
+.. math::  v = \dot p^* + \omega^* \times (p - p^*) + R^* \dot x, \qquad
+           \omega = \omega^* + R^* J_l(r) \dot r,
+
+with the conditional covariances mapped the same way; the IK weights are their inverses.
+A policy keeps the sign of the relative quaternion continuous between calls (as the loop
+does), so call it once per control step, in order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dsmp.rotations import Array, quat_normalize
+
+_IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+@dataclass(frozen=True)
+class Twist:
+    """The velocity command at one pose, world frame."""
+
+    linear: Array  # (3,) m/s
+    angular: Array  # (3,) rad/s
+    linear_weight: Array  # (3, 3) W_x of Eq. 9: the inverse of linear_covariance
+    angular_weight: Array  # (3, 3) W_omega (zeros without an orientation DS)
+    linear_covariance: Array  # (3, 3) the GMR's conditional covariance, world frame, floored
+    angular_covariance: Array  # (3, 3) (inf on the diagonal without an orientation DS)
+
+
+class Policy:
+    """A fitted model with its target: the learned DS as a world-frame twist."""
+
+    def __init__(self, model: Any, target_position: Array | None = None,
+                 target_quaternion: Array | None = None, use_orientation: bool = True) -> None:
+        from dsmp.sim import kernel
+        from dsmp.sim.reproduce import default_target
+
+        self.model = model
+        if model.position is None or model.position.dim != 3:
+            raise ValueError("the model has no 3-D position DS")
+        if target_position is None:
+            target_position, default_q = default_target(model, "the model")
+            target_quaternion = default_q if target_quaternion is None else target_quaternion
+        self.set_target(target_position,
+                        _IDENTITY if target_quaternion is None else target_quaternion)
+        ori = model.orientation if use_orientation else None
+        self._coupling = model.coupling if ori is not None else None
+        self._pos = kernel.pack_ds(model.position)
+        self._ori = kernel.pack_ds(None if self._coupling is not None else ori)
+        self._coup = kernel.pack_coupling(self._coupling)
+        self._use_ori = ori is not None
+        self._axis = (np.asarray(ori.attractor[:3], float)
+                      if ori is not None and ori.representation == "axis-angle" else np.zeros(3))
+        self._prev = _IDENTITY.copy()
+        self._kernel = kernel
+
+    def set_target(self, position: Array, quaternion: Array) -> None:
+        """Move the target (the DS is time-invariant: the motion adapts at once)."""
+        p = np.asarray(position, float)
+        q = np.asarray(quaternion, float)
+        if p.shape != (3,) or q.shape != (4,) or not np.all(np.isfinite(np.r_[p, q])) \
+                or np.linalg.norm(q) < 1e-9:
+            raise ValueError("the target needs a finite position (3,) and a non-zero "
+                             "quaternion (4,), scalar first")
+        self.target_position, self.target_quaternion = p, quat_normalize(q)
+
+    def twist(self, position: Array, quaternion: Array, target_velocity: Array | None = None,
+              target_angular_velocity: Array | None = None) -> Twist:
+        """The world-frame command at the end-effector pose ``(position, quaternion)``; a
+        moving target's own velocity is added (``target_velocity``, m/s, and
+        ``target_angular_velocity``, rad/s)."""
+        from dsmp.sim.loop import _BRANCH_HYSTERESIS, COVARIANCE_FLOOR
+
+        p = np.asarray(position, float)
+        quat = quat_normalize(np.asarray(quaternion, float))
+        tv = np.zeros(3) if target_velocity is None else np.asarray(target_velocity, float)
+        tw = (np.zeros(3) if target_angular_velocity is None
+              else np.asarray(target_angular_velocity, float))
+        linear, angular, w_x, w_w, rel_q, _ = self._kernel.task(
+            p, p, quat, self.target_position, self.target_quaternion, tv, tw, self._prev,
+            *self._pos, *self._ori, self._use_ori and self._coupling is None, True, False,
+            0.0, _BRANCH_HYSTERESIS, COVARIANCE_FLOOR, self._axis, *self._coup,
+            self._coupling is not None)
+        self._prev = rel_q
+        if not math.isfinite(float(np.sum(linear) + np.sum(angular))):
+            raise FloatingPointError("the DS gave a non-finite velocity (a damaged model?)")
+        angular_cov = (np.linalg.inv(w_w) if np.any(w_w) else np.diag([np.inf] * 3))
+        return Twist(linear, angular, w_x, w_w, np.linalg.inv(w_x), angular_cov)
+
+    def reset(self) -> None:
+        """Forget the quaternion-sign history (before a new, unrelated motion)."""
+        self._prev = _IDENTITY.copy()
+
+
+def load_policy(path: str | Path, target_position: Array | None = None,
+                target_quaternion: Array | None = None, use_orientation: bool = True
+                ) -> Policy:
+    """A model file (``dsmp fit``'s output) as a :class:`Policy`; the target defaults to the
+    demonstrations' mean target the model records."""
+    from dsmp.formats.model import read_model
+
+    return Policy(read_model(path), target_position, target_quaternion, use_orientation)
+
+
+class Controller:
+    """The Eq. 9-10 step on an arm: ``step(q) -> q_dot`` (``nv``), within the joint limits over
+    the control period ``dt`` and the velocity limits.  ``robot``: a name of ``dsmp robots``
+    or a URDF path (with ``ee_frame``).  ``motor_lag``: the joints' first-order lag (s), so
+    the command keeps the lagged joints within their limits; pass the measured joint velocity
+    to :meth:`step` then.  A failed QP gives zero velocity (``last_ok`` is False)."""
+
+    def __init__(self, policy: Policy | str | Path, robot: str = "ur5",
+                 ee_frame: str | None = None, dt: float = 0.002, ik: str = "qp",
+                 qp_solver: str = "osqp", motor_lag: float = 0.0) -> None:
+        from dsmp.control.ik import make_ik
+        from dsmp.sim.kinematics import ArmKinematics
+        from dsmp.sim.reproduce import check_control_period, load_kinematics
+
+        self.policy = policy if isinstance(policy, Policy) else load_policy(policy)
+        if not (dt > 0 and math.isfinite(dt) and motor_lag >= 0 and math.isfinite(motor_lag)):
+            raise ValueError("dt must be positive and motor_lag >= 0, both finite")
+        check_control_period(self.policy.model, dt, "the model")
+        kin, _ = load_kinematics(robot, ee_frame)
+        if not isinstance(kin, ArmKinematics):
+            raise ValueError("the Controller drives an arm; for the ideal end effector use "
+                             "Policy.twist")
+        self.kinematics, self.dt, self.motor_lag = kin, dt, motor_lag
+        self._ik = make_ik(ik, kin.joints, dt, qp_solver)
+        self.last_ok = True
+
+    @property
+    def nq(self) -> int:
+        return self.kinematics.nq
+
+    @property
+    def nv(self) -> int:
+        return self.kinematics.nv
+
+    def pose(self, q: Array) -> tuple[Array, Array]:
+        """The end-effector position and quaternion at ``q``."""
+        p, quat, _ = self.kinematics.pose_and_jacobian(np.asarray(q, float))
+        return p, quat
+
+    def step(self, q: Array, joint_velocity: Array | None = None,
+             target_velocity: Array | None = None,
+             target_angular_velocity: Array | None = None) -> Array:
+        """The joint velocity command at configuration ``q`` (``nq``; continuous joints as
+        (cos, sin)).  ``joint_velocity``: the joints' present velocity (``nv``), used with a
+        motor lag."""
+        from dsmp.control.ik import IkTask, lagged_limit_theta
+
+        q = np.asarray(q, float)
+        if q.shape != (self.nq,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"q must be {self.nq} finite numbers")
+        p, quat, jac = self.kinematics.pose_and_jacobian(q)
+        twist = self.policy.twist(p, quat, target_velocity, target_angular_velocity)
+        theta = self.kinematics.theta(q)
+        applied = np.zeros(self.nv) if joint_velocity is None else np.asarray(joint_velocity,
+                                                                                float)
+        limit = lagged_limit_theta(theta, applied, self.motor_lag, self.dt)
+        result = self._ik.solve(IkTask(jac, twist.linear, twist.angular, twist.linear_weight,
+                                       twist.angular_weight, limit), theta)
+        self.last_ok = result.ok
+        return result.velocity
+
+    def integrate(self, q: Array, v: Array, dt: float | None = None) -> Array:
+        """``q`` moved by ``v`` for ``dt`` (default the control period): Pinocchio's integrate,
+        so continuous joints stay on their circle."""
+        return self.kinematics.integrate(np.asarray(q, float), np.asarray(v, float),
+                                         self.dt if dt is None else dt)
