@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -20,6 +21,30 @@ force_option = click.option(
     "--force", is_flag=True,
     help="Replace existing output files (each only once its replacement is complete); "
          "without it an existing output is an error.")
+
+
+def kernels_cached(places: list[Path] | None = None) -> bool:
+    """Whether numba's disk cache holds the control kernels (``kernel.task`` and
+    ``qp_kernel.qp_data``) in ``places`` (default: the package's ``__pycache__`` folders and
+    ``NUMBA_CACHE_DIR``)."""
+    if places is None:
+        package = Path(__file__).resolve().parent
+        places = [package / "sim" / "__pycache__", package / "control" / "__pycache__"]
+        if os.environ.get("NUMBA_CACHE_DIR"):
+            places.append(Path(os.environ["NUMBA_CACHE_DIR"]))
+    found = {name for place in places if place.is_dir()
+             for name in ("kernel.task-", "qp_kernel.qp_data-")
+             if any(place.rglob(f"{name}*.nbi"))}
+    return len(found) == 2
+
+
+def note_first_compile() -> None:
+    """On a terminal, say so when the kernels are not cached yet: the first run after an
+    install compiles them, once, for about 40 s (quiet in pipes and logs, like the progress
+    bars)."""
+    if sys.stderr.isatty() and not kernels_cached():
+        click.echo("first run: compiling dsmp's control kernels (about 40 s, once; the result "
+                   "is cached for the next runs)", err=True)
 
 
 def _sha256(path: str | Path) -> str:
@@ -244,6 +269,8 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
         samples_per_demo=samples_per_demo, orientation_coupling=orientation_coupling,
         coupling_gain=coupling_gain, background=background,
     )
+    if options.selection == "rollout":
+        note_first_compile()
     policy = fit_policy(dataset, options)
     policy.provenance = {
         "command": "fit",
@@ -359,6 +386,7 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
         if time_budget is not None and not time_budget > 0:
             raise DsmpError("--time-budget must be positive")
         policy = read_model(model_file)
+        note_first_compile()
         results = [region_of_applicability(ds, factor, starts, seed, time_budget=time_budget)
                    for ds in policy.systems]
         report = {"format": "dsmp-region", "format_version": 1,
@@ -617,6 +645,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
 
         jobs = [rp.RolloutJob(policy, robot, ee_frame, q_start, (tp, tq), options, loaded)
                 for q_start in starts]
+        note_first_compile()
         outcomes = run_jobs(rp.run_rollout_job, jobs, n_jobs, dask_address, label="rollouts")
         with atomic_directory(out_dir) as folder:  # all rollouts and the summary, or nothing
             results = []
@@ -650,6 +679,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                             f"to {pos_tol * 1000:g} mm / {ori_tol:g} deg within {duration:g} s "
                             "(the files are written; the outcomes above say why)")
         return
+    note_first_compile()
     rollout = run(policy, kin, q0, tp, tq, options, loaded)
     result = save(q0, output, rollout.arrays(), rollout.events, summary(rollout, options))
     state = (f"converged in {result['duration_s']:.2f} s" if result["converged"] else
