@@ -64,7 +64,8 @@ def metrics_table(report: dict[str, Any]) -> str:
             _cell(((r.get("qp") or {}).get("time_us") or {}).get("p99")),
         ])
     agg = report.get("aggregate", {})
-    summary = (f"<p>{agg.get('successes', 0)} of {agg.get('count', 0)} rollouts within "
+    summary = (f"<p>{_cell(agg.get('successes', 0))} of {_cell(agg.get('count', 0))} "
+               f"rollouts within "
                f"{_cell(report.get('tolerances', {}).get('position_m'), 1e3)} mm and "
                f"{_cell(report.get('tolerances', {}).get('orientation_deg'))} deg.</p>")
     heads = ["rollout", "robot", "scenario", "success", "final mm", "final deg",
@@ -75,19 +76,51 @@ def metrics_table(report: dict[str, Any]) -> str:
 
 def region_table(report: dict[str, Any]) -> str:
     """The region of applicability of each DS."""
-    rows = [[html.escape(r["system"]), html.escape(r["representation"]),
-             html.escape(r["stability"]), f"{r['factor']:g}x", str(r["starts"]),
-             f"{100 * r['reached_fraction']:.1f} %", _cell(r["final_distance"]["max"])]
+    rows = [[html.escape(str(r["system"])), html.escape(str(r["representation"])),
+             html.escape(str(r["stability"])), f"{_cell(r['factor'])}x", _cell(r["starts"]),
+             f"{_cell(r['reached_fraction'], 100.0, 4)} %",
+             _cell(r["final_distance"]["max"])]
             for r in report.get("region", [])]
     return _table(["system", "state", "stability", "region", "starts", "reached",
                    "max final distance"], rows)
 
 
-def _read_json(path: Path) -> dict[str, Any]:
+MAX_JSON_BYTES = 64 * 1024 * 1024  # a metrics.json of 10^5 rollouts is well below this
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _read_json(path: Path, kind: str) -> dict[str, Any]:
+    """A ``metrics.json`` or ``region.json`` checked against its schema (files written before
+    the ``format`` key existed are taken as format version 1)."""
+    from dsmp.validate import SCHEMAS, check
+
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        if not path.is_file():
+            raise DsmpError("is not a regular file; re-run dsmp evaluate", path)
+        if path.stat().st_size > MAX_JSON_BYTES:
+            raise DsmpError(f"is larger than {MAX_JSON_BYTES // 2**20} MiB; not a report dsmp "
+                            "wrote", path)
+        data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
         raise DsmpError(f"is not readable JSON ({exc}); re-run dsmp evaluate", path) from None
+    if not isinstance(data, dict):
+        raise DsmpError("is not a dsmp report (not a JSON object); re-run dsmp evaluate", path)
+    if kind == "dsmp-region" and "format" not in data:
+        data = {"format": kind, "format_version": 1, **data}
+    check(data, SCHEMAS[kind], path)
+    return data
+
+
+def _png(path: Path) -> bytes:
+    """The bytes of a figure: a regular file (not a link) that is a PNG."""
+    if path.is_symlink() or not path.is_file():
+        raise DsmpError("is a symbolic link or not a regular file; the report embeds only the "
+                        "PNG files dsmp plot wrote into the folder", path)
+    data = path.read_bytes()
+    if not data.startswith(PNG_SIGNATURE):
+        raise DsmpError("is not a PNG image; remove it from the folder or re-run dsmp plot",
+                        path)
+    return data
 
 
 def section(folder: Path) -> str:
@@ -98,12 +131,13 @@ def section(folder: Path) -> str:
     parts = [f"<h2>{html.escape(folder.name)}</h2>"]
     region = folder / "region.json"
     if region.exists():
-        parts += ["<h3>Region of applicability</h3>", region_table(_read_json(region))]
+        parts += ["<h3>Region of applicability</h3>",
+                  region_table(_read_json(region, "dsmp-region"))]
     metrics = folder / "metrics.json"
     if metrics.exists():
-        parts += ["<h3>Rollouts</h3>", metrics_table(_read_json(metrics))]
+        parts += ["<h3>Rollouts</h3>", metrics_table(_read_json(metrics, "dsmp-metrics"))]
     for png in sorted(folder.glob("*.png")):
-        data = base64.b64encode(png.read_bytes()).decode("ascii")
+        data = base64.b64encode(_png(png)).decode("ascii")
         parts.append(f'<figure><img alt="{html.escape(png.stem)}" '
                      f'src="data:image/png;base64,{data}"><figcaption>'
                      f"{html.escape(png.name)}</figcaption></figure>")

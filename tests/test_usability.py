@@ -172,3 +172,52 @@ def test_the_kernel_cache_is_found(tmp_path: Path) -> None:
     assert not kernels_cached([tmp_path])
     (tmp_path / "qp_kernel.qp_data-60.py311.nbi").write_bytes(b"")
     assert kernels_cached([tmp_path])
+
+
+def _tiny_png(path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(1, 1))
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def test_report_escapes_values_and_refuses_what_is_not_its_input(sample_files, tmp_path: Path,
+                                                                 capsys) -> None:
+    """Values from metrics.json reach the page escaped; a malformed region.json, a linked or
+    fake PNG are one error line and no page."""
+    folder = tmp_path / "task"
+    folder.mkdir()
+    sweep = tmp_path / "sweep"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "none",
+                    "--starts", "1", "-o", sweep]) == 0
+    assert run_cli(["evaluate", sweep / "rollout_000.h5", "-o", folder / "metrics.json"]) == 0
+    metrics = json.loads((folder / "metrics.json").read_text())
+    metrics["rollouts"][0]["robot"] = "<script>alert(1)</script>"
+    (folder / "metrics.json").write_text(json.dumps(metrics))
+    _tiny_png(folder / "fig.png")
+    page = tmp_path / "report.html"
+    assert run_cli(["report", folder, "-o", page]) == 0
+    text = page.read_text()
+    assert "<script" not in text and "&lt;script&gt;alert(1)&lt;/script&gt;" in text
+    secret = tmp_path / "secret.txt"
+    secret.write_text("password")
+    for name, make, phrase in (
+            ("region.json", lambda p: p.write_text(json.dumps(
+                {"model": "m.h5", "region": [{"system": "position", "starts": "<b>"}]})),
+             "region.schema.json"),
+            ("leak.png", lambda p: p.symlink_to(secret), "symbolic link"),
+            ("fake.png", lambda p: p.write_text("not an image"), "not a PNG")):
+        bad = folder / name
+        make(bad)
+        capsys.readouterr()
+        out = tmp_path / f"r-{name}.html"
+        code = run_cli(["report", folder, "-o", out])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code != 0 and len(err) == 1 and err[0].startswith("error:"), err
+        assert phrase in err[0] and name in err[0], err[0]
+        assert not out.exists()
+        bad.unlink()
