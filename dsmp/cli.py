@@ -17,6 +17,10 @@ from dsmp import __version__
 from dsmp.errors import DsmpError
 from dsmp.formats.demo_csv import ANGLE_UNITS, LENGTH_UNITS, TIME_UNITS
 
+ROBOT_URDF_OPTION = click.option(
+    "--robot-urdf", default=None, type=click.Path(dir_okay=False),
+    help="The URDF of rollouts reproduced on a URDF path (for joint margins and plots); a "
+         "path recorded in a rollout file is never opened by itself.")
 force_option = click.option(
     "--force", is_flag=True,
     help="Replace existing output files (each only once its replacement is complete); "
@@ -331,6 +335,7 @@ def inspect(file: str, as_json: bool) -> None:
 @click.option("--require-success", is_flag=True,
               help="Exit non-zero when a rollout misses the tolerances (or, with --model, "
                    "when a region start does not reach the attractor).")
+@ROBOT_URDF_OPTION
 @click.option("--jobs", "n_jobs", default=None, type=int,
               help="Rollout files evaluated in parallel processes [default: all cores].")
 @click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
@@ -339,7 +344,8 @@ def inspect(file: str, as_json: bool) -> None:
 def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: str | None,
              factor: float, starts: int, seed: int, time_budget: float | None, pos_tol: float,
              ori_tol: float, fmt: str, output: str | None, require_success: bool,
-             n_jobs: int | None, dask_address: str | None, force: bool) -> None:
+             robot_urdf: str | None, n_jobs: int | None, dask_address: str | None,
+             force: bool) -> None:
     """Metrics of rollouts, or the region of applicability of a model.
 
     \b
@@ -369,7 +375,8 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
             raise DsmpError(f"--jobs must be at least 1, got {n_jobs}")
         jobs = min(n_jobs or default_jobs(), len(rollout_files))
         report = evaluation.evaluate_rollouts(list(rollout_files), dataset_file, pos_tol,
-                                              math.radians(ori_tol), jobs, dask_address)
+                                              math.radians(ori_tol), jobs, dask_address,
+                                              robot_urdf)
         text = evaluation.format_json(report)
         printed = {"json": text.rstrip("\n"), "csv": evaluation.format_csv(report).rstrip("\n"),
                    "table": evaluation.format_table(report).rstrip("\n")}[fmt]
@@ -705,9 +712,10 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
               help="Folder for the PNG files (created if its parent exists).")
 @click.option("--region", "factor", default=2.0, show_default=True, type=float,
               help="Region box drawn on the streamlines (x the demonstrations' extent).")
+@ROBOT_URDF_OPTION
 @force_option
 def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: str | None,
-         output_dir: str, factor: float, force: bool) -> None:
+         output_dir: str, factor: float, robot_urdf: str | None, force: bool) -> None:
     """Figures (PNG) of the paper: paths in 3-D, phase plots, streamlines, joints, timelines.
 
     \b
@@ -758,7 +766,7 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
         plan.append((f"{path.stem}_timeline.png",
                      lambda p, a=arrays, t=attrs: figures.plot_timeline(a, t, p).path))
         kin, _ = rollout_kinematics(str(attrs.get("robot", "")), attrs.get("ee_frame"),
-                                    np.asarray(arrays["q"]).shape[1], {})
+                                    np.asarray(arrays["q"]).shape[1], {}, robot_urdf)
         if kin is not None:
             plan.append((f"{path.stem}_joints.png", lambda p, a=arrays, t=attrs, k=kin:
                          figures.plot_joints(a, t, k.joints, p, joint_names=list(k.joint_names),

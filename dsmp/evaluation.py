@@ -644,13 +644,24 @@ def aggregate(metrics_list: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 
 def rollout_kinematics(robot: str, ee_frame: Any, nq: int,
-                       cache: dict[tuple[str, str | None], Any]) -> tuple[Any, str | None]:
+                       cache: dict[tuple[str, str | None], Any], urdf: str | None = None
+                       ) -> tuple[Any, str | None]:
     """The kinematics of a rollout's robot (for joint margins and plots), or ``(None, why
-    not)``: the ideal end effector has no joints, a URDF may no longer load, ``nq`` must match."""
+    not)``: the ideal end effector has no joints, a URDF may no longer load, ``nq`` must match.
+    Only a robot the registry names is loaded from what the file says; a URDF path recorded in
+    a rollout is never opened by itself (the file could name any path): ``urdf``, the user's
+    own ``--robot-urdf``, is loaded instead."""
+    from dsmp.robots import is_named_robot
     from dsmp.sim.reproduce import IDEAL_NAMES
 
     if robot in IDEAL_NAMES:
         return None, f"robot '{robot}' is the ideal end effector: it has no joints"
+    if not is_named_robot(robot):
+        if urdf is None:
+            return None, (f"robot '{robot}' is not one dsmp names; a URDF path recorded in a "
+                          "rollout is not opened (give --robot-urdf FILE); joint-limit "
+                          "margins skipped")
+        robot = urdf
     frame = ee_frame if isinstance(ee_frame, str) and ee_frame not in ("", "-") else None
     key = (robot, frame)
     if key not in cache:
@@ -696,15 +707,16 @@ def _read_checked(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, An
 _JOINTS_CACHE: dict[tuple[str, str | None], Any] = {}  # per process, for sweeps
 
 
-def _metrics_of_files(job: tuple[list[str], Any, float, float]) -> list[dict[str, Any]]:
+def _metrics_of_files(job: tuple[list[str], Any, float, float, str | None]
+                      ) -> list[dict[str, Any]]:
     """The metrics of a chunk of rollout files (one sweep job)."""
-    paths, dataset, pos_tol, ori_tol = job
+    paths, dataset, pos_tol, ori_tol, urdf = job
     out = []
     for path in paths:
         arrays, attrs = _read(path)
         q = np.asarray(arrays["q"])
         kin, note = rollout_kinematics(str(attrs.get("robot", "")), attrs.get("ee_frame"),
-                                 q.shape[1] if q.ndim == 2 else 0, _JOINTS_CACHE)
+                                       q.shape[1] if q.ndim == 2 else 0, _JOINTS_CACHE, urdf)
         metrics = rollout_metrics(arrays, attrs, dataset, kin, pos_tol, ori_tol, note)
         out.append({"file": str(path), **metrics})
     return out
@@ -713,7 +725,8 @@ def _metrics_of_files(job: tuple[list[str], Any, float, float]) -> list[dict[str
 def evaluate_rollouts(paths: Sequence[str | Path], dataset_path: str | Path | None = None,
                       pos_tol: float = DEFAULT_POSITION_TOLERANCE,
                       ori_tol: float = DEFAULT_ORIENTATION_TOLERANCE, n_jobs: int = 1,
-                      dask_address: str | None = None) -> dict[str, Any]:
+                      dask_address: str | None = None, robot_urdf: str | None = None
+                      ) -> dict[str, Any]:
     """Load rollout files (and optionally the task's dataset) and build the metrics report.
 
     ``{"format": "dsmp-metrics", "format_version": 1, "tolerances": {...}, "dataset": file or
@@ -734,12 +747,12 @@ def evaluate_rollouts(paths: Sequence[str | Path], dataset_path: str | Path | No
         dataset = read_dataset(dataset_path)
     names = [str(p) for p in paths]
     if n_jobs == 1 and not dask_address:
-        rollouts = _metrics_of_files((names, dataset, pos_tol, ori_tol))
+        rollouts = _metrics_of_files((names, dataset, pos_tol, ori_tol, robot_urdf))
     else:
         from dsmp.sweep import run_jobs
 
         size = max(1, math.ceil(len(names) / (4 * max(n_jobs, 1))))  # a few chunks per worker
-        chunks = [(names[i:i + size], dataset, pos_tol, ori_tol)
+        chunks = [(names[i:i + size], dataset, pos_tol, ori_tol, robot_urdf)
                   for i in range(0, len(names), size)]
         rollouts = [m for chunk in run_jobs(_metrics_of_files, chunks, n_jobs, dask_address,
                                             label="rollout files") for m in chunk]

@@ -459,4 +459,22 @@ def test_a_robot_that_cannot_be_loaded_skips_the_margins(rollouts, tmp_path) -> 
     validate(report)
     limits = report["rollouts"][0]["joint_limits"]
     assert limits["available"] is False and limits["min_margin_rad"] is None
-    assert "could not be loaded" in limits["note"]
+    assert "not opened" in limits["note"]  # a path in the file is never followed
+    report = evaluate_rollouts([moved], robot_urdf=str(tmp_path / "gone.urdf"))
+    assert "could not be loaded" in report["rollouts"][0]["joint_limits"]["note"]
+
+
+def test_a_urdf_path_in_a_rollout_is_opened_only_when_the_user_gives_it(rollouts,
+                                                                        tmp_path) -> None:
+    """A rollout file could name any path as its robot: evaluate does not open it."""
+    from dsmp.robots import load_robot
+
+    urdf = load_robot("katana").urdf
+    crafted = tmp_path / "crafted.h5"
+    shutil.copy(rollouts["katana"], crafted)
+    with h5py.File(crafted, "r+") as f:
+        f.attrs["robot"] = urdf  # a real, parseable URDF: still not opened on the file's word
+    limits = evaluate_rollouts([crafted])["rollouts"][0]["joint_limits"]
+    assert limits["available"] is False and "--robot-urdf" in limits["note"]
+    limits = evaluate_rollouts([crafted], robot_urdf=urdf)["rollouts"][0]["joint_limits"]
+    assert limits["available"] is True and limits["min_margin_rad"] is not None

@@ -168,6 +168,11 @@ _IDEAL_INFO = RobotInfo(IDEAL, "ideal free-flying end effector: follows the lear
                         "exactly (no arm, no model)", None, None, None, "", has_model=False)
 
 
+def is_named_robot(name: str) -> bool:
+    """Whether ``name`` is one of the registry's arms (not a path, not ``none``)."""
+    return _normalise(str(name)) in _ENTRIES
+
+
 def list_robots() -> list[RobotInfo]:
     """The named robots, ``none`` (the ideal end effector) last."""
     return [e.info for e in _ENTRIES.values()] + [_IDEAL_INFO]
