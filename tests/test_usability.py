@@ -221,3 +221,43 @@ def test_report_escapes_values_and_refuses_what_is_not_its_input(sample_files, t
         assert phrase in err[0] and name in err[0], err[0]
         assert not out.exists()
         bad.unlink()
+
+
+@pytest.mark.parametrize("kind", ["external_link", "external_storage", "virtual"])
+def test_hdf5_files_never_make_dsmp_read_other_files(sample_files, tmp_path: Path, capsys,
+                                                     kind: str) -> None:
+    """External links, external raw storage and virtual datasets are refused by every reader
+    (one error line naming the object), before anything of the other file is read."""
+    import h5py
+
+    secret = tmp_path / "secret.h5"
+    with h5py.File(secret, "w") as f:
+        f["data"] = np.arange(10.0)
+    raw = tmp_path / "raw.bin"
+    raw.write_bytes(bytes(80))
+    for role, source, commands in (
+            ("dataset", sample_files["katana_brick"]["dataset"],
+             [["fit", "FILE", "-o", tmp_path / "m.h5"], ["inspect", "FILE"]]),
+            ("model", sample_files["katana_brick"]["model"],
+             [["reproduce", "FILE", "--robot", "none", "-o", tmp_path / "r.h5"],
+              ["validate", "FILE"], ["evaluate", "--model", "FILE"]])):
+        crafted = tmp_path / f"{role}-{kind}.h5"
+        crafted.write_bytes(Path(source).read_bytes())
+        with h5py.File(crafted, "r+") as f:
+            if kind == "external_link":
+                f["extra"] = h5py.ExternalLink(str(secret), "/data")
+            elif kind == "external_storage":
+                f.create_dataset("extra", shape=(10,), dtype="f8",
+                                 external=[(str(raw), 0, 80)])
+            else:
+                layout = h5py.VirtualLayout(shape=(10,), dtype="f8")
+                layout[:] = h5py.VirtualSource(str(secret), "data", shape=(10,))
+                f.create_virtual_dataset("extra", layout)
+        for command in commands:
+            capsys.readouterr()
+            argv = [crafted if a == "FILE" else a for a in command]
+            code = run_cli(argv)
+            err = capsys.readouterr().err.strip().splitlines()
+            assert code != 0 and len(err) == 1 and err[0].startswith("error:"), (command, err)
+            assert "'/extra'" in err[0] and crafted.name in err[0], err[0]
+    assert not (tmp_path / "m.h5").exists() and not (tmp_path / "r.h5").exists()

@@ -236,9 +236,16 @@ def open_hdf5(path: str | Path) -> h5py.File:
     if p.is_dir():
         raise DsmpError("is a directory, not an HDF5 file", path)
     try:
-        return h5py.File(p, "r")
+        opened = h5py.File(p, "r")
     except OSError:
-        pass
+        opened = None
+    if opened is not None:
+        try:
+            refuse_external(opened, path)
+        except BaseException:
+            opened.close()
+            raise
+        return opened
     try:
         with open(p, "rb") as f:
             head = f.read(8)
@@ -250,6 +257,49 @@ def open_hdf5(path: str | Path) -> h5py.File:
         raise DsmpError("an HDF5 file that is truncated or damaged; write it again with dsmp",
                         path)
     raise DsmpError("not an HDF5 file; give a file written by dsmp", path)
+
+
+MAX_OBJECTS = 100_000  # groups and datasets; a dsmp file holds a few hundred
+
+
+def refuse_external(f: h5py.File, path: str | Path) -> None:
+    """Refuse HDF5 external links, external raw storage and virtual datasets anywhere in the
+    file: reading them would open files the user never named (dsmp files hold all their
+    data).  Links are inspected without being followed."""
+    stack: list[h5py.Group] = [f]
+    count = 0
+    try:
+        while stack:
+            group = stack.pop()
+            for name in group:
+                where = f"{group.name.rstrip('/')}/{name}"
+                link = group.get(name, getlink=True)
+                if isinstance(link, h5py.ExternalLink):
+                    raise DsmpError(f"'{where}' is an external link to another file "
+                                    f"({link.filename!r}); dsmp does not follow it: give a file "
+                                    "written by dsmp", path)
+                if isinstance(link, h5py.SoftLink):
+                    continue  # inside this file; its target is visited where it lives
+                obj = group[name]
+                count += 1
+                if count > MAX_OBJECTS:
+                    raise DsmpError(f"holds more than {MAX_OBJECTS:,} groups and datasets; not "
+                                    "a file dsmp wrote", path)
+                if isinstance(obj, h5py.Group):
+                    stack.append(obj)
+                elif isinstance(obj, h5py.Dataset):
+                    if obj.external:
+                        raise DsmpError(f"'{where}' keeps its data in external files; dsmp "
+                                        "does not read them: give a file written by dsmp", path)
+                    if obj.is_virtual:
+                        raise DsmpError(f"'{where}' is a virtual dataset mapping other files; "
+                                        "dsmp does not read it: give a file written by dsmp",
+                                        path)
+    except DsmpError:
+        raise
+    except (OSError, KeyError, RuntimeError, ValueError, TypeError) as exc:
+        raise DsmpError(f"an HDF5 file that is damaged ({exc}); write it again with dsmp",
+                        path) from None
 
 
 def open_dsmp(path: str | Path, fmt: str, supported_version: int) -> h5py.File:
