@@ -55,7 +55,7 @@ class Policy:
 
     def __init__(self, model: Any, target_position: Array | None = None,
                  target_quaternion: Array | None = None, use_orientation: bool = True) -> None:
-        from dsmp.sim import kernel
+        from dsmp.sim.loop import CompiledTask
         from dsmp.sim.reproduce import default_target
 
         self.model = model
@@ -67,15 +67,9 @@ class Policy:
         self.set_target(target_position,
                         _IDENTITY if target_quaternion is None else target_quaternion)
         ori = model.orientation if use_orientation else None
-        self._coupling = model.coupling if ori is not None else None
-        self._pos = kernel.pack_ds(model.position)
-        self._ori = kernel.pack_ds(None if self._coupling is not None else ori)
-        self._coup = kernel.pack_coupling(self._coupling)
-        self._use_ori = ori is not None
-        self._axis = (np.asarray(ori.attractor[:3], float)
-                      if ori is not None and ori.representation == "axis-angle" else np.zeros(3))
+        self._task = CompiledTask(model.position, ori,
+                                  model.coupling if ori is not None else None)
         self._prev = _IDENTITY.copy()
-        self._kernel = kernel
 
     def set_target(self, position: Array, quaternion: Array) -> None:
         """Move the target (the DS is time-invariant: the motion adapts at once)."""
@@ -92,18 +86,14 @@ class Policy:
         """The world-frame command at the end-effector pose ``(position, quaternion)``; a
         moving target's own velocity is added (``target_velocity``, m/s, and
         ``target_angular_velocity``, rad/s)."""
-        from dsmp.sim.loop import _BRANCH_HYSTERESIS, COVARIANCE_FLOOR
-
         p = np.asarray(position, float)
         quat = quat_normalize(np.asarray(quaternion, float))
         tv = np.zeros(3) if target_velocity is None else np.asarray(target_velocity, float)
         tw = (np.zeros(3) if target_angular_velocity is None
               else np.asarray(target_angular_velocity, float))
-        linear, angular, w_x, w_w, rel_q, _ = self._kernel.task(
+        linear, angular, w_x, w_w, rel_q, _ = self._task(
             p, p, quat, self.target_position, self.target_quaternion, tv, tw, self._prev,
-            *self._pos, *self._ori, self._use_ori and self._coupling is None, True, False,
-            0.0, _BRANCH_HYSTERESIS, COVARIANCE_FLOOR, self._axis, *self._coup,
-            self._coupling is not None)
+            True, False, 0.0)
         self._prev = rel_q
         if not math.isfinite(float(np.sum(linear) + np.sum(angular))):
             raise FloatingPointError("the DS gave a non-finite velocity (a damaged model?)")

@@ -60,6 +60,10 @@ class IkTask:
     # behind a motor lag, the position the joints would drift to (:func:`lagged_limit_theta`)
     limit_theta: Array | None = None
 
+    def limits_at(self, theta: Array) -> Array:
+        """The position the step's joint limits are checked from."""
+        return theta if self.limit_theta is None else self.limit_theta
+
 
 @dataclass
 class IkResult:
@@ -213,7 +217,7 @@ class QpIk:
 
     def data(self, task: IkTask, theta: Array) -> tuple[Array, Array, Array, Array, Array]:
         """``P``, its upper triangle in OSQP's order, ``q`` and the step's bounds."""
-        limit_theta = theta if task.limit_theta is None else task.limit_theta
+        limit_theta = task.limits_at(theta)
         if self.compiled:
             o, j = self.objective, self.joints
             return qp_data(task.jacobian, task.linear_velocity, task.angular_velocity,
@@ -283,8 +287,7 @@ class ClipIk:
         except np.linalg.LinAlgError:
             return IkResult(np.zeros(len(q)), False, "singular", time.perf_counter() - start)
         v = np.clip(v, -self.joints.velocity_limit, self.joints.velocity_limit)
-        v = clip_to_limits(v, theta if task.limit_theta is None else task.limit_theta,
-                           self.joints, self.dt)
+        v = clip_to_limits(v, task.limits_at(theta), self.joints, self.dt)
         return IkResult(v, bool(np.all(np.isfinite(v))), "solved", time.perf_counter() - start)
 
 
@@ -303,8 +306,7 @@ class PinvIk:
         gram = jac @ jac.T + self.damping**2 * np.eye(len(jac))
         v = jac.T @ np.linalg.solve(gram, want)
         v = np.clip(v, -self.joints.velocity_limit, self.joints.velocity_limit)
-        v = clip_to_limits(v, theta if task.limit_theta is None else task.limit_theta,
-                           self.joints, self.dt)
+        v = clip_to_limits(v, task.limits_at(theta), self.joints, self.dt)
         return IkResult(v, bool(np.all(np.isfinite(v))), "solved", time.perf_counter() - start)
 
 

@@ -12,9 +12,10 @@ Every control period ``dt``:
 5. solve the IK (Eq. 9-10) for the joint velocity, fall back to zero velocity if it fails;
 6. apply it (through an optional first-order motor lag) and integrate the joints.
 
-On an arm a stall monitor watches the errors and the realised command; at a stall (a joint on
-its stop, a singularity) the QP arm homes in joint space towards an IK solution of the target,
-then follows the DS again (:mod:`dsmp.sim.recovery`, ``recovery="none"`` to turn it off).
+On an arm a stall monitor watches the errors and the hand's net motion against the command;
+at a stall (a joint on its stop, a singularity) the QP arm homes in joint space towards an IK
+solution of the target, then follows the DS again (:mod:`dsmp.sim.recovery`,
+``recovery="none"`` to turn it off).
 Behind a motor lag the joint limits are checked at the position the lagged joints would come
 to rest at (:func:`dsmp.control.ik.lagged_limit_theta`), so no lagged joint crosses them.
 Every rollout ends with an outcome: converged, timeout, joint_stop, singular, stalled or
@@ -177,6 +178,36 @@ def task_reference(pos_ds: DynamicalSystem, ori_ds: DynamicalSystem | None, p: A
     return p_dot, omega, w_x, w_w, rel_q, orientation_on
 
 
+class CompiledTask:
+    """Steps 2-4 of Table I compiled (:func:`dsmp.sim.kernel.task`) for one policy: its DS
+    packed once, then one call per control step.  ``ori_ds`` None: position only; with
+    ``coupling`` the orientation follows the position instead of ``ori_ds``."""
+
+    def __init__(self, pos_ds: DynamicalSystem, ori_ds: DynamicalSystem | None,
+                 coupling: OrientationCoupling | None) -> None:
+        from dsmp.sim import kernel
+
+        self._task = kernel.task
+        self._pos = kernel.pack_ds(pos_ds)
+        self._ori = kernel.pack_ds(None if coupling is not None else ori_ds)
+        self._coup = kernel.pack_coupling(coupling)
+        self._use_ori = ori_ds is not None and coupling is None
+        self._coupled = coupling is not None
+        self._axis = (np.asarray(ori_ds.attractor[:3], float)
+                      if ori_ds is not None and ori_ds.representation == "axis-angle"
+                      else np.zeros(3))
+
+    def __call__(self, p: Array, meas_p: Array, meas_q: Array, tp: Array, tq: Array,
+                 target_v: Array, target_w: Array, prev_rel_q: Array, orientation_on: bool,
+                 sequential: bool, switch: float
+                 ) -> tuple[Array, Array, Array, Array, Array, bool]:
+        """``(p_dot, omega, W_x, W_w, rel_q, orientation_on)`` as :func:`task_reference`."""
+        return self._task(p, meas_p, meas_q, tp, tq, target_v, target_w, prev_rel_q,
+                          *self._pos, *self._ori, self._use_ori, orientation_on, sequential,
+                          switch, _BRANCH_HYSTERESIS, COVARIANCE_FLOOR, self._axis,
+                          *self._coup, self._coupled)
+
+
 def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         target_position: Array, target_quaternion: Array, options: LoopOptions,
         scenario: Any = None) -> Rollout:
@@ -201,11 +232,7 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
     if compiled:
         from dsmp.sim import kernel
 
-        pos_pack = kernel.pack_ds(pos_ds)
-        ori_pack = kernel.pack_ds(None if coupling is not None else ori_ds)
-        coupling_pack = kernel.pack_coupling(coupling)
-        axis = (np.asarray(ori_ds.attractor[:3], float)
-                if ori_ds is not None and ori_ds.representation == "axis-angle" else zero3)
+        compiled_task = CompiledTask(pos_ds, ori_ds, coupling)
     recovery = None
     if not ideal:  # stalls are watched on every arm; homing is the QP's (baselines stay pure)
         from dsmp.sim.recovery import Recovery
@@ -257,11 +284,9 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
             meas_q = quat_normalize(quat_multiply(rotvec_to_quat(noise_r * rng.normal(size=3)),
                                                   quat))
         if compiled:
-            p_dot, omega, w_x, w_w, rel_q, orientation_on = kernel.task(
-                p, meas_p, meas_q, tp, tq, target_v, target_w, prev_rel_q, *pos_pack,
-                *ori_pack, ori_ds is not None and coupling is None, orientation_on, sequential,
-                options.sequential_switch, _BRANCH_HYSTERESIS, COVARIANCE_FLOOR, axis,
-                *coupling_pack, coupling is not None)
+            p_dot, omega, w_x, w_w, rel_q, orientation_on = compiled_task(
+                p, meas_p, meas_q, tp, tq, target_v, target_w, prev_rel_q, orientation_on,
+                sequential, options.sequential_switch)
         else:
             p_dot, omega, w_x, w_w, rel_q, orientation_on = task_reference(
                 pos_ds, ori_ds, p, meas_p, meas_q, tp, tq, target_v, target_w, prev_rel_q,

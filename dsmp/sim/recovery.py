@@ -45,7 +45,6 @@ from dsmp.rotations import Array
 from dsmp.sim.kinematics import ArmKinematics
 
 OUTCOMES = ("converged", "timeout", "joint_stop", "singular", "stalled", "unreachable")
-FAILURES = ("timeout", "joint_stop", "singular", "stalled")  # the controller's failures
 RECOVERY_MODES = ("home", "none")
 STALL_WINDOW = 1.0  # s without progress
 STALL_PROGRESS = 0.02  # relative decrease of an error that counts as progress over the window
@@ -186,18 +185,16 @@ class Homing:
         limit = self.kin.joints.velocity_limit
         self.speed = np.minimum(HOMING_SPEED * limit, HOMING_MAX_SPEED)
 
-    def done(self, q: Array) -> bool:
-        left = float(np.linalg.norm(self.kin.difference(q, self.goal)))
-        return left <= (HOMED if self.full else max(HOMED, 0.5 * self.distance0))
-
-    def velocity(self, q: Array) -> Array:
-        """The joint velocity along the line: ``delta`` scaled so no joint exceeds its speed."""
+    def velocity(self, q: Array) -> Array | None:
+        """The joint velocity along the line (``delta`` scaled so no joint exceeds its speed),
+        or None once done (all the way, or half way)."""
         delta = self.kin.difference(q, self.goal)
-        scale = HOMING_RATE
+        left = float(np.linalg.norm(delta))
+        if left <= (HOMED if self.full else max(HOMED, 0.5 * self.distance0)):
+            return None
         with np.errstate(divide="ignore"):
             per_joint = np.where(np.abs(delta) > 0, self.speed / np.abs(delta), np.inf)
-        scale = min(scale, float(np.min(per_joint)))
-        return delta * scale
+        return delta * min(HOMING_RATE, float(np.min(per_joint)))
 
 
 class Recovery:
@@ -218,16 +215,15 @@ class Recovery:
         self.events: list[dict[str, Any]] = []
         self._recorded = False  # the current stall is in events already
 
-    @property
-    def homing_now(self) -> bool:
-        return self.homing is not None
-
     def command(self, q: Array) -> Array | None:
         """The homing joint velocity, or None when the DS is in charge."""
-        if self.homing is not None and self.homing.done(q):
+        if self.homing is None:
+            return None
+        velocity = self.homing.velocity(q)
+        if velocity is None:  # done: the DS again, with a fresh window
             self.homing = None
             self.monitor.reset()
-        return None if self.homing is None else self.homing.velocity(q)
+        return velocity
 
     def observe(self, t: float, q: Array, target: tuple[Array, Array], x: Array, r: Array,
                 command: Array, quiet: bool) -> None:
