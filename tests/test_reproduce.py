@@ -135,6 +135,11 @@ def bad_toml(tmp_path: Path) -> Path:
         (["--robot", "none", "--duration", "inf"], ["positive and finite"]),
         (["--robot", "none", "--dt", "1e-300"], ["1e-05 s", "raise --dt"]),
         (["--robot", "none", "--dt", "0.001", "--duration", "1e6"], ["1e+09 steps", "lower"]),
+        (["--robot", "none", "--duration", "soon"], ["seconds or 'auto'", "soon"]),
+        (["--robot", "none", "--pos-tol", "0"], ["--pos-tol", "positive"]),
+        (["--robot", "none", "--ori-tol", "nan"], ["--ori-tol", "finite"]),
+        (["--robot", "none", "--settle", "-1"], ["--settle"]),
+        (["--robot", "none", "--recovery", "pray"], ["--recovery", "home"]),
     ],
 )
 def test_reproduce_bad_input(sample_files, tmp_path: Path, capsys, extra, phrases) -> None:

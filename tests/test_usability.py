@@ -146,6 +146,9 @@ def test_scenarios_by_name_and_the_samples_command(sample_files, tmp_path: Path,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "shove" in err[0] and "push" in err[0], err
     assert not (tmp_path / "x.h5").exists()
+    assert run_cli(["samples", "nope"]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: no sample 'nope'"), err
     assert run_cli(["samples", "katana_brick"]) == 0
     paths = capsys.readouterr().out.split()
     assert len(paths) == 4 and all(Path(p).is_file() for p in paths)
