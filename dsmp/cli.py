@@ -117,7 +117,7 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
     from dsmp.formats.demo_csv import read_demo_csv
     from dsmp.formats.hdf5 import check_output_path
 
-    check_output_path(output, list(csv_files), force)
+    check_output_path(output, [f for f in csv_files if f != "-"], force)
     if window <= 0 or order < 1 or order > 5:
         raise DsmpError("--window must be positive and --order between 1 and 5")
     if still_speed < 0 or still_angular_speed < 0 or axis_hold_angle < 0:
@@ -151,7 +151,7 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
         has_orientation=first.quaternion is not None,
         provenance=provenance,
     )
-    write_dataset(output, dataset, order, window)
+    write_dataset(output, dataset, order, window, replace=force)
     # without target columns each demo's final pose is its target: a wide spread of them is
     # worth a word (with target columns, different targets are what was recorded)
     dist, angle = target_offsets(demos)
@@ -283,7 +283,7 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
         "fit_options": policy.provenance["fit_options"],
         "reference_target": policy.provenance["reference_target"],
     }
-    write_model(output, policy)
+    write_model(output, policy, replace=force)
     parts = [f"{ds.name} K={ds.info.get('n_components', ds.gmr.n_components)} "
              f"({ds.stability})" for ds in policy.systems]
     if policy.coupling is not None:
@@ -353,16 +353,18 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
       dsmp evaluate out/katana_brick/rollout.h5 --dataset out/katana_brick/dataset.h5
       dsmp evaluate --model out/katana_brick/model.h5 --region 2.0
     """
-    from dsmp.formats.hdf5 import atomic_output, check_output_path
+    from dsmp.formats.files import atomic_output, check_output_path, regular_input, write_bytes
 
     if rollout_files and model_file:
         raise DsmpError("give rollout files or --model (its region of applicability), not "
                         "both; run dsmp evaluate once for each")
     if not rollout_files and not model_file:
         raise DsmpError("give rollout files (ROLLOUT.h5...) or --model MODEL.h5")
-    inputs = [*rollout_files, *(f for f in (dataset_file, model_file) if f)]
+    inputs = [*rollout_files, *(f for f in (dataset_file, model_file, robot_urdf) if f)]
     if output:
         check_output_path(output, inputs, force)
+    if robot_urdf:
+        regular_input(robot_urdf, "a URDF file")
     if rollout_files:
         from dsmp import evaluation
 
@@ -405,8 +407,8 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
         failed = len(missed)
         failure = f"not every start reaches the attractor ({', '.join(missed)})"
     if output:
-        with atomic_output(output) as tmp:
-            tmp.write_text(text, encoding="utf-8")
+        with atomic_output(output, replace=force) as tmp:
+            write_bytes(tmp, text.encode("utf-8"))
     if fmt == "table" or not output:
         click.echo(printed)
     if require_success and failed:
@@ -511,14 +513,14 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     import numpy as np
 
     from dsmp.evaluation import describe_outcome, outcome_counts
-    from dsmp.formats.hdf5 import REPLACE_HINT, check_output_path
+    from dsmp.formats.files import REPLACE_HINT, check_output_dir, check_output_path
     from dsmp.formats.model import read_model
     from dsmp.formats.rollout import write_rollout
     from dsmp.sim import reproduce as rp
     from dsmp.sim.loop import LoopOptions, run, summary
 
     if n_starts is None:
-        check_output_path(output, [model_file], force)
+        check_output_path(output, [model_file, *(f for f in (scenario, robot) if f)], force)
         if n_jobs is not None or dask_address:
             raise DsmpError("--jobs and --dask parallelise a sweep; give --starts N")
     else:
@@ -534,6 +536,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                             f"first (mkdir -p {out_dir.parent})", out_dir)
         if out_dir.exists() and not out_dir.is_dir():
             raise DsmpError("exists and is not a directory; --starts writes a directory", out_dir)
+        check_output_dir(out_dir, [model_file, *(f for f in (scenario, robot) if f)])
         if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
             raise DsmpError(f"exists; {REPLACE_HINT}", out_dir)
     auto_duration = duration_text.strip().lower() == "auto"
@@ -643,7 +646,9 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                         "settle": settle, "target_pose": [*tp, *tq],
                         "start_q": [float(v) for v in q_start]},
         }
-        write_rollout(path, arrays, attrs, provenance)
+        # a sweep writes fresh names in its own new folder; a single rollout replaces only
+        # with --force
+        write_rollout(path, arrays, attrs, provenance, replace=force or n_starts is not None)
         return result
 
     if n_starts is not None:
@@ -654,7 +659,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                 for q_start in starts]
         note_first_compile()
         outcomes = run_jobs(rp.run_rollout_job, jobs, n_jobs, dask_address, label="rollouts")
-        with atomic_directory(out_dir) as folder:  # all rollouts and the summary, or nothing
+        # all rollouts and the summary, or nothing
+        with atomic_directory(out_dir, replace=force) as folder:
             results = []
             for i, (q_start, outcome) in enumerate(zip(starts, outcomes, strict=True)):
                 name = f"rollout_{i:03d}.h5"
@@ -734,7 +740,7 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
     from dsmp import plot as figures
     from dsmp.evaluation import rollout_kinematics
     from dsmp.formats.dataset import read_dataset
-    from dsmp.formats.hdf5 import REPLACE_HINT
+    from dsmp.formats.files import REPLACE_HINT, check_output_dir, regular_input, staged_files
     from dsmp.formats.model import read_model
     from dsmp.formats.rollout import read_rollout
 
@@ -743,9 +749,10 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
     if not (factor > 0 and math.isfinite(factor)):
         raise DsmpError("--region must be positive")
     out = Path(output_dir)
-    if not out.parent.exists():
-        raise DsmpError(f"the parent folder '{out.parent}' does not exist; create it first",
-                        out)
+    inputs = [*rollout_files, *(f for f in (dataset_file, model_file, robot_urdf) if f)]
+    check_output_dir(out, inputs, [])
+    if robot_urdf:
+        regular_input(robot_urdf, "a URDF file")
     dataset = read_dataset(dataset_file) if dataset_file else None
     policy = read_model(model_file) if model_file else None
     rollouts = [(Path(f), read_rollout(f)) for f in rollout_files]
@@ -771,11 +778,12 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
             plan.append((f"{path.stem}_joints.png", lambda p, a=arrays, t=attrs, k=kin:
                          figures.plot_joints(a, t, k.joints, p, joint_names=list(k.joint_names),
                                              theta=k.theta)))
+    check_output_dir(out, inputs, [name for name, _ in plan])
     existing = [name for name, _ in plan if (out / name).exists()]
     if existing and not force:
         raise DsmpError(f"exists; {REPLACE_HINT}", out / existing[0])
-    out.mkdir(exist_ok=True)
-    written: list[Path] = [draw(out / name) for name, draw in plan]
+    with staged_files(out, replace=force) as stage:  # every figure, or none
+        written: list[Path] = [out / draw(stage / name).name for name, draw in plan]
     click.echo(f"wrote {len(written)} figures to {out}/: "
                + ", ".join(p.name for p in written), err=True)
 
@@ -791,13 +799,13 @@ def report(folders: tuple[str, ...], output: str, title: str, force: bool) -> No
 
     Example: dsmp report out/katana_brick out/hoap3_grasp -o out/report.html
     """
-    from dsmp.formats.hdf5 import atomic_output, check_output_path
-    from dsmp.report import build_report
+    from dsmp.formats.files import atomic_output, check_output_path, write_bytes
+    from dsmp.report import build_report, report_inputs
 
-    check_output_path(output, [], force)
+    check_output_path(output, report_inputs([Path(f) for f in folders]), force)
     page = build_report([Path(f) for f in folders], title)
-    with atomic_output(output) as tmp:
-        tmp.write_text(page, encoding="utf-8")
+    with atomic_output(output, replace=force) as tmp:
+        write_bytes(tmp, page.encode("utf-8"))
     click.echo(f"wrote {output} ({len(page) // 1024} KiB)", err=True)
 
 

@@ -35,7 +35,7 @@ from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
 from dsmp.control.ik import JointSpace
 from dsmp.formats.dataset import Dataset
-from dsmp.formats.hdf5 import atomic_output
+from dsmp.formats.files import atomic_output
 from dsmp.policy import VARIABLES, DynamicalSystem, Policy
 from dsmp.region import scaled_box
 from dsmp.rotations import Array, quat_to_matrix, rotvec_to_quat

@@ -101,6 +101,9 @@ def _read_json(path: Path, kind: str) -> dict[str, Any]:
             raise DsmpError(f"is larger than {MAX_JSON_BYTES // 2**20} MiB; not a report dsmp "
                             "wrote", path)
         data = json.loads(path.read_text(encoding="utf-8"))
+    except RecursionError:
+        raise DsmpError("is nested too deeply to be a report dsmp wrote; re-run dsmp evaluate",
+                        path) from None
     except (OSError, ValueError) as exc:
         raise DsmpError(f"is not readable JSON ({exc}); re-run dsmp evaluate", path) from None
     if not isinstance(data, dict):
@@ -121,6 +124,12 @@ def _png(path: Path) -> bytes:
         raise DsmpError("is not a PNG image; remove it from the folder or re-run dsmp plot",
                         path)
     return data
+
+
+def report_inputs(folders: list[Path]) -> list[Path]:
+    """The files :func:`build_report` reads from the task folders."""
+    return [p for f in folders if f.is_dir()
+            for p in [f / "region.json", f / "metrics.json", *sorted(f.glob("*.png"))]]
 
 
 def section(folder: Path) -> str:

@@ -55,11 +55,10 @@ def check(instance: Any, schema_name: str, path: str | Path) -> None:
 
 def validate_file(path: str | Path) -> str:
     """Validate one file; return its kind, raise :class:`DsmpError` if invalid."""
+    from dsmp.formats.files import regular_input
     from dsmp.formats.hdf5 import describe, file_format
 
-    p = Path(path)
-    if not p.exists():
-        raise DsmpError("no such file", path)
+    p = regular_input(path, "a file to validate")
     if p.suffix.lower() == ".toml":
         import tomllib
 
@@ -72,6 +71,8 @@ def validate_file(path: str | Path) -> str:
     if p.suffix.lower() == ".json":
         try:
             report = json.loads(p.read_text(encoding="utf-8"))
+        except RecursionError:
+            raise DsmpError("is JSON nested too deeply to be a file dsmp wrote", path) from None
         except (OSError, UnicodeDecodeError, ValueError) as exc:
             raise DsmpError(f"is not JSON ({exc})", path) from None
         kind = report.get("format") if isinstance(report, dict) else None

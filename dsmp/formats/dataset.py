@@ -83,9 +83,9 @@ class Dataset:
 
 
 def write_dataset(path: str | Path, dataset: Dataset, derivative_order: int,
-                  window_seconds: float) -> None:
-    """Write ``dataset`` atomically to ``path``."""
-    with atomic_output(path) as tmp, create_hdf5(tmp) as f:
+                  window_seconds: float, replace: bool = True) -> None:
+    """Write ``dataset`` atomically to ``path`` (an existing file only if ``replace``)."""
+    with atomic_output(path, replace) as tmp, create_hdf5(tmp) as f:
         stamp_root(f, FORMAT, FORMAT_VERSION, dataset.provenance)
         f.attrs["position_dim"] = np.int64(dataset.position_dim)
         f.attrs["has_orientation"] = bool(dataset.has_orientation)

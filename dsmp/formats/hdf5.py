@@ -13,8 +13,6 @@ import functools
 import json
 import math
 import os
-import shutil
-import tempfile
 from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
 from pathlib import Path
@@ -25,122 +23,17 @@ import numpy as np
 
 from dsmp import __version__
 from dsmp.errors import DsmpError
-
-REPLACE_HINT = "pass --force to replace it (the old one stays until the new one is complete)"
-
-
-def check_output_path(path: str | Path, inputs: list[str] | None = None,
-                      force: bool = False) -> Path:
-    """Fail early (before any work) if ``path`` cannot be written or would be replaced.
-
-    An existing output is replaced only with ``force`` (``--force``), and then only once the
-    new one is complete (:func:`atomic_output`).
-    """
-    out = Path(path)
-    parent = out.parent if str(out.parent) != "" else Path(".")
-    if not parent.exists():
-        raise DsmpError(
-            f"output directory '{parent}' does not exist; create it first (mkdir -p {parent})",
-            out,
-        )
-    if not parent.is_dir():
-        raise DsmpError(f"'{parent}' is not a directory", out)
-    if out.is_dir():
-        raise DsmpError("is a directory; give a file name for the output", out)
-    for name in inputs or []:
-        with contextlib.suppress(OSError):
-            if out.exists() and os.path.samefile(name, out):
-                raise DsmpError("the output would overwrite an input file; choose another", out)
-    if out.exists() and not force:
-        raise DsmpError(f"exists; {REPLACE_HINT}", out)
-    return out
-
+from dsmp.formats.files import (  # noqa: F401  (re-exported for the format modules)
+    REPLACE_HINT,
+    atomic_directory,
+    atomic_output,
+    check_output_path,
+    regular_input,
+    remove_stale_temporaries,
+    write_bytes,
+)
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
-
-def _temporary_prefix(out: Path) -> str:
-    return f".{out.name}."
-
-
-def remove_stale_temporaries(out: Path) -> None:
-    """Delete temporaries of ``out`` left by a process that died (killed mid-write).
-
-    A temporary is ``.NAME.PID.RANDOM.tmp`` beside ``NAME``; one whose PID no longer runs on
-    this machine is stale.
-    """
-    parent = out.parent if str(out.parent) != "" else Path(".")
-    for tmp in parent.glob(f"{_temporary_prefix(out)}*.tmp"):
-        pid_text = tmp.name[len(_temporary_prefix(out)):].split(".", 1)[0]
-        if not pid_text.isdigit() or _running(int(pid_text)):
-            continue
-        with contextlib.suppress(OSError):
-            if tmp.is_dir():
-                shutil.rmtree(tmp)
-            else:
-                tmp.unlink()
-
-
-def _running(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:  # exists but is not ours
-        return True
-    return True
-
-
-@contextlib.contextmanager
-def atomic_output(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it over ``path`` only on success.
-
-    Readers see the old file or the complete new one, never a partial one, whatever kills
-    the process (the rename is atomic on POSIX file systems).
-    """
-    out = Path(path)
-    remove_stale_temporaries(out)
-    fd, tmp = tempfile.mkstemp(prefix=f"{_temporary_prefix(out)}{os.getpid()}.", suffix=".tmp",
-                               dir=out.parent or ".")
-    os.close(fd)
-    tmp_path = Path(tmp)
-    try:
-        yield tmp_path
-        os.chmod(tmp_path, 0o666 & ~_UMASK)  # mkstemp makes 0600: give the usual mode
-        os.replace(tmp_path, out)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp_path.unlink()
-        raise
-
-
-@contextlib.contextmanager
-def atomic_directory(path: str | Path) -> Iterator[Path]:
-    """Like :func:`atomic_output` for a folder of files: fill the yielded one, then it moves in.
-
-    An existing folder at ``path`` is moved aside and deleted only after the new one is in
-    place (the two renames are each atomic; between them ``path`` is briefly absent).
-    """
-    out = Path(path)
-    remove_stale_temporaries(out)
-    tmp_path = Path(tempfile.mkdtemp(prefix=f"{_temporary_prefix(out)}{os.getpid()}.",
-                                     suffix=".tmp", dir=out.parent or "."))
-    try:
-        yield tmp_path
-        os.chmod(tmp_path, 0o777 & ~_UMASK)
-        old = None
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f"{_temporary_prefix(out)}{os.getpid()}.",
-                                        suffix=".tmp", dir=out.parent or "."))
-            os.replace(out, old / out.name)
-        os.replace(tmp_path, out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp_path, ignore_errors=True)
-        raise
 
 
 # The HDF5 1.8 file format: superblock v2 and object headers v2 carry checksums of their
@@ -154,10 +47,22 @@ LIBVER = ("v108", "v108")
 @contextlib.contextmanager
 def create_hdf5(path: str | Path) -> Iterator[h5py.File]:
     """A new HDF5 file for writing (:data:`LIBVER`); text attributes become fixed-length
-    UTF-8 strings when it is complete."""
-    with h5py.File(path, "w", libver=LIBVER) as f:
+    UTF-8 strings when it is complete.
+
+    The file is built in memory and written to ``path`` in one piece at the end, so the HDF5
+    library never writes to disk itself: a full disk or a failing device is one OS error
+    (then one line, see :func:`dsmp.formats.files.atomic_output`), not a library crash.
+    """
+    f = h5py.File(f"memory-{os.getpid()}-{id(path)}.h5", "w", libver=LIBVER, driver="core",
+                  backing_store=False)
+    try:
         yield f
         _fixed_length_text(f)
+        f.flush()
+        image = f.id.get_file_image()
+    finally:
+        f.close()
+    write_bytes(Path(path), image)
 
 
 def _fixed_length_text(f: h5py.File) -> None:
@@ -230,11 +135,7 @@ def _format_of(f: h5py.File, path: str | Path) -> str:
 
 def open_hdf5(path: str | Path) -> h5py.File:
     """Open an HDF5 file read-only, turning OS and format errors into one clear line."""
-    p = Path(path)
-    if not p.exists():
-        raise DsmpError("no such file", path)
-    if p.is_dir():
-        raise DsmpError("is a directory, not an HDF5 file", path)
+    p = regular_input(path, "an HDF5 file")  # a FIFO or a device would block or never end
     try:
         opened = h5py.File(p, "r")
     except OSError:
@@ -262,12 +163,35 @@ def open_hdf5(path: str | Path) -> h5py.File:
 MAX_OBJECTS = 100_000  # groups and datasets; a dsmp file holds a few hundred
 
 
+# a compressed chunk can hold at most about 1032 times its stored size (deflate's limit)
+MAX_COMPRESSION = 1100
+
+
+def _check_declared_size(ds: h5py.Dataset, where: str, file_size: int,
+                         path: str | Path) -> None:
+    """A dataset's declared bytes (shape x item size) must be stored in the file: at most
+    the file's size, or :data:`MAX_COMPRESSION` times its stored bytes when it is filtered.
+    Otherwise reading it would allocate memory the file never held (a 30 KB file declaring
+    10^10 elements)."""
+    declared = int(np.prod(ds.shape, dtype=np.float64)) * ds.dtype.itemsize if ds.shape else 0
+    if declared <= 4096:
+        return
+    stored = ds.id.get_storage_size()
+    filtered = ds.id.get_create_plist().get_nfilters() > 0
+    limit = MAX_COMPRESSION * stored if filtered else min(file_size, stored)
+    if declared > limit:
+        raise DsmpError(f"'{where}' declares {declared:,} bytes ({ds.shape}) but the file "
+                        f"stores {stored:,} for it; the file is damaged or was altered: write "
+                        "it again with dsmp", path)
+
+
 def refuse_external(f: h5py.File, path: str | Path) -> None:
     """Refuse HDF5 external links, external raw storage and virtual datasets anywhere in the
     file: reading them would open files the user never named (dsmp files hold all their
     data).  Links are inspected without being followed."""
     stack: list[h5py.Group] = [f]
     count = 0
+    file_size = os.stat(path).st_size
     try:
         while stack:
             group = stack.pop()
@@ -288,6 +212,7 @@ def refuse_external(f: h5py.File, path: str | Path) -> None:
                 if isinstance(obj, h5py.Group):
                     stack.append(obj)
                 elif isinstance(obj, h5py.Dataset):
+                    _check_declared_size(obj, where, file_size, path)
                     if obj.external:
                         raise DsmpError(f"'{where}' keeps its data in external files; dsmp "
                                         "does not read them: give a file written by dsmp", path)

@@ -71,9 +71,9 @@ REGULARISATION_TEXT = (
 )
 
 
-def write_model(path: str | Path, policy: Policy) -> None:
-    """Write ``policy`` atomically to ``path``."""
-    with atomic_output(path) as tmp, create_hdf5(tmp) as f:
+def write_model(path: str | Path, policy: Policy, replace: bool = True) -> None:
+    """Write ``policy`` atomically to ``path`` (over an existing file only if ``replace``)."""
+    with atomic_output(path, replace) as tmp, create_hdf5(tmp) as f:
         stamp_root(f, FORMAT, FORMAT_VERSION, policy.provenance)
         for ds in policy.systems:
             g = f.create_group(ds.name)

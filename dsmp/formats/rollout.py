@@ -50,9 +50,9 @@ INT_ARRAYS = ("qp_ok", "violations")
 
 
 def write_rollout(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict[str, Any],
-                  provenance: dict[str, Any]) -> None:
-    """Write one rollout atomically."""
-    with atomic_output(path) as tmp, create_hdf5(tmp) as f:
+                  provenance: dict[str, Any], replace: bool = True) -> None:
+    """Write one rollout atomically (over an existing file only if ``replace``)."""
+    with atomic_output(path, replace) as tmp, create_hdf5(tmp) as f:
         stamp_root(f, FORMAT, FORMAT_VERSION, provenance)
         for key, value in attrs.items():
             if isinstance(value, (dict, list)) or value is None:
