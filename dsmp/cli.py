@@ -14,6 +14,7 @@ from typing import Any
 import click
 
 from dsmp import __version__
+from dsmp import options as opt
 from dsmp.errors import DsmpError
 from dsmp.formats.demo_csv import ANGLE_UNITS, LENGTH_UNITS, TIME_UNITS
 
@@ -21,6 +22,17 @@ ROBOT_URDF_OPTION = click.option(
     "--robot-urdf", default=None, type=click.Path(dir_okay=False),
     help="The URDF of rollouts reproduced on a URDF path (for joint margins and plots); a "
          "path recorded in a rollout file is never opened by itself.")
+
+
+def _dask_address(_ctx: click.Context, _param: click.Parameter, value: str | None) -> str | None:
+    """Check a --dask address before any work (its parse needs the distributed package)."""
+    if value is None:
+        return None
+    from dsmp.sweep import check_dask_address
+
+    return check_dask_address(value)
+
+
 force_option = click.option(
     "--force", is_flag=True,
     help="Replace existing output files (each only once its replacement is complete); "
@@ -189,18 +201,21 @@ def _components(value: str) -> int | None:
               type=click.Choice(["rollout", "bic"]),
               help="How 'auto' K (and --stability auto) are chosen: rollouts from left-out "
                    "demonstrations' starts scored against them, or BIC (K only).")
-@click.option("--samples-per-demo", default=200, show_default=True, type=int,
+@click.option("--samples-per-demo", default=200, show_default=True,
+              type=opt.count(0, opt.MAX_SAMPLES_PER_DEMO),
               help="Fit on at most this many samples of each demonstration, evenly spaced "
                    "(0: all).")
-@click.option("--min-components", default=1, show_default=True, type=int,
+@click.option("--min-components", default=1, show_default=True,
+              type=opt.count(1, opt.MAX_COMPONENTS),
               help="Smallest K tried by --components auto.")
-@click.option("--max-components", default=10, show_default=True, type=int,
+@click.option("--max-components", default=10, show_default=True,
+              type=opt.count(1, opt.MAX_COMPONENTS),
               help="Largest K tried by --components auto.")
 @click.option("--init", "init", default="mesh", show_default=True,
               type=click.Choice(["mesh", "kmeans++"]),
               help="k-means seeding: uniform mesh over the phase (the paper) or k-means++.")
-@click.option("--seed", default=0, show_default=True, type=int, help="Random seed.")
-@click.option("--reg-covar", default=1e-3, show_default=True, type=float,
+@click.option("--seed", default=0, show_default=True, type=opt.SEED, help="Random seed.")
+@click.option("--reg-covar", default=1e-3, show_default=True, type=opt.positive(10.0),
               help="Covariance regularisation, relative to each dimension's data variance.")
 @click.option("--orientation", default="rotvec", show_default=True,
               type=click.Choice(["rotvec", "axis-angle"]),
@@ -217,22 +232,25 @@ def _components(value: str) -> int | None:
 @click.option("--lyapunov", default="quadratic", show_default=True,
               type=click.Choice(["identity", "quadratic", "wsaqf"]),
               help="Lyapunov candidate of --stability global.")
-@click.option("--lyapunov-terms", default=3, show_default=True, type=int,
+@click.option("--lyapunov-terms", default=3, show_default=True,
+              type=opt.count(0, opt.MAX_LYAPUNOV_TERMS),
               help="Asymmetric terms of a wsaqf Lyapunov function.")
-@click.option("--decay-rate", default=None, type=float,
+@click.option("--decay-rate", default=None, type=opt.positive(1000.0, "1/s"),
               help="Minimum decay rate alpha (1/s) near the attractor [default: 12 / "
                    "median demonstration duration for global, 3 / duration for lpv].")
-@click.option("--local-radius", default=0.1, show_default=True, type=float,
+@click.option("--local-radius", default=0.1, show_default=True, type=opt.positive(100.0),
               help="Radius of the local repair, in standard deviations of the states.")
 @click.option("--orientation-coupling", default="position", show_default=True,
               type=click.Choice(["position", "none"]),
               help="position: the orientation follows the position's progress (the desired "
                    "orientation learned as a function of position, tracked); none: the "
                    "paper's independent orientation DS.")
-@click.option("--coupling-gain", default=10.0, show_default=True, type=float,
+@click.option("--coupling-gain", default=10.0, show_default=True,
+              type=opt.positive(1000.0),
               help="Tracking gain of --orientation-coupling position, in e-folds of the "
                    "tracking error per demonstration duration.")
-@click.option("--background", default=1e-3, show_default=True, type=float,
+@click.option("--background", default=1e-3, show_default=True,
+              type=opt.Number(0.0, 0.5, open_high=True),
               help="Weight of the broad mixture component that heads for the target where "
                    "the demonstrations thin out (0: none).")
 @force_option
@@ -255,15 +273,9 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
     k = _components(components)
     if not 1 <= min_components <= max_components:
         raise DsmpError("need 1 <= --min-components <= --max-components")
-    if not (reg_covar > 0 and math.isfinite(reg_covar)):
-        raise DsmpError(f"--reg-covar must be a positive number, got {reg_covar}")
     if samples_per_demo < 0 or samples_per_demo == 1:
         raise DsmpError(f"--samples-per-demo must be 0 (all) or at least 2, got "
                         f"{samples_per_demo}")
-    if not (0 <= background < 0.5):
-        raise DsmpError(f"--background must be in [0, 0.5), got {background}")
-    if lyapunov_terms < 0 or not (local_radius > 0 and math.isfinite(local_radius)):
-        raise DsmpError("--lyapunov-terms must be >= 0 and --local-radius positive")
     dataset = read_dataset(dataset_file)
     options = fit_options(
         components=k, min_components=min_components, max_components=max_components, init=init,
@@ -314,18 +326,18 @@ def inspect(file: str, as_json: bool) -> None:
               help="Compare the rollouts with these demonstrations (DTW, e_dot, RMSE).")
 @click.option("--model", "model_file", default=None, metavar="MODEL.h5",
               help="Without rollouts: the model's region of applicability.")
-@click.option("--region", "factor", default=2.0, show_default=True, type=float,
+@click.option("--region", "factor", default=2.0, show_default=True, type=opt.positive(1000.0),
               help="With --model: scale of the demonstrations' bounding box the starts fill.")
-@click.option("--starts", default=200, show_default=True, type=int,
+@click.option("--starts", default=200, show_default=True, type=opt.count(1, opt.MAX_STARTS),
               help="With --model: number of starts.")
-@click.option("--seed", default=0, show_default=True, type=int,
+@click.option("--seed", default=0, show_default=True, type=opt.SEED,
               help="With --model: seed of the starts.")
-@click.option("--time-budget", default=None, type=float,
+@click.option("--time-budget", default=None, type=opt.positive(1e5, "s"),
               help="With --model: seconds per rollout [default: 10 x median demonstration "
                    "duration].")
-@click.option("--pos-tol", default=0.002, show_default=True, type=float,
+@click.option("--pos-tol", default=0.002, show_default=True, type=opt.positive(10.0, "m"),
               help="Position tolerance of a successful rollout (m).")
-@click.option("--ori-tol", default=1.0, show_default=True, type=float,
+@click.option("--ori-tol", default=1.0, show_default=True, type=opt.positive(180.0, "deg"),
               help="Orientation tolerance of a successful rollout (degrees).")
 @click.option("--format", "fmt", default="table", show_default=True,
               type=click.Choice(["table", "json", "csv"]), help="What to print.")
@@ -336,9 +348,10 @@ def inspect(file: str, as_json: bool) -> None:
               help="Exit non-zero when a rollout misses the tolerances (or, with --model, "
                    "when a region start does not reach the attractor).")
 @ROBOT_URDF_OPTION
-@click.option("--jobs", "n_jobs", default=None, type=int,
+@click.option("--jobs", "n_jobs", default=None, type=opt.count(1, opt.MAX_JOBS),
               help="Rollout files evaluated in parallel processes [default: all cores].")
 @click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
+              callback=_dask_address,
               help="Evaluate on this Dask scheduler (the workers must see the files).")
 @force_option
 def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: str | None,
@@ -367,14 +380,8 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
         regular_input(robot_urdf, "a URDF file")
     if rollout_files:
         from dsmp import evaluation
-
-        if not (pos_tol > 0 and math.isfinite(pos_tol) and ori_tol > 0
-                and math.isfinite(ori_tol)):
-            raise DsmpError("--pos-tol and --ori-tol must be positive")
         from dsmp.sweep import default_jobs
 
-        if n_jobs is not None and n_jobs < 1:
-            raise DsmpError(f"--jobs must be at least 1, got {n_jobs}")
         jobs = min(n_jobs or default_jobs(), len(rollout_files))
         report = evaluation.evaluate_rollouts(list(rollout_files), dataset_file, pos_tol,
                                               math.radians(ori_tol), jobs, dask_address,
@@ -390,10 +397,6 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
         from dsmp.region import region_of_applicability
 
         assert model_file is not None
-        if not (factor > 0 and math.isfinite(factor)) or starts < 1:
-            raise DsmpError("--region must be positive and --starts at least 1")
-        if time_budget is not None and not time_budget > 0:
-            raise DsmpError("--time-budget must be positive")
         policy = read_model(model_file)
         note_first_compile()
         results = [region_of_applicability(ds, factor, starts, seed, time_budget=time_budget)
@@ -455,16 +458,17 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
 @click.option("--start-pose", default=None,
               help="Start pose x,y,z,qw,qx,qy,qz in the world frame, solved by IK [default: "
                    "the demonstrations' mean start relative to the target].")
-@click.option("--dt", default=0.002, show_default=True, type=float, help="Control period (s).")
+@click.option("--dt", default=0.002, show_default=True, type=opt.Number(1e-5, 1.0, unit="s"),
+              help="Control period (s).")
 @click.option("--duration", "duration_text", default="auto", show_default=True,
               help="Longest rollout (s), or auto: the largest of 10 s, 10 x the "
                    "demonstrations' duration and 1.5 x the model's certified arrival bound; a "
                    "rollout stops earlier once converged (see --settle).")
-@click.option("--pos-tol", default=0.002, show_default=True, type=float,
+@click.option("--pos-tol", default=0.002, show_default=True, type=opt.positive(10.0, "m"),
               help="Position tolerance of convergence (m), as evaluate's.")
-@click.option("--ori-tol", default=1.0, show_default=True, type=float,
+@click.option("--ori-tol", default=1.0, show_default=True, type=opt.positive(180.0, "deg"),
               help="Orientation tolerance of convergence (degrees), as evaluate's.")
-@click.option("--settle", default=0.0, show_default=True, type=float,
+@click.option("--settle", default=0.0, show_default=True, type=opt.non_negative(1e5, "s"),
               help="Seconds to run on after the first reach (to record the steady state).")
 @click.option("--require-success", is_flag=True,
               help="Exit non-zero (the files still written) when a rollout did not converge.")
@@ -472,7 +476,7 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
               help="Perturbation scenario (TOML, schemas/scenario.schema.json).")
 @click.option("--perturb", default=None, type=click.Choice(["random"]),
               help="Draw a random perturbation scenario (with --seed).")
-@click.option("--seed", default=0, show_default=True, type=int,
+@click.option("--seed", default=0, show_default=True, type=opt.SEED,
               help="Seed of --perturb random and of sensor noise.")
 @click.option("--ik", default="qp", show_default=True, type=click.Choice(["qp", "clip", "pinv"]),
               help="qp: Eq. 9-10 with hard limits; clip, pinv: baselines.")
@@ -481,7 +485,7 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
               help="coupled (the paper) or sequential (position first, then orientation).")
 @click.option("--qp-solver", default="osqp", show_default=True,
               help="osqp (persistent, warm-started) or any solver qpsolvers offers.")
-@click.option("--motor-lag", default=0.0, show_default=True, type=float,
+@click.option("--motor-lag", default=0.0, show_default=True, type=opt.non_negative(10.0, "s"),
               help="First-order lag (s) of the joints behind the command.")
 @click.option("--recovery", default="home", show_default=True,
               type=click.Choice(["home", "none"]),
@@ -489,13 +493,14 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
                    "towards an IK solution of the target, then the DS again; none: the plain "
                    "Eq. 9-10 step throughout (the paper's comparisons).")
 @click.option("--position-only", is_flag=True, help="Control the position only.")
-@click.option("--starts", "n_starts", default=None, type=int,
+@click.option("--starts", "n_starts", default=None, type=opt.count(1, opt.MAX_STARTS),
               help="Reproduce from N seeded starts in the --region box; -o is then a directory.")
-@click.option("--region", "factor", default=2.0, show_default=True, type=float,
+@click.option("--region", "factor", default=2.0, show_default=True, type=opt.positive(1000.0),
               help="With --starts: scale of the demonstrations' bounding box.")
-@click.option("--jobs", "n_jobs", default=None, type=int,
+@click.option("--jobs", "n_jobs", default=None, type=opt.count(1, opt.MAX_JOBS),
               help="With --starts: parallel processes [default: all cores].")
 @click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
+              callback=_dask_address,
               help="With --starts: run the rollouts on this Dask scheduler "
                    "(e.g. tcp://10.0.0.5:8786).")
 @force_option
@@ -525,12 +530,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             raise DsmpError("--jobs and --dask parallelise a sweep; give --starts N")
     else:
         out_dir = Path(output)
-        if n_starts < 1 or not factor > 0:
-            raise DsmpError("--starts must be at least 1 and --region positive")
         if start_q or start_pose:
             raise DsmpError("give --starts or a single start (--start-q/--start-pose), not both")
-        if n_jobs is not None and n_jobs < 1:
-            raise DsmpError(f"--jobs must be at least 1, got {n_jobs}")
         if not out_dir.parent.exists():
             raise DsmpError(f"output directory '{out_dir.parent}' does not exist; create it "
                             f"first (mkdir -p {out_dir.parent})", out_dir)
@@ -541,10 +542,6 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             raise DsmpError(f"exists; {REPLACE_HINT}", out_dir)
     auto_duration = duration_text.strip().lower() == "auto"
     duration = 1.0 if auto_duration else rp.parse_duration(duration_text, None)
-    if not (pos_tol > 0 and math.isfinite(pos_tol) and ori_tol > 0 and math.isfinite(ori_tol)
-            and settle >= 0 and math.isfinite(settle)):
-        raise DsmpError("--pos-tol and --ori-tol must be positive and finite, --settle finite "
-                        "and >= 0")
     if not (math.isfinite(dt) and math.isfinite(duration) and math.isfinite(motor_lag)
             and dt > 0 and duration > 0 and motor_lag >= 0):
         raise DsmpError("--dt and --duration must be positive and finite, --motor-lag finite "
@@ -716,7 +713,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
               help="Model to draw (phase plots with the GMM, streamlines).")
 @click.option("-o", "--output-dir", required=True, type=click.Path(file_okay=False),
               help="Folder for the PNG files (created if its parent exists).")
-@click.option("--region", "factor", default=2.0, show_default=True, type=float,
+@click.option("--region", "factor", default=2.0, show_default=True, type=opt.positive(1000.0),
               help="Region box drawn on the streamlines (x the demonstrations' extent).")
 @ROBOT_URDF_OPTION
 @force_option
@@ -746,8 +743,6 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
 
     if not (rollout_files or dataset_file or model_file):
         raise DsmpError("nothing to plot: give rollout files, --dataset and/or --model")
-    if not (factor > 0 and math.isfinite(factor)):
-        raise DsmpError("--region must be positive")
     out = Path(output_dir)
     inputs = [*rollout_files, *(f for f in (dataset_file, model_file, robot_urdf) if f)]
     check_output_dir(out, inputs, [])

@@ -20,7 +20,26 @@ from dsmp.errors import DsmpError
 
 J = TypeVar("J")
 R = TypeVar("R")
-DASK_TIMEOUT = "10s"
+DASK_TIMEOUT = "5s"  # to connect to the scheduler
+
+
+def check_dask_address(address: str) -> str:
+    """``address`` if it is a scheduler address ``[tcp://]HOST:PORT`` (``tls://``,
+    ``ws://``... too) with a port in 1-65535; one error line otherwise, before any work."""
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    hint = "give the scheduler's address, e.g. tcp://127.0.0.1:8786"
+    try:
+        scheme, location = parse_address(address, strict=False)
+        if scheme == "inproc":
+            return address
+        _, port = parse_host_port(location)
+    except (ValueError, TypeError) as exc:
+        raise DsmpError(f"--dask: '{address}' is not a scheduler address ({exc}); {hint}") \
+            from None
+    if not 0 < int(port) < 65536:
+        raise DsmpError(f"--dask: port {port} of '{address}' is not in 1-65535; {hint}")
+    return address
 
 
 def default_jobs() -> int:
@@ -68,8 +87,8 @@ def _on_dask(fn: Callable[[J], R], jobs: Sequence[J], address: str, bar: Any) ->
         raise DsmpError("--dask needs the 'distributed' package (pip install distributed)") \
             from None
     try:
-        client = Client(address, timeout=DASK_TIMEOUT)
-    except (OSError, TimeoutError) as exc:
+        client = Client(check_dask_address(address), timeout=DASK_TIMEOUT)
+    except (OSError, TimeoutError, ValueError) as exc:
         raise DsmpError(f"cannot reach the Dask scheduler at '{address}' ({exc}); start one "
                         "(dask scheduler) or check the address") from None
     with client:
