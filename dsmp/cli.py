@@ -109,12 +109,19 @@ def cli() -> None:
               type=click.Choice(["mean", "demo"]),
               help="Without target columns (the final pose is the target): express positions "
                    "in one frame, the demos' mean final orientation, or each in its own.")
+@click.option("--allow-implausible", is_flag=True,
+              help="Skip the unit checks: ingest positions beyond 10 m from the origin, speeds "
+                   "beyond 10 m/s or 50 rad/s, samples over 0.5 s apart, |phi| beyond 2 pi or "
+                   "demos whose sizes differ 50x (by default an error naming the unit option).")
 @force_option
 def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit: str,
            time_unit: str, window: float, order: int, trim: str, still_speed: float,
            still_angular_speed: float, axis_hold_angle: float, position_frame: str,
-           force: bool) -> None:
+           allow_implausible: bool, force: bool) -> None:
     """Read demonstration CSVs into one dataset (poses in the target's frame).
+
+    Data an arm's end effector cannot have produced (a unit mistake, as a rule) are refused
+    unless --allow-implausible.
 
     Example: dsmp ingest sample_data/katana_brick/*.csv -o out/katana_brick/dataset.h5
     """
@@ -122,6 +129,8 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
         TARGET_SPREAD_WARNING,
         IngestOptions,
         check_consistent,
+        check_plausible,
+        check_window,
         process_demonstrations,
         target_offsets,
     )
@@ -130,10 +139,20 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
     from dsmp.formats.hdf5 import check_output_path
 
     check_output_path(output, [f for f in csv_files if f != "-"], force)
-    if window <= 0 or order < 1 or order > 5:
-        raise DsmpError("--window must be positive and --order between 1 and 5")
-    if still_speed < 0 or still_angular_speed < 0 or axis_hold_angle < 0:
-        raise DsmpError("--still-speed, --still-angular-speed and --axis-hold-angle must be >= 0")
+    # (option, value, accepted, what it must be, its default)
+    for name, value, ok, what, default in (
+        ("--window", window, window > 0, "a positive number of seconds", "0.15"),
+        ("--still-speed", still_speed, still_speed >= 0, "a speed >= 0 (m/s)", "0.01"),
+        ("--still-angular-speed", still_angular_speed, still_angular_speed >= 0,
+         "an angular speed >= 0 (rad/s)", "0.2"),
+        ("--axis-hold-angle", axis_hold_angle, 0 <= axis_hold_angle < 180,
+         "an angle from 0 to 180 degrees", "5"),
+    ):
+        if not (ok and math.isfinite(value)):
+            raise DsmpError(f"{name}: {value:g} is not {what}; give one such as {default} (the "
+                            "default)")
+    if not 1 <= order <= 5:
+        raise DsmpError(f"--order: {order} is not from 1 to 5; give one such as 2 (the default)")
     options = IngestOptions(
         window=window, order=order, trim=trim, still_speed=still_speed,
         still_angular_speed=still_angular_speed, axis_hold_angle=math.radians(axis_hold_angle),
@@ -142,6 +161,11 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
     files = [read_demo_csv(p, length_unit, angle_unit, time_unit) for p in csv_files]
     raws = [raw for f in files for raw in f.demonstrations]
     check_consistent(raws)
+    if not allow_implausible:
+        check_plausible(raws, length_unit, angle_unit, time_unit)
+    source = click.get_current_context().get_parameter_source("window")
+    if source is not click.core.ParameterSource.DEFAULT:  # the default window is clipped
+        check_window(raws, options)
     demos = process_demonstrations(raws, options)
     first = raws[0]
     provenance: dict[str, Any] = {
@@ -153,7 +177,7 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
             "length_unit": length_unit, "angle_unit": angle_unit, "time_unit": time_unit,
             "window_s": window, "order": order, "trim": trim, "still_speed": still_speed,
             "still_angular_speed": still_angular_speed, "axis_hold_angle_deg": axis_hold_angle,
-            "position_frame": position_frame,
+            "position_frame": position_frame, "allow_implausible": allow_implausible,
             "derivative": "local-polynomial (Savitzky-Golay)",
         },
     }
@@ -542,10 +566,9 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             raise DsmpError(f"exists; {REPLACE_HINT}", out_dir)
     auto_duration = duration_text.strip().lower() == "auto"
     duration = 1.0 if auto_duration else rp.parse_duration(duration_text, None)
-    if not (math.isfinite(dt) and math.isfinite(duration) and math.isfinite(motor_lag)
-            and dt > 0 and duration > 0 and motor_lag >= 0):
-        raise DsmpError("--dt and --duration must be positive and finite, --motor-lag finite "
-                        "and >= 0")
+    if not (math.isfinite(duration) and duration > 0):
+        raise DsmpError(f"--duration must be a positive, finite number of seconds or 'auto', "
+                        f"got '{duration_text}'")
     if dt < MIN_DT:
         raise DsmpError(f"--dt {dt:g} s is shorter than dsmp's shortest control period "
                         f"({MIN_DT:g} s); raise --dt")
@@ -574,16 +597,18 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     kin, frame = rp.load_kinematics(robot, ee_frame)
     rng = np.random.default_rng(seed)
     use_orientation = not position_only
+    # every pose and configuration given is checked before the searches (IK, auto target)
+    if target_pose != "auto":
+        tp, tq = (rp.parse_pose(target_pose, "--target-pose") if target_pose
+                  else rp.default_target(policy, model_file))
+    q_given = rp.parse_start_q(start_q, kin) if start_q else None
+    pose_given = rp.parse_pose(start_pose, "--start-pose") if start_pose else None
+    auto_note = None  # printed once every input is checked: an error stays one line
     if target_pose == "auto":
         tp, tq, q_target = rp.place_target(kin, policy, seed, factor,
                                            use_orientation=use_orientation)
-        click.echo("target pose (auto): " + ",".join(f"{v:.6g}" for v in (*tp, *tq)),
-                   err=True)
+        auto_note = "target pose (auto): " + ",".join(f"{v:.6g}" for v in (*tp, *tq))
     else:
-        if target_pose:
-            tp, tq = rp.parse_pose(target_pose, "--target-pose")
-        else:
-            tp, tq = rp.default_target(policy, model_file)
         q_target = rp.check_reachable(kin, tp, tq if use_orientation else None,
                                       "the target pose", rng,
                                       source=None if target_pose else model_file)
@@ -591,15 +616,11 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         starts = rp.region_start_configurations(kin, policy, tp, tq, n_starts, factor, seed,
                                                 use_orientation, q_seed=q_target)
         q0 = starts[0]
-    elif start_q:
-        try:
-            q0 = np.array([float(v) for v in start_q.split(",")])
-        except ValueError:
-            raise DsmpError(f"--start-q takes numbers q1,q2,..., got '{start_q}'") from None
-        q0 = rp.check_start_q(kin, q0)
+    elif q_given is not None:
+        q0 = q_given
     else:
-        if start_pose:
-            sp, sq = rp.parse_pose(start_pose, "--start-pose")
+        if pose_given is not None:
+            sp, sq = pose_given
         else:
             sp, sq = rp.to_world(tp, tq, *rp.relative_start(policy))
         q0 = rp.check_reachable(kin, sp, sq if use_orientation else None, "the start pose", rng,
@@ -618,6 +639,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         loaded = random_scenario(seed, rp.event_window(policy) if auto_duration else duration)
     if loaded is not None:  # (the ideal end effector's joints are its 6 motion coordinates)
         loaded.check_joints(len(kin.joint_names), list(kin.joint_names))
+    if auto_note is not None:
+        click.echo(auto_note, err=True)
     options = LoopOptions(dt=dt, duration=duration, ik=ik, coupling=coupling,
                           qp_solver=qp_solver, motor_lag=motor_lag, seed=seed,
                           use_orientation=use_orientation, recovery=recovery,

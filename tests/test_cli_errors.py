@@ -447,7 +447,8 @@ def f_too_few_samples(tmp_path: Path, p: Pipeline) -> Case:
 
 def f_background_too_large(tmp_path: Path, p: Pipeline) -> Case:
     src = copy_in(p.dataset, tmp_path)
-    return fit_case(tmp_path, src, ("--background", ">= 0 and < 0.5", "0.7"), ("--background", "0.7"))
+    return fit_case(tmp_path, src, ("--background", ">= 0 and < 0.5", "0.7"),
+                    ("--background", "0.7"))
 
 
 def f_samples_per_demo_one(tmp_path: Path, p: Pipeline) -> Case:

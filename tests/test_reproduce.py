@@ -132,7 +132,7 @@ def bad_toml(tmp_path: Path) -> Path:
         (["--robot", "none", "--qp-solver", "magic"], ["magic", "osqp"]),
         (["--robot", "none", "--dt", "0"], ["--dt"]),
         (["--robot", "katana", "--motor-lag", "inf"], ["--motor-lag", "not a finite number"]),
-        (["--robot", "none", "--duration", "inf"], ["positive and finite"]),
+        (["--robot", "none", "--duration", "inf"], ["--duration", "positive, finite", "auto"]),
         (["--robot", "none", "--dt", "1e-300"], ["--dt", ">= 1e-05"]),
         (["--robot", "none", "--dt", "0.001", "--duration", "1e6"], ["1e+09 steps", "lower"]),
         (["--robot", "none", "--duration", "soon"], ["seconds or 'auto'", "soon"]),
