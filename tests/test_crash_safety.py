@@ -197,3 +197,36 @@ def test_a_live_writers_temporary_is_left_alone(tmp_path: Path) -> None:
     with atomic_output(target) as tmp:
         tmp.write_text("{}")
     assert mine.exists()
+
+
+def test_a_concurrent_writer_is_never_overwritten(tmp_path: Path) -> None:
+    """Without --force the final move is exclusive: an output another process created while
+    this one worked is an error, and that other file stays as it was."""
+    from dsmp.errors import DsmpError
+    from dsmp.formats.files import atomic_output
+
+    out = tmp_path / "model.h5"
+    with pytest.raises(DsmpError, match="another process wrote it"):
+        with atomic_output(out, replace=False) as tmp:
+            tmp.write_bytes(b"mine")
+            out.write_bytes(b"theirs")  # the other process finishes first
+    assert out.read_bytes() == b"theirs"
+    assert temporaries(tmp_path) == []
+
+
+def test_two_fits_racing_for_one_output(task: dict[str, Path], tmp_path: Path) -> None:
+    """Two ``fit -o same.h5`` at once: exactly one succeeds; the other gives one error line
+    (at its start or at its final move, whichever it reaches first) and leaves no temporary."""
+    out = tmp_path / "same.h5"
+    argv = ["fit", task["dataset"], "-o", out, "--components", "2", "--seed", "1"]
+    procs = [dsmp_process(argv) for _ in range(2)]
+    results = [(p.wait(timeout=300), p.stderr.read().decode() if p.stderr else "")
+               for p in procs]
+    codes = sorted(code for code, _ in results)
+    assert codes[0] == 0 and codes[1] != 0, results
+    err = next(e for code, e in results if code != 0)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "exists" in lines[0], err
+    with h5py.File(out, "r") as f:
+        assert f.attrs["format"] in ("dsmp-model", b"dsmp-model")
+    assert temporaries(tmp_path) == []
