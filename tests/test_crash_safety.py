@@ -230,3 +230,20 @@ def test_two_fits_racing_for_one_output(task: dict[str, Path], tmp_path: Path) -
     with h5py.File(out, "r") as f:
         assert f.attrs["format"] in ("dsmp-model", b"dsmp-model")
     assert temporaries(tmp_path) == []
+
+
+def test_a_rollout_with_nan_is_never_written(tmp_path: Path) -> None:
+    """The last guard of "no silent NaN": write_rollout refuses non-finite arrays, naming the
+    array and the time, and writes nothing."""
+    import numpy as np
+
+    from dsmp.errors import DsmpError
+    from dsmp.formats.rollout import write_rollout
+
+    q = np.zeros((4, 2))
+    q[2, 1] = np.nan
+    arrays = {"time": np.arange(4) * 0.5, "q": q}
+    out = tmp_path / "rollout.h5"
+    with pytest.raises(DsmpError, match=r"non-finite values in 'q' from t = 1\.000 s"):
+        write_rollout(out, arrays, {}, {})
+    assert list(tmp_path.iterdir()) == []

@@ -51,7 +51,20 @@ INT_ARRAYS = ("qp_ok", "violations")
 
 def write_rollout(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict[str, Any],
                   provenance: dict[str, Any], replace: bool = True) -> None:
-    """Write one rollout atomically (over an existing file only if ``replace``)."""
+    """Write one rollout atomically (over an existing file only if ``replace``).
+
+    A rollout is never written with a NaN or an infinity in it (dsmp's guarantee of no silent
+    NaN): a simulation that produced one is an error naming the array and the time.
+    """
+    times = np.asarray(arrays.get("time", []), dtype=float)
+    for name, value in arrays.items():
+        a = np.asarray(value)
+        if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+            row = int(np.argwhere(~np.isfinite(a.reshape(len(a), -1)))[0][0]) if a.ndim else 0
+            when = f" from t = {times[row]:.3f} s" if row < len(times) and \
+                np.isfinite(times[row]) else ""
+            raise DsmpError(f"the simulation produced non-finite values in '{name}'{when} (a "
+                            "damaged model, URDF or start); nothing was written", path)
     with atomic_output(path, replace) as tmp, create_hdf5(tmp) as f:
         stamp_root(f, FORMAT, FORMAT_VERSION, provenance)
         for key, value in attrs.items():
