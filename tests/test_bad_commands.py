@@ -12,6 +12,7 @@ corpus copy):
 * ``["provenance", FILE, "a/b", JSON_VALUE]``: set a key of the root ``provenance`` JSON;
 * ``["h5declare", FILE, DATASET, ROWS]``: replace a dataset by an unwritten chunked one of
   ``ROWS`` rows (it declares far more bytes than the file holds);
+* ``["h5scale", FILE, DATASET, FACTOR]``: multiply a dataset's values by ``FACTOR``;
 * ``["readonly", PATH]``: a read-only file system mounted at ``PATH``;
 * ``["full", PATH]``: a file system mounted at ``PATH`` with no space left.
 
@@ -121,6 +122,11 @@ def apply(step: list[Any], root: Path, mounts: list[Path]) -> None:
             del f[args[1]]
             f.create_dataset(args[1], shape=(int(args[2]), *tail), dtype=dtype,
                              chunks=(1024, *tail), maxshape=(None, *tail))
+    elif kind == "h5scale":
+        with h5py.File(root / args[0], "a") as f:
+            value = f[args[1]][()] * float(args[2])
+            del f[args[1]]
+            f[args[1]] = value
     elif kind == "readonly":
         _mount(root / args[0], "ro,size=1m")
         mounts.append(root / args[0])

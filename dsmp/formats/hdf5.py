@@ -315,8 +315,14 @@ def describe(path: str | Path) -> dict[str, Any]:
         return walk(f)
 
 
+# No array dsmp writes holds an entry this large (metres, seconds, radians, their squares in
+# covariances); past it, arithmetic on the values can overflow to inf.
+MAX_ARRAY_MAGNITUDE = 1e9
+
+
 def read_array(group: h5py.Group, name: str, path: str | Path) -> np.ndarray:
-    """Read dataset ``name`` as float64, with a clear error if it is missing or non-finite."""
+    """Read dataset ``name`` as float64, with a clear error if it is missing, non-finite or
+    larger in magnitude than :data:`MAX_ARRAY_MAGNITUDE`."""
     where = f"{group.name.rstrip('/')}/{name}"
     if name not in group or not isinstance(group[name], h5py.Dataset):
         raise DsmpError(f"missing dataset '{where}'; the file is damaged", path)
@@ -330,6 +336,11 @@ def read_array(group: h5py.Group, name: str, path: str | Path) -> np.ndarray:
     if not np.all(np.isfinite(value)):
         raise DsmpError(f"dataset '{where}' holds NaN or infinite values; the file is damaged",
                         path)
+    largest = float(np.max(np.abs(value), initial=0.0))
+    if largest > MAX_ARRAY_MAGNITUDE:
+        raise DsmpError(f"dataset '{where}' holds a value of magnitude {largest:.3g}, more than "
+                        f"any dsmp file holds ({MAX_ARRAY_MAGNITUDE:g}); the file is damaged or "
+                        "was altered: write it again with dsmp", path)
     return value
 
 
