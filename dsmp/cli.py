@@ -329,8 +329,10 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
 
 @cli.command()
 @click.argument("file", metavar="FILE.h5")
-@click.option("--json", "as_json", is_flag=True, help="Print JSON instead of text.")
-def inspect(file: str, as_json: bool) -> None:
+@click.option("--format", "fmt", default="table", show_default=True,
+              type=click.Choice(["table", "json"]), help="What to print.")
+@click.option("--json", "as_json", is_flag=True, hidden=True, help="The same as --format json.")
+def inspect(file: str, fmt: str, as_json: bool) -> None:
     """Summarise a dataset or model file.
 
     Example: dsmp inspect out/katana_brick/model.h5
@@ -338,7 +340,7 @@ def inspect(file: str, as_json: bool) -> None:
     from dsmp.summary import render_text, summarise
 
     summary = summarise(file)
-    if as_json:
+    if as_json or fmt == "json":
         click.echo(json.dumps(summary, indent=2, sort_keys=True))
     else:
         click.echo(render_text(summary))
@@ -365,9 +367,9 @@ def inspect(file: str, as_json: bool) -> None:
               help="Orientation tolerance of a successful rollout (degrees).")
 @click.option("--format", "fmt", default="table", show_default=True,
               type=click.Choice(["table", "json", "csv"]), help="What to print.")
-@click.option("-o", "--output", default=None, type=click.Path(dir_okay=False),
+@click.option("-o", "--output", default=None, type=click.Path(dir_okay=False, allow_dash=True),
               help="Write the JSON report here (the table is still printed with "
-                   "--format table).")
+                   "--format table); '-' prints the JSON on stdout instead.")
 @click.option("--require-success", is_flag=True,
               help="Exit non-zero when a rollout misses the tolerances (or, with --model, "
                    "when a region start does not reach the attractor).")
@@ -398,6 +400,9 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
     if not rollout_files and not model_file:
         raise DsmpError("give rollout files (ROLLOUT.h5...) or --model MODEL.h5")
     inputs = [*rollout_files, *(f for f in (dataset_file, model_file, robot_urdf) if f)]
+    to_stdout = output == "-"
+    if to_stdout:
+        output, fmt = None, "json"
     if output:
         check_output_path(output, inputs, force)
     if robot_urdf:
@@ -829,8 +834,10 @@ def report(folders: tuple[str, ...], output: str, title: str, force: bool) -> No
 
 @cli.command()
 @click.argument("robot", required=False, metavar="[NAME|FILE.urdf]")
-@click.option("--json", "as_json", is_flag=True, help="Print JSON instead of text.")
-def robots(robot: str | None, as_json: bool) -> None:
+@click.option("--format", "fmt", default="table", show_default=True,
+              type=click.Choice(["table", "json", "csv"]), help="What to print.")
+@click.option("--json", "as_json", is_flag=True, hidden=True, help="The same as --format json.")
+def robots(robot: str | None, fmt: str, as_json: bool) -> None:
     """List the robot models (DOF, end-effector frame, joint ranges), or describe one robot
     or URDF: its joints with their limits, its links, the end-effector frame.
 
@@ -841,12 +848,16 @@ def robots(robot: str | None, as_json: bool) -> None:
     """
     from dsmp.robots import describe_robot, list_robots, load_robot
 
+    fmt = "json" if as_json else fmt
     if robot is not None:
         described = describe_robot(robot)
-        if as_json:
+        if fmt == "json":
             click.echo(json.dumps(described, indent=2, sort_keys=True))
-            return
-        click.echo(_robot_text(described))
+        elif fmt == "csv":
+            click.echo(_csv([{k: v for k, v in j.items() if not isinstance(v, (list, dict))}
+                             for j in described["joints"]]), nl=False)
+        else:
+            click.echo(_robot_text(described))
         return
 
     entries = []
@@ -861,8 +872,12 @@ def robots(robot: str | None, as_json: bool) -> None:
                  round(math.degrees(hi), 1) if math.isfinite(hi) else None]
                 for lo, hi in zip(robot.lower, robot.upper, strict=True)]
         entries.append(entry)
-    if as_json:
+    if fmt == "json":
         click.echo(json.dumps(entries, indent=2, sort_keys=True))
+        return
+    if fmt == "csv":
+        click.echo(_csv([{k: v for k, v in e.items() if k != "joint_ranges_deg"}
+                         for e in entries]), nl=False)
         return
     for e in entries:
         dof = f"{e['nv']} DOF" if e["nv"] is not None else "free end effector"
@@ -899,6 +914,19 @@ def samples(name: str | None) -> None:
     for key, paths in files.items():
         names = ", ".join(p.stem if key == "scenarios" else p.name for p in paths)
         click.echo(f"  {key:<13} {names}")
+
+
+def _csv(rows: list[dict[str, Any]]) -> str:
+    """Rows as CSV text with a header (the keys of the first row, in order)."""
+    import csv
+    import io
+
+    buffer = io.StringIO()
+    if rows:
+        writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    return buffer.getvalue()
 
 
 def _robot_text(d: dict[str, Any]) -> str:

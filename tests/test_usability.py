@@ -264,3 +264,33 @@ def test_hdf5_files_never_make_dsmp_read_other_files(sample_files, tmp_path: Pat
             assert code != 0 and len(err) == 1 and err[0].startswith("error:"), (command, err)
             assert "'/extra'" in err[0] and crafted.name in err[0], err[0]
     assert not (tmp_path / "m.h5").exists() and not (tmp_path / "r.h5").exists()
+
+
+def test_one_format_option_and_json_on_stdout(sample_files, tmp_path: Path, capsys) -> None:
+    """``--format table|json|csv`` on the commands that report (``--json`` stays as its
+    alias), and ``evaluate -o -`` prints exactly the JSON report it would write."""
+    import csv
+    import io
+
+    capsys.readouterr()
+    assert run_cli(["robots", "--format", "csv"]) == 0
+    rows = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
+    assert {"katana", "ur5", "panda"} <= {r["name"] for r in rows}
+    assert run_cli(["robots", "ur5", "--format", "csv"]) == 0
+    joints = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
+    assert len(joints) == 6 and float(joints[0]["upper"]) > float(joints[0]["lower"])
+    model = sample_files["katana_brick"]["model"]
+    assert run_cli(["inspect", model, "--format", "json"]) == 0
+    as_format = capsys.readouterr().out
+    assert run_cli(["inspect", model, "--json"]) == 0
+    assert capsys.readouterr().out == as_format and json.loads(as_format)
+    rollout = tmp_path / "rollout.h5"
+    assert run_cli(["reproduce", model, "--robot", "none", "--duration", "0.5", "-o",
+                    rollout]) == 0
+    written = tmp_path / "metrics.json"
+    assert run_cli(["evaluate", rollout, "-o", written]) == 0
+    capsys.readouterr()
+    assert run_cli(["evaluate", rollout, "-o", "-"]) == 0
+    printed = capsys.readouterr().out
+    assert json.loads(printed) == json.loads(written.read_text())
+    assert not (Path.cwd() / "-").exists()
