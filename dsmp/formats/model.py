@@ -36,6 +36,7 @@ certificate does not hold.  Version 2 adds the lpv mode and /coupling; version 1
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +60,7 @@ from dsmp.learn.coupling import OrientationCoupling, check_coupling
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.lpv import LpvCertificate
 from dsmp.learn.lyapunov import Lyapunov
-from dsmp.learn.stability import LocalFix, StableField, check_field
+from dsmp.learn.stability import LocalFix, StableField, check_field, lyapunov_upper_bound
 from dsmp.policy import REPRESENTATIONS, DynamicalSystem, Policy
 
 FORMAT = "dsmp-model"
@@ -69,6 +70,22 @@ REGULARISATION_TEXT = (
     "diagonal: reg_covar x per-dimension data variance added to every covariance during EM "
     "(reg_diagonal, data units)"
 )
+
+# What dsmp fit writes (dsmp.learn.fit._build_system), as ranges the reader accepts: a value
+# outside them was not written by dsmp fit, and most would make a reproduction diverge or its
+# arithmetic overflow.  Lengths are in the DS's units (m, or rad for orientation states).
+MAX_MAGNITUDE = 1e6  # |entry| of the states, velocities, means, box, attractor and
+#                      certificate arrays (covariances: hdf5.read_array's bound)
+MAX_DEMO_DURATION = 86_400.0  # s: demo_duration and demo_dt (a demonstration lasts seconds)
+MIN_DEMO_DT = 1e-6  # s: demo_dt (no motion tracker samples at more than 1 MHz)
+MAX_RATE_STEP = 1.0  # decay_rate x step_margin: fit writes <= 12 x 0.005 (global) or <= 1 by
+#                      construction (lpv); past 1 one Euler step of the certified period
+#                      overshoots the attractor (and past 2 the motion diverges)
+MAX_STEP_FRACTION = 0.1  # step_margin / demo_duration: fit writes <= 0.005
+ARRIVAL_REGION = 2.0  # fit's arrival-time bound starts in the bounding box scaled by this
+STILL_V_NEAR = 1e100  # V_near of a DS whose demonstrations never move (dsmp.learn.fit)
+STILL_EXTENT = 1e-6  # a box this small is a DS that never moves: its Lyapunov scale is 1
+RELATIVE_SLACK = 1e-6  # rounding allowed against a bound recomputed from the file
 
 
 def write_model(path: str | Path, policy: Policy, replace: bool = True) -> None:
@@ -123,7 +140,8 @@ def _write_coupling(g: h5py.Group, c: OrientationCoupling) -> None:
 def _read_coupling(g: h5py.Group, path: str | Path) -> OrientationCoupling:
     if text_attr(g, "kind") != "position":
         raise _damaged(f"'/coupling' has unknown kind {text_attr(g, 'kind')!r}", path)
-    priors, means, covs = (read_array(g, k, path) for k in ("priors", "means", "covariances"))
+    priors, means = _array(g, "priors", path), _array(g, "means", path)
+    covs = read_array(g, "covariances", path)
     k = len(priors) if priors.ndim == 1 else 0
     if not k or means.shape != (k, 6) or covs.shape != (k, 6, 6) or np.any(priors <= 0) \
             or abs(float(priors.sum()) - 1.0) > 1e-6:
@@ -137,7 +155,7 @@ def _read_coupling(g: h5py.Group, path: str | Path) -> OrientationCoupling:
     if not all(finite_number(v) for v in attrs.values()):
         raise _damaged("'/coupling' attributes gain, max_angle, step, max_rate must be "
                        "finite numbers", path)
-    coupling = OrientationCoupling(gmr=gmr, offset=read_array(g, "offset", path),
+    coupling = OrientationCoupling(gmr=gmr, offset=_array(g, "offset", path),
                                    gain=float(attrs["gain"]), max_angle=float(attrs["max_angle"]),
                                    step=float(attrs["step"]),
                                    max_rate=float(attrs["max_rate"]))
@@ -181,69 +199,208 @@ def _write_stability(g: h5py.Group, ds: DynamicalSystem) -> None:
 
 
 def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np.ndarray,
-                    where: str, path: str | Path) -> StableField:
+                    box: np.ndarray, info: dict[str, Any], where: str,
+                    path: str | Path) -> StableField:
     mode = text_attr(g, "mode")
     if mode not in ("local", "global", "lpv"):
         raise _damaged(f"'{where}/stability' has unknown mode {mode!r}", path)
     d = len(attractor)
+    here = f"{where}/stability"
     if mode == "lpv":
         values = [g.attrs.get(k) for k in ("decay_rate", "lpv_step", "step_margin")]
         if not all(finite_number(v) for v in values):
             raise _damaged(f"'{where}/stability' decay_rate, lpv_step and step_margin must be "
                            "finite numbers", path)
-        cert = LpvCertificate(p=read_array(g, "lpv_p", path), alpha=float(values[0]),
+        _check_rate_and_step(float(values[0]), float(values[2]), info, here, path)
+        cert = LpvCertificate(p=_array(g, "lpv_p", path), alpha=float(values[0]),
                               step=float(values[1]), attractor=attractor)
         return StableField(gmr, lpv=cert, step_margin=float(values[2]))
-    eig = read_array(g, "local_eigenvalues", path)
+    eig = _array(g, "local_eigenvalues", path)
     local = LocalFix(
         attractor=attractor,
-        offset=read_array(g, "local_offset", path),
-        shift=read_array(g, "local_shift", path),
-        radius=read_array(g, "local_radius", path),
+        offset=_array(g, "local_offset", path),
+        shift=_array(g, "local_shift", path),
+        radius=_array(g, "local_radius", path),
         eigenvalues=eig[:, 0] + 1j * eig[:, 1] if eig.ndim == 2 and eig.shape[1] == 2 else eig,
     )
     if (local.offset.shape != (d,) or local.shift.shape != (d, d) or local.radius.shape != (d,)
             or eig.shape != (d, 2) or np.any(local.radius <= 0)):
         raise _damaged(f"'{where}/stability' arrays have the wrong shape or sign", path)
-    field = StableField(gmr, local, decay_rate=float(g.attrs.get("decay_rate", 0.0)),
-                        v_near=float(g.attrs.get("v_near", np.inf)),
-                        step_margin=float(g.attrs.get("step_margin", 0.0)))
-    if mode == "global":
-        field.lyapunov = Lyapunov(
-            kind=text_attr(g, "lyapunov_kind"),
-            p0=read_array(g, "lyapunov_p0", path),
-            p=read_array(g, "lyapunov_p", path).reshape(-1, d, d),
-            mu=read_array(g, "lyapunov_mu", path).reshape(-1, d),
-            centre=read_array(g, "lyapunov_centre", path),
-            scale=float(g.attrs.get("lyapunov_scale", float("nan"))),
-            agreement=float(g.attrs.get("lyapunov_agreement", float("nan"))),
-        )
-        if field.lyapunov.centre.shape != (d,) or not np.allclose(field.lyapunov.centre,
-                                                                   attractor):
-            raise _damaged(f"'{where}/stability': the Lyapunov centre is not the attractor", path)
+    if mode == "local":  # alpha, V_near and tau are not used: the stored 0, inf, 0
+        return StableField(gmr, local, decay_rate=float(g.attrs.get("decay_rate", 0.0)),
+                           v_near=float(g.attrs.get("v_near", np.inf)),
+                           step_margin=float(g.attrs.get("step_margin", 0.0)))
+    alpha = _number_attr(g, "decay_rate", here, path, unit="1/s", what="the decay rate alpha")
+    v_near = _number_attr(g, "v_near", here, path)
+    tau = _number_attr(g, "step_margin", here, path, unit="s", default=0.0, minimum=0.0)
+    scale = _number_attr(g, "lyapunov_scale", here, path, what="the Lyapunov scale")
+    _check_rate_and_step(alpha, tau, info, here, path)
+    _check_lyapunov_scale(scale, attractor, box, info, here, path)
+    field = StableField(gmr, local, decay_rate=alpha, v_near=v_near, step_margin=tau)
+    field.lyapunov = Lyapunov(
+        kind=text_attr(g, "lyapunov_kind"),
+        p0=_array(g, "lyapunov_p0", path),
+        p=_array(g, "lyapunov_p", path).reshape(-1, d, d),
+        mu=_array(g, "lyapunov_mu", path).reshape(-1, d),
+        centre=_array(g, "lyapunov_centre", path),
+        scale=scale,
+        agreement=float(g.attrs.get("lyapunov_agreement", float("nan"))),
+    )
+    if field.lyapunov.centre.shape != (d,) or not np.allclose(field.lyapunov.centre,
+                                                               attractor):
+        raise _damaged(f"'{where}/stability': the Lyapunov centre is not the attractor", path)
     return field
+
+
+def _number_attr(g: h5py.Group, key: str, where: str, path: str | Path, unit: str = "",
+                 what: str = "", default: float | None = None,
+                 minimum: float | None = None) -> float:
+    """Attribute ``key``: a finite number, positive (or ``>= minimum``); ``default`` if absent
+    (required when None)."""
+    value = g.attrs.get(key)
+    value = value.item() if isinstance(value, np.generic) else value
+    if value is None and default is not None:
+        return default
+    label = f"'{where}' attribute {key!r}" + (f" ({what})" if what else "")
+    if not finite_number(value):
+        raise _damaged(f"{label} is {'missing' if value is None else 'not a finite number'}",
+                       path)
+    ok = value >= minimum if minimum is not None else value > 0
+    if not ok:
+        need = f">= {minimum:g}" if minimum is not None else "positive"
+        raise _damaged(f"{label} is {value:g}{' ' + unit if unit else ''}; it must be {need}",
+                       path)
+    return float(value)
+
+
+def _check_rate_and_step(alpha: float, tau: float, info: dict[str, Any], where: str,
+                         path: str | Path) -> None:
+    """``step_margin <= MAX_STEP_FRACTION x demo_duration`` and ``decay_rate x step_margin <=
+    MAX_RATE_STEP``: the certified Euler step is short against the motion and against the
+    decay's time constant (fit writes ``tau = min(0.01 s, 0.005 T)``, ``alpha = 12 / T``)."""
+    duration = info.get("demo_duration")
+    if finite_number(duration) and tau > MAX_STEP_FRACTION * duration:
+        raise _damaged(f"'{where}' attribute 'step_margin' is {tau:.6g} s, more than "
+                       f"{MAX_STEP_FRACTION:g} x demo_duration ({duration:.6g} s; dsmp fit "
+                       "writes at most 0.005 x)", path)
+    if alpha * tau > MAX_RATE_STEP:
+        raise _damaged(f"'{where}' attribute 'decay_rate' is {alpha:.6g} 1/s, more than "
+                       f"{MAX_RATE_STEP:g} / step_margin ({MAX_RATE_STEP / tau:.6g} 1/s): the "
+                       "certified step would overshoot the attractor", path)
+
+
+def _check_lyapunov_scale(scale: float, attractor: np.ndarray, box: np.ndarray,
+                          info: dict[str, Any], where: str, path: str | Path) -> None:
+    """fit's scale is the RMS distance of the ``n_samples`` states from the attractor (1 if
+    they never leave it): at most the farthest corner of the box, at least half the box's
+    largest extent over ``sqrt(n_samples)``."""
+    far = float(np.linalg.norm(np.maximum(np.abs(box[0] - attractor),
+                                          np.abs(box[1] - attractor))))
+    extent = float(np.max(box[1] - box[0]))
+    n = info.get("n_samples")
+    if far <= STILL_EXTENT and scale == 1.0:
+        return
+    low = 0.5 * extent / math.sqrt(n) if isinstance(n, int) and n > 0 else 0.0
+    if not low * (1 - RELATIVE_SLACK) <= scale <= far * (1 + RELATIVE_SLACK):
+        raise _damaged(f"'{where}' attribute 'lyapunov_scale' is {scale:.6g}, outside "
+                       f"[{low:.3g}, {far:.3g}] (the RMS distance of the demonstrated states "
+                       "from the attractor, by their bounding_box)", path)
+
+
+def _check_certificate_bounds(field: StableField, g: h5py.Group, box: np.ndarray,
+                              info: dict[str, Any], where: str, path: str | Path) -> None:
+    """A global certificate's ``V_near`` and arrival-time bound within what fit can compute
+    from it: ``V_end = lambda_min(P0) (tolerance / scale)^2 <= V_near <= max(V_max, V_end)``
+    (or the never-moving :data:`STILL_V_NEAR`), and ``0 <= bound <= T(V_max, V_end)``, with
+    ``V_max`` an upper bound of ``V`` over the :data:`ARRIVAL_REGION` box
+    (:func:`dsmp.learn.stability.lyapunov_upper_bound`)."""
+    lyap = field.lyapunov
+    assert lyap is not None
+    v_max = lyapunov_upper_bound(lyap, box, ARRIVAL_REGION)
+    stab = g["stability"].attrs
+    tolerance = info.get("arrival_tolerance", stab.get("arrival_tolerance"))
+    v_end = None
+    if finite_number(tolerance) and tolerance > 0:
+        v_end = float(np.linalg.eigvalsh(lyap.p0).min()) * (tolerance / lyap.scale) ** 2
+    low = v_end if v_end is not None else 0.0
+    high = max(v_max, low)
+    if field.v_near != STILL_V_NEAR and not (
+            low * (1 - RELATIVE_SLACK) <= field.v_near <= high * (1 + RELATIVE_SLACK)):
+        raise _damaged(f"'{where}/stability' attribute 'v_near' is {field.v_near:.6g}, outside "
+                       f"[{low:.3g}, {high:.3g}] (V at the arrival tolerance, and at most V "
+                       f"over the {ARRIVAL_REGION:g}x bounding_box)", path)
+    stored = {}
+    for label, attrs in ((where, g.attrs), (f"{where}/stability", stab)):
+        value = attrs.get("arrival_time_bound")
+        if value is None:
+            continue
+        value = value.item() if isinstance(value, np.generic) else value
+        if not finite_number(value):
+            raise _damaged(f"'{label}' attribute 'arrival_time_bound' is not a finite number",
+                           path)
+        stored[label] = float(value)
+        limit = 0.0 if v_end is None else field.arrival_time_bound(v_max, v_end)
+        if value < 0 or (v_end is not None and value > limit * (1 + RELATIVE_SLACK) + 1e-9):
+            raise _damaged(f"'{label}' attribute 'arrival_time_bound' is {value:.6g} s, outside "
+                           f"[0, {limit:.6g}] s (the arrival time its certificate bounds from "
+                           f"the {ARRIVAL_REGION:g}x bounding_box)", path)
+    if len(stored) == 2 and not math.isclose(*stored.values(), rel_tol=RELATIVE_SLACK):
+        a, b = stored.values()
+        raise _damaged(f"'{where}/stability' attribute 'arrival_time_bound' ({b:.6g} s) differs "
+                       f"from that of '{where}' ({a:.6g} s)", path)
 
 
 # The fit's record in a system's attributes that later steps compute with: what each must be.
 _INFO_INTEGERS = ("n_components", "n_samples", "seed", "n_iter", "state_dim")
+_INFO_COUNTS = ("n_components", "n_samples", "state_dim")  # at least 1
 _INFO_FINITE = ("log_likelihood", "bic", "reg_covar", "arrival_tolerance", "arrival_time_bound")
 _INFO_POSITIVE = ("demo_duration", "demo_dt")
 
 
-def _check_info(info: dict[str, Any], d: int, where: str, path: str | Path) -> None:
+def _check_info(info: dict[str, Any], box: np.ndarray, where: str, path: str | Path) -> None:
+    d = box.shape[1]
     for key in _INFO_INTEGERS:
         if key in info and not (isinstance(info[key], int) and not isinstance(info[key], bool)):
             raise _damaged(f"'{where}' attribute {key!r} is not an integer", path)
+        if key in info and key in _INFO_COUNTS and info[key] < 1:
+            raise _damaged(f"'{where}' attribute {key!r} is {info[key]}; it must be >= 1", path)
     for key in _INFO_FINITE + _INFO_POSITIVE:
         if key in info and not (finite_number(info[key]) and (key not in _INFO_POSITIVE
                                                        or info[key] > 0)):
             raise _damaged(f"'{where}' attribute {key!r} is not a finite"
                            f"{' positive' if key in _INFO_POSITIVE else ''} number", path)
+    for key in _INFO_POSITIVE:
+        low = MIN_DEMO_DT if key == "demo_dt" else 0.0
+        if key in info and not low <= info[key] <= MAX_DEMO_DURATION:
+            span = f"[{low:g}, " if low else "(0, "
+            raise _damaged(f"'{where}' attribute {key!r} is {info[key]:g} s, outside "
+                           f"{span}{MAX_DEMO_DURATION:g}] s: not a demonstration dsmp fit "
+                           "learns from", path)
+    if "arrival_tolerance" in info and not info["arrival_tolerance"] > 0:
+        raise _damaged(f"'{where}' attribute 'arrival_tolerance' is "
+                       f"{info['arrival_tolerance']:g}; it must be positive", path)
     start = info.get("demo_start")
     if start is not None and not (isinstance(start, list) and len(start) == d
                                   and all(finite_number(v) for v in start)):
         raise _damaged(f"'{where}' attribute 'demo_start' is not a list of {d} finite numbers",
                        path)
+    if start is not None:  # the mean of the demonstrations' first states: inside their box
+        slack = RELATIVE_SLACK * (1.0 + float(np.abs(box).max()))
+        if np.any(np.asarray(start) < box[0] - slack) or np.any(np.asarray(start) > box[1] + slack):
+            shown = ", ".join(f"{v:.6g}" for v in start)
+            raise _damaged(f"'{where}' attribute 'demo_start' [{shown}] is outside the "
+                           "bounding_box of the demonstrations", path)
+
+
+def _array(group: h5py.Group, name: str, path: str | Path) -> np.ndarray:
+    """:func:`read_array`, refusing entries beyond :data:`MAX_MAGNITUDE`: no demonstration
+    in SI units comes near them (covariances: :func:`read_array`'s bound)."""
+    value = read_array(group, name, path)
+    top = float(np.abs(value).max(initial=0.0))
+    if top > MAX_MAGNITUDE:
+        raise _damaged(f"dataset '{group.name.rstrip('/')}/{name}' holds {top:.3g}, beyond "
+                       f"+-{MAX_MAGNITUDE:g}: not a value dsmp fit writes", path)
+    return value
 
 
 def _damaged(message: str, path: str | Path) -> DsmpError:
@@ -279,8 +436,8 @@ def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
     representation = text_attr(g, "representation")
     if representation not in REPRESENTATIONS:
         raise _damaged(f"'{where}' has unknown representation {representation!r}", path)
-    priors = read_array(g, "priors", path)
-    means = read_array(g, "means", path)
+    priors = _array(g, "priors", path)
+    means = _array(g, "means", path)
     covs = read_array(g, "covariances", path)
     if priors.ndim != 1 or len(priors) == 0:
         raise _damaged(f"'{where}/priors' must be a non-empty vector, shape {priors.shape}", path)
@@ -309,17 +466,36 @@ def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
     state_dim = int(g.attrs.get("state_dim", d))
     if state_dim != d:
         raise _damaged(f"'{where}' state_dim {state_dim} does not match means ({d})", path)
-    attractor = read_array(g, "attractor", path) if "attractor" in g else np.zeros(d)
-    box = read_array(g, "bounding_box", path)
+    attractor = _array(g, "attractor", path) if "attractor" in g else np.zeros(d)
+    box = _array(g, "bounding_box", path)
     if attractor.shape != (d,) or box.shape != (2, d):
         raise _damaged(f"'{where}' attractor or bounding_box has the wrong shape", path)
+    if np.any(box[0] > box[1]):
+        raise _damaged(f"'{where}/bounding_box' has a minimum above its maximum", path)
+    slack = RELATIVE_SLACK * (1.0 + float(np.abs(box).max()))
+    outside = np.any((means[:, :d] < box[0] - slack) | (means[:, :d] > box[1] + slack), axis=1)
+    if outside.any():  # a mixture of the demonstrated states lies within their box
+        raise _damaged(f"'{where}/means[{int(np.argmax(outside))}]' lies outside the "
+                       "bounding_box of the demonstrated states", path)
+    info: dict[str, Any] = {}
+    for key, value in g.attrs.items():
+        value = value.item() if isinstance(value, np.generic) else value
+        if isinstance(value, bytes):
+            value = value.decode(errors="replace")
+        if isinstance(value, str) and value[:1] in "[{":  # lists and dicts are stored as JSON
+            try:
+                value = json.loads(value)
+            except (ValueError, RecursionError):
+                raise _damaged(f"'{where}' attribute {key!r} is not valid JSON", path) from None
+        info[key] = value
+    _check_info(info, box, where, path)
     gmr = GaussianMixtureRegression(priors, means, covs, in_dim=d)
     stability = text_attr(g, "stability", "none")
     field = StableField(gmr)
     if stability != "none":
         if "stability" not in g:
             raise _damaged(f"'{where}' says stability {stability!r} but has no certificate", path)
-        field = _read_stability(g["stability"], gmr, attractor, where, path)
+        field = _read_stability(g["stability"], gmr, attractor, box, info, where, path)
         if field.mode != stability:
             raise _damaged(f"'{where}' stability {stability!r} does not match its certificate",
                             path)
@@ -330,18 +506,8 @@ def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
                 "the file was altered or damaged: refit with dsmp fit",
                 path,
             )
-    info: dict[str, Any] = {}
-    for key, value in g.attrs.items():
-        value = value.item() if isinstance(value, np.generic) else value
-        if isinstance(value, bytes):
-            value = value.decode(errors="replace")
-        if isinstance(value, str) and value[:1] in "[{":  # lists and dicts are stored as JSON
-            try:
-                value = json.loads(value)
-            except ValueError:
-                raise _damaged(f"'{where}' attribute {key!r} is not valid JSON", path) from None
-        info[key] = value
-    _check_info(info, d, where, path)
+        if field.lyapunov is not None:
+            _check_certificate_bounds(field, g, box, info, where, path)
     if "reg_diagonal" in g:
         info["reg_diagonal"] = read_array(g, "reg_diagonal", path)
     if "bic_curve" in g:

@@ -44,7 +44,7 @@ import numpy as np
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.lpv import LpvCertificate, check_lpv
 from dsmp.learn.lyapunov import Lyapunov, check_certificate
-from dsmp.region import scaled_box_samples
+from dsmp.region import scaled_box, scaled_box_samples
 from dsmp.rotations import Array
 
 MODES = ("none", "local", "global", "lpv")
@@ -174,6 +174,24 @@ class StableField:
             return 0.0
         w0, w1, wn = np.sqrt(v_start), np.sqrt(v_end), np.sqrt(self.v_near)
         return float((np.log(w0 / w1) + (w0 - w1) / wn) / self.decay_rate)
+
+
+def lyapunov_upper_bound(lyap: Lyapunov, box: Array, factor: float) -> float:
+    """An upper bound on ``V`` over ``box`` scaled by ``factor`` (:func:`dsmp.region.scaled_box`).
+
+    With ``rho`` the largest ``|u|`` there (the farthest corner from the centre, over the
+    scale): ``u^T P0 u <= lambda_max(P0) rho^2`` and ``u^T P_l (u - mu_l) <= lambda_max(P_l)
+    rho^2 + |P_l mu_l| rho``, so ``V <= lambda_max(P0) rho^2 + sum_l max(0, ...)^2``.  What
+    ``dsmp fit`` samples of ``V`` in that region (its arrival-time bound, ``V_near``) is below.
+    """
+    lo, hi = scaled_box(box, factor)
+    far = np.maximum(np.abs(lo - lyap.centre), np.abs(hi - lyap.centre))
+    rho = float(np.linalg.norm(far)) / lyap.scale
+    bound = float(np.linalg.eigvalsh(0.5 * (lyap.p0 + lyap.p0.T)).max()) * rho**2
+    for p_l, mu_l in zip(lyap.p, lyap.mu, strict=True):
+        top = float(np.linalg.eigvalsh(0.5 * (p_l + p_l.T)).max())
+        bound += max(0.0, top * rho**2 + float(np.linalg.norm(p_l @ mu_l)) * rho) ** 2
+    return bound
 
 
 def jacobian_numeric(field: StableField, x: Array, step: float) -> Array:

@@ -17,7 +17,10 @@ Names (``list_robots()``):
 
 Anything else that ends in ``.urdf`` or names an existing file is loaded as a URDF; it then needs
 ``ee_frame``.  A user mistake (unknown name, missing file, a URDF that does not parse, an
-unsupported joint, an end-effector frame not in the model) raises ``dsmp.errors.DsmpError``.
+unsupported joint, an end-effector frame not in the model; a file beyond
+:data:`MAX_URDF_BYTES` or :data:`MAX_MOVING_JOINTS`, limits beyond :data:`MAX_REVOLUTE_LIMIT`
+rad or :data:`MAX_PRISMATIC_LIMIT` m, a velocity limit that is not positive) raises
+``dsmp.errors.DsmpError``.
 
 Conventions of ``Robot``:
 
@@ -27,7 +30,7 @@ Conventions of ``Robot``:
 * ``lower`` / ``upper`` are per entry of ``q``: the URDF limits of revolute and prismatic joints,
   ``-inf`` / ``+inf`` for both entries of a continuous joint (unbounded);
 * ``velocity_limit`` is per entry of ``v`` (rad/s or m/s); ``inf`` where the URDF gives none
-  (or a non-positive value);
+  (a continuous joint without ``<limit>``; a zero or negative one is refused);
 * ``q_middle`` is the middle of each joint's range, angle 0 for a continuous joint;
 * the end-effector pose is the position in metres and the unit quaternion, scalar first
   ``[w, x, y, z]`` (the project convention, see ``dsmp.rotations``) with ``w >= 0``, both in
@@ -66,6 +69,14 @@ Array = NDArray[np.float64]
 IDEAL = "none"
 _ERD_DIST = "example-robot-data"
 _ERD_ROBOTS = "share/example-robot-data/robots"
+
+# What a URDF of a drivable arm may hold (checked before Pinocchio builds it).  For scale: the
+# largest example-robot-data URDF (tiago_dual) is 0.2 MB with 101 moving joints (a mobile
+# manipulator with hands); its arms have 6-9, limits within +-10 rad and +-0.35 m.
+MAX_URDF_BYTES = 10_000_000  # a larger file is not the kinematics of an arm
+MAX_MOVING_JOINTS = 64  # revolute, continuous and prismatic joints of one arm
+MAX_REVOLUTE_LIMIT = 4.0 * math.pi  # rad: |lower|, |upper| of a revolute joint (two turns)
+MAX_PRISMATIC_LIMIT = 10.0  # m: |lower|, |upper| of a prismatic joint
 
 
 @dataclass(frozen=True)
@@ -347,6 +358,13 @@ def _build_from_urdf(path: Path) -> pinocchio.Model:
     if not path.is_file():
         raise DsmpError("not a file; give the path of a .urdf file", path)
     try:
+        size = path.stat().st_size
+    except OSError as exc:
+        raise DsmpError(f"cannot read the URDF file ({exc})", path) from None
+    if size > MAX_URDF_BYTES:
+        raise DsmpError(f"is {size / 1e6:.1f} MB, more than {MAX_URDF_BYTES / 1e6:g} MB: not the "
+                        "URDF of a robot arm (give the arm's own URDF)", path)
+    try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise DsmpError(f"cannot read the URDF file ({exc})", path) from None
@@ -358,6 +376,21 @@ def _build_from_urdf(path: Path) -> pinocchio.Model:
                         f"{col + 1}", path) from None
     if root.tag != "robot":
         raise DsmpError(f"not a URDF file: the root element is <{root.tag}>, not <robot>", path)
+    moving = [j for j in root.findall("joint") if j.get("type") != "fixed"]
+    if len(moving) > MAX_MOVING_JOINTS:
+        raise DsmpError(f"has {len(moving)} moving joints; dsmp drives arms of at most "
+                        f"{MAX_MOVING_JOINTS}: give the URDF of the arm alone", path)
+    for joint in moving:  # the IK bounds every joint's speed by it: none may be 0 or less
+        limit = joint.find("limit")
+        raw = "" if limit is None else (limit.get("velocity") or "")
+        try:
+            speed = float(raw)
+        except ValueError:  # absent or not a number: urdfdom says so below
+            continue
+        if not speed > 0:
+            raise DsmpError(f"joint {joint.get('name')!r} has velocity limit {raw.strip()}; "
+                            "give its top speed, <limit velocity=\"...\"> > 0 (rad/s, or m/s "
+                            "for a prismatic joint)", path)
     pin = _pinocchio()
     with _captured_stderr() as err:
         try:
@@ -375,15 +408,29 @@ def _build_from_urdf(path: Path) -> pinocchio.Model:
                             "robot arms have a fixed base and revolute, continuous or "
                             "prismatic joints only", path)
         if joint.nq == 1:
-            lo = model.lowerPositionLimit[joint.idx_q]
-            hi = model.upperPositionLimit[joint.idx_q]
-            if not lo < hi:
-                raise DsmpError(f"joint {model.names[j]!r} has lower limit {lo:g} >= upper "
-                                f"limit {hi:g}; fix its <limit lower=... upper=...>", path)
+            _check_limits(model, j, path)
     if model.nv == 0:
         raise DsmpError("has no movable joint (only fixed ones); a robot arm needs revolute or "
                         "prismatic joints", path)
     return model
+
+
+def _check_limits(model: pinocchio.Model, j: int, path: Path) -> None:
+    """A revolute or prismatic joint's limits: ordered, within :data:`MAX_REVOLUTE_LIMIT` rad
+    or :data:`MAX_PRISMATIC_LIMIT` m."""
+    iq = model.joints[j].idx_q
+    lo, hi = float(model.lowerPositionLimit[iq]), float(model.upperPositionLimit[iq])
+    name = model.names[j]
+    if not lo < hi:
+        raise DsmpError(f"joint {name!r} has lower limit {lo:g} >= upper limit {hi:g}; fix its "
+                        "<limit lower=... upper=...>", path)
+    prismatic = model.joints[j].shortname().startswith("JointModelP")
+    top, unit = (MAX_PRISMATIC_LIMIT, "m") if prismatic else (MAX_REVOLUTE_LIMIT, "rad")
+    if max(abs(lo), abs(hi)) > top:
+        fix = ("give its travel in metres" if prismatic else
+               "give its range in radians, or type=\"continuous\" for a joint without stops")
+        raise DsmpError(f"joint {name!r} has limits [{lo:g}, {hi:g}] {unit}, beyond +-{top:.4g} "
+                        f"{unit}; {fix}", path)
 
 
 def _lock_joints(model: pinocchio.Model, names: tuple[str, ...], values: tuple[float, ...],

@@ -244,19 +244,23 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
     out = Rollout()
     steps = round(options.duration / options.dt)
     last_event_end = 0.0
+    clock = None
     if scenario is not None:
+        from dsmp.sim.scenario import EventClock
+
         last_event_end = scenario.end_time
+        clock = EventClock(scenario)  # the events starting at each step, and those active
     fired: set[int] = set()
     orientation_on = options.coupling == "coupled"
-    t_prev: float | None = None
     for step in range(steps + 1):
         started = time.perf_counter()
         t = step * options.dt
         target_v, target_w = zero3, zero3
         holding = fired_now = False
         noise_p, noise_r = 0.0, 0.0
-        if scenario is not None:
-            for event in scenario.events_at(t_prev, t):
+        if clock is not None:
+            starting, active = clock.advance(t)
+            for event in starting:
                 if id(event) in fired:  # each event fires once
                     continue
                 fired.add(id(event))
@@ -265,7 +269,7 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
                 if type(event).__name__ in ("Push", "JointPush"):
                     v_applied = np.zeros(kin.nv)  # displaced, and released at rest
                 out.events.append({"applied_at": t, **event.to_dict()})
-            for event in scenario.active(t):  # overlapping ones: velocities and variances add
+            for event in active:  # overlapping ones: velocities and variances add
                 kind = type(event).__name__
                 if kind == "TargetMotion":
                     target_v = target_v + np.asarray(event.velocity, float)
@@ -276,7 +280,6 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
                 elif kind == "SensorNoise":
                     noise_p = float(np.hypot(noise_p, event.position_std))
                     noise_r = float(np.hypot(noise_r, event.angle_std))
-        t_prev = t
         p, quat, jac = kin.pose_and_jacobian(q)
         meas_p, meas_q = p, quat
         if noise_p or noise_r:

@@ -93,30 +93,89 @@ def parse_duration(text: str, policy: Policy | None) -> float:
         raise DsmpError(f"--duration takes seconds or 'auto', got '{text}'") from None
 
 
-def parse_pose(text: str, option: str) -> tuple[Array, Array]:
-    """``x,y,z[,qw,qx,qy,qz]`` (m, unit quaternion scalar first) from the command line."""
+# What a pose or configuration given on the command line (or a model's reference target) may be.
+MAX_POSITION = 100.0  # m: |position| of a pose; beyond it a number is certainly a unit mistake
+UNIT_TOLERANCE = 0.01  # |norm - 1| of a quaternion or a continuous joint's (cos, sin) pair:
+#                        within it the values are normalised (typed with few digits), beyond
+#                        it refused (a zero or a non-unit rotation is no rotation)
+
+
+def _numbers(text: str, option: str, form: str) -> list[float]:
+    """Comma-separated finite numbers of ``option``."""
     try:
         values = [float(v) for v in text.split(",")]
     except ValueError:
-        raise DsmpError(f"{option} takes numbers x,y,z[,qw,qx,qy,qz], got '{text}'") from None
-    if len(values) not in (3, 7) or not all(math.isfinite(v) for v in values):
-        raise DsmpError(f"{option} takes 3 or 7 finite numbers x,y,z[,qw,qx,qy,qz], "
-                        f"got {len(values)}")
-    position = np.array(values[:3])
+        raise DsmpError(f"{option} takes numbers {form}, got '{text}'") from None
+    bad = [v for v in values if not math.isfinite(v)]
+    if bad:
+        raise DsmpError(f"{option}: {bad[0]} is not a finite number; give {form}")
+    return values
+
+
+def checked_position(position: Array, what: str, source: str | None = None,
+                     fix: str = "certainly a unit mistake: give metres") -> Array:
+    """A position within :data:`MAX_POSITION` of the origin."""
+    distance = math.hypot(*(float(v) for v in position))  # no overflow for 1e300
+    if distance > MAX_POSITION:
+        raise DsmpError(f"{what}: the position is {distance:g} m from the origin, more than "
+                        f"{MAX_POSITION:g} m; {fix}", source)
+    return np.asarray(position, float)
+
+
+def unit_quaternion(quat: Array, what: str, source: str | None = None,
+                    fix: str = "give a unit quaternion qw,qx,qy,qz, e.g. 1,0,0,0") -> Array:
+    """``quat`` normalised if its norm is within :data:`UNIT_TOLERANCE` of 1, else refused."""
+    norm = math.hypot(*(float(v) for v in quat))
+    if not abs(norm - 1.0) <= UNIT_TOLERANCE:
+        shown = ",".join(f"{v:g}" for v in quat)
+        raise DsmpError(f"{what}: the quaternion {shown} has norm {norm:.4g}, not 1 (within "
+                        f"{UNIT_TOLERANCE:g}); {fix}", source)
+    return np.asarray(quat, float) / norm
+
+
+def parse_pose(text: str, option: str) -> tuple[Array, Array]:
+    """``x,y,z[,qw,qx,qy,qz]`` (m, unit quaternion scalar first) from the command line:
+    finite, within :data:`MAX_POSITION`, the quaternion unit within :data:`UNIT_TOLERANCE`
+    (then normalised)."""
+    form = "x,y,z[,qw,qx,qy,qz]"
+    values = _numbers(text, option, form)
+    if len(values) not in (3, 7):
+        raise DsmpError(f"{option} takes 3 or 7 numbers {form}, got {len(values)}")
+    position = checked_position(np.array(values[:3]), option)
     if len(values) == 3:
         return position, np.array([1.0, 0.0, 0.0, 0.0])
-    quat = np.array(values[3:])
-    if np.linalg.norm(quat) < 1e-9:
-        raise DsmpError(f"{option}: zero-norm quaternion")
-    return position, quat_normalize(quat)
+    return position, unit_quaternion(np.array(values[3:]), option)
 
 
 def default_target(policy: Policy, model_file: str) -> tuple[Array, Array]:
+    """The reference target the model records (its demonstrations' mean target), checked:
+    ``{"position": [x, y, z], "quaternion": [qw, qx, qy, qz]}``, finite, unit quaternion."""
     ref = policy.provenance.get("reference_target")
     if not ref:
         raise DsmpError("records no target pose (its dataset had no 3-D target); give "
                         "--target-pose x,y,z,qw,qx,qy,qz", model_file)
-    return np.array(ref["position"], float), quat_normalize(np.array(ref["quaternion"], float))
+    fix = ("the file is damaged or was altered: write it again with dsmp fit, or give "
+           "--target-pose x,y,z,qw,qx,qy,qz")
+    what = "provenance 'reference_target'"
+    if not isinstance(ref, dict):
+        raise DsmpError(f"{what} is not a table of 'position' and 'quaternion'; {fix}",
+                        model_file)
+    arrays = []
+    for key, n in (("position", 3), ("quaternion", 4)):
+        value = ref.get(key)
+        if not (isinstance(value, list) and len(value) == n and all(
+                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                for v in value)):
+            raise DsmpError(f"{what}: '{key}' is not a list of {n} finite numbers; {fix}",
+                            model_file)
+        arrays.append(np.array(value, float))
+    return (checked_position(arrays[0], what, model_file, fix),
+            unit_quaternion(arrays[1], what, model_file, fix))
+
+
+def parse_start_q(text: str, kin: ArmKinematics | IdealEndEffector) -> Array:
+    """``--start-q``: ``nq`` finite numbers, checked by :func:`check_start_q`."""
+    return check_start_q(kin, np.array(_numbers(text, "--start-q", "q1,q2,...")))
 
 
 def relative_start(policy: Policy) -> tuple[Array, Array]:
@@ -169,9 +228,33 @@ def check_reachable(kin: ArmKinematics | IdealEndEffector, position: Array, quat
 
 
 def check_start_q(kin: ArmKinematics | IdealEndEffector, q: Array) -> Array:
+    """A start configuration: ``nq`` finite values; for the ideal end effector ``[p; quat]``
+    (position within :data:`MAX_POSITION`, unit quaternion); for an arm every continuous
+    joint's ``(cos, sin)`` pair of unit norm and every bounded joint within its limits.
+    Quaternions and pairs within :data:`UNIT_TOLERANCE` of unit norm come back normalised."""
+    q = np.array(q, float)
     if len(q) != kin.nq:
         raise DsmpError(f"--start-q has {len(q)} values; {kin.name} has nq = {kin.nq}")
-    if isinstance(kin, ArmKinematics) and kin.violations(q, tol=0.0):
+    if not np.all(np.isfinite(q)):
+        raise DsmpError(f"--start-q: {q[~np.isfinite(q)][0]} is not a finite number")
+    if isinstance(kin, IdealEndEffector):
+        checked_position(q[:3], "--start-q (x,y,z of the ideal end effector)")
+        q[3:] = unit_quaternion(q[3:], "--start-q (qw,qx,qy,qz of the ideal end effector)")
+        return q
+    model = kin.robot.model
+    for j in range(1, model.njoints):
+        if model.nqs[j] != 2:
+            continue
+        iq = int(model.idx_qs[j])
+        pair = q[iq:iq + 2]
+        norm = math.hypot(pair[0], pair[1])
+        if not abs(norm - 1.0) <= UNIT_TOLERANCE:
+            raise DsmpError(
+                f"--start-q: joint {model.names[j]!r} is continuous, its values {iq + 1} and "
+                f"{iq + 2} are (cos, sin) of its angle; ({pair[0]:g}, {pair[1]:g}) has norm "
+                f"{norm:.4g}, not 1 (within {UNIT_TOLERANCE:g}): give cos a, sin a, e.g. 1,0")
+        q[iq:iq + 2] = pair / norm
+    if kin.violations(q, tol=0.0):
         th = kin.theta(q)
         j = kin.joints
         bad = [i for i in range(kin.nv) if j.bounded[i] and not j.lower[i] <= th[i] <= j.upper[i]]

@@ -49,7 +49,12 @@ Conventions:
 * A **joint** is a 0-based index or a joint name (as listed by ``dsmp robots``); the range
   and the names are checked against a robot by :meth:`Scenario.check_joints`.
 * Values that are certainly a unit mistake are refused (limits below: a 30 m push was meant
-  in millimetres, a 17 rad rotation in degrees).
+  in millimetres, a 17 rad rotation in degrees), as are times and durations beyond
+  :data:`MAX_TIME`.
+* The document is bounded: at most :data:`MAX_SCENARIO_BYTES` bytes, :data:`MAX_EVENTS`
+  events, a name of :data:`MAX_NAME_LENGTH` and a description of
+  :data:`MAX_DESCRIPTION_LENGTH` characters; TOML nested deeper than Python's stack allows is
+  refused (a scenario nests nothing beyond its ``[[event]]`` tables and 3-vectors).
 
 Everything here is plain data and parsing; the simulator applies the events.
 """
@@ -80,6 +85,14 @@ MAX_SPEED = 2.0  # m/s
 MAX_ANGULAR_SPEED = 2.0 * math.pi  # rad/s
 MAX_POSITION_STD = 0.1  # m: 10 cm of tracker noise
 MAX_ANGLE_STD = 0.5  # rad: about 29 degrees of tracker noise
+MAX_TIME = 1e6  # s: 'time' and 'duration' (11.6 days; no rollout dsmp records is longer)
+
+# Limits on the document itself: a scenario is a short list of events, and its name,
+# description and events are copied into every rollout it perturbs.
+MAX_SCENARIO_BYTES = 8_000_000  # the file (100,000 compact events fit in 5 MB)
+MAX_EVENTS = 100_000
+MAX_NAME_LENGTH = 200  # characters
+MAX_DESCRIPTION_LENGTH = 10_000  # characters
 
 
 # ---------------------------------------------------------------------------------------------
@@ -272,6 +285,39 @@ class Scenario:
         return "\n".join(lines) + "\n"
 
 
+class EventClock:
+    """A scenario's events for a rollout whose clock only moves forwards.
+
+    ``advance(t)`` at ``t_0 <= t_1 <= ...`` returns what ``events_at(t_prev, t)`` (with
+    ``t_prev`` the previous call's ``t``, None at the first) and ``active(t)`` return, in the
+    same order, in O(1) amortised time per call plus the active events themselves: the events
+    are sorted by time, so one moving index finds those that start, and the started interval
+    events are kept until they end (instead of scanning every event at every control step).
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        self._events = scenario.events  # sorted by time, stably
+        self._next = 0  # events[:_next] have started
+        self._running: tuple[IntervalEvent, ...] = ()  # started, not ended, in time order
+        self._first_end = math.inf  # the earliest end among them
+        self._t: float | None = None
+
+    def advance(self, t: float) -> tuple[tuple[Event, ...], tuple[IntervalEvent, ...]]:
+        """``(events starting in (t_prev, t], interval events active at t)``."""
+        if self._t is not None and t < self._t:
+            raise ValueError(f"time runs backwards: {t} after {self._t}")
+        self._t = t
+        first, events = self._next, self._events
+        while self._next < len(events) and events[self._next].time <= t:
+            self._next += 1
+        started = events[first:self._next]
+        new = tuple(e for e in started if isinstance(e, TargetMotion | Hold | SensorNoise))
+        if new or t >= self._first_end:
+            self._running = tuple(e for e in (*self._running, *new) if e.contains(t))
+            self._first_end = min((e.end for e in self._running), default=math.inf)
+        return started, self._running
+
+
 def _toml_string(s: str) -> str:
     out = []
     for ch in s:
@@ -362,6 +408,11 @@ def load_scenario(path: str | Path) -> Scenario:
     :class:`DsmpError` naming the file (and the event, with its line) and the fix."""
     p = Path(path)
     try:
+        size = p.stat().st_size if p.is_file() else 0
+        if size > MAX_SCENARIO_BYTES:
+            raise DsmpError(f"is {size / 1e6:.1f} MB, more than {MAX_SCENARIO_BYTES / 1e6:g} MB: "
+                            "not a scenario (a scenario is a list of at most "
+                            f"{MAX_EVENTS:,} events)", path)
         raw = p.read_bytes()
     except FileNotFoundError:
         raise DsmpError("no such file; give the path of a scenario TOML file (examples in "
@@ -380,6 +431,13 @@ def load_scenario(path: str | Path) -> Scenario:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise DsmpError(f"not valid TOML: {exc}", path) from None
+    except RecursionError:
+        raise DsmpError("nests arrays or tables too deeply to read; a scenario holds "
+                        "[[event]] tables of numbers and 3-vectors only", path) from None
+    except ValueError as exc:  # an integer of more than 4300 digits, say
+        reason = str(exc).split(":", 1)[0]
+        raise DsmpError(f"not valid TOML: {reason}; give numbers of at most 17 digits",
+                        path) from None
     lines = [i + 1 for i, ln in enumerate(text.splitlines()) if _EVENT_HEADER.match(ln)]
     return _parse(doc, str(path), p.stem, lines)
 
@@ -413,10 +471,18 @@ def _parse(doc: Mapping[str, Any], source: str, default_name: str,
     description = doc.get("description", "")
     if not isinstance(description, str):
         raise fail(f"'description' must be a string, got {_describe(description)}")
+    for key, text, limit in (("name", name, MAX_NAME_LENGTH),
+                             ("description", description, MAX_DESCRIPTION_LENGTH)):
+        if len(text) > limit:
+            raise fail(f"'{key}' is {len(text):,} characters long, more than {limit:,}; "
+                       "shorten it (it is copied into every rollout)")
     items = doc.get("event", [])
     if not isinstance(items, list):
         raise fail(f"'event' must be an array of tables, got {_describe(items)}: write each "
                    "event under its own [[event]] header")
+    if len(items) > MAX_EVENTS:
+        raise fail(f"has {len(items):,} events, more than {MAX_EVENTS:,}; split it into "
+                   "several scenarios")
     lines = header_lines if len(header_lines) == len(items) else []
     events = []
     for i, item in enumerate(items):
@@ -488,6 +554,9 @@ def _value(value: Any, key: str, spec: _Field, label: str, fail: Any) -> Any:
                    "reproduction)")
     if spec.kind == "duration" and number is not None and number <= 0.0:
         raise fail(f"{label}: 'duration' is {number:g} s; it must be > 0")
+    if spec.kind in ("time", "duration") and number is not None and number > MAX_TIME:
+        raise fail(f"{label}: '{key}' is {number:g} s, more than {MAX_TIME:g} s (11.6 days): "
+                   "longer than any rollout; give seconds")
     if spec.kind == "std" and number is not None and number < 0.0:
         raise fail(f"{label}: '{key}' is {number:g} {spec.unit}; a standard deviation must "
                    "be >= 0")
@@ -503,7 +572,11 @@ def _number(value: Any, key: str, unit: str, label: str, fail: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         extra = "; remove the quotes" if isinstance(value, str) and _is_number(value) else ""
         raise fail(f"{label}: '{key}' must be a number ({unit}), got {_describe(value)}{extra}")
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:  # an integer beyond 1e308
+        raise fail(f"{label}: '{key}' is an integer of {len(str(value))} digits; give a "
+                   f"finite number ({unit})") from None
     if not math.isfinite(x):
         raise fail(f"{label}: '{key}' is {x}; give a finite number ({unit})")
     return x
@@ -580,6 +653,8 @@ def random_scenario(seed: int, duration: float, n_events: int | None = None,
     if n_events is not None and (isinstance(n_events, bool) or not isinstance(n_events, int)
                                  or n_events < 0):
         raise DsmpError(f"the number of events must be an integer >= 0, got {n_events!r}")
+    if n_events is not None and n_events > MAX_EVENTS:
+        raise DsmpError(f"the number of events must be at most {MAX_EVENTS:,}, got {n_events}")
 
     rng = np.random.default_rng(seed)
     n = int(rng.integers(2, 6)) if n_events is None else n_events
