@@ -73,6 +73,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from dsmp.errors import DsmpError
+from dsmp.formats.files import read_input_bytes, regular_input
 
 Vector3 = tuple[float, float, float]
 ZERO3: Vector3 = (0.0, 0.0, 0.0)
@@ -407,20 +408,16 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and strictly validate a scenario TOML file; every mistake is one
     :class:`DsmpError` naming the file (and the event, with its line) and the fix."""
     p = Path(path)
-    try:
-        size = p.stat().st_size if p.is_file() else 0
-        if size > MAX_SCENARIO_BYTES:
-            raise DsmpError(f"is {size / 1e6:.1f} MB, more than {MAX_SCENARIO_BYTES / 1e6:g} MB: "
-                            "not a scenario (a scenario is a list of at most "
-                            f"{MAX_EVENTS:,} events)", path)
-        raw = p.read_bytes()
-    except FileNotFoundError:
+    if not p.exists() and not p.is_symlink():
         raise DsmpError("no such file; give the path of a scenario TOML file (examples in "
-                        "sample_data/scenarios/)", path) from None
-    except IsADirectoryError:
-        raise DsmpError("is a directory, not a scenario TOML file", path) from None
-    except OSError as exc:
-        raise DsmpError(f"cannot read the file: {exc.strerror or exc}", path) from None
+                        "sample_data/scenarios/)", path)
+    regular_input(p, "a scenario TOML file")  # a FIFO or a device would block or never end
+    size = p.stat().st_size
+    if size > MAX_SCENARIO_BYTES:
+        raise DsmpError(f"is {size / 1e6:.1f} MB, more than {MAX_SCENARIO_BYTES / 1e6:g} MB: "
+                        "not a scenario (a scenario is a list of at most "
+                        f"{MAX_EVENTS:,} events)", path)
+    raw = read_input_bytes(p, "a scenario TOML file", MAX_SCENARIO_BYTES)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
