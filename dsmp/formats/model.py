@@ -89,8 +89,24 @@ RELATIVE_SLACK = 1e-6  # rounding allowed against a bound recomputed from the fi
 
 
 def write_model(path: str | Path, policy: Policy, replace: bool = True) -> None:
-    """Write ``policy`` atomically to ``path`` (over an existing file only if ``replace``)."""
-    with atomic_output(path, replace) as tmp, create_hdf5(tmp) as f:
+    """Write ``policy`` atomically to ``path`` (over an existing file only if ``replace``).
+
+    The written file is read back with every check of :func:`read_model` before it moves in:
+    dsmp never writes a model it would refuse to load.
+    """
+    with atomic_output(path, replace) as tmp:
+        _write_model_file(tmp, policy)
+        try:
+            read_model(tmp)
+        except DsmpError as exc:
+            reason = exc.message.split("; the file is damaged")[0]
+            raise DsmpError(f"the fitted model fails dsmp's own load check ({reason}); "
+                            "nothing was written: change the fit options (e.g. a lower "
+                            "--decay-rate) or check the demonstrations", path) from None
+
+
+def _write_model_file(tmp: Path, policy: Policy) -> None:
+    with create_hdf5(tmp) as f:
         stamp_root(f, FORMAT, FORMAT_VERSION, policy.provenance)
         for ds in policy.systems:
             g = f.create_group(ds.name)
