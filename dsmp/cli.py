@@ -13,7 +13,7 @@ from typing import Any
 
 import click
 
-from dsmp import __version__
+from dsmp import __version__, progress
 from dsmp import options as opt
 from dsmp.errors import DsmpError
 from dsmp.formats.demo_csv import ANGLE_UNITS, LENGTH_UNITS, TIME_UNITS
@@ -311,7 +311,8 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
     )
     if options.selection == "rollout":
         note_first_compile()
-    policy = fit_policy(dataset, options)
+    with progress.activity("fitting", unit=" EM fits"):
+        policy = fit_policy(dataset, options)
     policy.provenance = {
         "command": "fit",
         "dataset": {"file": Path(dataset_file).name, "sha256": _sha256(dataset_file)},
@@ -428,8 +429,10 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
         assert model_file is not None
         policy = read_model(model_file)
         note_first_compile()
-        results = [region_of_applicability(ds, factor, starts, seed, time_budget=time_budget)
-                   for ds in policy.systems]
+        with progress.activity("region of applicability", unit=" steps"):
+            results = [region_of_applicability(ds, factor, starts, seed,
+                                               time_budget=time_budget)
+                       for ds in policy.systems]
         report = {"format": "dsmp-region", "format_version": 1,
                   "model": Path(model_file).name, "region": results}
         text = json.dumps(report, indent=2, sort_keys=True) + "\n"
@@ -806,7 +809,11 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
     if existing and not force:
         raise DsmpError(f"exists; {REPLACE_HINT}", out / existing[0])
     with staged_files(out, replace=force) as stage:  # every figure, or none
-        written: list[Path] = [out / draw(stage / name).name for name, draw in plan]
+        written: list[Path] = []
+        with progress.activity("figures", total=len(plan), unit=" figures"):
+            for name, draw in plan:
+                written.append(out / draw(stage / name).name)
+                progress.tick()
     click.echo(f"wrote {len(written)} figures to {out}/: "
                + ", ".join(p.name for p in written), err=True)
 

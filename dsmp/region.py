@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from dsmp import progress
 from dsmp.rotations import Array
 
 if TYPE_CHECKING:  # the stability certificate check uses this module: no import cycle
@@ -65,7 +66,9 @@ def region_of_applicability(
         dt = budget / steps
     x = region_starts(ds, factor, n_starts, seed)
     finite = np.ones(len(x), dtype=bool)
-    for _ in range(steps):
+    for i in range(steps):
+        if i % 100 == 0:
+            progress.tick(min(100, steps - i))
         x = x + dt * ds.velocity_batch(x)
         bad = ~np.all(np.isfinite(x), axis=1) | (np.abs(x).max(axis=1) > 1e12)
         if bad.any():

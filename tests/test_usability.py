@@ -294,3 +294,23 @@ def test_one_format_option_and_json_on_stdout(sample_files, tmp_path: Path, caps
     printed = capsys.readouterr().out
     assert json.loads(printed) == json.loads(written.read_text())
     assert not (Path.cwd() / "-").exists()
+
+
+def test_progress_bars_for_the_long_steps(sample_files, tmp_path: Path, capfd,
+                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """fit, evaluate --model and plot show a bar on a terminal (forced here with
+    DSMP_PROGRESS=1); without a terminal, stderr has only the result line."""
+    dataset = sample_files["hoap3_grasp"]["dataset"]
+    model = tmp_path / "model.h5"
+    monkeypatch.setenv("DSMP_PROGRESS", "1")
+    capfd.readouterr()
+    assert run_cli(["fit", dataset, "--components", "2", "-o", model]) == 0
+    assert "fitting" in capfd.readouterr().err
+    assert run_cli(["evaluate", "--model", model, "--starts", "5", "-o",
+                    tmp_path / "region.json"]) == 0
+    assert "region of applicability" in capfd.readouterr().err
+    assert run_cli(["plot", "--model", model, "-o", tmp_path / "figs"]) == 0
+    assert "figures" in capfd.readouterr().err
+    monkeypatch.setenv("DSMP_PROGRESS", "0")
+    assert run_cli(["fit", dataset, "--components", "2", "-o", tmp_path / "m2.h5"]) == 0
+    assert capfd.readouterr().err.strip().count("\n") == 0

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from dsmp import progress
 from dsmp.errors import DsmpError
 from dsmp.formats.dataset import Dataset
 from dsmp.learn.coupling import KINDS as COUPLINGS
@@ -117,10 +118,13 @@ def _fit_one(data: np.ndarray, phase: np.ndarray, options: FitOptions, label: st
     )
     try:
         if options.components is None:
-            return fit_gmm_bic(
+            result = fit_gmm_bic(
                 data, range(options.min_components, options.max_components + 1), **kwargs
             )
-        return fit_gmm(data, options.components, **kwargs)
+        else:
+            result = fit_gmm(data, options.components, **kwargs)
+        progress.tick()
+        return result
     except DsmpError as exc:
         raise DsmpError(f"{label} model: {exc.message}", exc.path or path or None) from None
 
