@@ -9,12 +9,16 @@ system for the end-effector's position and one for its orientation (Eq. 8).
 from typing import Any
 
 __version__ = "0.1.0"
-__all__ = ["Controller", "Policy", "Twist", "load_policy"]
+__all__ = ["Controller", "MotionLearner", "Policy", "Twist", "load_policy"]
 
 
 def __getattr__(name: str) -> Any:
     """The Python API (:mod:`dsmp.api`), imported on first use so ``import dsmp`` stays
     light."""
+    if name == "MotionLearner":
+        from dsmp.estimator import MotionLearner
+
+        return MotionLearner
     if name in __all__:
         from dsmp import api
 

@@ -1,0 +1,136 @@
+"""Fitting from arrays, in scikit-learn's style: the whole ``ingest`` + ``fit`` on NumPy data.
+
+.. code-block:: python
+
+    import dsmp
+
+    learner = dsmp.MotionLearner(components="auto", seed=0)
+    learner.fit(demos, dt=0.01)        # demos: list of (N_i, 3) or (N_i, 7) arrays
+    v = learner.predict(positions)     # (M, 3) m/s, the position DS towards the target
+    learner.save("model.h5")           # the same file as dsmp fit writes
+    policy = learner.policy_           # dsmp.Policy: twist(p, q), for one's own loop
+
+Each demonstration is one array of rows ``[x, y, z]`` (metres) or ``[x, y, z, qw, qx, qy,
+qz]`` (a unit quaternion, scalar first), in the robot's base frame, sampled at the times
+``t[i]`` (seconds) or every ``dt`` seconds; its last pose is its target, as for a CSV without
+target columns.  The steps and their defaults are those of ``dsmp ingest`` and ``dsmp fit``
+(velocities by local polynomials, motionless head trimmed, the DS fitted and certified);
+``get_params``/``set_params`` and :func:`sklearn.base.clone` work as for any estimator.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sklearn.base import BaseEstimator
+
+from dsmp.errors import DsmpError
+from dsmp.rotations import Array, quat_to_matrix
+
+
+class MotionLearner(BaseEstimator):  # type: ignore[misc]
+    """Learn the position (and orientation) DS of a task from demonstration arrays."""
+
+    def __init__(self, components: int | str = "auto", stability: str = "auto",
+                 orientation_coupling: str = "position", reg_covar: float = 1e-3,
+                 samples_per_demo: int = 200, seed: int = 0, window: float = 0.15,
+                 order: int = 2, trim: str = "head") -> None:
+        self.components = components
+        self.stability = stability
+        self.orientation_coupling = orientation_coupling
+        self.reg_covar = reg_covar
+        self.samples_per_demo = samples_per_demo
+        self.seed = seed
+        self.window = window
+        self.order = order
+        self.trim = trim
+
+    def fit(self, X: Sequence[Array], y: None = None, t: Sequence[Array] | None = None,
+            dt: float | None = None) -> MotionLearner:
+        """Fit on demonstrations ``X`` sampled at times ``t`` (one vector per demo) or every
+        ``dt`` seconds; sets ``model_`` (the fitted model), ``policy_`` and ``dataset_``."""
+        from dsmp.api import Policy
+        from dsmp.demonstrations import IngestOptions, check_consistent, process_demonstrations
+        from dsmp.formats.dataset import Dataset
+        from dsmp.learn.fit import fit_options, fit_policy
+
+        raws = _raw_demonstrations(X, t, dt)
+        check_consistent(raws)
+        options = IngestOptions(window=float(self.window), order=int(self.order),
+                                trim=str(self.trim))
+        demos = process_demonstrations(raws, options)
+        provenance = {"command": "MotionLearner.fit", "inputs": [{"file": "arrays",
+                                                                   "demos": len(raws)}],
+                      "options": {"window_s": options.window, "order": options.order,
+                                  "trim": options.trim}}
+        self.dataset_ = Dataset(demos=demos, position_dim=3,
+                                has_orientation=raws[0].quaternion is not None,
+                                provenance=provenance)
+        k = None if self.components == "auto" else int(self.components)
+        fit_opts = fit_options(components=k, stability=self.stability, seed=int(self.seed),
+                               reg_covar=float(self.reg_covar),
+                               samples_per_demo=int(self.samples_per_demo),
+                               orientation_coupling=self.orientation_coupling)
+        self.model_ = fit_policy(self.dataset_, fit_opts)
+        self.policy_ = Policy(self.model_)
+        return self
+
+    def predict(self, X: Array) -> Array:
+        """The learned velocity at world positions ``X`` (M, 3), towards the demonstrations'
+        target: the position DS's linear velocity, m/s (M, 3)."""
+        policy = self._fitted()
+        x = np.atleast_2d(np.asarray(X, float))
+        if x.ndim != 2 or x.shape[1] != 3 or not np.all(np.isfinite(x)):
+            raise ValueError("predict takes finite world positions of shape (M, 3)")
+        rotation = quat_to_matrix(policy.target_quaternion)  # target frame -> world
+        rel = (x - policy.target_position) @ rotation
+        return np.asarray(self.model_.position.velocity_batch(rel)) @ rotation.T
+
+    def save(self, path: str | Path) -> None:
+        """Write the model as ``dsmp fit`` would (HDF5, ``schemas/model.schema.json``)."""
+        from dsmp.formats.model import write_model
+
+        self._fitted()
+        write_model(path, self.model_)
+
+    def _fitted(self) -> Any:
+        if not hasattr(self, "policy_"):
+            raise ValueError("this MotionLearner is not fitted yet: call fit first")
+        return self.policy_
+
+
+def _raw_demonstrations(X: Sequence[Array], t: Sequence[Array] | None,
+                        dt: float | None) -> list[Any]:
+    """The arrays as the raw demonstrations a CSV would give (checked, SI units)."""
+    from dsmp.formats.demo_csv import RawDemonstration
+
+    if (t is None) == (dt is None):
+        raise DsmpError("give the sample times: t (one vector per demonstration) or dt")
+    if len(X) == 0:
+        raise DsmpError("no demonstrations given")
+    raws = []
+    for i, demo in enumerate(X):
+        a = np.asarray(demo, float)
+        if a.ndim != 2 or a.shape[1] not in (3, 7) or len(a) < 5:
+            raise DsmpError(f"demonstration {i} has shape {a.shape}; give (N, 3) positions or "
+                            "(N, 7) poses [x, y, z, qw, qx, qy, qz] with N >= 5")
+        if not np.all(np.isfinite(a)):
+            raise DsmpError(f"demonstration {i} holds NaN or infinite values")
+        times = np.arange(len(a)) * float(dt) if t is None else np.asarray(t[i], float)
+        if times.shape != (len(a),) or not np.all(np.diff(times) > 0):
+            raise DsmpError(f"demonstration {i}: its times must be {len(a)} increasing values")
+        quat = None
+        if a.shape[1] == 7:
+            norms = np.linalg.norm(a[:, 3:], axis=1)
+            if np.any(np.abs(norms - 1.0) > 0.01):
+                raise DsmpError(f"demonstration {i}: the quaternions are not unit "
+                                f"(norms {norms.min():.3g} to {norms.max():.3g})")
+            quat = a[:, 3:] / norms[:, None]
+        raws.append(RawDemonstration(
+            source="arrays", demo_id=str(i + 1), rows=(0, len(a) - 1), t=times - times[0],
+            position=a[:, :3].copy(), quaternion=quat, target_position=None,
+            target_quaternion=None, orientation_columns=None if quat is None else "quaternion"))
+    return raws
