@@ -10,7 +10,7 @@ OUT    := out
 SEED   := 1
 SOURCES := $(wildcard dsmp/*.py dsmp/*/*.py)
 
-.PHONY: setup demo test lint bench bench-lasa bench-reproduce bench-robottasks soak clean \
+.PHONY: setup demo test lint docs bench bench-lasa bench-reproduce bench-robottasks soak clean \
 	sample-data help
 .DELETE_ON_ERROR:
 
@@ -95,7 +95,10 @@ sample-data: $(STAMP)
 
 # ---- checks ---------------------------------------------------------------------------------
 lint: $(STAMP)
-	$(BIN)/ruff check dsmp tests bench sample_data examples
+	$(BIN)/ruff check dsmp tests bench sample_data examples docs
+
+docs: $(STAMP)
+	$(BIN)/python docs/generate_api.py
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest -q
