@@ -803,7 +803,7 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
         if kin is not None:
             plan.append((f"{path.stem}_joints.png", lambda p, a=arrays, t=attrs, k=kin:
                          figures.plot_joints(a, t, k.joints, p, joint_names=list(k.joint_names),
-                                             theta=k.theta)))
+                                             theta=k.theta, units=k.units)))
     check_output_dir(out, inputs, [name for name, _ in plan])
     existing = [name for name, _ in plan if (out / name).exists()]
     if existing and not force:

@@ -76,6 +76,7 @@ class EventMark:
     type: str
     start: float  # s, when the loop applied it
     end: float | None = None
+    size: str = ""  # how big, for the label (event_size)
 
     @property
     def is_span(self) -> bool:
@@ -100,6 +101,12 @@ def _style() -> Iterator[None]:
         "savefig.facecolor": "white", "figure.facecolor": "white",
     }):
         yield
+
+
+def robot_label(robot: Any) -> str:
+    """A robot for a legend: its registry name, or a URDF path's file stem."""
+    text = str(robot or "?")
+    return Path(text).stem if text.endswith(".urdf") or "/" in text else text
 
 
 def new_figure() -> Figure:
@@ -138,13 +145,23 @@ def _system(policy: Policy, system: str) -> DynamicalSystem:
     return ds
 
 
+# The unit of each state of a representation (and /s for its rate): dsmp's files are SI.
+STATE_UNITS = {"cartesian": ["m"] * 3, "cartesian2": ["m"] * 2, "rotvec": ["rad"] * 3,
+               "axis-angle": ["-", "-", "-", "rad"]}
+
+
 def _variable_names(ds: DynamicalSystem) -> tuple[list[str], list[str]]:
+    """Axis labels of the states and their rates, with units (``x (m)``, ``x_dot (m/s)``)."""
     key = "cartesian2" if ds.representation == "cartesian" and ds.dim == 2 else ds.representation
     states, rates = VARIABLES.get(key, ([], []))
-    if len(states) != ds.dim:
+    units = STATE_UNITS.get(key, [])
+    if len(states) != ds.dim or len(units) != ds.dim:
         states = [f"s{i}" for i in range(ds.dim)]
         rates = [f"{s}_dot" for s in states]
-    return list(states), list(rates)
+        units = ["data units"] * ds.dim
+    rate_units = ["1/s" if u == "-" else f"{u}/s" for u in units]
+    return ([f"{n} ({u})" for n, u in zip(states, units, strict=True)],
+            [f"{n} ({u})" for n, u in zip(rates, rate_units, strict=True)])
 
 
 def _demo_data(dataset: Dataset, ds: DynamicalSystem) -> list[tuple[Array, Array]]:
@@ -209,8 +226,12 @@ def plot_paths_3d(dataset: Dataset, rollouts: Sequence[RolloutData], path: str |
         for i, ((_, attrs), p, rot) in enumerate(zip(rollouts, roll_paths, roll_rot,
                                                      strict=True)):
             colour = PATH_COLOURS[i % len(PATH_COLOURS)]
-            ax.plot(p[:, 0], p[:, 1], p[:, 2], color=colour, lw=1.6,
-                    label=f"reproduction {i + 1} ({attrs.get('robot', '?')})")
+            summary = attrs.get("summary") if isinstance(attrs.get("summary"), Mapping) else {}
+            failed = summary.get("converged") is False
+            ax.plot(p[:, 0], p[:, 1], p[:, 2], color=colour, lw=1.6, ls="--" if failed else "-",
+                    label=f"reproduction {i + 1} ({robot_label(attrs.get('robot'))})"
+                          + (f": {summary.get('outcome', 'did not converge')}" if failed
+                             else ""))
             _collect_triads(segments, p, rot, length)
         starts = np.array([p[0] for p in [*demo_paths, *roll_paths]])
         ax.scatter(starts[:, 0], starts[:, 1], starts[:, 2], s=40, facecolors="gold",
@@ -290,7 +311,7 @@ def plot_phase(dataset: Dataset, policy: Policy, path: str | Path,
             ax.axhline(0.0, color="0.8", lw=0.6, zorder=0)
             ax.set_xlabel(names[i])
             ax.set_ylabel(rate_names[i])
-            ax.set_title(f"{names[i]} vs {rate_names[i]}")
+            ax.set_title(f"{names[i].split(' (')[0]} vs {rate_names[i].split(' (')[0]}")
         for ax in axes[d:]:
             ax.set_visible(False)
         axes[0].legend(loc="best")
@@ -362,10 +383,11 @@ def plot_streamlines(policy: Policy, path: str | Path, dataset: Dataset | None =
             ax.plot(ds.attractor[i], ds.attractor[j], "*", color="k", ms=11, label="attractor")
             ax.set_xlim(lo[i], hi[i])
             ax.set_ylim(lo[j], hi[j])
-            ax.set_xlabel(f"{names[i]} (m)")
-            ax.set_ylabel(f"{names[j]} (m)")
-            held = [names[k] for k in range(ds.dim) if k not in (i, j)]
-            ax.set_title(f"{names[i]}{names[j]} plane" + (f" ({held[0]} = attractor)"
+            ax.set_xlabel(names[i])
+            ax.set_ylabel(names[j])
+            short = [n.split(" (")[0] for n in names]
+            held = [short[k] for k in range(ds.dim) if k not in (i, j)]
+            ax.set_title(f"{short[i]}{short[j]} plane" + (f" ({held[0]} = attractor)"
                                                           if held else ""))
         axes[0].legend(loc="upper left")
         if stream is not None:
@@ -394,8 +416,10 @@ def _plane_field(ds: DynamicalSystem, i: int, j: int, lo: Array,
 def plot_joints(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
                 joint_space: JointSpace | None, path: str | Path, *,
                 joint_names: Sequence[str] | None = None,
-                theta: Callable[[Array], Array] | None = None) -> Path:
-    """Each joint's position against time, one subplot per joint (velocity coordinate).
+                theta: Callable[[Array], Array] | None = None,
+                units: Sequence[str] | None = None) -> Path:
+    """Each joint's position against time, one subplot per joint (velocity coordinate), in
+    its unit (``units``: "rad" or "m" per joint, e.g. ``ArmKinematics.units``; rad if none).
 
     The lower and upper limits of bounded joints are dashed red lines (none for continuous
     joints, none at all when ``joint_space`` is ``None``); applied events are dotted vertical
@@ -439,7 +463,7 @@ def plot_joints(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
             for mark in marks:
                 ax.axvline(mark.start, color="0.6", ls=":", lw=0.8)
             ax.set_title(names[k])
-            ax.set_ylabel("position (rad or m)")
+            ax.set_ylabel(f"position ({units[k] if units else 'rad'})")
         for ax in axes[n:]:
             ax.set_visible(False)
         for ax in axes[:n][-cols:]:
@@ -466,8 +490,45 @@ def event_marks(attrs: Mapping[str, Any], t_end: float) -> tuple[EventMark, ...]
         if isinstance(duration, int | float) and duration > 0:
             clipped = min(start + float(duration), t_end)
             end = clipped if clipped > start else None
-        marks.append(EventMark(type=str(event.get("type", "event")), start=start, end=end))
+        marks.append(EventMark(type=str(event.get("type", "event")), start=start, end=end,
+                               size=event_size(event)))
     return tuple(marks)
+
+
+def event_size(event: Mapping[str, Any]) -> str:
+    """How big an event is, for its label: ``30 mm 17 deg`` for a push or a target shift,
+    ``0.15 rad`` for a joint push, ``0.4 s`` for a hold, ``1 mm / 0.6 deg std`` for noise."""
+    def norm(key: str) -> float | None:
+        value = event.get(key)
+        try:
+            return float(np.linalg.norm(np.asarray(value, float))) if value is not None \
+                else None
+        except (TypeError, ValueError):
+            return None
+
+    kind = event.get("type")
+    parts = []
+    if kind in ("push", "target_shift"):
+        d, r = norm("displacement"), norm("rotation")
+        if d:
+            parts.append(f"{d * 1000:.0f} mm")
+        if r:
+            parts.append(f"{math.degrees(r):.0f} deg")
+    elif kind == "joint_push":
+        delta = norm("delta")
+        if delta is not None:
+            parts.append(f"{delta:.2g} rad")
+    elif kind == "target_motion":
+        v = norm("velocity")
+        if v:
+            parts.append(f"{v * 1000:.0f} mm/s")
+    elif kind == "sensor_noise":
+        p, a = norm("position_std"), norm("angle_std")
+        if p is not None and a is not None:
+            parts.append(f"{p * 1000:.2g} mm / {math.degrees(a):.2g} deg std")
+    elif kind == "hold" and norm("duration"):
+        parts.append(f"{norm('duration'):.2g} s")
+    return " ".join(parts)
 
 
 def plot_timeline(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
@@ -502,7 +563,8 @@ def plot_timeline(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
         for ax, values, tol, label, colour in series:
             ax.plot(t, np.maximum(values, floor) if log else values, color=colour, lw=1.3,
                     label=label.split(" (")[0])
-            ax.axhline(tol, color="k", ls="--", lw=0.9, label=f"tolerance {tol:g}")
+            unit = label.split("(")[-1].rstrip(")")
+            ax.axhline(tol, color="k", ls="--", lw=0.9, label=f"tolerance {tol:g} {unit}")
             if converged is not None:
                 ax.axvline(float(converged), color="tab:green", lw=1.2, ls="-.",
                            label=f"converged at {float(converged):.2f} s")
@@ -517,14 +579,16 @@ def plot_timeline(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
                     ax.axvspan(mark.start, mark.end, color=colour, alpha=0.15, lw=0)
                 ax.axvline(mark.start, color=colour, lw=1.0,
                            ls="-" if mark.end is None else ":")
-            ax_p.text(mark.start, 0.98, mark.type, rotation=90, va="top", ha="left",
+            ax_p.text(mark.start, 0.98, f"{mark.type} {mark.size}".strip(), rotation=90,
+                      va="top", ha="left",
                       fontsize=7, color=colour, clip_on=True,
                       transform=blended_transform_factory(ax_p.transData, ax_p.transAxes))
         ax_p.legend(loc="upper right")
         ax_r.legend(loc="upper right")
         ax_r.set_xlabel("time (s)")
-        if len(t):
-            ax_r.set_xlim(float(t[0]), max(float(t[-1]), float(t[0]) + 1e-9))
+        if len(t):  # a little room after the end, where a converged line often falls
+            span = max(float(t[-1]) - float(t[0]), 1e-9)
+            ax_r.set_xlim(float(t[0]), float(t[-1]) + 0.03 * span)
         scenario = attrs.get("scenario")
         name = scenario.get("name") if isinstance(scenario, Mapping) else None
         fig.suptitle(f"rollout of {attrs.get('robot', '?')}"

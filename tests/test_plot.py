@@ -227,3 +227,17 @@ def test_importing_the_module_leaves_pyplot_alone() -> None:
     code = ("import sys, dsmp.plot; "
             "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot imported'")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_figures_explain_themselves() -> None:
+    """Axis labels carry units, events their size, legends short robot names."""
+    from dsmp.plot import STATE_UNITS, event_size, robot_label
+
+    assert event_size({"type": "push", "displacement": [0.03, 0.0, -0.04],
+                       "rotation": [0.0, 0.0, 0.3]}) == "50 mm 17 deg"
+    assert event_size({"type": "joint_push", "delta": 0.15}) == "0.15 rad"
+    assert event_size({"type": "hold", "duration": 0.4}) == "0.4 s"
+    assert event_size({"type": "target_motion", "velocity": [0.02, 0, 0]}) == "20 mm/s"
+    assert event_size({"type": "push"}) == ""
+    assert robot_label("/some/where/xarm7.urdf") == "xarm7" and robot_label("ur5") == "ur5"
+    assert STATE_UNITS["cartesian"] == ["m"] * 3 and STATE_UNITS["rotvec"] == ["rad"] * 3

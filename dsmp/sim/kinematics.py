@@ -55,6 +55,12 @@ class ArmKinematics:
                                  middle=middle, bounded=bounded)
         self.joint_names = robot.joint_names
         self._joint_v = [int(model.idx_vs[j]) for j in range(1, model.njoints)]
+        # the unit of each velocity coordinate's position: m for prismatic joints, else rad
+        self.units = ["rad"] * self.nv
+        for j in range(1, model.njoints):
+            if model.joints[j].shortname().startswith("JointModelPrismatic"):
+                for k in range(model.nvs[j]):
+                    self.units[model.idx_vs[j] + k] = "m"
 
     def joint_velocity_index(self, joint: int) -> int:
         """The velocity coordinate of joint number ``joint`` (0-based, URDF order)."""
