@@ -795,6 +795,9 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
         if policy.position is not None:
             plan.append(("streamlines.png",
                          lambda p: figures.plot_streamlines(policy, p, dataset, factor)))
+    if len(rollouts) >= 2:
+        plan.append(("sweep_summary.png", lambda p: figures.plot_sweep_summary(
+            [(path.stem, attrs) for path, (_, attrs) in rollouts], p)))
     for path, (arrays, attrs) in rollouts:
         plan.append((f"{path.stem}_timeline.png",
                      lambda p, a=arrays, t=attrs: figures.plot_timeline(a, t, p).path))

@@ -621,3 +621,59 @@ __all__ = [
     "png_stats",
     "save_figure",
 ]
+
+
+# -- 6. a sweep at a glance -----------------------------------------------------------------
+
+OUTCOME_COLOURS = {"converged": "tab:green", "timeout": "tab:orange", "joint_stop": "tab:red",
+                   "singular": "tab:purple", "stalled": "tab:brown", "unreachable": "0.5"}
+
+
+def plot_sweep_summary(rollouts: Sequence[tuple[str, Mapping[str, Any]]],
+                       path: str | Path) -> Path:
+    """Many rollouts at once: each one's final position error (mm, log) against its final
+    orientation error (deg, log), coloured by outcome, with the tolerances; and the count of
+    each outcome.  ``rollouts`` are ``(name, attrs)`` with the rollout summary in ``attrs``."""
+    rows = []
+    for name, attrs in rollouts:
+        summary = attrs.get("summary") if isinstance(attrs.get("summary"), Mapping) else {}
+        outcome = str(summary.get("outcome") or ("converged" if summary.get("converged")
+                                                 else "timeout"))
+        rows.append((name, outcome, float(summary.get("final_position_error_m", np.nan)),
+                     float(summary.get("final_orientation_error_deg", np.nan))))
+    first = rollouts[0][1] if rollouts else {}
+    tol_p = 1000.0 * _tolerance(None, first, "position_tolerance",
+                                _DEFAULT_LOOP.position_tolerance)
+    tol_r = math.degrees(_tolerance(None, first, "orientation_tolerance",
+                                    _DEFAULT_LOOP.orientation_tolerance))
+    floor = 1e-3
+    counts = {o: sum(r[1] == o for r in rows) for o in dict.fromkeys(r[1] for r in rows)}
+    with _style():
+        fig = new_figure()
+        ax, bars = fig.subplots(1, 2, width_ratios=[2.2, 1])
+        for outcome in counts:
+            mine = [r for r in rows if r[1] == outcome]
+            ax.scatter([max(1000.0 * r[2], floor) for r in mine],
+                       [max(r[3], floor) for r in mine], s=22, alpha=0.8,
+                       color=OUTCOME_COLOURS.get(outcome, "k"),
+                       label=f"{outcome} ({len(mine)})")
+        ax.axvline(tol_p, color="k", ls="--", lw=0.9, label=f"tolerance {tol_p:g} mm")
+        ax.axhline(tol_r, color="k", ls=":", lw=0.9, label=f"tolerance {tol_r:g} deg")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("final position error (mm)")
+        ax.set_ylabel("final orientation error (deg)")
+        ax.grid(True, which="major", color="0.9", lw=0.6)
+        ax.legend(loc="upper left")
+        names = list(counts)
+        bars.barh(names, [counts[n] for n in names],
+                  color=[OUTCOME_COLOURS.get(n, "k") for n in names])
+        for i, n in enumerate(names):
+            bars.text(counts[n], i, f" {counts[n]}", va="center", fontsize=8)
+        bars.set_xlabel("rollouts")
+        bars.set_title("outcomes")
+        bars.invert_yaxis()
+        converged = counts.get("converged", 0)
+        fig.suptitle(f"{len(rows)} rollouts of {robot_label(first.get('robot'))}: "
+                     f"{converged} converged ({100.0 * converged / max(len(rows), 1):.0f} %)")
+        return save_figure(fig, path)

@@ -173,6 +173,8 @@ CAPTIONS = {
                              "rate, the GMM and the GMR read-out.",
     "streamlines.png": "The position DS's streamlines on planes through the attractor, with "
                        "the box of the region of applicability.",
+    "sweep_summary.png": "All rollouts: final position against orientation error, coloured "
+                         "by outcome, and the count of each outcome.",
 }
 ROLLOUT_CAPTIONS = {
     "_timeline.png": "Rollout '{}': position and orientation errors against time, "

@@ -241,3 +241,20 @@ def test_figures_explain_themselves() -> None:
     assert event_size({"type": "push"}) == ""
     assert robot_label("/some/where/xarm7.urdf") == "xarm7" and robot_label("ur5") == "ur5"
     assert STATE_UNITS["cartesian"] == ["m"] * 3 and STATE_UNITS["rotvec"] == ["rad"] * 3
+
+
+def test_a_sweep_summary_tells_outcomes_apart(tmp_path) -> None:
+    from dsmp.plot import HEIGHT_PX, WIDTH_PX, plot_sweep_summary, png_stats
+
+    def attrs(outcome: str, p_err: float, r_err: float) -> dict:
+        return {"robot": "/x/arm.urdf", "position_tolerance": 0.002,
+                "orientation_tolerance": 0.0175,
+                "summary": {"outcome": outcome, "converged": outcome == "converged",
+                            "final_position_error_m": p_err,
+                            "final_orientation_error_deg": r_err}}
+
+    rollouts = [(f"r{i}", attrs("converged", 0.0015, 0.3)) for i in range(5)]
+    rollouts += [("r5", attrs("joint_stop", 0.12, 40.0)), ("r6", attrs("timeout", 0.01, 2.0))]
+    out = plot_sweep_summary(rollouts, tmp_path / "sweep_summary.png")
+    width, height, std = png_stats(out)
+    assert (width, height) == (WIDTH_PX, HEIGHT_PX) and std > 0.03
