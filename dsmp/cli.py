@@ -758,6 +758,7 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
       phase_position.png   each variable against its derivative, GMM and GMR (Fig. 4-6)
       phase_orientation.png
       streamlines.png      the position DS on planes through the attractor, with the region
+      sweep_summary.png    two or more rollouts: final errors coloured by outcome, counts
       <rollout>_timeline.png  errors against time, perturbations marked
       <rollout>_joints.png    joint trajectories and their limits
     Example: dsmp plot out/katana_brick/rollout.h5 --dataset out/katana_brick/dataset.h5
