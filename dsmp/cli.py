@@ -56,11 +56,11 @@ def kernels_cached(places: list[Path] | None = None) -> bool:
 
 def note_first_compile() -> None:
     """On a terminal, say so when the kernels are not cached yet: the first run after an
-    install compiles them, once, for about 40 s (quiet in pipes and logs, like the progress
+    install compiles them, once, for about 25 s (quiet in pipes and logs, like the progress
     bars)."""
     if sys.stderr.isatty() and not kernels_cached():
-        click.echo("first run: compiling dsmp's control kernels (about 40 s, once; the result "
-                   "is cached for the next runs)", err=True)
+        click.echo("first run: compiling dsmp's control kernels (about 25 s, once; the result "
+                   "is cached for the next runs; 'dsmp compile' does it ahead)", err=True)
 
 
 def _sha256(path: str | Path) -> str:
@@ -925,6 +925,20 @@ def samples(name: str | None) -> None:
     for key, paths in files.items():
         names = ", ".join(p.stem if key == "scenarios" else p.name for p in paths)
         click.echo(f"  {key:<13} {names}")
+
+
+@cli.command(name="compile")
+def compile_command() -> None:
+    """Compile the control kernels now, once after installing (make setup does it), so that
+    no later command waits for the compiler (about 25 s here; cached on disk).
+    """
+    from dsmp.compile import compile_kernels
+
+    cached = kernels_cached()
+    seconds = compile_kernels()
+    state = "were already cached" if cached else "compiled and cached"
+    click.echo(f"dsmp's kernels {state} ({seconds:.1f} s); later runs start without "
+               "compiling", err=True)
 
 
 def _csv(rows: list[dict[str, Any]]) -> str:

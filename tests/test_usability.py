@@ -314,3 +314,12 @@ def test_progress_bars_for_the_long_steps(sample_files, tmp_path: Path, capfd,
     monkeypatch.setenv("DSMP_PROGRESS", "0")
     assert run_cli(["fit", dataset, "--components", "2", "-o", tmp_path / "m2.h5"]) == 0
     assert capfd.readouterr().err.strip().count("\n") == 0
+
+
+def test_dsmp_compile_runs_every_kernel(capsys) -> None:
+    """``dsmp compile`` (make setup runs it) leaves the kernels cached."""
+    from dsmp.cli import kernels_cached
+
+    assert run_cli(["compile"]) == 0
+    assert "later runs start without compiling" in capsys.readouterr().err
+    assert kernels_cached()

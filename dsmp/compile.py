@@ -1,0 +1,47 @@
+"""Compile the numba kernels ahead of the first real run (``dsmp compile``; ``make setup``
+runs it), so no command pays the one-off ~40 s: numba caches each compiled kernel on disk
+beside the package, and later processes load them in milliseconds.
+
+It fits a small synthetic task with the defaults (which runs the selection rollouts), takes
+controller steps on an arm (the Table I step and the QP data) and integrates the region of
+applicability: every kernel a command uses.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+def synthetic_demonstrations(n: int = 3, samples: int = 120) -> list[np.ndarray]:
+    """Smooth rest-to-rest reaches with a turn about z, rows ``[x, y, z, qw, qx, qy, qz]``."""
+    s = np.linspace(0.0, 1.0, samples)[:, None]
+    blend = 3 * s**2 - 2 * s**3
+    goal = np.array([0.3, -0.1, 0.25])
+    demos = []
+    for i in range(n):
+        start = np.array([0.35, 0.1 + 0.03 * i, 0.35])
+        angle = (0.5 + 0.1 * i) * (1.0 - blend[:, 0])
+        quat = np.stack([np.cos(angle / 2), 0 * angle, 0 * angle, np.sin(angle / 2)], axis=1)
+        demos.append(np.hstack([start + (goal - start) * blend, quat]))
+    return demos
+
+
+def compile_kernels(robot: str = "katana") -> float:
+    """Run every compiled kernel once; return the seconds it took (small when cached)."""
+    from dsmp.api import Controller
+    from dsmp.estimator import MotionLearner
+    from dsmp.region import region_of_applicability
+
+    started = time.perf_counter()
+    learner = MotionLearner(components="auto").fit(synthetic_demonstrations(), dt=0.01)
+    controller = Controller(learner.policy_, robot=robot)
+    q = controller.integrate(np.zeros(controller.nq) if controller.nq == controller.nv
+                             else np.r_[np.ones(1), np.zeros(controller.nq - 1)],
+                             np.full(controller.nv, 0.1), 1.0)
+    for _ in range(3):
+        q = controller.integrate(q, controller.step(q))
+    for ds in learner.model_.systems:
+        region_of_applicability(ds, 2.0, 4, 0, time_budget=0.05)
+    return time.perf_counter() - started
