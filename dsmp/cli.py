@@ -166,13 +166,16 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
     source = click.get_current_context().get_parameter_source("window")
     if source is not click.core.ParameterSource.DEFAULT:  # the default window is clipped
         check_window(raws, options)
-    demos = process_demonstrations(raws, options)
     first = raws[0]
+    implicit = all(r.target_position is None and r.target_quaternion is None for r in raws)
+    inputs = [{"file": Path(f.path).name, "sha256": f.sha256, "demos": len(f.demonstrations)}
+              for f in files]
+    demos = process_demonstrations(raws, options)
+    del files, raws  # what the demonstrations do not hold is freed before the write
     provenance: dict[str, Any] = {
         "command": "ingest",
         "output": Path(output).name,
-        "inputs": [{"file": Path(f.path).name, "sha256": f.sha256,
-                    "demos": len(f.demonstrations)} for f in files],
+        "inputs": inputs,
         "options": {
             "length_unit": length_unit, "angle_unit": angle_unit, "time_unit": time_unit,
             "window_s": window, "order": order, "trim": trim, "still_speed": still_speed,
@@ -187,12 +190,12 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
         has_orientation=first.quaternion is not None,
         provenance=provenance,
     )
+    del first
     write_dataset(output, dataset, order, window, replace=force)
     # without target columns each demo's final pose is its target: a wide spread of them is
     # worth a word (with target columns, different targets are what was recorded)
     dist, angle = target_offsets(demos)
     limit_p, limit_r = TARGET_SPREAD_WARNING
-    implicit = all(r.target_position is None and r.target_quaternion is None for r in raws)
     if implicit and (dist.max(initial=0.0) > limit_p or angle.max(initial=0.0) > limit_r):
         click.echo(f"warning: the demonstrations' targets (their final poses) differ by up to "
                    f"{dist.max() * 1000:.1f} mm and {math.degrees(angle.max()):.1f} degrees "

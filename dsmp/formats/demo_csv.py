@@ -12,19 +12,27 @@ One header row, then one row per sample.  Columns (any order):
   — the target's (object's) pose in the world frame.  Without them the final sample of each
   demonstration is the target.
 
-Lengths are converted to metres, angles to radians and times to seconds by the caller's units.
+Every cell but the demo id is a plain decimal number (optional sign, digits with an optional
+'.', optional exponent; :data:`DECIMAL`), finite, possibly padded with white space and double
+quotes.  Lengths are converted to metres, angles to radians and times to seconds by the
+caller's units.  Large files are read in vectorised blocks of lines (numpy), and the block with
+the first defect line by line, so every error names the exact line and column.
 """
 
 from __future__ import annotations
 
 import hashlib
+import io
 import math
+import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from dsmp.errors import DsmpError
+from dsmp.formats.files import read_input_bytes
 from dsmp.rotations import Array, axis_angle_to_quat
 
 TIME = "t"
@@ -62,6 +70,8 @@ class RawDemonstration:
     target_quaternion: Array | None
     orientation_columns: str | None  # "quaternion" | "axis-angle" | None
     columns: tuple[str, ...] = field(default=())
+    phi: Array | None = None  # (N,) the 'phi' column in rad, for the plausibility checks
+    line_numbers: Array | None = None  # (N,) the line of each sample in the file
 
 
 @dataclass
@@ -192,7 +202,7 @@ def header_columns(line: str) -> list[str]:
 def read_header(path: str | Path) -> list[str]:
     """The header row of a demonstration CSV (empty if the file has no non-blank line)."""
     path = str(path)
-    for line in _decode(Path(path).read_bytes(), path).splitlines():
+    for line in _decode(read_input_bytes(path, "a CSV file"), path).splitlines():
         if line.strip():
             return header_columns(line)
     return []
@@ -204,7 +214,12 @@ def read_demo_csv(
     angle_unit: str = "rad",
     time_unit: str = "s",
 ) -> CsvFile:
-    """Parse and validate one demonstration CSV; raise :class:`DsmpError` on any defect."""
+    """Parse and validate one demonstration CSV; raise :class:`DsmpError` on any defect.
+
+    Every defect is reported as it is met in file order (the first bad line, and in it the
+    first bad column).  Large files are parsed in vectorised blocks of lines; a block with
+    anything unusual is re-read line by line, which finds and words the first defect.
+    """
     path = str(path)
     for unit, table, option in (
         (length_unit, LENGTH_UNITS, "--length-unit"),
@@ -213,73 +228,30 @@ def read_demo_csv(
     ):
         if unit not in table:
             raise DsmpError(f"unknown unit '{unit}' for {option}; use one of {', '.join(table)}")
-    try:
-        raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise DsmpError("no such file", path) from None
-    except IsADirectoryError:
-        raise DsmpError("is a directory, not a CSV file", path) from None
-    except OSError as exc:
-        raise DsmpError(f"cannot read ({exc.strerror})", path) from None
+    raw = read_input_bytes(path, "a CSV file")  # a regular file, read once
     sha256 = hashlib.sha256(raw).hexdigest()
-    text = _decode(raw, path)
-    lines = text.splitlines()
-    # skip fully blank lines but remember line numbers (1-based)
-    numbered = [(i + 1, line) for i, line in enumerate(lines) if line.strip() != ""]
-    if not numbered:
+    data = _text_bytes(raw, path)
+    found = _find_header(data)
+    if found is None:
         raise DsmpError(f"empty file; expected a header row and samples; {SCHEMA_HINT}", path)
-    header_line, header_text = numbered[0]
+    header_line, header_text, body_start = found
     _check_text_table(raw, header_text, path)
+    del raw
     header = header_columns(header_text)
     layout = _layout(header, path)
-    body = numbered[1:]
-    if not body:
+    table = _parse_body(data, body_start, header_line, header, path)
+    del data
+    if table.values.shape[0] == 0:
         raise DsmpError("header only, no samples; add one row per sample below it", path)
-    ncol = len(header)
-    demo_col = header.index(DEMO) if DEMO in header else None
-    values = np.empty((len(body), ncol), dtype=float)
-    demo_ids: list[str] = []
-    for r, (line_no, line) in enumerate(body):
-        cells = line.split(",")
-        if len(cells) != ncol:
-            raise DsmpError(
-                f"line {line_no}: {len(cells)} fields, the header has {ncol}; give one value "
-                "per column, with '.' as the decimal point", path
-            )
-        for c, cell in enumerate(cells):
-            cell = cell.strip().strip('"')
-            if c == demo_col:
-                if cell == "":
-                    raise DsmpError(f"line {line_no}, column 'demo': empty demonstration id", path)
-                demo_ids.append(cell)
-                values[r, c] = 0.0
-                continue
-            if cell == "":
-                raise DsmpError(f"line {line_no}, column '{header[c]}': empty cell; fill it or "
-                                "remove the sample", path)
-            try:
-                v = float(cell)
-            except ValueError:
-                shown = cell if len(cell) <= 20 else cell[:20] + "..."
-                raise DsmpError(
-                    f"line {line_no}, column '{header[c]}': {shown!r} is not a number; give a "
-                    "decimal number such as 0.25", path
-                ) from None
-            if not math.isfinite(v):
-                raise DsmpError(
-                    f"line {line_no}, column '{header[c]}': {cell} is not a finite number; "
-                    "remove or fill the sample",
-                    path,
-                )
-            values[r, c] = v
-    line_numbers = np.array([n for n, _ in body])
+    values, line_numbers = table.values, table.line_numbers
+    index = {name: j for j, name in enumerate(table.numeric)}
 
     def cols(names: tuple[str, ...] | None) -> Array | None:
         if names is None:
             return None
-        return values[:, [header.index(n) for n in names]].copy()
+        return values[:, [index[n] for n in names]]  # a copy (fancy indexing)
 
-    t = values[:, header.index(TIME)] * TIME_UNITS[time_unit]
+    t = values[:, index[TIME]] * TIME_UNITS[time_unit]
     position = cols(layout["position"])
     if position is not None:
         position *= LENGTH_UNITS[length_unit]
@@ -288,6 +260,7 @@ def read_demo_csv(
         target_position *= LENGTH_UNITS[length_unit]
     orientation_kind = None
     quaternion = None
+    phi = None
     if layout["orientation"] == QUATERNION:
         orientation_kind = "quaternion"
         quaternion = _unit_quaternions(cols(QUATERNION), line_numbers, "qw,qx,qy,qz", path)
@@ -304,7 +277,8 @@ def read_demo_csv(
                 "give any unit axis when phi = 0",
                 path,
             )
-        quaternion = axis_angle_to_quat(aa[:, :3], aa[:, 3] * ANGLE_UNITS[angle_unit])
+        phi = aa[:, 3] * ANGLE_UNITS[angle_unit]
+        quaternion = axis_angle_to_quat(aa[:, :3], phi)
     target_quaternion = None
     if layout["target_quaternion"] is not None:
         target_quaternion = _unit_quaternions(
@@ -312,50 +286,43 @@ def read_demo_csv(
         )
 
     # split into demonstrations (contiguous runs of one id)
-    if demo_col is None:
-        groups = [("1", np.arange(len(body)))]
-    else:
-        groups = []
-        order: list[str] = []
-        for i, d in enumerate(demo_ids):
-            if not order or order[-1] != d:
-                if d in order:
-                    raise DsmpError(
-                        f"line {line_numbers[i]}: rows of demo '{d}' are not contiguous; "
-                        "sort the file by demo",
-                        path,
-                    )
-                order.append(d)
-                groups.append((d, []))
-            groups[-1][1].append(i)  # type: ignore[union-attr]
-        groups = [(d, np.asarray(ix)) for d, ix in groups]
-
+    seen: set[str] = set()
+    for start, demo_id in table.runs:
+        if demo_id in seen:
+            raise DsmpError(
+                f"line {line_numbers[start]}: rows of demo '{demo_id}' are not contiguous; "
+                "sort the file by demo",
+                path,
+            )
+        seen.add(demo_id)
+    bounds = [start for start, _ in table.runs] + [len(t)]
     demos = []
-    for demo_id, ix in groups:
+    for (start, demo_id), stop in zip(table.runs, bounds[1:], strict=True):
+        ix = slice(start, stop)
         tt = t[ix]
         steps = np.diff(tt)
         bad = np.flatnonzero(steps <= 0)
         if bad.size:
-            ln = line_numbers[ix[bad[0] + 1]]
+            ln = line_numbers[start + bad[0] + 1]
             raise DsmpError(
                 f"line {ln}, column 't': time {tt[bad[0] + 1]:g} does not increase "
                 f"(previous {tt[bad[0]]:g}); times must be strictly increasing",
                 path,
             )
-        if len(ix) < MIN_SAMPLES:
+        if stop - start < MIN_SAMPLES:
             raise DsmpError(
-                f"demo '{demo_id}' has {len(ix)} samples; at least {MIN_SAMPLES} are needed",
+                f"demo '{demo_id}' has {stop - start} samples; at least {MIN_SAMPLES} are needed",
                 path,
             )
 
-        def take(a: Array | None, ix: np.ndarray = ix) -> Array | None:
+        def take(a: Array | None, ix: slice = ix) -> Array | None:
             return None if a is None else a[ix]
 
         demos.append(
             RawDemonstration(
                 source=path,
                 demo_id=demo_id,
-                rows=(int(line_numbers[ix[0]]), int(line_numbers[ix[-1]])),
+                rows=(int(line_numbers[start]), int(line_numbers[stop - 1])),
                 t=tt,
                 position=take(position),
                 quaternion=take(quaternion),
@@ -363,10 +330,233 @@ def read_demo_csv(
                 target_quaternion=take(target_quaternion),
                 orientation_columns=orientation_kind,
                 columns=tuple(header),
+                phi=take(phi),
+                line_numbers=take(line_numbers),
             )
         )
-    del header_line
     return CsvFile(path=path, sha256=sha256, columns=tuple(header), demonstrations=demos)
+
+
+# ---- reading the body ------------------------------------------------------------------------
+# A number is a plain decimal: optional sign, digits with an optional '.', optional exponent
+# (no '_' separators, hex, 'inf'/'nan' words, non-ASCII digits or inner spaces).  A cell may be
+# padded with white space and wrapped in double quotes.
+DECIMAL = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+# line breaks of str.splitlines other than "\n" and "\r\n" (in UTF-8; a lone "\r" is one too)
+_ODD_ASCII_BREAKS = (b"\x0b", b"\x0c", b"\x1c", b"\x1d", b"\x1e")
+_ODD_UTF8_BREAKS = (b"\xc2\x85", b"\xe2\x80\xa8", b"\xe2\x80\xa9")
+_BOM = b"\xef\xbb\xbf"
+BLOCK_LINES = 1 << 15  # lines parsed at once (bounds the temporaries)
+_MAX_FAST_ID = 64  # longer demo ids are read line by line
+
+
+def _byte_set(chars: bytes) -> np.ndarray:
+    table = np.zeros(256, dtype=bool)
+    table[np.frombuffer(chars, dtype=np.uint8)] = True
+    return table
+
+
+_NUMERIC_BYTES = _byte_set(b"0123456789+-.eE \t\r\n,")  # what the vectorised path reads
+_ID_BYTES = _byte_set(bytes(c for c in range(0x21, 0x7F) if c not in b'",'))
+
+
+def _text_bytes(raw: bytes, path: str) -> bytes:
+    """The file's UTF-8 text (checked, BOM dropped) with every line ending made ``\\n`` or
+    ``\\r\\n``, so that lines split at ``\\n`` are numbered as ``str.splitlines`` numbers them."""
+    data = raw[len(_BOM):] if raw.startswith(_BOM) else raw
+    text = None if data.isascii() else _decode(raw, path)
+    odd = any(b in data for b in _ODD_ASCII_BREAKS)
+    odd = odd or (text is not None and any(b in data for b in _ODD_UTF8_BREAKS))
+    odd = odd or (b"\r" in data and data.count(b"\r") != data.count(b"\r\n"))
+    if odd:
+        if text is None:
+            text = data.decode("ascii")
+        data = "\n".join(text.splitlines()).encode("utf-8")
+    return data
+
+
+def _line(data: bytes, start: int, end: int) -> str:
+    """Line ``data[start:end]`` as text, without its carriage return."""
+    if end > start and data[end - 1] == 0x0D:
+        end -= 1
+    return data[start:end].decode("utf-8")
+
+
+def _find_header(data: bytes) -> tuple[int, str, int] | None:
+    """The first non-blank line: its number, its text and where the next line starts."""
+    pos, number = 0, 0
+    while pos < len(data) or number == 0:
+        end = data.find(b"\n", pos)
+        end = len(data) if end < 0 else end
+        number += 1
+        text = _line(data, pos, end)
+        if text.strip():
+            return number, text, end + 1
+        pos = end + 1
+    return None
+
+
+@dataclass
+class _Table:
+    """The body as numbers: one row per sample (blank lines dropped)."""
+
+    numeric: tuple[str, ...]  # column names of ``values`` (all but 'demo')
+    values: Array  # (N, len(numeric))
+    line_numbers: np.ndarray  # (N,) line of each sample in the file
+    runs: list[tuple[int, str]]  # (first row, demo id) of each run of one id
+
+
+def _parse_body(data: bytes, start: int, header_line: int, header: list[str],
+                path: str) -> _Table:
+    """Every sample line below the header, in blocks of :data:`BLOCK_LINES` lines."""
+    demo_col = header.index(DEMO) if DEMO in header else None
+    numeric = tuple(name for name in header if name != DEMO)
+    buf = np.frombuffer(data, dtype=np.uint8)[start:]
+    breaks = np.flatnonzero(buf == 0x0A)
+    starts = np.concatenate([[0], breaks + 1])
+    ends = np.concatenate([breaks, [len(buf)]])
+    if buf.size:  # drop the carriage return of "\r\n"
+        ends -= (ends > starts) & (buf[np.maximum(ends - 1, 0)] == 0x0D)
+    del breaks
+    values = np.empty((len(starts), len(numeric)))
+    line_numbers = np.empty(len(starts), dtype=np.int64)
+    runs: list[tuple[int, str]] = []
+    count = 0
+    for a in range(0, len(starts), BLOCK_LINES):
+        b = min(a + BLOCK_LINES, len(starts))
+        block = _fast_block(buf, starts[a:b], ends[a:b], len(header), demo_col)
+        if block is None:
+            block = _slow_block(data, start, starts[a:b], ends[a:b], header_line + 1 + a,
+                                header, path)
+        rows, numbers, ids = block
+        n = len(rows)
+        values[count:count + n] = rows
+        line_numbers[count:count + n] = header_line + 1 + a + numbers
+        for first, demo_id in ids:
+            if not runs or runs[-1][1] != demo_id:
+                runs.append((count + first, demo_id))
+        count += n
+    return _Table(numeric, values[:count], line_numbers[:count], runs)
+
+
+_Block = tuple[Array, np.ndarray, list[tuple[int, str]]]  # rows, line offsets, id runs
+
+
+def _fast_block(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, ncol: int,
+                demo_col: int | None) -> _Block | None:
+    """Lines ``buf[starts[i]:ends[i]]`` parsed with numpy, or None when anything is unusual
+    (then :func:`_slow_block` reads them).  Accepted: ASCII lines of ``ncol`` fields, numbers
+    that ``DECIMAL`` matches (padded with spaces or tabs, unquoted), finite, and demo ids
+    of printable characters without spaces or quotes; empty lines are skipped."""
+    base = int(starts[0])
+    seg = buf[base:int(ends[-1])]
+    rel_starts, rel_ends = starts - base, ends - base
+    full = rel_ends > rel_starts
+    if not full.any():
+        return np.empty((0, ncol - (demo_col is not None))), np.empty(0, np.int64), []
+    commas = np.flatnonzero(seg == 0x2C)
+    per_line = np.searchsorted(commas, rel_ends) - np.searchsorted(commas, rel_starts)
+    if np.any(per_line[full] != ncol - 1) or np.any(per_line[~full]):
+        return None
+    rows = np.flatnonzero(full)
+    row_starts, row_ends = rel_starts[rows], rel_ends[rows]
+    fields = commas.reshape(len(rows), ncol - 1)
+    odd = ~_NUMERIC_BYTES[seg]  # bytes a number cannot hold
+    ids: list[tuple[int, str]] = [(0, "1")]
+    if demo_col is not None:
+        id_start = row_starts if demo_col == 0 else fields[:, demo_col - 1] + 1
+        id_end = row_ends if demo_col == ncol - 1 else fields[:, demo_col]
+        width = id_end - id_start
+        if width.min() < 1 or width.max() > _MAX_FAST_ID:
+            return None
+        inside = np.arange(width.max()) < width[:, None]
+        cells = np.where(inside, seg[np.minimum(id_start[:, None] + np.arange(width.max()),
+                                                len(seg) - 1)], 0)
+        if not np.all(_ID_BYTES[cells] | ~inside):
+            return None
+        if np.count_nonzero(odd) != np.count_nonzero(~_NUMERIC_BYTES[cells] & inside):
+            return None  # an odd byte outside the demo ids
+        change = np.flatnonzero((width[1:] != width[:-1]) | np.any(cells[1:] != cells[:-1],
+                                                                    axis=1)) + 1
+        firsts = np.concatenate([[0], change])
+        ids = [(int(i), cells[i, :width[i]].tobytes().decode("ascii")) for i in firsts]
+    elif odd.any():
+        return None
+    usecols = [c for c in range(ncol) if c != demo_col]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            parsed = np.loadtxt(io.BytesIO(seg.tobytes()), delimiter=",", comments=None,
+                                usecols=usecols, ndmin=2, dtype=float, encoding="ascii")
+    except ValueError:
+        return None
+    if parsed.shape != (len(rows), len(usecols)) or not np.all(np.isfinite(parsed)):
+        return None
+    return parsed, rows, ids
+
+
+def _slow_block(data: bytes, offset: int, starts: np.ndarray, ends: np.ndarray,
+                first_line: int, header: list[str], path: str) -> _Block:
+    """Lines read one by one with :func:`_parse_row` (it raises at the first defect)."""
+    demo_col = header.index(DEMO) if DEMO in header else None
+    rows: list[list[float]] = []
+    numbers: list[int] = []
+    ids: list[tuple[int, str]] = []
+    for k, (a, b) in enumerate(zip(starts.tolist(), ends.tolist(), strict=True)):
+        line = data[offset + a:offset + b].decode("utf-8")
+        if line.strip() == "":
+            continue
+        row, demo_id = _parse_row(line, first_line + k, header, demo_col, path)
+        if not ids or ids[-1][1] != demo_id:
+            ids.append((len(rows), demo_id))
+        rows.append(row)
+        numbers.append(k)
+    width = len(header) - (demo_col is not None)
+    return np.array(rows, dtype=float).reshape(-1, width), np.array(numbers, np.int64), ids
+
+
+def _parse_row(line: str, line_no: int, header: list[str], demo_col: int | None,
+               path: str) -> tuple[list[float], str]:
+    """One sample line: its numbers (all columns but 'demo') and its demo id ("1" without
+    a 'demo' column).  A number must match :data:`DECIMAL` once stripped of white space and
+    double quotes, and be finite."""
+    cells = line.split(",")
+    if len(cells) != len(header):
+        raise DsmpError(
+            f"line {line_no}: {len(cells)} fields, the header has {len(header)}; give one value "
+            "per column, with '.' as the decimal point", path
+        )
+    row: list[float] = []
+    demo_id = "1"
+    for c, cell in enumerate(cells):
+        cell = cell.strip().strip('"')
+        if c == demo_col:
+            if cell == "":
+                raise DsmpError(f"line {line_no}, column 'demo': empty demonstration id", path)
+            demo_id = cell
+            continue
+        if cell == "":
+            raise DsmpError(f"line {line_no}, column '{header[c]}': empty cell; fill it or "
+                            "remove the sample", path)
+        if DECIMAL.fullmatch(cell) is None:
+            if _NON_FINITE.fullmatch(cell):
+                raise DsmpError(f"line {line_no}, column '{header[c]}': {cell} is not a finite "
+                                "number; remove or fill the sample", path)
+            shown = cell if len(cell) <= 20 else cell[:20] + "..."
+            raise DsmpError(
+                f"line {line_no}, column '{header[c]}': {shown!r} is not a number; give a "
+                "decimal number such as 0.25", path
+            )
+        v = float(cell)
+        if not math.isfinite(v):
+            raise DsmpError(
+                f"line {line_no}, column '{header[c]}': {cell} is not a finite number; "
+                "remove or fill the sample",
+                path,
+            )
+        row.append(v)
+    return row, demo_id
 
 
 def _unit_quaternions(q: Array | None, line_numbers: np.ndarray, label: str, path: str) -> Array:
