@@ -458,7 +458,7 @@ def test_huge_and_tiny_lengths(name: str, tmp_path, capsys) -> None:
     reaches the (absolute, 2 mm) tolerance."""
     scale, unit, metres = SCALES[name]
     built = ingest_fit(tmp_path, name, scaled_demos(scale), capsys,
-                       ingest_opts=("--length-unit", unit))
+                       ingest_opts=("--length-unit", unit, "--allow-implausible"))
     demo = read_dataset(built.dataset).demos[0]
     np.testing.assert_allclose(demo.target_position[-1], scale * metres * TARGET, rtol=1e-9)
     reach = np.linalg.norm(demo.position, axis=1).max()  # metres, in the target's frame
@@ -477,7 +477,7 @@ def test_huge_and_tiny_lengths_on_the_ur5(name: str, tmp_path, capsys) -> None:
     within tolerance, the orientation must still be driven to the target."""
     scale, unit, _ = SCALES[name]
     built = ingest_fit(tmp_path, name, scaled_demos(scale), capsys,
-                       ingest_opts=("--length-unit", unit))
+                       ingest_opts=("--length-unit", unit, "--allow-implausible"))
     out = tmp_path / "rollout.h5"
     argv = ["reproduce", built.model, "--robot", "ur5", "--duration", "6",
             "--target-pose", robot_pose("ur5", UR5_TARGET_Q), "-o", out]
@@ -513,9 +513,11 @@ def test_tiny_motion_without_rotation_is_still_unless_the_threshold_is_lowered(t
 
 TIMES = {
     # name: (duration in seconds, --time-unit, CSV time units per second, ingest options)
-    "5ms": (0.005, "s", 1.0, ()),
-    "5ms_in_ms": (0.005, "ms", 1e3, ()),
-    "2000s": (2000.0, "s", 1.0, ("--still-speed", "1e-6", "--still-angular-speed", "1e-6")),
+    # (--allow-implausible: motions of 5 ms and half an hour are not an arm's, on purpose)
+    "5ms": (0.005, "s", 1.0, ("--allow-implausible",)),
+    "5ms_in_ms": (0.005, "ms", 1e3, ("--allow-implausible",)),
+    "2000s": (2000.0, "s", 1.0, ("--still-speed", "1e-6", "--still-angular-speed", "1e-6",
+                                 "--allow-implausible")),
 }
 
 
@@ -587,7 +589,8 @@ def test_long_demonstration_at_default_thresholds_is_still(tmp_path, capsys) -> 
     """0.2 m in 2000 s is slower than the default still speed: a clear error with the fix."""
     csv = write_demo(tmp_path / "slow.csv", *timed_demos(2000.0, 1.0)[0])
     out = tmp_path / "dataset.h5"
-    run_fails(["ingest", csv, "-o", out], capsys, out, ("slow.csv", "--still-speed"))
+    run_fails(["ingest", csv, "--allow-implausible", "-o", out], capsys, out,
+              ("slow.csv", "--still-speed"))
 
 
 # --------------------------------------------------------------------------------------------

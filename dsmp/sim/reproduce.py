@@ -95,6 +95,9 @@ def parse_duration(text: str, policy: Policy | None) -> float:
 
 # What a pose or configuration given on the command line (or a model's reference target) may be.
 MAX_POSITION = 100.0  # m: |position| of a pose; beyond it a number is certainly a unit mistake
+# m: |reference target| a model may record: its arrays' bound (a dataset ingested with
+# --allow-implausible may be km-scale, and its model must still reproduce)
+MAX_MODEL_POSITION = 1e6
 UNIT_TOLERANCE = 0.01  # |norm - 1| of a quaternion or a continuous joint's (cos, sin) pair:
 #                        within it the values are normalised (typed with few digits), beyond
 #                        it refused (a zero or a non-unit rotation is no rotation)
@@ -113,12 +116,13 @@ def _numbers(text: str, option: str, form: str) -> list[float]:
 
 
 def checked_position(position: Array, what: str, source: str | None = None,
-                     fix: str = "certainly a unit mistake: give metres") -> Array:
-    """A position within :data:`MAX_POSITION` of the origin."""
+                     fix: str = "certainly a unit mistake: give metres",
+                     limit: float = MAX_POSITION) -> Array:
+    """A position within ``limit`` (:data:`MAX_POSITION`) of the origin."""
     distance = math.hypot(*(float(v) for v in position))  # no overflow for 1e300
-    if distance > MAX_POSITION:
+    if distance > limit:
         raise DsmpError(f"{what}: the position is {distance:g} m from the origin, more than "
-                        f"{MAX_POSITION:g} m; {fix}", source)
+                        f"{limit:g} m; {fix}", source)
     return np.asarray(position, float)
 
 
@@ -169,7 +173,7 @@ def default_target(policy: Policy, model_file: str) -> tuple[Array, Array]:
             raise DsmpError(f"{what}: '{key}' is not a list of {n} finite numbers; {fix}",
                             model_file)
         arrays.append(np.array(value, float))
-    return (checked_position(arrays[0], what, model_file, fix),
+    return (checked_position(arrays[0], what, model_file, fix, MAX_MODEL_POSITION),
             unit_quaternion(arrays[1], what, model_file, fix))
 
 
