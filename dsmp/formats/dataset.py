@@ -102,11 +102,13 @@ def write_dataset(path: str | Path, dataset: Dataset, derivative_order: int,
             g.attrs["window_samples"] = np.int64(demo.window_samples)
             g.attrs["trimmed_head"] = np.int64(demo.trimmed[0])
             g.attrs["trimmed_tail"] = np.int64(demo.trimmed[1])
-            write_array(g, "t", demo.t)
+            # uncompressed: measured samples barely compress (272 MB to 220 MB for 10^6
+            # rows) and deflate was half of a large ingest's time
+            write_array(g, "t", demo.t, compress=False)
             for name in ARRAYS:
                 value = getattr(demo, name)
                 if value is not None:
-                    write_array(g, name, value)
+                    write_array(g, name, value, compress=False)
 
 
 @reader

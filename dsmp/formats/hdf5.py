@@ -344,10 +344,11 @@ def read_array(group: h5py.Group, name: str, path: str | Path) -> np.ndarray:
     return value
 
 
-def write_array(group: h5py.Group, name: str, value: np.ndarray) -> None:
-    """Write a float64 array, compressed when large (deterministic: no timestamps in chunks)."""
+def write_array(group: h5py.Group, name: str, value: np.ndarray, compress: bool = True) -> None:
+    """Write a float64 array, compressed when large and ``compress`` (deterministic: no
+    timestamps in chunks)."""
     value = np.asarray(value, dtype=np.float64)
-    if value.size >= 1024:
+    if compress and value.size >= 1024:
         group.create_dataset(name, data=value, compression="gzip", compression_opts=4,
                              shuffle=True)
     else:
