@@ -323,3 +323,22 @@ def test_dsmp_compile_runs_every_kernel(capsys) -> None:
     assert run_cli(["compile"]) == 0
     assert "later runs start without compiling" in capsys.readouterr().err
     assert kernels_cached()
+
+
+def test_ingest_reads_a_csv_piped_to_dash(tmp_path: Path) -> None:
+    """``dsmp ingest -`` reads the CSV from standard input (named ``<stdin>``); a bad one is
+    one error line naming ``<stdin>``."""
+    csv = (ROOT / "sample_data" / "katana_brick" / "demo_1.csv").read_bytes()
+    out = tmp_path / "dataset.h5"
+    done = subprocess.run([sys.executable, "-m", "dsmp", "ingest", "-", "-o", str(out)],
+                          input=csv, capture_output=True, timeout=120)
+    assert done.returncode == 0, done.stderr.decode()
+    from dsmp.formats.dataset import read_dataset
+
+    assert read_dataset(out).demos[0].source.startswith("<stdin>")
+    bad = subprocess.run([sys.executable, "-m", "dsmp", "ingest", "-", "-o",
+                          str(tmp_path / "bad.h5")], input=b"t,x,y,z\n0,1_000,0,0\n",
+                         capture_output=True, timeout=120)
+    lines = bad.stderr.decode().strip().splitlines()
+    assert bad.returncode != 0 and len(lines) == 1 and lines[0].startswith("error: <stdin>:")
+    assert not (tmp_path / "bad.h5").exists()

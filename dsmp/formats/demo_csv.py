@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from dsmp.errors import DsmpError
-from dsmp.formats.files import read_input_bytes
+from dsmp.formats.files import STDIN_NAME, read_input_bytes, read_stdin_bytes
 from dsmp.rotations import Array, axis_angle_to_quat
 
 TIME = "t"
@@ -228,7 +228,10 @@ def read_demo_csv(
     ):
         if unit not in table:
             raise DsmpError(f"unknown unit '{unit}' for {option}; use one of {', '.join(table)}")
-    raw = read_input_bytes(path, "a CSV file")  # a regular file, read once
+    if path == "-":  # the explicit stream: a CSV piped in
+        raw, path = read_stdin_bytes("a CSV file"), STDIN_NAME
+    else:
+        raw = read_input_bytes(path, "a CSV file")  # a regular file, read once
     sha256 = hashlib.sha256(raw).hexdigest()
     data = _text_bytes(raw, path)
     found = _find_header(data)

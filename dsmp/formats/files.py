@@ -86,6 +86,25 @@ def read_input_bytes(path: str | Path, what: str = "a file",
     return data
 
 
+STDIN_NAME = "<stdin>"  # how an input given as '-' is named in messages and provenance
+MAX_STDIN_BYTES = 4 * 2**30
+
+
+def read_stdin_bytes(what: str = "a file", max_bytes: int = MAX_STDIN_BYTES) -> bytes:
+    """All of standard input (an input given as ``-``), refused when it is a terminal (it
+    would wait for typing) or larger than ``max_bytes``."""
+    import sys
+
+    if sys.stdin is None or sys.stdin.isatty():
+        raise DsmpError(f"'-' reads {what} from standard input, which is a terminal; pipe or "
+                        "redirect one in (dsmp ingest - < demo.csv)", STDIN_NAME)
+    data = sys.stdin.buffer.read(max_bytes + 1)
+    if len(data) > max_bytes:
+        raise DsmpError(f"is larger than {_size(max_bytes)}; give the data as a file",
+                        STDIN_NAME)
+    return data
+
+
 def _size(n: int) -> str:
     for unit, scale in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
         if n >= scale:
