@@ -314,6 +314,38 @@ def bench_sweep() -> list[dict]:
     return rows
 
 
+def bench_cold_start() -> dict:
+    """Whole-process seconds of one short ``dsmp reproduce`` on the KATANA: with an empty
+    numba cache (cold), the first run after ``dsmp compile`` into a fresh cache, and the next
+    (warm); each cache is its own folder (``NUMBA_CACHE_DIR``), so nothing is shared."""
+    import os
+    import subprocess
+    import tempfile
+
+    dsmp = [sys.executable, "-m", "dsmp"]
+    model = ROOT / "out" / "katana_brick" / "model.h5"
+
+    def timed(argv: list[str], cache: str, out: str) -> float:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        start = time.perf_counter()
+        subprocess.run([*dsmp, *argv, *(["-o", out, "--force"] if out else [])], env=env,
+                       check=True, capture_output=True)
+        return time.perf_counter() - start
+
+    reproduce = ["reproduce", str(model), "--robot", "katana", "--duration", "2"]
+    with tempfile.TemporaryDirectory() as tmp:
+        out = str(Path(tmp) / "r.h5")
+        cold = timed(reproduce, str(Path(tmp) / "cold"), out)
+        compile_s = timed(["compile"], str(Path(tmp) / "compiled"), "")
+        first = timed(reproduce, str(Path(tmp) / "compiled"), out)
+        warm = timed(reproduce, str(Path(tmp) / "compiled"), out)
+    row = {"cold_s": cold, "compile_s": compile_s, "first_after_compile_s": first,
+           "warm_s": warm, "first_minus_warm_s": first - warm, "cold_minus_warm_s": cold - warm}
+    print(f"  cold start: cold {cold:.1f} s, after dsmp compile ({compile_s:.1f} s) "
+          f"{first:.1f} s, warm {warm:.1f} s", file=sys.stderr)
+    return row
+
+
 def markdown(results: dict) -> str:
     lines = ["| GMR state dim | K | one query (us) | vs `gmr` | with covariance (us) | vs `gmr` "
              "| batch 10k (ms) | vs `gmr` |", "|---|---|---|---|---|---|---|---|"]
@@ -377,6 +409,13 @@ def markdown(results: dict) -> str:
         speedup = f"{r['speedup']:.2f}x" if "speedup" in r else "1x"
         lines.append(f"| {r['jobs']} process{'es' if r['jobs'] > 1 else ''} | {r['rollouts']} | "
                      f"{r['wall_s']:.1f} | {r['rollouts_per_s']:.2f} | {speedup} |")
+    cs = results.get("cold_start")
+    if cs:
+        lines += ["", "| one `reproduce` (katana, 2 s), whole process | cold cache | after "
+                  "`dsmp compile` | warm | first after compile - warm |", "|---|---|---|---|---|",
+                  f"| seconds | {cs['cold_s']:.1f} | {cs['first_after_compile_s']:.1f} "
+                  f"(compile {cs['compile_s']:.1f}) | {cs['warm_s']:.1f} | "
+                  f"{cs['first_minus_warm_s']:.1f} |"]
     return "\n".join(lines)
 
 
@@ -402,6 +441,8 @@ def main() -> None:
     coupling_rows = bench_coupling()
     print("benchmarking sweeps ...", file=sys.stderr)
     sweep_rows = bench_sweep()
+    print("benchmarking the cold start ...", file=sys.stderr)
+    cold_start = bench_cold_start()
     results = {
         "machine": {"python": platform.python_version(), "processor": platform.machine(),
                     "numpy": np.__version__, "gmr": getattr(gmr, "__version__", "?")},
@@ -414,6 +455,7 @@ def main() -> None:
         "control_step": control_rows,
         "coupling": coupling_rows,
         "sweep": sweep_rows,
+        "cold_start": cold_start,
     }
     out = Path(args.output)
     tmp = out.with_suffix(".json.tmp")
