@@ -980,23 +980,32 @@ def _robot_text(d: dict[str, Any]) -> str:
 
 @cli.command()
 @click.argument("files", nargs=-1, required=True, metavar="FILE...")
-def validate(files: tuple[str, ...]) -> None:
+@click.option("--format", "fmt", default="table", show_default=True,
+              type=click.Choice(["table", "json", "csv"]),
+              help="What to print on stdout (the error lines go to stderr in every format).")
+def validate(files: tuple[str, ...], fmt: str) -> None:
     """Check files against their schemas in schemas/ (HDF5 files and demonstration CSVs).
 
     Example: dsmp validate out/katana_brick/dataset.h5 out/katana_brick/model.h5
     """
     from dsmp.validate import validate_file
 
-    bad = 0
+    rows: list[dict[str, Any]] = []
     for name in files:  # every file is checked; each bad one gets its own error line
         try:
-            kind = validate_file(name)
+            rows.append({"file": name, "valid": True, "kind": validate_file(name),
+                         "error": None})
         except DsmpError as exc:
             click.echo(f"error: {exc}", err=True)
-            bad += 1
+            rows.append({"file": name, "valid": False, "kind": None, "error": str(exc)})
             continue
-        click.echo(f"{name}: valid {kind}")
-    if bad:
+        if fmt == "table":
+            click.echo(f"{name}: valid {rows[-1]['kind']}")
+    if fmt == "json":
+        click.echo(json.dumps(rows, indent=2, sort_keys=True))
+    elif fmt == "csv":
+        click.echo(_csv(rows), nl=False)
+    if any(not r["valid"] for r in rows):
         sys.exit(1)
 
 

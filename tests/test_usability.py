@@ -342,3 +342,22 @@ def test_ingest_reads_a_csv_piped_to_dash(tmp_path: Path) -> None:
     lines = bad.stderr.decode().strip().splitlines()
     assert bad.returncode != 0 and len(lines) == 1 and lines[0].startswith("error: <stdin>:")
     assert not (tmp_path / "bad.h5").exists()
+
+
+def test_validate_reports_in_every_format(tmp_path: Path, capsys) -> None:
+    """``validate --format json|csv`` lists every file with its verdict on stdout; the error
+    lines stay on stderr and the exit is non-zero when one is bad."""
+    import csv
+    import io
+
+    good = ROOT / "tests" / "bad_inputs" / "good" / "model.h5"
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,x,y,z\n0,1_000,0,0\n")
+    capsys.readouterr()
+    assert run_cli(["validate", str(good), str(bad), "--format", "json"]) != 0
+    captured = capsys.readouterr()
+    rows = json.loads(captured.out)
+    assert [r["valid"] for r in rows] == [True, False] and rows[0]["kind"] == "dsmp-model"
+    assert captured.err.count("\n") == 1 and captured.err.startswith("error: ")
+    assert run_cli(["validate", str(good), "--format", "csv"]) == 0
+    assert list(csv.DictReader(io.StringIO(capsys.readouterr().out)))[0]["valid"] == "True"
