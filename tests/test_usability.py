@@ -360,4 +360,4 @@ def test_validate_reports_in_every_format(tmp_path: Path, capsys) -> None:
     assert [r["valid"] for r in rows] == [True, False] and rows[0]["kind"] == "dsmp-model"
     assert captured.err.count("\n") == 1 and captured.err.startswith("error: ")
     assert run_cli(["validate", str(good), "--format", "csv"]) == 0
-    assert list(csv.DictReader(io.StringIO(capsys.readouterr().out)))[0]["valid"] == "True"
+    assert next(iter(csv.DictReader(io.StringIO(capsys.readouterr().out))))["valid"] == "True"
