@@ -332,22 +332,23 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
 
 
 @cli.command()
-@click.argument("file", metavar="FILE.h5")
+@click.argument("files", nargs=-1, required=True, metavar="FILE.h5...")
 @click.option("--format", "fmt", default="table", show_default=True,
               type=click.Choice(["table", "json"]), help="What to print.")
 @click.option("--json", "as_json", is_flag=True, hidden=True, help="The same as --format json.")
-def inspect(file: str, fmt: str, as_json: bool) -> None:
-    """Summarise a dataset or model file.
+def inspect(files: tuple[str, ...], fmt: str, as_json: bool) -> None:
+    """Summarise dataset, model or rollout files (JSON: one object, or a list for several).
 
-    Example: dsmp inspect out/katana_brick/model.h5
+    Example: dsmp inspect out/katana_brick/dataset.h5 out/katana_brick/model.h5
     """
     from dsmp.summary import render_text, summarise
 
-    summary = summarise(file)
+    summaries = [summarise(f) for f in files]  # every file read before anything is printed
     if as_json or fmt == "json":
-        click.echo(json.dumps(summary, indent=2, sort_keys=True))
+        shown = summaries[0] if len(summaries) == 1 else summaries
+        click.echo(json.dumps(shown, indent=2, sort_keys=True))
     else:
-        click.echo(render_text(summary))
+        click.echo("\n\n".join(render_text(s) for s in summaries))
 
 
 @cli.command()

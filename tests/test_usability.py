@@ -284,6 +284,10 @@ def test_one_format_option_and_json_on_stdout(sample_files, tmp_path: Path, caps
     as_format = capsys.readouterr().out
     assert run_cli(["inspect", model, "--json"]) == 0
     assert capsys.readouterr().out == as_format and json.loads(as_format)
+    dataset = sample_files["katana_brick"]["dataset"]
+    assert run_cli(["inspect", dataset, model, "--format", "json"]) == 0
+    both = json.loads(capsys.readouterr().out)
+    assert [s["format"] for s in both] == ["dsmp-dataset", "dsmp-model"]
     rollout = tmp_path / "rollout.h5"
     assert run_cli(["reproduce", model, "--robot", "none", "--duration", "0.5", "-o",
                     rollout]) == 0
