@@ -26,18 +26,18 @@ import contextlib
 import json
 import os
 import shutil
-import signal
 import subprocess
 import tomllib
 from collections.abc import Iterator
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import h5py
 import pytest
+from conftest import run_captured as run
+from conftest import time_limit
 
-from tests.test_bad_inputs import CORPUS, OUT, run, snapshot
+from tests.test_bad_inputs import CORPUS, OUT, snapshot
 
 COMMANDS = CORPUS / "commands"
 HANG_GUARD_S = 60
@@ -138,19 +138,6 @@ def apply(step: list[Any], root: Path, mounts: list[Path]) -> None:
         raise AssertionError(f"unknown setup step {kind!r}")
 
 
-@contextlib.contextmanager
-def hang_guard(seconds: int) -> Iterator[None]:
-    """Fail (instead of blocking the suite) if the command runs longer than ``seconds``."""
-    def expire(_signum: int, _frame: FrameType | None) -> None:
-        raise TimeoutError(f"no answer within {seconds} s: a hang")
-
-    previous = signal.signal(signal.SIGALRM, expire)
-    signal.alarm(seconds)
-    try:
-        yield
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, previous)
 
 
 @pytest.fixture
@@ -178,7 +165,7 @@ def test_bad_command(case: dict[str, Any], corpus: tuple[Path, list[Path]],
     for step in case.get("setup", []):
         apply(step, root, mounts)
     before = _files(root)
-    with hang_guard(HANG_GUARD_S):
+    with time_limit(HANG_GUARD_S):
         code, out, err = run([str(a) for a in case["argv"]], capsys)
     assert "Traceback" not in err, err
     assert code != 0, f"exit 0; stderr={err!r}"

@@ -21,8 +21,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
-
-from dsmp.cli import main
+from conftest import run_captured
 
 CORPUS = Path(__file__).resolve().parent / "bad_inputs"
 OUT = "out"
@@ -95,16 +94,7 @@ def snapshot(root: Path) -> dict[str, bytes]:
             if p.is_file()}
 
 
-def run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    """Run ``dsmp`` in-process; only ``SystemExit`` may leave it."""
-    capsys.readouterr()
-    try:
-        main(argv)
-        code = 0
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else 1
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
+run = run_captured  # in-process: exit code, stdout, stderr
 
 
 @pytest.fixture

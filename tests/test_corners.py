@@ -21,9 +21,7 @@ from __future__ import annotations
 import json
 import math
 import re
-import signal
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,6 +29,7 @@ from typing import Any
 import h5py
 import numpy as np
 import pytest
+from conftest import time_limit
 from test_cli_errors import assert_user_error
 
 from dsmp.cli import main
@@ -243,19 +242,6 @@ def rollout_result(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     return arrays, attrs["summary"]
 
 
-@contextmanager
-def time_limit(seconds: int, what: str) -> Iterator[None]:
-    """Fail (instead of hanging the suite) when a command runs longer than ``seconds``."""
-    def stop(signum: int, frame: object) -> None:
-        raise TimeoutError(f"{what} did not finish within {seconds} s")
-
-    previous = signal.signal(signal.SIGALRM, stop)
-    signal.alarm(seconds)
-    try:
-        yield
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, previous)
 
 
 @dataclass

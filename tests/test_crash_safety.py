@@ -18,7 +18,7 @@ from pathlib import Path
 
 import h5py
 import pytest
-from conftest import SAMPLE
+from conftest import SAMPLE, run_captured
 
 from dsmp.cli import main
 
@@ -26,13 +26,8 @@ HINT = "pass --force to replace it (the old one stays until the new one is compl
 
 
 def run(argv: list[str | Path], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
-    capsys.readouterr()
-    try:
-        main([str(a) for a in argv])
-        code = 0
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else 1
-    return code, capsys.readouterr().err
+    code, _, err = run_captured(argv, capsys)
+    return code, err
 
 
 def temporaries(folder: Path) -> list[Path]:

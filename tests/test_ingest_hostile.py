@@ -19,11 +19,11 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from conftest import run_captured
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import dsmp.formats.demo_csv as demo_csv
-from dsmp.cli import main
 from dsmp.demonstrations import PLAUSIBLE, IngestOptions, Plausibility, process_demonstrations
 from dsmp.derivatives import local_polynomial_fit
 from dsmp.errors import DsmpError
@@ -35,16 +35,7 @@ ROBOTTASKS = ROOT.parent / "shared" / "data" / "robottasks"  # real Franka demon
 HEADER = "t,x,y,z,qw,qx,qy,qz"
 
 
-def run(argv: list[str | Path], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    """Run ``dsmp`` in-process: (exit code, stdout, stderr)."""
-    capsys.readouterr()
-    try:
-        main([str(a) for a in argv])
-        code = 0
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else 1
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
+run = run_captured  # in-process: exit code, stdout, stderr
 
 
 def fails(argv: list[str | Path], capsys: pytest.CaptureFixture[str], out: Path) -> str:
