@@ -136,7 +136,7 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
     )
     from dsmp.formats.dataset import Dataset, write_dataset
     from dsmp.formats.demo_csv import read_demo_csv
-    from dsmp.formats.hdf5 import check_output_path
+    from dsmp.formats.files import check_output_path
 
     check_output_path(output, [f for f in csv_files if f != "-"], force)
     # (option, value, accepted, what it must be, its default)
@@ -292,7 +292,7 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
     Example: dsmp fit out/katana_brick/dataset.h5 -o out/katana_brick/model.h5 --seed 1
     """
     from dsmp.formats.dataset import read_dataset
-    from dsmp.formats.hdf5 import check_output_path
+    from dsmp.formats.files import check_output_path
     from dsmp.formats.model import write_model
     from dsmp.learn.fit import fit_options, fit_policy
 
@@ -684,7 +684,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         return result
 
     if n_starts is not None:
-        from dsmp.formats.hdf5 import atomic_directory
+        from dsmp.formats.files import atomic_directory
         from dsmp.sweep import run_jobs
 
         jobs = [rp.RolloutJob(policy, robot, ee_frame, q_start, (tp, tq), options, loaded)

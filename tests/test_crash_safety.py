@@ -151,7 +151,7 @@ WRITER = textwrap.dedent("""
     import sys, time
     from pathlib import Path
     import h5py, numpy as np
-    from dsmp.formats.hdf5 import atomic_output
+    from dsmp.formats.files import atomic_output
     with atomic_output(sys.argv[1]) as tmp, h5py.File(tmp, "w") as f:
         f["a"] = np.zeros(1000)
         f.flush()
@@ -175,7 +175,7 @@ def test_sigkill_mid_write_keeps_the_old_file(tmp_path: Path) -> None:
     kill_group(proc)
     assert target.read_bytes() == old
     assert temporaries(tmp_path) == left  # the dead writer's temporary is still there
-    from dsmp.formats.hdf5 import atomic_output
+    from dsmp.formats.files import atomic_output
 
     with atomic_output(target) as tmp:
         tmp.write_bytes(b"new")
@@ -187,7 +187,7 @@ def test_a_live_writers_temporary_is_left_alone(tmp_path: Path) -> None:
     target = tmp_path / "out.json"
     mine = tmp_path / f".out.json.{os.getpid()}.abc123.tmp"
     mine.write_text("in progress")
-    from dsmp.formats.hdf5 import atomic_output
+    from dsmp.formats.files import atomic_output
 
     with atomic_output(target) as tmp:
         tmp.write_text("{}")

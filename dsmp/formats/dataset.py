@@ -32,8 +32,8 @@ import numpy as np
 from dsmp.demonstrations import Demonstration
 from dsmp.derivatives import METHOD_NAME
 from dsmp.errors import DsmpError
+from dsmp.formats.files import atomic_output
 from dsmp.formats.hdf5 import (
-    atomic_output,
     create_hdf5,
     open_dsmp,
     provenance_of,

@@ -1,4 +1,5 @@
-"""Shared HDF5 plumbing: atomic writes, format checks, and a structural description.
+"""Shared HDF5 plumbing: in-memory writing, format checks, declared sizes, and a structural
+description (atomic, exclusive outputs are :mod:`dsmp.formats.files`).
 
 Every dsmp HDF5 file carries root attributes ``format`` (``dsmp-dataset``, ``dsmp-model``),
 ``format_version``, ``dsmp_version`` and ``created``.  :func:`describe` turns a file's tree
@@ -23,15 +24,7 @@ import numpy as np
 
 from dsmp import __version__
 from dsmp.errors import DsmpError
-from dsmp.formats.files import (  # noqa: F401  (re-exported for the format modules)
-    REPLACE_HINT,
-    atomic_directory,
-    atomic_output,
-    check_output_path,
-    regular_input,
-    remove_stale_temporaries,
-    write_bytes,
-)
+from dsmp.formats.files import regular_input, write_bytes
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 

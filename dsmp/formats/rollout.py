@@ -32,8 +32,8 @@ import h5py
 import numpy as np
 
 from dsmp.errors import DsmpError
+from dsmp.formats.files import atomic_output
 from dsmp.formats.hdf5 import (
-    atomic_output,
     create_hdf5,
     finite_number,
     open_dsmp,
