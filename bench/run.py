@@ -6,8 +6,14 @@
   ``GaussianMixture`` with its default initialisation at the same K; our EM against the
   ``gmr`` package's EM; fit time against the number of samples (1k to 100k: the slope);
 * one DS query per stability mode, against plain GMR;
-* the control step on ur5, panda and kinova (pose read to joint command, every step timed):
-  the compiled step against the same step in NumPy and against ``qpsolvers.solve_qp`` per call;
+* the control step on ur5, panda and kinova (pose read to joint command, every call of
+  ``dsmp.Controller.step`` timed): the compiled one-call step against the step built of parts
+  with OSQP, against ``qpsolvers.solve_qp`` per call and against the NumPy loop; a loop
+  iteration with the simulation, compiled against step by step;
+* ``dsmp reproduce``'s simulated step as a black box (whole processes), compiled loop against
+  ``--qp-solver osqp``;
+* the fit of each RoboTasks9 task with ``dsmp fit``'s defaults (when the data are there);
+* the cold start: ``dsmp reproduce`` with an empty kernel cache, after ``dsmp compile``, warm;
 * coupled against sequential position/orientation control (simulated time to the target);
 * sweeps: rollouts per second of 5 s reproductions on 1 and 2 processes.
 
@@ -19,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import platform
 import statistics
 import sys
@@ -205,8 +212,29 @@ def bench_stable_query(workdir: Path) -> list[dict]:
     return rows
 
 
+def _timed_steps(controller, q0: np.ndarray, steps: int = 500, repeats: int = 5) -> np.ndarray:
+    """Seconds of each ``controller.step(q)`` call (pose read to joint command) along
+    ``repeats`` rollouts of ``steps`` steps from ``q0`` (the joints integrated in between)."""
+    times = []
+    for _ in range(repeats):
+        q = q0.copy()
+        controller.policy.reset()
+        for _ in range(steps):
+            start = time.perf_counter()
+            v = controller.step(q)
+            times.append(time.perf_counter() - start)
+            q = controller.integrate(q, v)
+    return np.asarray(times)
+
+
 def bench_control_step(workdir: Path) -> list[dict]:
-    """One iteration of the Table I loop (both DS, kinematics, Jacobian, QP, integration)."""
+    """Pose read to joint command (``dsmp.Controller.step``: kinematics, Jacobian, both DS with
+    their covariances, the QP data, the QP, the safe-command check), every call timed, on
+    three arms: the compiled one-call step (active-set QP) against the same step assembled
+    from its parts with a persistent OSQP, against ``qpsolvers.solve_qp`` per call and against
+    the NumPy reference loop; and a loop iteration with the simulation (recording, stall
+    monitor): the compiled loop against the step-by-step one with OSQP."""
+    from dsmp.api import Controller, Policy
     from dsmp.formats.model import write_model
     from dsmp.robots import load_robot, random_configuration
     from dsmp.sim import reproduce as rp
@@ -223,32 +251,105 @@ def bench_control_step(workdir: Path) -> list[dict]:
         p, quat, _ = kin.pose_and_jacobian(q0)
         tp, tq = rp.target_for_start(p, quat, *rp.relative_start(policy))
         row: dict = {"robot": robot, "nv": kin.nv}
-        variants = (("persistent_osqp", "osqp", True), ("numpy_step", "osqp", False),
-                    ("qpsolvers_osqp", "qpsolvers:osqp", True))
-        for _, solver, compiled in variants:  # warm-up: imports, compilation, caches
-            run(policy, kin, q0, tp, tq, LoopOptions(duration=0.1, qp_solver=solver,
-                                                     compiled=compiled))
-        for label, solver, compiled in variants:
-            options = LoopOptions(duration=1.0, qp_solver=solver, compiled=compiled)
-            per_step = []
-            for _ in range(5):  # the median of 5 rollouts of 500 steps; per-step percentiles
-                start = time.perf_counter()
+        for label, solver in (("compiled", "active-set"), ("osqp", "osqp"),
+                              ("qpsolvers_osqp", "qpsolvers:osqp")):
+            controller = Controller(Policy(policy, tp, tq), robot=robot, qp_solver=solver)
+            _timed_steps(controller, q0, 50, 1)  # warm-up: imports, compilation, caches
+            times = _timed_steps(controller, q0)
+            row[f"{label}_p50_us"] = float(np.median(times) * 1e6)
+            row[f"{label}_p99_us"] = float(np.percentile(times, 99) * 1e6)
+        loops = (("loop_compiled", LoopOptions(duration=1.0, position_tolerance=0.0)),
+                 ("loop_osqp", LoopOptions(duration=1.0, position_tolerance=0.0,
+                                           qp_solver="osqp")),
+                 ("loop_numpy", LoopOptions(duration=1.0, position_tolerance=0.0,
+                                            qp_solver="osqp", compiled=False)))
+        for label, options in loops:
+            run(policy, kin, q0, tp, tq, options)  # warm-up
+            per_step, control = [], []
+            for _ in range(5):  # the median of 5 rollouts of 500 steps
                 rollout = run(policy, kin, q0, tp, tq, options)
-                per_step.append((time.perf_counter() - start) / len(rollout.time))
-            qp = np.asarray(rollout.qp_time)
-            control = np.asarray(rollout.step_time)  # pose read to command, every step
+                per_step.append(rollout.wall_time / len(rollout.time))
+                control += rollout.step_time
             row[f"{label}_step_us"] = float(np.median(per_step) * 1e6)
-            row[f"{label}_control_p50_us"] = float(np.median(control) * 1e6)
-            row[f"{label}_control_p99_us"] = float(np.percentile(control, 99) * 1e6)
-            row[f"{label}_qp_p50_us"] = float(np.median(qp) * 1e6)
-            row[f"{label}_qp_p99_us"] = float(np.percentile(qp, 99) * 1e6)
-        row["step_ratio"] = row["qpsolvers_osqp_step_us"] / row["persistent_osqp_step_us"]
-        row["numpy_ratio"] = row["numpy_step_step_us"] / row["persistent_osqp_step_us"]
+            if label == "loop_numpy":  # pose to command in the NumPy loop, every step
+                row["numpy_p50_us"] = float(np.median(control) * 1e6)
+        row["qpsolvers_ratio"] = row["qpsolvers_osqp_p50_us"] / row["compiled_p50_us"]
+        row["osqp_ratio"] = row["osqp_p50_us"] / row["compiled_p50_us"]
+        row["numpy_ratio"] = row["numpy_p50_us"] / row["compiled_p50_us"]
+        row["loop_ratio"] = row["loop_osqp_step_us"] / row["loop_compiled_step_us"]
         rows.append(row)
-        print(f"  control step {robot}: {row['persistent_osqp_step_us']:.0f} us per step "
-              f"(QP p50 {row['persistent_osqp_qp_p50_us']:.0f} us), NumPy step "
-              f"{row['numpy_step_step_us']:.0f} us, qpsolvers per call "
-              f"{row['qpsolvers_osqp_step_us']:.0f} us", file=sys.stderr)
+        print(f"  control step {robot}: compiled {row['compiled_p50_us']:.1f} us "
+              f"(p99 {row['compiled_p99_us']:.0f}), parts + OSQP {row['osqp_p50_us']:.0f} us, "
+              f"qpsolvers {row['qpsolvers_osqp_p50_us']:.0f} us, NumPy {row['numpy_p50_us']:.0f}"
+              f" us; loop step {row['loop_compiled_step_us']:.1f} us against "
+              f"{row['loop_osqp_step_us']:.0f} us", file=sys.stderr)
+    return rows
+
+
+def bench_black_box_step() -> dict:
+    """Whole-process cost of a simulated step of ``dsmp reproduce`` on the UR5 (KATANA model):
+    a run that settles for 20 s after its arrival minus one that stops at the arrival, divided
+    by the steps between (start-up, fitting the target, the writing of the file cancel); the
+    default (compiled loop) against ``--qp-solver osqp`` (step by step), in the same run."""
+    import os
+    import subprocess
+    import tempfile
+
+    model = ROOT / "out" / "katana_brick" / "model.h5"
+    base = [sys.executable, "-m", "dsmp", "reproduce", str(model), "--robot", "ur5",
+            "--duration", "40"]
+    row: dict = {"robot": "ur5", "settle_s": 20.0}
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, extra in (("compiled", []), ("osqp", ["--qp-solver", "osqp"])):
+            walls, steps = {}, {}
+            for settle in (0.0, 20.0):
+                out = str(Path(tmp) / f"{label}{settle}.h5")
+                argv = [*base, *extra, "--settle", str(settle), "-o", out, "--force"]
+                best = math.inf
+                for _ in range(3):  # the fastest of 3: the least disturbed by neighbours
+                    start = time.perf_counter()
+                    subprocess.run(argv, check=True, capture_output=True, env=os.environ)
+                    best = min(best, time.perf_counter() - start)
+                walls[settle] = best
+                from dsmp.formats.rollout import read_rollout
+
+                steps[settle] = len(read_rollout(out)[0]["time"])
+            row[f"{label}_step_us"] = (walls[20.0] - walls[0.0]) / (steps[20.0] - steps[0.0]) * 1e6
+            row[f"{label}_steps"] = steps[20.0] - steps[0.0]
+    row["ratio"] = row["osqp_step_us"] / row["compiled_step_us"]
+    print(f"  black-box step (dsmp reproduce, ur5): {row['compiled_step_us']:.1f} us, "
+          f"--qp-solver osqp {row['osqp_step_us']:.0f} us", file=sys.stderr)
+    return row
+
+
+def bench_robottasks_fit(data: Path) -> list[dict]:
+    """``dsmp fit``'s defaults on each RoboTasks9 task (demonstrations 0-5, as
+    ``make bench-robottasks``), wall time of one fit in this process; empty without the data."""
+    if not data.is_dir():
+        print(f"  RoboTasks9 fit: no data folder {data}; skipped", file=sys.stderr)
+        return []
+    sys.path.insert(0, str(ROOT / "bench"))
+    import robottasks
+
+    from dsmp.learn.fit import fit_options
+
+    rows = []
+    for task in robottasks.TASKS:
+        path = data / f"{task}.npy"
+        if not path.exists():
+            continue
+        dataset = robottasks.make_dataset(robottasks.raw_demos(robottasks.load_task(path),
+                                                               robottasks.TRAIN, task))
+        times = []
+        for _ in range(3):
+            start = time.perf_counter()
+            policy = fit_policy(dataset, fit_options(seed=1))
+            times.append(time.perf_counter() - start)
+        rows.append({"task": task, "samples": dataset.n_samples,
+                     "fit_s": statistics.median(times),
+                     "position_K": policy.position.gmr.n_components,
+                     "orientation_K": policy.orientation.gmr.n_components})
+        print(f"  fit {task}: {rows[-1]['fit_s']:.2f} s", file=sys.stderr)
     return rows
 
 
@@ -385,17 +486,30 @@ def markdown(results: dict) -> str:
     for r in results.get("stable_query", []):
         lines.append(f"| stability {r['stability']}, Lyapunov {r['lyapunov']} | "
                      f"{r['query_us']:.1f} | {r['ratio_vs_plain_gmr']:.2f}x |")
-    lines += ["", "| control step | nv | pose to command p50 / p99 (us) | QP p50 / p99 (us) "
-              "| loop iteration with simulation (us) | NumPy step (us) | ratio "
-              "| qpsolvers per call (us) | ratio |", "|---|---|---|---|---|---|---|---|---|"]
+    lines += ["", "| pose to command, `Controller.step` | nv | compiled p50 / p99 (us) "
+              "| parts + OSQP (us) | ratio | `qpsolvers` per call (us) | ratio | NumPy (us) "
+              "| ratio | loop step, compiled (us) | step by step, OSQP (us) | ratio |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results.get("control_step", []):
         lines.append(
-            f"| {r['robot']} | {r['nv']} | {r['persistent_osqp_control_p50_us']:.0f} / "
-            f"{r['persistent_osqp_control_p99_us']:.0f} | "
-            f"{r['persistent_osqp_qp_p50_us']:.0f} / {r['persistent_osqp_qp_p99_us']:.0f} | "
-            f"{r['persistent_osqp_step_us']:.0f} | {r['numpy_step_step_us']:.0f} | "
-            f"{r['numpy_ratio']:.1f}x | {r['qpsolvers_osqp_step_us']:.0f} | "
-            f"{r['step_ratio']:.1f}x |")
+            f"| {r['robot']} | {r['nv']} | {r['compiled_p50_us']:.1f} / "
+            f"{r['compiled_p99_us']:.0f} | {r['osqp_p50_us']:.0f} | {r['osqp_ratio']:.1f}x | "
+            f"{r['qpsolvers_osqp_p50_us']:.0f} | {r['qpsolvers_ratio']:.0f}x | "
+            f"{r['numpy_p50_us']:.0f} | {r['numpy_ratio']:.0f}x | "
+            f"{r['loop_compiled_step_us']:.1f} | {r['loop_osqp_step_us']:.0f} | "
+            f"{r['loop_ratio']:.1f}x |")
+    bb = results.get("black_box_step")
+    if bb:
+        lines += ["", "| `dsmp reproduce` on the UR5, per simulated step (whole process) "
+                  "| default (compiled loop) | `--qp-solver osqp` (step by step) | ratio |",
+                  "|---|---|---|---|",
+                  f"| us | {bb['compiled_step_us']:.1f} | {bb['osqp_step_us']:.0f} | "
+                  f"{bb['ratio']:.1f}x |"]
+    rf = results.get("robottasks_fit")
+    if rf:
+        lines += ["", "| RoboTasks9 fit, `dsmp fit` defaults | " + " | ".join(
+            r["task"] for r in rf) + " |", "|---|" + "---|" * len(rf),
+            "| seconds | " + " | ".join(f"{r['fit_s']:.2f}" for r in rf) + " |"]
     lines += ["", "| time to reach 2 mm / 1 deg (simulated s) | robot | coupled | sequential |",
               "|---|---|---|---|"]
     for r in results.get("coupling", []):
@@ -423,6 +537,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--output", default=str(ROOT / "bench" / "results.json"))
     parser.add_argument("--quick", action="store_true", help="fewer repeats, smaller batches")
+    parser.add_argument("--robottasks", type=Path, default=ROOT.parent / "shared" / "data" /
+                        "robottasks", help="RoboTasks9 folder (the fit benchmark)")
     args = parser.parse_args()
     workdir = ROOT / "bench" / "results"
     workdir.mkdir(parents=True, exist_ok=True)
@@ -441,6 +557,10 @@ def main() -> None:
     coupling_rows = bench_coupling()
     print("benchmarking sweeps ...", file=sys.stderr)
     sweep_rows = bench_sweep()
+    print("benchmarking dsmp reproduce's step as a black box ...", file=sys.stderr)
+    black_box = bench_black_box_step()
+    print("benchmarking the RoboTasks9 fit ...", file=sys.stderr)
+    robottasks_fit = bench_robottasks_fit(args.robottasks)
     print("benchmarking the cold start ...", file=sys.stderr)
     cold_start = bench_cold_start()
     results = {
@@ -455,6 +575,8 @@ def main() -> None:
         "control_step": control_rows,
         "coupling": coupling_rows,
         "sweep": sweep_rows,
+        "black_box_step": black_box,
+        "robottasks_fit": robottasks_fit,
         "cold_start": cold_start,
     }
     out = Path(args.output)

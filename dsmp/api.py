@@ -124,8 +124,8 @@ class Controller:
 
     def __init__(self, policy: Policy | str | Path, robot: str = "ur5",
                  ee_frame: str | None = None, dt: float = 0.002, ik: str = "qp",
-                 qp_solver: str = "osqp", motor_lag: float = 0.0) -> None:
-        from dsmp.control.ik import make_ik
+                 qp_solver: str = "active-set", motor_lag: float = 0.0) -> None:
+        from dsmp.control.ik import ACTIVE_SET, make_ik
         from dsmp.sim.kinematics import ArmKinematics
         from dsmp.sim.reproduce import check_control_period, load_kinematics
 
@@ -140,6 +140,14 @@ class Controller:
         self.kinematics, self.dt, self.motor_lag = kin, dt, motor_lag
         self._ik = make_ik(ik, kin.joints, dt, qp_solver)
         self.last_ok = True
+        self._fast = None
+        if ik == "qp" and qp_solver == ACTIVE_SET:  # the whole step in one compiled call
+            from dsmp.sim.fast_loop import FastLoop
+            from dsmp.sim.loop import _BRANCH_HYSTERESIS, COVARIANCE_FLOOR, LoopOptions
+
+            self._fast = FastLoop(kin, self.policy._task, self._ik,
+                                  LoopOptions(dt=dt, motor_lag=motor_lag), _BRANCH_HYSTERESIS,
+                                  COVARIANCE_FLOOR, 0.0, None, False)
 
     @property
     def nq(self) -> int:
@@ -165,11 +173,20 @@ class Controller:
         q = np.asarray(q, float)
         if q.shape != (self.nq,) or not np.all(np.isfinite(q)):
             raise ValueError(f"q must be {self.nq} finite numbers")
+        applied = np.zeros(self.nv) if joint_velocity is None else np.asarray(joint_velocity,
+                                                                                float)
+        if self._fast is not None:
+            policy, zero = self.policy, np.zeros(3)
+            self._fast.load(q, applied, policy.target_position, policy.target_quaternion,
+                            policy._prev, zero if target_velocity is None else target_velocity,
+                            zero if target_angular_velocity is None
+                            else target_angular_velocity, False, True, None)
+            velocity, self.last_ok = self._fast.command()
+            policy._prev = self._fast.relative_quaternion()
+            return velocity
         p, quat, jac = self.kinematics.pose_and_jacobian(q)
         twist = self.policy.twist(p, quat, target_velocity, target_angular_velocity)
         theta = self.kinematics.theta(q)
-        applied = np.zeros(self.nv) if joint_velocity is None else np.asarray(joint_velocity,
-                                                                                float)
         limit = lagged_limit_theta(theta, applied, self.motor_lag, self.dt)
         result = self._ik.solve(IkTask(jac, twist.linear, twist.angular, twist.linear_weight,
                                        twist.angular_weight, limit), theta)

@@ -508,6 +508,10 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
               help="Seconds to run on after the first reach (to record the steady state).")
 @click.option("--require-success", is_flag=True,
               help="Exit non-zero (the files still written) when a rollout did not converge.")
+@click.option("--format", "fmt", default="table", show_default=True,
+              type=click.Choice(["table", "json"]),
+              help="json: also print the rollout's summary (a sweep: its summary.json) on "
+                   "stdout.")
 @click.option("--scenario", default=None,
               help="Perturbation scenario (TOML, schemas/scenario.schema.json).")
 @click.option("--perturb", default=None, type=click.Choice(["random"]),
@@ -519,8 +523,9 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
 @click.option("--coupling", default="coupled", show_default=True,
               type=click.Choice(["coupled", "sequential"]),
               help="coupled (the paper) or sequential (position first, then orientation).")
-@click.option("--qp-solver", default="osqp", show_default=True,
-              help="osqp (persistent, warm-started) or any solver qpsolvers offers.")
+@click.option("--qp-solver", default="active-set", show_default=True,
+              help="active-set (exact, compiled with the whole loop), osqp (persistent, "
+                   "warm-started) or any solver qpsolvers offers.")
 @click.option("--motor-lag", default=0.0, show_default=True, type=opt.non_negative(10.0, "s"),
               help="First-order lag (s) of the joints behind the command.")
 @click.option("--recovery", default="home", show_default=True,
@@ -543,7 +548,8 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
 def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
               target_pose: str | None, start_q: str | None, start_pose: str | None, dt: float,
               duration_text: str, pos_tol: float, ori_tol: float, settle: float,
-              require_success: bool, scenario: str | None, perturb: str | None, seed: int, ik: str,
+              require_success: bool, fmt: str, scenario: str | None, perturb: str | None,
+              seed: int, ik: str,
               coupling: str, qp_solver: str, motor_lag: float, recovery: str,
               position_only: bool, n_starts: int | None, factor: float, n_jobs: int | None,
               dask_address: str | None, force: bool) -> None:
@@ -593,7 +599,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                         f"{MIN_DT:g} s): raise --dt or lower --duration")
     if scenario and perturb:
         raise DsmpError("give --scenario or --perturb random, not both")
-    if qp_solver != "osqp":
+    if qp_solver not in ("active-set", "osqp"):
         import qpsolvers
 
         if qp_solver.removeprefix("qpsolvers:") not in qpsolvers.available_solvers:
@@ -710,6 +716,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                       "rollouts": results}
             (folder / "summary.json").write_text(json.dumps(report, indent=2, sort_keys=True)
                                                  + "\n", encoding="utf-8")
+        if fmt == "json":
+            click.echo(json.dumps(report, indent=2, sort_keys=True))
         click.echo(f"wrote {output}/: {converged} of {n_starts} rollouts converged, "
                    f"{report['joint_limit_violations']} limit violations, "
                    f"{report['qp_failures']} QP fallbacks", err=True)
@@ -727,6 +735,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     note_first_compile()
     rollout = run(policy, kin, q0, tp, tq, options, loaded)
     result = save(q0, output, rollout.arrays(), rollout.events, summary(rollout, options))
+    if fmt == "json":
+        click.echo(json.dumps({"file": str(output), **result}, indent=2, sort_keys=True))
     state = (f"converged in {result['duration_s']:.2f} s" if result["converged"] else
              f"did not converge in {result['duration_s']:.2f} s ({describe_outcome(result)})")
     click.echo(

@@ -28,6 +28,20 @@ def synthetic_demonstrations(n: int = 3, samples: int = 120) -> list[np.ndarray]
     return demos
 
 
+def run_loop(policy, kin, q0: np.ndarray) -> None:
+    """A short reproduction on the arm with a push and a moving target: the compiled loop's
+    stretches, its single steps and the stall monitor."""
+    from dsmp.sim.loop import LoopOptions, run
+    from dsmp.sim.scenario import Push, Scenario, TargetMotion
+
+    p, quat, _ = kin.pose_and_jacobian(q0)
+    scenario = Scenario("compile", events=(Push(time=0.02, displacement=(0.0, 0.0, 0.005)),
+                                TargetMotion(time=0.04, duration=0.02,
+                                             velocity=(0.01, 0.0, 0.0))))
+    run(policy, kin, q0, p + np.array([0.02, 0.0, 0.0]), quat, LoopOptions(duration=0.1),
+        scenario)
+
+
 def compile_kernels(robot: str = "katana") -> float:
     """Run every compiled kernel once; return the seconds it took (small when cached)."""
     from dsmp.api import Controller
@@ -42,6 +56,7 @@ def compile_kernels(robot: str = "katana") -> float:
                              np.full(controller.nv, 0.1), 1.0)
     for _ in range(3):
         q = controller.integrate(q, controller.step(q))
+    run_loop(learner.model_, controller.kinematics, q)
     for ds in learner.model_.systems:
         region_of_applicability(ds, 2.0, 4, 0, time_budget=0.05)
     return time.perf_counter() - started

@@ -18,6 +18,19 @@ from dsmp.formats.hdf5 import file_format, reader
 BYTES_PER_FLOAT = 8
 
 
+def _step_cost(s: dict) -> str:
+    """The loop's cost per step and the QP's solve times, as far as the rollout records them
+    (files from before ``loop_step_us`` have only the QP times)."""
+    parts = []
+    if s.get("loop_step_us") is not None:
+        parts.append(f"{s['loop_step_us']:.0f} us per simulated step")
+    qp = s.get("qp_time_us") or {}
+    if qp.get("p50") is not None:
+        parts.append(f"QP p50 {qp['p50']:.0f} us, p99 {qp['p99']:.0f} us (steps timed one by "
+                     "one)")
+    return "; ".join(parts) or "not timed"
+
+
 @reader
 def summarise(path: str | Path) -> dict[str, Any]:
     """A JSON-able summary of a dsmp dataset or model file."""
@@ -171,8 +184,7 @@ def render_text(summary: dict[str, Any]) -> str:
         lines.append(
             f"  {state}; final error {s['final_position_error_m'] * 1000:.2f} mm, "
             f"{s['final_orientation_error_deg']:.2f} deg; {s['qp_failures']} QP fallbacks, "
-            f"{s['joint_limit_violations']} joint-limit violations; QP p50 "
-            f"{s['qp_time_us']['p50']:.0f} us, p99 {s['qp_time_us']['p99']:.0f} us")
+            f"{s['joint_limit_violations']} joint-limit violations; {_step_cost(s)}")
         return "\n".join(lines)
     if summary["format"] == dataset_format.FORMAT:
         dims = []

@@ -27,6 +27,7 @@ def comparable(folder: Path) -> tuple[dict, dict]:
     arrays = {}
     for entry in report["rollouts"]:
         entry.pop("qp_time_us")
+        entry.pop("loop_step_us")
         data, _ = read_rollout(folder / entry["file"])
         data.pop("qp_time")
         arrays[entry["file"]] = data

@@ -20,7 +20,10 @@ the range ``theta_0`` (at half way it is ``2^-8`` of its boundary value).  ``lam
 it against the task terms (``centering_weight`` x the mean weight of the weaker task term).
 Continuous joints have no boundary and no centering.
 
-Solvers: ``QpIk`` keeps one ``osqp.OSQP`` problem for a whole rollout (set up once with the
+Solvers: ``QpIk`` with ``solver="active-set"`` (the default) solves the box-constrained QP
+exactly with a compiled primal active-set method warm-started from the last step's solution
+(:mod:`dsmp.control.box_qp`; the compiled loop calls the same function); ``"osqp"`` keeps one
+``osqp.OSQP`` problem for a whole rollout (set up once with the
 dense upper-triangular pattern of ``P`` and ``A = I``, then updated and warm-started every
 step); ``solver=`` any other name (``daqp``, or ``qpsolvers:osqp`` for OSQP rebuilt every
 call) solves each step with ``qpsolvers.solve_qp``.  Baselines the
@@ -39,10 +42,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.sparse as sp
 
+from dsmp.control.box_qp import solve_box_qp
 from dsmp.control.qp_kernel import qp_data
 from dsmp.rotations import Array
 
 OSQP_INFINITY = 1e30
+ACTIVE_SET = "active-set"  # the compiled exact solver (dsmp.control.box_qp), the default
 CENTERING_POWER = 8
 CENTERING_FLOOR = 1e-3
 
@@ -189,7 +194,7 @@ class _Objective:
 class QpIk:
     """Eq. 9-10 with hard limits, one persistent warm-started OSQP problem (or qpsolvers)."""
 
-    def __init__(self, joints: JointSpace, dt: float, solver: str = "osqp",
+    def __init__(self, joints: JointSpace, dt: float, solver: str = "active-set",
                  centering_weight: float = 1e-2, centering_gain: float = 1.0,
                  centering: str = "nullspace", compiled: bool = True) -> None:
         # finite velocity bounds, so every step's box is finite for the solvers
@@ -202,6 +207,7 @@ class QpIk:
         self._bounded = joints.bounded.astype(np.bool_)
         self._osqp = None
         self._rows = self._cols = np.zeros(0, dtype=np.int64)
+        self.warm = np.zeros(n)  # the last solution: the active-set solver's warm start
         if solver == "osqp":
             import osqp
 
@@ -240,7 +246,13 @@ class QpIk:
         if not math.isfinite(float(px.sum() + q.sum())):
             return IkResult(np.zeros(self.n), False, "invalid data", 0.0)
         start = time.perf_counter()
-        if self._osqp is not None:
+        if self.solver == ACTIVE_SET:
+            x, code, _ = solve_box_qp(p, q, lower, upper, self.warm, 10 * self.n + 20)
+            elapsed = time.perf_counter() - start
+            ok = code <= 1  # solved, or the iteration cap's best feasible point
+            status = "solved" if code == 0 else ("iteration cap" if code == 1 else
+                                                  "invalid data")
+        elif self._osqp is not None:
             solver = self._ext  # the extension object: no per-call Python wrapping
             solver.update_data_vec(q=q, l=lower, u=upper)  # finite: velocity limits bound both
             solver.update_data_mat(P_x=px, P_i=None, A_x=None, A_i=None)
@@ -265,6 +277,8 @@ class QpIk:
             ok = bool(np.all(np.isfinite(x)))
             if ok:  # the solver's tolerance must not cross a limit
                 x = np.clip(x, lower, upper)
+                if self.solver == ACTIVE_SET:
+                    self.warm = x
         if not ok:
             return IkResult(np.zeros(self.n), False, status, elapsed)
         return IkResult(x, True, status, elapsed)
@@ -319,7 +333,7 @@ def clip_to_limits(v: Array, theta: Array, joints: JointSpace, dt: float) -> Arr
     return out
 
 
-def make_ik(kind: str, joints: JointSpace, dt: float, solver: str = "osqp",
+def make_ik(kind: str, joints: JointSpace, dt: float, solver: str = ACTIVE_SET,
             centering_weight: float = 1e-2, centering: str = "nullspace",
             compiled: bool = True) -> QpIk | ClipIk | PinvIk:
     """``kind``: ``qp`` (Eq. 9-10 with hard limits), ``clip`` or ``pinv`` (baselines)."""

@@ -11,13 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from dsmp.control.ik import JointSpace
-from dsmp.robots import (
-    Robot,
-    difference,
-    ee_pose_and_jacobian,
-    integrate,
-    random_configuration,
-)
+from dsmp.robots import Robot, difference, random_configuration
+from dsmp.robots.chain import chain_integrate, chain_pose_jacobian, pack_chain
 from dsmp.rotations import (
     Array,
     quat_conjugate,
@@ -29,10 +24,13 @@ from dsmp.rotations import (
 
 
 class ArmKinematics:
-    """A fixed-base arm: FK, the 6 x nv Jacobian, ``pinocchio.integrate``, joint limits."""
+    """A fixed-base arm: FK, the 6 x nv Jacobian and the integration of the joints by the
+    compiled chain (:mod:`dsmp.robots.chain`, equal to Pinocchio's to 1e-15, and the code the
+    compiled loop runs), joint limits."""
 
     def __init__(self, robot: Robot) -> None:
         self.robot = robot
+        self.chain = pack_chain(robot)
         self.name = robot.name
         self.nq, self.nv = robot.nq, robot.nv
         model = robot.model
@@ -74,10 +72,19 @@ class ArmKinematics:
         return out
 
     def pose_and_jacobian(self, q: Array) -> tuple[Array, Array, Array]:
-        return ee_pose_and_jacobian(self.robot, q)
+        """End-effector position, quaternion ``[w, x, y, z]`` (``w >= 0``) and the 6 x nv
+        Jacobian (LOCAL_WORLD_ALIGNED) at ``q``."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.nq,):
+            raise ValueError(f"{self.name}: q must have shape ({self.nq},), got {q.shape}")
+        return chain_pose_jacobian(q, self.chain.floats, self.chain.ints)
 
     def integrate(self, q: Array, v: Array, dt: float) -> Array:
-        return integrate(self.robot, q, v * dt)
+        """``pinocchio.integrate(q, v dt)``: continuous joints stay on their circle."""
+        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+        if q.shape != (self.nq,) or v.shape != (self.nv,):
+            raise ValueError(f"{self.name}: q must have shape ({self.nq},) and v ({self.nv},)")
+        return chain_integrate(q, v, float(dt), self.chain.floats, self.chain.ints)
 
     def difference(self, q0: Array, q1: Array) -> Array:
         """``v`` with ``integrate(q0, v, 1) = q1``."""

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from dsmp.control.ik import IkTask, clip_to_limits, lagged_limit_theta, make_ik
+from dsmp.control.ik import ACTIVE_SET, IkTask, clip_to_limits, lagged_limit_theta, make_ik
 from dsmp.learn.coupling import OrientationCoupling
 from dsmp.policy import DynamicalSystem, Policy
 from dsmp.rotations import (
@@ -64,7 +64,7 @@ class LoopOptions:
     duration: float = 10.0
     ik: str = "qp"  # qp | clip | pinv
     coupling: str = "coupled"  # coupled | sequential
-    qp_solver: str = "osqp"
+    qp_solver: str = "active-set"  # compiled exact solver; osqp; or qpsolvers:NAME
     motor_lag: float = 0.0  # s, first-order lag of the joints behind the command (0: none)
     position_tolerance: float = 2e-3  # m
     orientation_tolerance: float = math.radians(1.0)  # rad
@@ -76,6 +76,9 @@ class LoopOptions:
     compiled: bool = True  # numba hot path (dsmp.sim.kernel); False: the NumPy reference
     recovery: str = "home"  # home | none: what an arm does at a stall (dsmp.sim.recovery)
     settle: float = 0.0  # s to run on after the first reach (after the last event)
+    # compiled loop (arm, QP, active-set): stretches without events in one call; False: one
+    # compiled call per step (the same rollout, slower: for tests and timing)
+    stretches: bool = True
 
 
 @dataclass
@@ -95,7 +98,9 @@ class Rollout:
     qp_ok: list[bool] = field(default_factory=list)
     qp_time: list[float] = field(default_factory=list)
     violations: list[int] = field(default_factory=list)
-    step_time: list[float] = field(default_factory=list)  # s, pose read to command (not saved)
+    step_time: list[float] = field(default_factory=list)  # s, pose read to command (not saved;
+    # only the steps run one by one: a compiled stretch is not timed step by step)
+    wall_time: float = 0.0  # s, the whole run (not saved; summary: per step)
     events: list[dict[str, Any]] = field(default_factory=list)
     converged_time: float | None = None
     outcome: str = "timeout"  # dsmp.sim.recovery.OUTCOMES
@@ -188,14 +193,14 @@ class CompiledTask:
         from dsmp.sim import kernel
 
         self._task = kernel.task
-        self._pos = kernel.pack_ds(pos_ds)
-        self._ori = kernel.pack_ds(None if coupling is not None else ori_ds)
-        self._coup = kernel.pack_coupling(coupling)
-        self._use_ori = ori_ds is not None and coupling is None
-        self._coupled = coupling is not None
-        self._axis = (np.asarray(ori_ds.attractor[:3], float)
-                      if ori_ds is not None and ori_ds.representation == "axis-angle"
-                      else np.zeros(3))
+        self.pos = kernel.pack_ds(pos_ds)
+        self.ori = kernel.pack_ds(None if coupling is not None else ori_ds)
+        self.coup = kernel.pack_coupling(coupling)
+        self.use_orientation = ori_ds is not None and coupling is None
+        self.coupled = coupling is not None
+        self.axis = (np.asarray(ori_ds.attractor[:3], float)
+                     if ori_ds is not None and ori_ds.representation == "axis-angle"
+                     else np.zeros(3))
 
     def __call__(self, p: Array, meas_p: Array, meas_q: Array, tp: Array, tq: Array,
                  target_v: Array, target_w: Array, prev_rel_q: Array, orientation_on: bool,
@@ -203,15 +208,20 @@ class CompiledTask:
                  ) -> tuple[Array, Array, Array, Array, Array, bool]:
         """``(p_dot, omega, W_x, W_w, rel_q, orientation_on)`` as :func:`task_reference`."""
         return self._task(p, meas_p, meas_q, tp, tq, target_v, target_w, prev_rel_q,
-                          *self._pos, *self._ori, self._use_ori, orientation_on, sequential,
-                          switch, _BRANCH_HYSTERESIS, COVARIANCE_FLOOR, self._axis,
-                          *self._coup, self._coupled)
+                          *self.pos, *self.ori, self.use_orientation, orientation_on,
+                          sequential, switch, _BRANCH_HYSTERESIS, COVARIANCE_FLOOR, self.axis,
+                          *self.coup, self.coupled)
 
 
 def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         target_position: Array, target_quaternion: Array, options: LoopOptions,
         scenario: Any = None) -> Rollout:
-    """Reproduce the task from ``q0`` towards the target, applying ``scenario``'s events."""
+    """Reproduce the task from ``q0`` towards the target, applying ``scenario``'s events.
+
+    On an arm with the QP and the active-set solver (the defaults) the steps run compiled
+    (:mod:`dsmp.sim.fast_loop`): stretches without events, noise or homing in one call, the
+    other steps one compiled call each; elsewhere step by step as below."""
+    started_run = time.perf_counter()
     pos_ds = policy.position
     ori_ds = policy.orientation if options.use_orientation else None
     # orientation in step with position; the sequential baseline keeps the paper's DS
@@ -250,9 +260,17 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
 
         last_event_end = scenario.end_time
         clock = EventClock(scenario)  # the events starting at each step, and those active
+    fast = None
+    if compiled and ik is not None and recovery is not None and options.ik == "qp" \
+            and options.qp_solver == ACTIVE_SET:
+        from dsmp.sim.fast_loop import FastLoop
+
+        fast = FastLoop(kin, compiled_task, ik, options, _BRANCH_HYSTERESIS, COVARIANCE_FLOOR,
+                        last_event_end, recovery.monitor, sequential)
     fired: set[int] = set()
     orientation_on = options.coupling == "coupled"
-    for step in range(steps + 1):
+    step = 0
+    while step <= steps:
         started = time.perf_counter()
         t = step * options.dt
         target_v, target_w = zero3, zero3
@@ -280,39 +298,73 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
                 elif kind == "SensorNoise":
                     noise_p = float(np.hypot(noise_p, event.position_std))
                     noise_r = float(np.hypot(noise_r, event.angle_std))
-        p, quat, jac = kin.pose_and_jacobian(q)
-        meas_p, meas_q = p, quat
+        if fast is not None and options.stretches and not (fired_now or noise_p or noise_r) \
+                and recovery.homing is None:
+            change = clock.next_change() if clock is not None else math.inf
+            n = fast.stretch(step, steps, change)
+            if n >= 2:  # a stretch with the events fixed: one compiled call
+                fast.load(q, v_applied, tp, tq, prev_rel_q, target_v, target_w, holding,
+                          orientation_on, out.converged_time)
+                done, reason, last = fast.run(step, n, steps, out)
+                q, v_applied, tp, tq, prev_rel_q, orientation_on, out.converged_time = \
+                    fast.unload()
+                step += done
+                if reason == "finished":
+                    break
+                if reason == "stalled":  # the stall's cause and the homing are Python's
+                    recovery.stall_found(last["t"], q, (tp, tq), last["x"], last["r"])
+                    if step - 1 < steps:
+                        q = kin.integrate(q, v_applied, options.dt)
+                        if target_v.any() or target_w.any():
+                            tp, tq = fast.moved_target(tp, tq, target_v, target_w)
+                continue
+        p_meas_noise = r_meas_noise = None
         if noise_p or noise_r:
-            meas_p = p + noise_p * rng.normal(size=3)
-            meas_q = quat_normalize(quat_multiply(rotvec_to_quat(noise_r * rng.normal(size=3)),
-                                                  quat))
-        if compiled:
-            p_dot, omega, w_x, w_w, rel_q, orientation_on = compiled_task(
-                p, meas_p, meas_q, tp, tq, target_v, target_w, prev_rel_q, orientation_on,
-                sequential, options.sequential_switch)
-        else:
-            p_dot, omega, w_x, w_w, rel_q, orientation_on = task_reference(
-                pos_ds, ori_ds, p, meas_p, meas_q, tp, tq, target_v, target_w, prev_rel_q,
-                orientation_on, sequential, options.sequential_switch, coupling)
-        prev_rel_q = rel_q
-        theta = kin.theta(q)
-        command = np.concatenate([p_dot, omega])
-        ds_failed = not math.isfinite(float(command.sum()))
-        if ds_failed:  # a diverged DS: stop (counted as a failure), record zeros, not inf
-            command = np.zeros(6)
-            p_dot, omega = command[:3], command[3:]
-        limit_theta = lagged_limit_theta(theta, v_applied, lag, options.dt)
+            p_meas_noise = noise_p * rng.normal(size=3)
+            r_meas_noise = noise_r * rng.normal(size=3)
         homing = None if recovery is None else recovery.command(q)
-        if ik is None:
-            v_cmd, ok, solve_time = command, True, 0.0
-        elif homing is not None:  # a straight joint-space line inside the limits
-            v_cmd, ok, solve_time = clip_to_limits(homing, limit_theta, kin.joints,
-                                                   options.dt), True, 0.0
+        if fast is not None:  # one compiled call from the configuration to the command
+            fast.load(q, v_applied, tp, tq, prev_rel_q, target_v, target_w, holding,
+                      orientation_on, out.converged_time, p_meas_noise, r_meas_noise,
+                      homing is not None)
+            v_cmd, ok, p, quat, command, theta = fast.step()
+            prev_rel_q, orientation_on = fast.relative_quaternion(), fast.orientation_on()
+            solve_time = 0.0
+            if homing is not None and ok:  # a straight joint-space line inside the limits
+                limit_theta = lagged_limit_theta(theta, v_applied, lag, options.dt)
+                v_cmd = clip_to_limits(homing, limit_theta, kin.joints, options.dt)
         else:
-            result = ik.solve(IkTask(jac, p_dot, omega, w_x, w_w, limit_theta), theta)
-            v_cmd, ok, solve_time = result.velocity, result.ok, result.solve_time
-        if ds_failed or not ok or not math.isfinite(float(v_cmd.sum())):  # NaN or inf
-            v_cmd, ok = np.zeros(kin.nv), False
+            p, quat, jac = kin.pose_and_jacobian(q)
+            meas_p, meas_q = p, quat
+            if p_meas_noise is not None:
+                meas_p = p + p_meas_noise
+                meas_q = quat_normalize(quat_multiply(rotvec_to_quat(r_meas_noise), quat))
+            if compiled:
+                p_dot, omega, w_x, w_w, rel_q, orientation_on = compiled_task(
+                    p, meas_p, meas_q, tp, tq, target_v, target_w, prev_rel_q, orientation_on,
+                    sequential, options.sequential_switch)
+            else:
+                p_dot, omega, w_x, w_w, rel_q, orientation_on = task_reference(
+                    pos_ds, ori_ds, p, meas_p, meas_q, tp, tq, target_v, target_w, prev_rel_q,
+                    orientation_on, sequential, options.sequential_switch, coupling)
+            prev_rel_q = rel_q
+            theta = kin.theta(q)
+            command = np.concatenate([p_dot, omega])
+            ds_failed = not math.isfinite(float(command.sum()))
+            if ds_failed:  # a diverged DS: stop (counted as a failure), record zeros, not inf
+                command = np.zeros(6)
+                p_dot, omega = command[:3], command[3:]
+            limit_theta = lagged_limit_theta(theta, v_applied, lag, options.dt)
+            if ik is None:
+                v_cmd, ok, solve_time = command, True, 0.0
+            elif homing is not None:  # a straight joint-space line inside the limits
+                v_cmd, ok, solve_time = clip_to_limits(homing, limit_theta, kin.joints,
+                                                       options.dt), True, 0.0
+            else:
+                result = ik.solve(IkTask(jac, p_dot, omega, w_x, w_w, limit_theta), theta)
+                v_cmd, ok, solve_time = result.velocity, result.ok, result.solve_time
+            if ds_failed or not ok or not math.isfinite(float(v_cmd.sum())):  # NaN or inf
+                v_cmd, ok = np.zeros(kin.nv), False
         if lag > 0:
             v_applied = v_applied + min(1.0, options.dt / lag) * (v_cmd - v_applied)
         else:
@@ -347,14 +399,20 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         if step < steps:
             q = kin.integrate(q, v_applied, options.dt)
             if target_v.any() or target_w.any():
-                tp = tp + target_v * options.dt
-                tq = quat_normalize(quat_multiply(rotvec_to_quat(target_w * options.dt), tq))
+                if fast is not None:
+                    tp, tq = fast.moved_target(tp, tq, target_v, target_w)
+                else:
+                    tp = tp + target_v * options.dt
+                    tq = quat_normalize(quat_multiply(rotvec_to_quat(target_w * options.dt),
+                                                      tq))
+        step += 1
     converged = out.converged_time is not None
     if recovery is not None:
         out.outcome, out.outcome_detail = recovery.outcome(converged, out.q[-1], (tp, tq))
         out.stalls = recovery.events
     else:
         out.outcome = "converged" if converged else "timeout"
+    out.wall_time = time.perf_counter() - started_run
     return out
 
 
@@ -401,8 +459,11 @@ def summary(rollout: Rollout, options: LoopOptions) -> dict[str, Any]:
         "final_orientation_error_deg": math.degrees(final_r),
         "qp_failures": int((a["qp_ok"] == 0).sum()),
         "joint_limit_violations": int(a["violations"].sum()),
-        "qp_time_us": {k: float(np.percentile(times, q) * 1e6) if len(times) else 0.0
+        # solver time of the steps timed one by one (None if none: a compiled stretch is
+        # timed as a whole, see loop_step_us)
+        "qp_time_us": {k: float(np.percentile(times, q) * 1e6) if len(times) else None
                        for k, q in (("p50", 50), ("p99", 99), ("max", 100))},
+        "loop_step_us": rollout.wall_time / len(a["time"]) * 1e6,  # whole run, per step
         "events": len(rollout.events),
         "outcome": rollout.outcome,
         "outcome_detail": rollout.outcome_detail,

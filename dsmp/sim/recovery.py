@@ -35,13 +35,13 @@ out while it was still approaching.
 from __future__ import annotations
 
 import math
-from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from dsmp.rotations import Array
+from dsmp.sim import fast_loop
 from dsmp.sim.kinematics import ArmKinematics
 
 OUTCOMES = ("converged", "timeout", "joint_stop", "singular", "stalled", "unreachable")
@@ -58,18 +58,21 @@ HOMING_MAX_SPEED = 1.0  # rad/s (or m/s) cap for joints with no (or a huge) velo
 HOMED = 1e-3  # rad: joint-space distance at which a full homing is done
 
 
-@dataclass
 class StallMonitor:
     """Windowed progress of the two errors and the net motion against the command (see
-    module doc)."""
+    module doc).  The window is a ring of ``steps + 1`` entries in arrays that the compiled
+    loop (:func:`dsmp.sim.fast_loop.run_steps`) updates in place, with the same functions."""
 
-    steps: int  # window length in control steps
-    dt: float
-    position_tolerance: float
-    orientation_tolerance: float
-    _poses: deque[tuple[Array, Array]] = field(default_factory=deque)
-    _asked: deque[float] = field(default_factory=deque)
-    _asked_sum: float = 0.0
+    def __init__(self, steps: int, dt: float, position_tolerance: float,
+                 orientation_tolerance: float) -> None:
+        self.steps, self.dt = steps, dt
+        self.position_tolerance = position_tolerance
+        self.orientation_tolerance = orientation_tolerance
+        self.poses = np.zeros((steps + 1, 6))  # rows [x; r], oldest at state[0]
+        self.asked = np.zeros(steps + 1)  # the commanded path of each step
+        self.state = np.zeros(4)  # head, count, sum of asked, the stall is recorded
+        # what run_steps needs besides: progress, still, length scale, orientation tolerance
+        self.constants = np.array([STALL_PROGRESS, STILL, LENGTH_SCALE, orientation_tolerance])
 
     @classmethod
     def for_period(cls, dt: float, position_tolerance: float, orientation_tolerance: float,
@@ -81,37 +84,31 @@ class StallMonitor:
         """Whether the orientation counts (it has a finite tolerance)."""
         return math.isfinite(self.orientation_tolerance)
 
+    @property
+    def recorded(self) -> bool:
+        """Whether the current stall is recorded already."""
+        return bool(self.state[3])
+
+    @recorded.setter
+    def recorded(self, value: bool) -> None:
+        self.state[3] = float(value)
+
     def reset(self) -> None:
         """Forget the window (after an event, during a hold or a homing)."""
-        self._poses.clear()
-        self._asked.clear()
-        self._asked_sum = 0.0
+        fast_loop.monitor_reset(self.state)
 
     def observe(self, x: Array, r: Array, command: Array) -> None:
         """The pose in the target frame (position, rotation vector) and the commanded twist."""
-        turn = float(command[3:] @ command[3:]) if self._turns else 0.0
-        asked = math.sqrt(float(command[:3] @ command[:3]) + LENGTH_SCALE**2 * turn) * self.dt
-        self._poses.append((x.copy(), r.copy()))
-        self._asked.append(asked)
-        self._asked_sum += asked
-        if len(self._poses) > self.steps + 1:
-            self._poses.popleft()
-            self._asked_sum -= self._asked.popleft()
+        fast_loop.monitor_observe(self.poses, self.asked, self.state, np.asarray(x, float),
+                                  np.asarray(r, float), np.asarray(command, float),
+                                  self._turns, self.dt, LENGTH_SCALE)
 
     def stalled(self) -> bool:
         """A full window with no progress and (net) no motion although motion was commanded."""
-        if len(self._poses) <= self.steps:
-            return False
-        (x0, r0), (x1, r1) = self._poses[0], self._poses[-1]
-        p0, p1 = float(np.linalg.norm(x0)), float(np.linalg.norm(x1))
-        a0, a1 = float(np.linalg.norm(r0)), float(np.linalg.norm(r1))
-        progressed = ((p1 > self.position_tolerance and p1 < (1 - STALL_PROGRESS) * p0)
-                      or (a1 > self.orientation_tolerance and a1 < (1 - STALL_PROGRESS) * a0))
-        if progressed:
-            return False
-        dx, dr = x1 - x0, (r1 - r0) if self._turns else 0.0 * r0
-        moved = math.sqrt(float(dx @ dx) + LENGTH_SCALE**2 * float(dr @ dr))
-        return moved < STILL * (self._asked_sum - self._asked[0])
+        return bool(fast_loop.monitor_stalled(self.poses, self.asked, self.state,
+                                              self.position_tolerance,
+                                              self.orientation_tolerance, self._turns,
+                                              STALL_PROGRESS, STILL, LENGTH_SCALE))
 
 
 def stall_cause(kin: ArmKinematics, q: Array, use_orientation: bool) -> tuple[str, dict[str, Any]]:
@@ -213,7 +210,6 @@ class Recovery:
         self.rng = np.random.default_rng([seed, 13])  # IK restarts: apart from sensor noise
         self.homing: Homing | None = None
         self.events: list[dict[str, Any]] = []
-        self._recorded = False  # the current stall is in events already
 
     def command(self, q: Array) -> Array | None:
         """The homing joint velocity, or None when the DS is in charge."""
@@ -234,11 +230,16 @@ class Recovery:
             return
         self.monitor.observe(x, r, command)
         if not self.monitor.stalled():
-            self._recorded = False
+            self.monitor.recorded = False
             return
-        if self._recorded:  # the same stall, still going on
+        if self.monitor.recorded:  # the same stall, still going on
             return
-        self._recorded = True
+        self.stall_found(t, q, target, x, r)
+
+    def stall_found(self, t: float, q: Array, target: tuple[Array, Array], x: Array,
+                    r: Array) -> None:
+        """A new stall at ``t``: record its cause; with ``home``, start homing."""
+        self.monitor.recorded = True
         cause, detail = stall_cause(self.kin, q, self.use_orientation)
         event: dict[str, Any] = {"time": t, "cause": cause, **detail,
                                  "position_error_m": float(np.linalg.norm(x)),
@@ -253,7 +254,7 @@ class Recovery:
                 event.update(homing="full" if homing.full else "half",
                              joint_distance=homing.distance0, target_reachable=reachable)
                 self.monitor.reset()
-                self._recorded = False
+                self.monitor.recorded = False
         self.events.append(event)
 
     def outcome(self, converged: bool, q: Array, target: tuple[Array, Array]

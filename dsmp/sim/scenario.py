@@ -318,6 +318,12 @@ class EventClock:
             self._first_end = min((e.end for e in self._running), default=math.inf)
         return started, self._running
 
+    def next_change(self) -> float:
+        """When the events next change after the last ``advance``: the next start or the
+        earliest end of a running event (inf if none)."""
+        upcoming = self._events[self._next].time if self._next < len(self._events) else math.inf
+        return min(upcoming, self._first_end)
+
 
 def _toml_string(s: str) -> str:
     out = []
