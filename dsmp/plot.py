@@ -47,7 +47,7 @@ WIDTH_PX = round(FIGSIZE[0] * DPI)
 HEIGHT_PX = round(FIGSIZE[1] * DPI)
 TRIADS_PER_PATH = 8
 STREAM_GRID = 40  # points per side of each streamline plane
-MEAN_PATH_POINTS = 200  # states on the mean demonstration path queried for the GMR curve
+PATH_POINTS = 200  # states of the DS's own motion at which the phase plots query the GMR
 DEMO_COLOUR = "0.55"
 TRIAD_COLOURS = ("tab:red", "tab:green", "tab:blue")
 # reproduction colours: the tab10 ones that are not a triad axis's
@@ -180,14 +180,12 @@ def _demo_data(dataset: Dataset, ds: DynamicalSystem) -> list[tuple[Array, Array
     return out
 
 
-def _mean_path(paths: Sequence[Array], n: int = MEAN_PATH_POINTS) -> Array:
-    """Average of the paths resampled on normalised sample index (``n`` points)."""
-    u = np.linspace(0.0, 1.0, n)
-    resampled = []
-    for p in paths:
-        s = np.linspace(0.0, 1.0, len(p))
-        resampled.append(np.column_stack([np.interp(u, s, p[:, j]) for j in range(p.shape[1])]))
-    return np.mean(resampled, axis=0)
+def _reproduced_path(ds: DynamicalSystem, starts: Array, duration: float,
+                     n: int = PATH_POINTS) -> Array:
+    """The DS's own motion from the demonstrations' mean start over 1.5x their mean duration
+    (RK4, ``n`` steps): a path along which the GMR and its output vary smoothly, unlike the
+    averaged demonstration, which no DS follows."""
+    return ds.integrate(np.mean(starts, axis=0), 1.5 * duration / n, n, method="rk4")
 
 
 def _rollout_rotation(arrays: Mapping[str, np.ndarray]) -> Array | None:
@@ -274,18 +272,20 @@ def plot_phase(dataset: Dataset, policy: Policy, path: str | Path,
 
     Drawn: the demonstration samples (grey dots), every GMM component's 2-D marginal over
     (variable i, velocity i) as 1- and 2-sigma ellipses, and the GMR (Eq. 7) queried along
-    the mean demonstration path (black, with dotted +-1 sigma of the conditional covariance);
-    when the DS has a stability repair, the velocity it outputs there is dashed red.
+    the DS's own motion from the demonstrations' mean start (black, with dotted +-1 sigma of
+    the conditional covariance); when the DS has a stability repair, the velocity it outputs
+    there is dashed red.
     ``system`` is ``"position"`` or ``"orientation"``; a missing DS raises ``ValueError``.
     """
     ds = _system(policy, system)
     data = _demo_data(dataset, ds)
     names, rate_names = _variable_names(ds)
     d = ds.dim
-    mean_path = _mean_path([s for s, _ in data])
-    gmr_mean, gmr_cov = ds.gmr.predict_batch(mean_path, return_covariance=True)
+    duration = float(np.mean([demo.t[-1] - demo.t[0] for demo in dataset.demos]))
+    motion = _reproduced_path(ds, np.array([s[0] for s, _ in data]), duration)
+    gmr_mean, gmr_cov = ds.gmr.predict_batch(motion, return_covariance=True)
     gmr_std = np.sqrt(np.maximum(np.diagonal(gmr_cov, axis1=1, axis2=2), 0.0))
-    repaired = ds.velocity_batch(mean_path) if ds.stability != "none" else None
+    repaired = ds.velocity_batch(motion) if ds.stability != "none" else None
     rows, cols = (2, 2) if d == 4 else (1, d)
     with _style():
         fig = new_figure()
@@ -301,7 +301,7 @@ def plot_phase(dataset: Dataset, policy: Policy, path: str | Path,
                 for n_sigma, alpha in ((1.0, 0.35), (2.0, 0.15)):
                     ax.add_patch(_ellipse(mean, cov, n_sigma, alpha,
                                           "GMM 1/2 sigma" if k == 0 and n_sigma == 1 else None))
-            x = mean_path[:, i]
+            x = motion[:, i]
             ax.plot(x, gmr_mean[:, i], color="k", lw=1.6, label="GMR")
             ax.plot(x, gmr_mean[:, i] + gmr_std[:, i], color="k", lw=0.7, ls=":")
             ax.plot(x, gmr_mean[:, i] - gmr_std[:, i], color="k", lw=0.7, ls=":")
