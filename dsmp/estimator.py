@@ -79,12 +79,28 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
         return self
 
     def predict(self, X: Array) -> Array:
-        """The learned velocity at world positions ``X`` (M, 3), towards the demonstrations'
-        target: the position DS's linear velocity, m/s (M, 3)."""
+        """The learned velocity towards the demonstrations' target, world frame.
+
+        ``X`` (M, 3) world positions: the position DS's linear velocity, m/s (M, 3).
+        ``X`` (M, 7) poses ``[x, y, z, qw, qx, qy, qz]``: the twist ``[v; omega]`` (M, 6),
+        m/s and rad/s, as :meth:`dsmp.api.Policy.twist` gives it (the orientation coupled
+        to the position when the model has the coupling); each row on its own."""
         policy = self._fitted()
         x = np.atleast_2d(np.asarray(X, float))
-        if x.ndim != 2 or x.shape[1] != 3 or not np.all(np.isfinite(x)):
-            raise ValueError("predict takes finite world positions of shape (M, 3)")
+        if x.ndim != 2 or x.shape[1] not in (3, 7) or not np.all(np.isfinite(x)):
+            raise ValueError("predict takes finite world positions (M, 3) or poses "
+                             "[x, y, z, qw, qx, qy, qz] (M, 7)")
+        if x.shape[1] == 7:
+            if self.model_.orientation is None:
+                raise ValueError("this model has no orientation DS: predict positions (M, 3)")
+            if np.any(np.linalg.norm(x[:, 3:], axis=1) < 1e-9):
+                raise ValueError("a pose's quaternion is zero")
+            out = np.empty((len(x), 6))
+            for i, row in enumerate(x):
+                policy.reset()  # each pose on its own: no quaternion-sign history
+                twist = policy.twist(row[:3], row[3:])
+                out[i, :3], out[i, 3:] = twist.linear, twist.angular
+            return out
         rotation = quat_to_matrix(policy.target_quaternion)  # target frame -> world
         rel = (x - policy.target_position) @ rotation
         return np.asarray(self.model_.position.velocity_batch(rel)) @ rotation.T

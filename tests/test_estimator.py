@@ -12,6 +12,7 @@ from sklearn.base import clone
 import dsmp
 from dsmp.errors import DsmpError
 from dsmp.formats.model import read_model
+from dsmp.rotations import quat_multiply
 
 
 def demonstrations(n: int = 3, samples: int = 120) -> list[np.ndarray]:
@@ -56,6 +57,20 @@ def test_the_learner_is_ingest_plus_fit(tmp_path: Path) -> None:
         policy.reset()
         assert np.allclose(policy.twist(p, policy.target_quaternion).linear, expected,
                            atol=1e-6)
+    # poses: the whole twist, the orientation's part turning the hand towards the target's
+    away = np.array([np.cos(0.2), 0.0, 0.0, np.sin(0.2)])  # 0.4 rad about z
+    target_q = policy.target_quaternion
+    poses = np.column_stack([points, np.tile(target_q, (3, 1))])
+    poses[0, 3:] = quat_multiply(away, target_q)
+    twist = learner.predict(poses)
+    assert twist.shape == (3, 6)
+    assert np.allclose(twist[:, :3], v, atol=1e-6)  # the same linear part
+    policy.reset()
+    assert np.allclose(policy.twist(poses[0, :3], poses[0, 3:]).angular, twist[0, 3:],
+                       atol=1e-9)
+    assert np.linalg.norm(twist[0, 3:]) > 1e-3
+    with pytest.raises(ValueError, match="poses"):
+        learner.predict(np.zeros((2, 5)))
     learner.save(tmp_path / "learned.h5")
     assert run_cli(["validate", tmp_path / "learned.h5"]) == 0
 
