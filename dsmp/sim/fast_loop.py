@@ -470,6 +470,14 @@ class FastLoop:
         self.result = np.zeros(2 * self.nv + 15)
         self.monitor = monitor
         self._res = result_layout(self.nv)
+        # load the compiled kernels now (from numba's cache, or compile): not in the first step
+        scratch = self.state.copy()
+        scratch[self.layout.tq] = scratch[self.layout.prev_rel_q] = (1.0, 0.0, 0.0, 0.0)
+        control_step(self.floats, self.ints, scratch, self.result.copy())
+        if monitor is not None:
+            run_steps(self.floats, self.ints, scratch, 0, 0, 0, monitor.poses.copy(),
+                      monitor.asked.copy(), monitor.state.copy(), monitor.constants,
+                      recording(0, self.nq, self.nv))
 
     def stretch(self, step: int, steps: int, change: float) -> int:
         """How many steps from ``step`` (at most to ``steps``) start before ``change`` (s),

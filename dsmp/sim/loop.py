@@ -100,7 +100,7 @@ class Rollout:
     violations: list[int] = field(default_factory=list)
     step_time: list[float] = field(default_factory=list)  # s, pose read to command (not saved;
     # only the steps run one by one: a compiled stretch is not timed step by step)
-    wall_time: float = 0.0  # s, the whole run (not saved; summary: per step)
+    wall_time: float = 0.0  # s, the loop over the steps (not saved; summary: per step)
     events: list[dict[str, Any]] = field(default_factory=list)
     converged_time: float | None = None
     outcome: str = "timeout"  # dsmp.sim.recovery.OUTCOMES
@@ -221,7 +221,6 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
     On an arm with the QP and the active-set solver (the defaults) the steps run compiled
     (:mod:`dsmp.sim.fast_loop`): stretches without events, noise or homing in one call, the
     other steps one compiled call each; elsewhere step by step as below."""
-    started_run = time.perf_counter()
     pos_ds = policy.position
     ori_ds = policy.orientation if options.use_orientation else None
     # orientation in step with position; the sequential baseline keeps the paper's DS
@@ -270,6 +269,7 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
     fired: set[int] = set()
     orientation_on = options.coupling == "coupled"
     step = 0
+    started_run = time.perf_counter()  # the steps only (the kernels are loaded by now)
     while step <= steps:
         started = time.perf_counter()
         t = step * options.dt
@@ -406,13 +406,13 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
                     tq = quat_normalize(quat_multiply(rotvec_to_quat(target_w * options.dt),
                                                       tq))
         step += 1
+    out.wall_time = time.perf_counter() - started_run
     converged = out.converged_time is not None
     if recovery is not None:
         out.outcome, out.outcome_detail = recovery.outcome(converged, out.q[-1], (tp, tq))
         out.stalls = recovery.events
     else:
         out.outcome = "converged" if converged else "timeout"
-    out.wall_time = time.perf_counter() - started_run
     return out
 
 
@@ -463,7 +463,7 @@ def summary(rollout: Rollout, options: LoopOptions) -> dict[str, Any]:
         # timed as a whole, see loop_step_us)
         "qp_time_us": {k: float(np.percentile(times, q) * 1e6) if len(times) else None
                        for k, q in (("p50", 50), ("p99", 99), ("max", 100))},
-        "loop_step_us": rollout.wall_time / len(a["time"]) * 1e6,  # whole run, per step
+        "loop_step_us": rollout.wall_time / len(a["time"]) * 1e6,  # the steps' loop, per step
         "events": len(rollout.events),
         "outcome": rollout.outcome,
         "outcome_detail": rollout.outcome_detail,
