@@ -19,7 +19,7 @@ help:
 	@echo "make test    set up, then lint and run the test suite"
 	@echo "make bench   set up, then run the benchmarks (bench/results.json)"
 	@echo "make bench-lasa  the LASA handwriting benchmark (bench/results/lasa/)"
-	@echo "make bench-reproduce  20 region starts x 6 arms x perturbation types and motor lag (~3 min)"
+	@echo "make bench-reproduce  20 region starts x 6 arms x perturbation types and motor lag (~1 min)"
 	@echo "make bench-robottasks  imitation of real demonstrations (RoboTasks9; ROBOTTASKS=folder)"
 	@echo "make soak    400 random-perturbation rollouts on each of 6 arms, must all be clean (~6 min)"
 	@echo "make clean   remove $(OUT)/ and the virtual environment"
