@@ -192,3 +192,16 @@ def test_a_stretch_ends_only_when_the_orientation_is_there_too(katana_model) -> 
     stretched, stepwise = _both(katana_model, kin, q0, p, tq, duration=6.0)
     assert stretched.converged_time is not None and stretched.converged_time > 0.1
     _assert_same(stretched, stepwise)
+
+
+def test_stretches_cut_into_chunks_give_the_same_rollout(katana_model, monkeypatch) -> None:
+    """A long stretch is run in chunks (its recording is allocated up front): chunks of 7
+    steps give the rollout of one call per step."""
+    from dsmp.sim import fast_loop
+
+    monkeypatch.setattr(fast_loop, "STRETCH_STEPS", 7)
+    kin = ArmKinematics(load_robot("ur5"))
+    q0, tp, tq = _start(kin, katana_model, 3)
+    stretched, stepwise = _both(katana_model, kin, q0, tp, tq,
+                                scenario_from_dict(EVENTS, "test"), duration=2.0)
+    _assert_same(stretched, stepwise)

@@ -51,6 +51,9 @@ _G_USE_ORI, _G_COUPLED, _G_SEQUENTIAL, _G_NULLSPACE, _G_NQ, _G_NV, _G_POWER, _G_
 
 # reasons run_steps hands back
 RAN_ALL, FINISHED, STALLED = 0, 1, 2
+# the longest stretch of one call: its recording is allocated up front, so a long --duration
+# costs memory only as far as the rollout gets (4096 steps: 8 s at 2 ms, ~1.5 MB)
+STRETCH_STEPS = 4096
 
 
 @dataclass(frozen=True)
@@ -480,14 +483,14 @@ class FastLoop:
                       recording(0, self.nq, self.nv))
 
     def stretch(self, step: int, steps: int, change: float) -> int:
-        """How many steps from ``step`` (at most to ``steps``) start before ``change`` (s),
-        when the events next start or end."""
+        """How many steps from ``step`` (at most to ``steps``, at most :data:`STRETCH_STEPS`)
+        start before ``change`` (s), when the events next start or end."""
         last = steps
         if math.isfinite(change):
             last = min(steps, int(change / self.dt) + 1)
             while last >= step and last * self.dt >= change:
                 last -= 1
-        return max(0, last - step + 1)
+        return min(STRETCH_STEPS, max(0, last - step + 1))
 
     def load(self, q: Array, applied: Array, tp: Array, tq: Array, prev_rel_q: Array,
              target_v: Array, target_w: Array, holding: bool, orientation_on: bool,
