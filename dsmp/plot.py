@@ -180,12 +180,20 @@ def _demo_data(dataset: Dataset, ds: DynamicalSystem) -> list[tuple[Array, Array
     return out
 
 
-def _reproduced_path(ds: DynamicalSystem, starts: Array, duration: float,
+def _reproduced_path(ds: DynamicalSystem, states: Sequence[Array], duration: float,
                      n: int = PATH_POINTS) -> Array:
     """The DS's own motion from the demonstrations' mean start over 1.5x their mean duration
     (RK4, ``n`` steps): a path along which the GMR and its output vary smoothly, unlike the
-    averaged demonstration, which no DS follows."""
-    return ds.integrate(np.mean(starts, axis=0), 1.5 * duration / n, n, method="rk4")
+    averaged demonstration, which no DS follows.  Cut where it first leaves the data's box
+    grown by half its size on each side (a DS without a stability repair may run away)."""
+    path = ds.integrate(np.mean([s[0] for s in states], axis=0), 1.5 * duration / n, n,
+                        method="rk4")
+    data = np.vstack(states)
+    lo, hi = data.min(axis=0), data.max(axis=0)
+    pad = 0.5 * (hi - lo)
+    inside = np.all(np.isfinite(path) & (path >= lo - pad) & (path <= hi + pad), axis=1)
+    end = len(path) if inside.all() else max(2, int(np.argmin(inside)))
+    return path[:end]
 
 
 def _rollout_rotation(arrays: Mapping[str, np.ndarray]) -> Array | None:
@@ -282,7 +290,7 @@ def plot_phase(dataset: Dataset, policy: Policy, path: str | Path,
     names, rate_names = _variable_names(ds)
     d = ds.dim
     duration = float(np.mean([demo.t[-1] - demo.t[0] for demo in dataset.demos]))
-    motion = _reproduced_path(ds, np.array([s[0] for s, _ in data]), duration)
+    motion = _reproduced_path(ds, [s for s, _ in data], duration)
     gmr_mean, gmr_cov = ds.gmr.predict_batch(motion, return_covariance=True)
     gmr_std = np.sqrt(np.maximum(np.diagonal(gmr_cov, axis1=1, axis2=2), 0.0))
     repaired = ds.velocity_batch(motion) if ds.stability != "none" else None

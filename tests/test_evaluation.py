@@ -383,10 +383,22 @@ def test_report_of_real_rollouts_matches_the_schema_and_the_files(report, rollou
     assert limits["available"] is True and len(limits["joints"]) == 6
     assert limits["min_margin_rad"] == min(j["min_margin_rad"] for j in limits["joints"]) > 0
     _, attrs = read_rollout(rollouts["katana"])
-    assert katana["qp"]["time_us"]["p99"] == pytest.approx(attrs["summary"]["qp_time_us"]["p99"])
-    assert katana["qp"]["time_us"]["p50"] <= katana["qp"]["time_us"]["p90"] \
-        <= katana["qp"]["time_us"]["p99"] <= katana["qp"]["time_us"]["max"]
+    # the compiled loop times no QP on its own (the rollout's loop_step_us times the steps)
+    assert katana["qp"]["timed_steps"] == 0 and katana["qp"]["time_us"]["p99"] is None
+    assert attrs["summary"]["qp_time_us"]["p99"] is None and attrs["summary"]["loop_step_us"] > 0
     assert report["aggregate"]["count"] == 2 and report["aggregate"]["success_rate"] == 1.0
+
+
+def test_the_solve_times_of_a_step_by_step_rollout_are_reported(sample_files, tmp_path) -> None:
+    out = tmp_path / "osqp.h5"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "katana",
+                    "--qp-solver", "osqp", "--duration", "12", "-o", out]) == 0
+    entry = evaluate_rollouts([out], sample_files["katana_brick"]["dataset"])["rollouts"][0]
+    _, attrs = read_rollout(out)
+    times = entry["qp"]["time_us"]
+    assert entry["qp"]["timed_steps"] == attrs["summary"]["steps"]
+    assert times["p99"] == pytest.approx(attrs["summary"]["qp_time_us"]["p99"])
+    assert 0 < times["p50"] <= times["p90"] <= times["p99"] <= times["max"]
 
 
 def test_json_is_byte_stable(report, rollouts, sample_files) -> None:
