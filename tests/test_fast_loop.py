@@ -205,3 +205,24 @@ def test_stretches_cut_into_chunks_give_the_same_rollout(katana_model, monkeypat
     stretched, stepwise = _both(katana_model, kin, q0, tp, tq,
                                 scenario_from_dict(EVENTS, "test"), duration=2.0)
     _assert_same(stretched, stepwise)
+
+
+def test_the_ideal_end_effector_runs_compiled_stretches_too(katana_model) -> None:
+    """The ideal end effector (the DS alone, J = I) in stretches and step by step, and against
+    the NumPy reference loop."""
+    from dsmp.sim.kinematics import IdealEndEffector
+
+    kin = IdealEndEffector()
+    tp, tq = rp.default_target(katana_model, "model")
+    sp, sq = rp.to_world(tp, tq, *rp.relative_start(katana_model))
+    q0 = np.concatenate([sp, sq])
+    scenario = scenario_from_dict(EVENTS, "test")
+    stretched, stepwise = _both(katana_model, kin, q0, tp, tq, scenario, duration=6.0)
+    _assert_same(stretched, stepwise)
+    assert stretched.outcome == "converged"
+    assert len(stretched.step_time) < 0.5 * len(stretched.time)
+    reference = run(katana_model, kin, q0, tp, tq, LoopOptions(duration=6.0, compiled=False),
+                    scenario)
+    a, b = stretched.arrays(), reference.arrays()
+    assert len(a["q"]) == len(b["q"])
+    np.testing.assert_allclose(a["q"], b["q"], atol=1e-8)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 from numba import njit
@@ -47,7 +48,8 @@ _HEADER = _NF + 1 + _NI + 1
  _S_CENTERING_FLOOR, _S_DAMPING, _S_SPREAD, _S_NS_DAMPING, _S_LAG, _S_POS_TOL, _S_ORI_TOL,
  _S_SETTLE, _S_LAST_EVENT_END) = range(15)
 # flags
-_G_USE_ORI, _G_COUPLED, _G_SEQUENTIAL, _G_NULLSPACE, _G_NQ, _G_NV, _G_POWER, _G_MONITOR = range(8)
+(_G_USE_ORI, _G_COUPLED, _G_SEQUENTIAL, _G_NULLSPACE, _G_NQ, _G_NV, _G_POWER, _G_MONITOR,
+ _G_IDEAL) = range(9)
 
 # reasons run_steps hands back
 RAN_ALL, FINISHED, STALLED = 0, 1, 2
@@ -122,7 +124,9 @@ def pack_controller(kin, policy_task, joints, dt: float,
         TASK_DAMPING,
     )
 
-    chain = kin.chain
+    ideal = not hasattr(kin, "chain")  # the ideal end effector: q = [p; quat], v the twist
+    chain_floats = np.zeros(0) if ideal else kin.chain.floats
+    chain_ints = np.zeros(0, dtype=np.int64) if ideal else kin.chain.ints
     t = policy_task
     scalars = np.zeros(15)
     scalars[[_S_DT, _S_SWITCH, _S_HYSTERESIS, _S_COV_FLOOR, _S_CENTERING_WEIGHT,
@@ -132,12 +136,12 @@ def pack_controller(kin, policy_task, joints, dt: float,
         objective.centering_gain, CENTERING_FLOOR, TASK_DAMPING, DAMPING_SPREAD,
         NULLSPACE_DAMPING, motor_lag, position_tolerance, orientation_tolerance, settle,
         last_event_end)
-    float_blocks = [chain.floats, t.pos[0], t.ori[0], t.coup[0], t.coup[2], t.axis,
+    float_blocks = [chain_floats, t.pos[0], t.ori[0], t.coup[0], t.coup[2], t.axis,
                     joints.lower, joints.upper, joints.velocity_limit, joints.middle,
                     joints.bounded.astype(float), scalars]
     flags = np.array([t.use_orientation, t.coupled, 0, objective.centering == "nullspace",
-                      chain.nq, chain.nv, CENTERING_POWER, monitor], dtype=np.int64)
-    int_blocks = [chain.ints, t.pos[1], t.ori[1], t.coup[1], flags]
+                      kin.nq, kin.nv, CENTERING_POWER, monitor, ideal], dtype=np.int64)
+    int_blocks = [chain_ints, t.pos[1], t.ori[1], t.coup[1], flags]
     f_off = np.cumsum([0] + [len(b) for b in float_blocks])
     i_off = _HEADER + np.cumsum([0] + [len(b) for b in int_blocks])
     header = np.concatenate([f_off, i_off]).astype(np.int64)
@@ -192,7 +196,12 @@ def _core(fl: Array, it: Array, st: Array, res: Array, nq: int, nv: int) -> bool
     applied = st[nq:nq + nv]
     tp = st[base:base + 3]
     tq = st[base + 3:base + 7]
-    p, quat, jac = chain_pose_jacobian(q, _fblock(fl, it, _F_CHAIN), _iblock(it, _I_CHAIN))
+    ideal = fg[_G_IDEAL] != 0
+    if ideal:  # the ideal end effector: q = [p; quat], J = I
+        p, quat, jac = q[:3].copy(), q[3:7].copy(), np.eye(6)
+    else:
+        p, quat, jac = chain_pose_jacobian(q, _fblock(fl, it, _F_CHAIN),
+                                           _iblock(it, _I_CHAIN))
     meas_p, meas_q = p, quat
     noise_p = st[base + 17:base + 20]
     noise_r = st[base + 20:base + 23]
@@ -210,7 +219,7 @@ def _core(fl: Array, it: Array, st: Array, res: Array, nq: int, nv: int) -> bool
         _iblock(it, _I_COUP), coup_params, fg[_G_COUPLED] != 0)
     st[base + 7:base + 11] = rel_q
     st[base + 23] = 1.0 if orientation_on else 0.0
-    theta = chain_theta(q, _iblock(it, _I_CHAIN))
+    theta = np.zeros(nv) if ideal else chain_theta(q, _iblock(it, _I_CHAIN))
     command = np.empty(6)
     command[:3] = p_dot
     command[3:] = omega
@@ -227,7 +236,11 @@ def _core(fl: Array, it: Array, st: Array, res: Array, nq: int, nv: int) -> bool
     ok = True
     iterations = 0
     velocity = np.zeros(nv)
-    if st[base + 25] == 0.0:  # the DS is in charge (not homing): the QP of Eq. 9-10
+    if ideal:  # it follows the twist exactly
+        ok = not ds_failed
+        if ok:
+            velocity[:] = command
+    elif st[base + 25] == 0.0:  # the DS is in charge (not homing): the QP of Eq. 9-10
         empty = np.zeros(0, dtype=np.int64)
         lower = _fblock(fl, it, _F_LOWER)
         upper = _fblock(fl, it, _F_UPPER)
@@ -361,6 +374,7 @@ def run_steps(fl: Array, it: Array, st: Array, step0: int, n: int, last_step: in
     pos_tol, ori_tol = sc[_S_POS_TOL], sc[_S_ORI_TOL]
     turning = fg[_G_USE_ORI] != 0 or fg[_G_COUPLED] != 0  # the orientation is controlled
     monitor = fg[_G_MONITOR] != 0
+    ideal = fg[_G_IDEAL] != 0
     progress, still, length_scale = monitor_constants[0], monitor_constants[1], \
         monitor_constants[2]
     turns = math.isfinite(monitor_constants[3])
@@ -429,7 +443,10 @@ def run_steps(fl: Array, it: Array, st: Array, step0: int, n: int, last_step: in
                 elif mst[3] == 0.0:  # a new stall: Python finds its cause and homes
                     return k + 1, STALLED
         if step < last_step:
-            q[:] = chain_integrate(q, applied, dt, chain_f, chain_i)
+            if ideal:
+                q[:3], q[3:7] = move_target(q[:3], q[3:7], applied[:3], applied[3:], dt)
+            else:
+                q[:] = chain_integrate(q, applied, dt, chain_f, chain_i)
             if moving:
                 tp += tv * dt
                 tq[:] = _normalised(kernel._qmul(_rotvec_to_quat(tw * dt), tq))
@@ -462,8 +479,11 @@ class FastLoop:
         self.dt = options.dt
         orientation_tolerance = (options.orientation_tolerance
                                  if task.use_orientation or task.coupled else math.inf)
+        # ik None: the ideal end effector (no QP: its constants are unused)
+        objective = ik.objective if ik is not None else SimpleNamespace(
+            centering_weight=0.0, centering_gain=0.0, centering="paper")
         self.floats, self.ints = pack_controller(
-            kin, task, ik.joints, options.dt, ik.objective, options.sequential_switch,
+            kin, task, kin.joints, options.dt, objective, options.sequential_switch,
             hysteresis, covariance_floor, options.motor_lag, options.position_tolerance,
             orientation_tolerance, options.settle, last_event_end, monitor is not None)
         if sequential:
@@ -476,11 +496,20 @@ class FastLoop:
         # load the compiled kernels now (from numba's cache, or compile): not in the first step
         scratch = self.state.copy()
         scratch[self.layout.tq] = scratch[self.layout.prev_rel_q] = (1.0, 0.0, 0.0, 0.0)
+        if self.nq == self.nv + 1 and ik is None:  # the ideal end effector's q = [p; quat]
+            scratch[self.layout.q][3] = 1.0
         control_step(self.floats, self.ints, scratch, self.result.copy())
-        if monitor is not None:
-            run_steps(self.floats, self.ints, scratch, 0, 0, 0, monitor.poses.copy(),
-                      monitor.asked.copy(), monitor.state.copy(), monitor.constants,
-                      recording(0, self.nq, self.nv))
+        poses, asked, mst, constants = self._monitor_arrays()
+        run_steps(self.floats, self.ints, scratch, 0, 0, 0, poses.copy(), asked.copy(),
+                  mst.copy(), constants, recording(0, self.nq, self.nv))
+
+    def _monitor_arrays(self) -> tuple[Array, Array, Array, Array]:
+        """The stall monitor's window for run_steps (stand-ins without a monitor)."""
+        m = self.monitor
+        if m is None:
+            return np.zeros((1, 6)), np.zeros(1), np.zeros(4), np.array([0.0, 0.0, 0.0,
+                                                                          math.inf])
+        return m.poses, m.asked, m.state, m.constants
 
     def stretch(self, step: int, steps: int, change: float) -> int:
         """How many steps from ``step`` (at most to ``steps``, at most :data:`STRETCH_STEPS`)
@@ -540,9 +569,9 @@ class FastLoop:
         """``n`` steps from ``step`` in one call, recorded into ``out`` (a Rollout):
         ``(steps done, "ran" | "finished" | "stalled", the last step's t, x and r)``."""
         rec = recording(n, self.nq, self.nv)
-        m = self.monitor
-        done, reason = run_steps(self.floats, self.ints, self.state, step, n, steps, m.poses,
-                                 m.asked, m.state, m.constants, rec)
+        poses, asked, mst, constants = self._monitor_arrays()
+        done, reason = run_steps(self.floats, self.ints, self.state, step, n, steps, poses,
+                                 asked, mst, constants, rec)
         r_time, r_q, r_v, r_p, r_quat, r_tp, r_tq, r_x, r_r, r_cmd, r_ok, r_viol = rec
         out.time.extend(r_time[:done].tolist())
         for name, arr in (("q", r_q), ("v", r_v), ("ee_position", r_p),

@@ -167,8 +167,12 @@ class IdealEndEffector:
         return q[:3].copy(), q[3:].copy(), np.eye(6)
 
     def integrate(self, q: Array, v: Array, dt: float) -> Array:
-        quat = quat_normalize(quat_multiply(rotvec_to_quat(v[3:] * dt), q[3:]))
-        return np.concatenate([q[:3] + v[:3] * dt, quat])
+        """``[p + v dt; exp(omega dt) quat]`` (compiled: the code of the compiled loop)."""
+        from dsmp.sim.fast_loop import move_target
+
+        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+        p, quat = move_target(q[:3].copy(), q[3:].copy(), v[:3].copy(), v[3:].copy(), float(dt))
+        return np.concatenate([p, quat])
 
     def clip(self, q: Array) -> Array:
         return q

@@ -260,12 +260,12 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         last_event_end = scenario.end_time
         clock = EventClock(scenario)  # the events starting at each step, and those active
     fast = None
-    if compiled and ik is not None and recovery is not None and options.ik == "qp" \
-            and options.qp_solver == ACTIVE_SET:
+    if compiled and (ideal or (options.ik == "qp" and options.qp_solver == ACTIVE_SET)):
         from dsmp.sim.fast_loop import FastLoop
 
         fast = FastLoop(kin, compiled_task, ik, options, _BRANCH_HYSTERESIS, COVARIANCE_FLOOR,
-                        last_event_end, recovery.monitor, sequential)
+                        last_event_end, None if recovery is None else recovery.monitor,
+                        sequential)
     fired: set[int] = set()
     orientation_on = options.coupling == "coupled"
     step = 0
@@ -299,7 +299,7 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
                     noise_p = float(np.hypot(noise_p, event.position_std))
                     noise_r = float(np.hypot(noise_r, event.angle_std))
         if fast is not None and options.stretches and not (fired_now or noise_p or noise_r) \
-                and recovery.homing is None:
+                and (recovery is None or recovery.homing is None):
             change = clock.next_change() if clock is not None else math.inf
             n = fast.stretch(step, steps, change)
             if n >= 2:  # a stretch with the events fixed: one compiled call
