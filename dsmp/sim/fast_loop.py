@@ -331,8 +331,9 @@ def monitor_observe(poses: Array, asked: Array, mst: Array, x: Array, r: Array,
 def monitor_stalled(poses: Array, asked: Array, mst: Array, position_tolerance: float,
                     orientation_tolerance: float, turns: bool, progress: float, still: float,
                     length_scale: float) -> bool:
-    """A full window with no progress of either error outside its tolerance and a net motion
-    below ``still`` of the commanded path (:class:`dsmp.sim.recovery.StallMonitor`)."""
+    """A full window, away from the target, with no progress of either error outside its
+    tolerance and a net motion below ``still`` of the commanded path
+    (:class:`dsmp.sim.recovery.StallMonitor`)."""
     cap = poses.shape[0]
     if int(mst[1]) < cap:
         return False
@@ -344,6 +345,8 @@ def monitor_stalled(poses: Array, asked: Array, mst: Array, position_tolerance: 
     p1 = math.sqrt(x1[0] ** 2 + x1[1] ** 2 + x1[2] ** 2)
     a0 = math.sqrt(r0[0] ** 2 + r0[1] ** 2 + r0[2] ** 2)
     a1 = math.sqrt(r1[0] ** 2 + r1[1] ** 2 + r1[2] ** 2)
+    if p1 <= position_tolerance and (not turns or a1 <= orientation_tolerance):
+        return False  # at the target: resting there is no stall (e.g. under --settle)
     if (p1 > position_tolerance and p1 < (1 - progress) * p0) or (
             a1 > orientation_tolerance and a1 < (1 - progress) * a0):
         return False

@@ -219,8 +219,9 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
     """Reproduce the task from ``q0`` towards the target, applying ``scenario``'s events.
 
     On an arm with the QP and the active-set solver (the defaults), and on the ideal end
-    effector, the steps run compiled (:mod:`dsmp.sim.fast_loop`): stretches without events, noise or homing in one call, the
-    other steps one compiled call each; elsewhere step by step as below."""
+    effector, the steps run compiled (:mod:`dsmp.sim.fast_loop`): stretches without events,
+    noise or homing in one call, the other steps one compiled call each; elsewhere step by
+    step as below."""
     pos_ds = policy.position
     ori_ds = policy.orientation if options.use_orientation else None
     # orientation in step with position; the sequential baseline keeps the paper's DS

@@ -2,8 +2,9 @@ r"""Stalls of the arm, the way out of them, and why a rollout ended.
 
 The DS converges from every start; the arm following it through Eq. 9-10 need not: with a
 joint on its stop or the arm stretched into a singularity, the QP's best joint velocity can
-be zero while the task is still far.  Such a fixed point is a **stall**: over the last
-``window`` seconds (with no event and no hold in them)
+be zero while the task is still far.  Such a fixed point is a **stall**: at the end of the
+last ``window`` seconds (with no event and no hold in them) the hand is not within both
+tolerances (resting at the target is no stall), and
 
 * neither error that is still outside its tolerance (position ``|x|``, orientation ``|r|``)
   fell by ``progress`` of itself, and
