@@ -2,26 +2,51 @@
 
 Each DS is an independent GMM over its ``[state; velocity]`` samples from all
 demonstrations, read out by GMR.
+
+The fit runs in four rounds of independent jobs: (1) every EM fit and Lyapunov candidate the
+model selection needs (each candidate K on each fold, for the two DS and the orientation
+coupling; a Lyapunov candidate depends on a fold's demonstrations only, so it is learned once
+per fold and kind and shared by every K and mode), (2) every candidate's build and held-out
+rollouts, (3) the fits on every demonstration, (4) the final models.  Every job is a pure
+function of its inputs and the results are combined in a fixed order, so the model does not
+depend on how the jobs run: one after the other (the default, ``jobs=1``) or side by side in
+``jobs`` threads.  The EM kernel releases the GIL, but most of the rest (SciPy's L-BFGS driver,
+NumPy on small arrays) holds it: on CPython with the GIL, threads measured slower than one
+(2 cores, RoboTasks9), so they are an option, not the default.  BLAS and OpenMP run one thread
+during the whole fit: their worker threads spinning against another busy process made a fit
+up to 10x slower.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+import warnings
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor, as_completed
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from dsmp import progress
 from dsmp.errors import DsmpError
 from dsmp.formats.dataset import Dataset
 from dsmp.learn.coupling import KINDS as COUPLINGS
 from dsmp.learn.coupling import OrientationCoupling, make_coupling
-from dsmp.learn.gmm import FitResult, GaussianMixture, fit_gmm, fit_gmm_bic, with_background
+from dsmp.learn.gmm import (
+    FitResult,
+    GaussianMixture,
+    fit_gmm_unlimited,
+    lowest_bic,
+    usable_components,
+    with_background,
+)
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.lpv import certify, fit_lpv, lpv_mixture
-from dsmp.learn.lyapunov import KINDS, fit_lyapunov
-from dsmp.learn.selection import folds, rollout_score, select
+from dsmp.learn.lyapunov import KINDS, Lyapunov, fit_lyapunov
+from dsmp.learn.selection import folds, rollout_score, tally
 from dsmp.learn.stability import MODES, StableField, check_field, make_local_fix
 from dsmp.policy import VARIABLES, DynamicalSystem, Policy
 from dsmp.region import DEFAULT_TOLERANCE, scaled_box_samples
@@ -105,34 +130,28 @@ def thin(dataset: Dataset, per_demo: int) -> Dataset:
     return replace(dataset, demos=demos)
 
 
-def _phase(dataset: Dataset) -> np.ndarray:
-    """Normalised time in [0, 1] of every sample, demonstrations stacked."""
-    return np.concatenate([d.t / d.t[-1] for d in dataset.demos])
-
-
-def _fit_one(data: np.ndarray, phase: np.ndarray, options: FitOptions, label: str,
+def _fit_one(data: np.ndarray, phase: np.ndarray, options: FitOptions, k: int, label: str,
              path: str) -> FitResult:
-    kwargs: dict[str, Any] = dict(
-        phase=phase, init=options.init, seed=options.seed, reg_covar=options.reg_covar,
-        max_iter=options.max_iter, tol=options.tol,
-    )
+    """One EM fit of ``k`` components (a job: thread limits and warning filters are set by
+    :func:`fit_policy`); a user error names the model."""
     try:
-        if options.components is None:
-            result = fit_gmm_bic(
-                data, range(options.min_components, options.max_components + 1), **kwargs
-            )
-        else:
-            result = fit_gmm(data, options.components, **kwargs)
-        progress.tick()
-        return result
+        return fit_gmm_unlimited(data, k, phase=phase, init=options.init, seed=options.seed,
+                                 reg_covar=options.reg_covar, max_iter=options.max_iter,
+                                 tol=options.tol)
     except DsmpError as exc:
         raise DsmpError(f"{label} model: {exc.message}", exc.path or path or None) from None
 
 
 def _build_system(name: str, representation: str, variables: tuple[list[str], list[str]],
-            data: np.ndarray, phase: np.ndarray, result: FitResult, attractor: np.ndarray,
-            starts: np.ndarray, durations: np.ndarray, dt: float,
-            options: FitOptions) -> DynamicalSystem:
+                  data: np.ndarray, phase: np.ndarray, result: FitResult, attractor: np.ndarray,
+                  starts: np.ndarray, durations: np.ndarray, dt: float, options: FitOptions,
+                  lyapunov: Callable[[str], Lyapunov] | None = None) -> DynamicalSystem:
+    """The DS of a fitted mixture with its stability mode.  ``lyapunov(kind)``: the
+    Lyapunov candidate of these demonstrations (:func:`lyapunov_of`), when already learned
+    (it depends on the demonstrations only, not on the mixture)."""
+    if lyapunov is None:
+        def lyapunov(kind: str) -> Lyapunov:
+            return lyapunov_of(states, velocities, attractor, phase, kind, options)
     d = data.shape[1] // 2
     states, velocities = data[:, :d], data[:, d:]
     gmm = result.gmm
@@ -165,15 +184,14 @@ def _build_system(name: str, representation: str, variables: tuple[list[str], li
     field = StableField(gmr)
     if options.stability == "lpv":
         gmr, field = _lpv_field(states, velocities, gmm, gmr, attractor, rate, duration,
-                                options)
+                                options, lyapunov)
         info["decay_rate"] = rate
     if options.stability in ("local", "global"):
         std = states.std(axis=0)
         radius = options.local_radius * np.maximum(std, 1e-2 * max(float(std.max()), 1e-12))
         field.local = make_local_fix(gmr, attractor, radius, min_rate=rate)
     if options.stability == "global":
-        lyap = fit_lyapunov(states, velocities, attractor, kind=options.lyapunov,
-                            n_terms=options.lyapunov_terms, seed=options.seed, phase=phase)
+        lyap = lyapunov(options.lyapunov)
         field.lyapunov = lyap
         field.decay_rate = rate
         # V_near: a fraction of V at the demonstrations' starts, at least V at the tolerance;
@@ -208,15 +226,16 @@ def _build_system(name: str, representation: str, variables: tuple[list[str], li
 
 def _lpv_field(states: np.ndarray, velocities: np.ndarray, gmm: Any,
                gmr: GaussianMixtureRegression, attractor: np.ndarray, rate: float,
-               duration: float, options: FitOptions) -> tuple[GaussianMixtureRegression,
-                                                              StableField]:
+               duration: float, options: FitOptions,
+               lyapunov: Callable[[str], Lyapunov]) -> tuple[GaussianMixtureRegression,
+                                                             StableField]:
     """``--stability lpv``: the GMM's activations over stable linear systems
     (:mod:`dsmp.learn.lpv`), ``P`` the quadratic Lyapunov function learned from the
-    demonstrations."""
+    demonstrations (``lyapunov("quadratic")``)."""
     if options.orientation == "axis-angle" and len(attractor) == 4:
         raise DsmpError("--stability lpv needs --orientation rotvec (the axis-angle state "
                         "is not a vector space)")
-    lyap = fit_lyapunov(states, velocities, attractor, kind="quadratic", seed=options.seed)
+    lyap = lyapunov("quadratic")
     p = 0.5 * (lyap.p0 + lyap.p0.T)
     d = len(attractor)
     step = min(options.step_margin, options.step_fraction * duration)
@@ -236,66 +255,21 @@ def _lpv_field(states: np.ndarray, velocities: np.ndarray, gmm: Any,
     return lpv_gmr, field
 
 
-def _fit_system(dataset: Dataset, name: str, representation: str,
-                variables: tuple[list[str], list[str]], keys: tuple[str, str],
-                attractor: np.ndarray, durations: np.ndarray, dt: float,
-                options: FitOptions) -> DynamicalSystem:
-    """One DS: its number of components and stability mode chosen by ``options.selection``
-    (held-out rollouts, :mod:`dsmp.learn.selection`, or BIC), then fitted on every
-    demonstration."""
-    per_demo = [np.hstack([getattr(demo, keys[0]), getattr(demo, keys[1])])
-                for demo in dataset.demos]
-    phases = [demo.t / demo.t[-1] for demo in dataset.demos]
-    d = per_demo[0].shape[1] // 2
-
-    mixtures: dict[tuple[tuple[int, ...], int | None], FitResult] = {}
-
-    def build(idx: list[int], opts: FitOptions) -> DynamicalSystem:
-        data = np.vstack([per_demo[i] for i in idx])
-        phase = np.concatenate([phases[i] for i in idx])
-        key = (tuple(idx), opts.components)  # one EM per fold and K, shared by the modes
-        if key not in mixtures:
-            mixtures[key] = _fit_one(data, phase, opts, name, dataset.path)
-        result = mixtures[key]
-        starts = np.stack([per_demo[i][0, :d] for i in idx])
-        return _system(name, representation, variables, data, phase, result, attractor,
-                       starts, durations[idx], dt, opts, path=dataset.path)
-
-    modes = [options.stability]
-    if options.stability == "auto":
-        modes = ["global", "lpv"] if representation != "axis-angle" else ["global"]
-    everything = list(range(len(per_demo)))
-    if options.selection == "bic" or (options.components is not None and len(modes) == 1):
-        return build(everything, replace(options, stability=modes[0]))
-    n_samples = min(len(x) for x in per_demo) * max(len(per_demo) - 1, 1)
-    ks = [k for k in options.candidate_components
-          if options.min_components <= k <= options.max_components
-          and k * (2 * d + 1) <= n_samples] or [options.min_components]
-    if options.components is not None:
-        ks = [options.components]
-
-    def score(ds: DynamicalSystem, i: int) -> float:
-        return rollout_score(ds, per_demo[i][:, :d], float(durations[i]), per_demo[i][:, d:])
-
-    try:
-        (k, mode), record = select([(k, m) for m in modes for k in ks], len(per_demo),
-                                   lambda idx, k, m: build(idx, replace(options, components=k,
-                                                                        stability=m)), score)
-    except ValueError:  # no candidate fits: BIC on everything (it says why, in one line)
-        return build(everything, replace(options, components=options.components,
-                                         stability=modes[0], selection="bic"))
-    ds = build(everything, replace(options, components=k, stability=mode))
-    ds.info["selection"] = {"criterion": "held-out rollouts (dsmp.learn.selection)",
-                            "chosen": {"components": k, "stability": mode},
-                            "candidates": record}
-    return ds
+def lyapunov_of(states: np.ndarray, velocities: np.ndarray, attractor: np.ndarray,
+                phase: np.ndarray, kind: str, options: FitOptions) -> Lyapunov:
+    """The Lyapunov candidate of ``kind`` for these demonstrations
+    (:func:`dsmp.learn.lyapunov.fit_lyapunov`): what ``--stability global`` uses with
+    ``--lyapunov``, and ``lpv`` with ``quadratic``.  It depends on the demonstrations only,
+    so the candidates of one fold share it."""
+    return fit_lyapunov(states, velocities, attractor, kind=kind, n_terms=options.lyapunov_terms,
+                        seed=options.seed, phase=phase)
 
 
-def _system(*args: Any, path: str) -> DynamicalSystem:
+def _system(*args: Any, path: str, **kwargs: Any) -> DynamicalSystem:
     """:func:`_build_system`, with numerical failures on degenerate data reported as one line
     naming the dataset."""
     try:
-        return _build_system(*args)
+        return _build_system(*args, **kwargs)
     except (np.linalg.LinAlgError, FloatingPointError, ValueError, ZeroDivisionError) as exc:
         raise DsmpError(f"{args[0]} DS: cannot be fitted to these demonstrations ({exc}); check "
                         "them for outliers and unit mistakes, or try --stability local",
@@ -316,8 +290,401 @@ def reference_target(dataset: Dataset) -> dict[str, list[float]] | None:
     return {"position": [float(v) for v in position], "quaternion": [float(v) for v in quat]}
 
 
-def fit_policy(dataset: Dataset, options: FitOptions) -> Policy:
-    """Learn the position and/or orientation DS of ``dataset``."""
+# ---- running the fits ---------------------------------------------------------------------
+
+
+@dataclass
+class _Outcome:
+    """A job's value, or the exception it raised (re-raised where the value is used)."""
+
+    value: Any = None
+    error: BaseException | None = None
+
+    def get(self) -> Any:
+        if self.error is not None:
+            raise self.error
+        return self.value
+
+
+class _Workers:
+    """Independent jobs run side by side in ``n`` threads (in the calling thread for one);
+    results in the order of the jobs, whatever the order they finish in."""
+
+    def __init__(self, n: int, controller: ThreadpoolController) -> None:
+        self.n = n
+        self.controller = controller
+        self.pool: ThreadPoolExecutor | None = None
+
+    def _one_thread(self) -> None:
+        # OpenMP's thread count is per thread (scikit-learn's k-means asks its own thread):
+        # each worker is limited like the caller, for the worker's lifetime
+        self.controller.limit(limits=1, user_api="openmp")
+
+    def __enter__(self) -> _Workers:
+        if self.n > 1:
+            self.pool = ThreadPoolExecutor(max_workers=self.n, initializer=self._one_thread,
+                                           thread_name_prefix="dsmp-fit")
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def run(self, fn: Callable[[Any], Any], items: Sequence[Any],
+            units: Callable[[Any], int] = lambda item: 0) -> list[_Outcome]:
+        """``fn(item)`` for every item; ``units(item)`` progress units per finished job."""
+        if self.pool is None or len(items) <= 1:
+            outcomes = []
+            for item in items:
+                try:
+                    outcomes.append(_Outcome(value=fn(item)))
+                except Exception as exc:
+                    outcomes.append(_Outcome(error=exc))
+                if units(item):
+                    progress.tick(units(item))
+            return outcomes
+        futures = {self.pool.submit(fn, item): item for item in items}
+        for done in as_completed(futures):
+            if units(futures[done]):
+                progress.tick(units(futures[done]))
+        return [_outcome(f) for f in futures]
+
+
+def _outcome(future: Future[Any]) -> _Outcome:
+    error = future.exception()
+    if error is not None and not isinstance(error, Exception):
+        raise error  # KeyboardInterrupt and the like end the fit
+    return _Outcome(value=None if error is not None else future.result(), error=error)
+
+
+@contextmanager
+def _fit_context(jobs: int) -> Iterator[_Workers]:
+    """BLAS and OpenMP at one thread and k-means' convergence warnings silenced, set once
+    around all the fits (neither is safe to change from worker threads), and the workers."""
+    from sklearn.cluster import KMeans  # noqa: F401  (its OpenMP runtime, before the limits)
+    from sklearn.exceptions import ConvergenceWarning
+
+    controller = ThreadpoolController()
+    with controller.limit(limits=1), warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        with _Workers(jobs, controller) as workers:
+            yield workers
+
+
+# ---- what is fitted -------------------------------------------------------------------------
+
+# a fit every candidate of a fold may share: ("em", demonstrations, K) or
+# ("lyapunov", demonstrations, kind)
+_FitKey = tuple[str, tuple[int, ...], Any]
+
+
+@dataclass
+class _Part:
+    """One model of the policy (a DS or the coupling): the fits it needs (EM mixtures and
+    Lyapunov candidates, by :data:`_FitKey`), and the first exception that ends it."""
+
+    name: str
+    path: str
+    per_demo: list[np.ndarray]
+    phases: list[np.ndarray]
+    options: FitOptions
+    fits: dict[_FitKey, _Outcome] = field(default_factory=dict)
+    final: FitOptions | None = None  # the options of the fit on every demonstration
+    error: BaseException | None = None
+
+    @property
+    def everything(self) -> tuple[int, ...]:
+        return tuple(range(len(self.per_demo)))
+
+    def stacked(self, idx: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """The samples ``[state; velocity]`` and their phases of demonstrations ``idx``."""
+        return (np.vstack([self.per_demo[i] for i in idx]),
+                np.concatenate([self.phases[i] for i in idx]))
+
+    def fit(self, key: _FitKey) -> Any:
+        """One shared fit (a job of round 1 or 3): here an EM fit."""
+        _, idx, k = key
+        data, phase = self.stacked(idx)
+        return _fit_one(data, phase, self.options, k, self.name, self.path)
+
+    def selection_fits(self) -> list[_FitKey]:
+        """The fits the model selection needs (round 1)."""
+        return []
+
+    def final_fits(self) -> list[_FitKey]:
+        """The EM fits on every demonstration (round 3): one K, or every K the data allow
+        when K is chosen by BIC."""
+        assert self.final is not None
+        if self.final.components is not None:
+            return [("em", self.everything, self.final.components)]
+        n = sum(len(x) for x in self.per_demo)
+        ks = range(self.final.min_components, self.final.max_components + 1)
+        try:
+            usable = usable_components(n, self.per_demo[0].shape[1], ks)
+        except DsmpError as exc:
+            raise DsmpError(f"{self.name} model: {exc.message}", exc.path or self.path
+                            or None) from None
+        return [("em", self.everything, k) for k in usable]
+
+    def final_mixture(self) -> FitResult:
+        """The EM fit on every demonstration (the lowest BIC when K was not given)."""
+        assert self.final is not None
+        results = [self.fits[key].get() for key in self.final_fits() if key[0] == "em"]
+        if self.final.components is not None:
+            return results[0]
+        return lowest_bic(results)
+
+
+def _lyapunov_kind(mode: str, options: FitOptions) -> str | None:
+    """The Lyapunov candidate a stability mode learns (None: none)."""
+    return {"global": options.lyapunov, "lpv": "quadratic"}.get(mode)
+
+
+@dataclass
+class _SystemPart(_Part):
+    """A DS: its number of components and stability mode chosen by ``options.selection``
+    (held-out rollouts, :mod:`dsmp.learn.selection`, or BIC), then fitted on every
+    demonstration."""
+
+    representation: str = ""
+    variables: tuple[list[str], list[str]] = ([], [])
+    attractor: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    durations: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    dt: float = 0.0
+    modes: list[str] = field(init=False, default_factory=list)
+    splits: list[tuple[list[int], list[int]]] = field(init=False, default_factory=list)
+    candidates: list[tuple[int, str]] = field(init=False, default_factory=list)
+    record: list[dict[str, Any]] | None = field(init=False, default=None)
+
+    def __post_init__(self) -> None:
+        options = self.options
+        d = self.per_demo[0].shape[1] // 2
+        modes = [options.stability]
+        if options.stability == "auto":
+            modes = ["global", "lpv"] if self.representation != "axis-angle" else ["global"]
+        self.modes = modes
+        self.splits = folds(len(self.per_demo))
+        if options.selection == "bic" or (options.components is not None and len(modes) == 1):
+            self.final = replace(options, stability=modes[0])
+            return
+        n_samples = min(len(x) for x in self.per_demo) * max(len(self.per_demo) - 1, 1)
+        ks = [k for k in options.candidate_components
+              if options.min_components <= k <= options.max_components
+              and k * (2 * d + 1) <= n_samples] or [options.min_components]
+        if options.components is not None:
+            ks = [options.components]
+        self.candidates = [(k, m) for m in modes for k in ks]
+
+    def fit(self, key: _FitKey) -> Any:
+        """An EM fit, or the Lyapunov candidate of one kind for demonstrations ``idx``."""
+        what, idx, kind = key
+        if what == "em":
+            return super().fit(key)
+        data, phase = self.stacked(idx)
+        d = data.shape[1] // 2
+        return lyapunov_of(data[:, :d], data[:, d:], self.attractor, phase, kind, self.options)
+
+    def selection_fits(self) -> list[_FitKey]:
+        # one EM per fold and K, shared by the modes; one Lyapunov candidate per fold and
+        # kind, shared by every K and mode that uses it
+        keys: list[_FitKey] = [("em", tuple(train), k) for k, _ in self.candidates
+                               for train, _ in self.splits]
+        kinds = [_lyapunov_kind(mode, self.options) for _, mode in self.candidates]
+        keys += [("lyapunov", tuple(train), kind) for kind in kinds if kind is not None
+                 for train, _ in self.splits]
+        return list(dict.fromkeys(keys))
+
+    def final_fits(self) -> list[_FitKey]:
+        assert self.final is not None
+        kind = _lyapunov_kind(self.final.stability, self.final)
+        lyap: list[_FitKey] = [] if kind is None else [("lyapunov", self.everything, kind)]
+        return super().final_fits() + lyap
+
+    def build(self, idx: tuple[int, ...], opts: FitOptions, result: FitResult) -> DynamicalSystem:
+        d = self.per_demo[0].shape[1] // 2
+        data, phase = self.stacked(idx)
+        starts = np.stack([self.per_demo[i][0, :d] for i in idx])
+
+        def lyapunov(kind: str) -> Lyapunov:  # learned once, a copy for each DS
+            key = ("lyapunov", idx, kind)
+            if key in self.fits:
+                return replace(self.fits[key].get())
+            return lyapunov_of(data[:, :d], data[:, d:], self.attractor, phase, kind, opts)
+
+        return _system(self.name, self.representation, self.variables, data, phase, result,
+                       self.attractor, starts, self.durations[list(idx)], self.dt, opts,
+                       path=self.path, lyapunov=lyapunov)
+
+    def score_jobs(self) -> list[tuple[int, str, int]]:
+        return [(k, mode, f) for k, mode in self.candidates for f in range(len(self.splits))]
+
+    def score(self, job: tuple[int, str, int]) -> list[float] | Exception:
+        """The held-out scores of candidate ``(K, mode)`` on one fold, or the exception its
+        fit raised (a round 2 job)."""
+        k, mode, f = job
+        train, test = self.splits[f]
+        d = self.per_demo[0].shape[1] // 2
+        try:
+            result = self.fits[("em", tuple(train), k)].get()
+            ds = self.build(tuple(train), replace(self.options, components=k, stability=mode),
+                            result)
+        except Exception as exc:
+            return exc
+        return [rollout_score(ds, self.per_demo[i][:, :d], float(self.durations[i]),
+                              self.per_demo[i][:, d:]) for i in test]
+
+    def choose(self, scores: dict[tuple[int, str, int], _Outcome]) -> None:
+        """The selected candidate (or BIC on everything when none can be fitted)."""
+        try:
+            (k, mode), self.record = tally(self.candidates, len(self.splits),
+                                           lambda k, m, f: scores[(k, m, f)].get())
+        except ValueError:  # no candidate fits: BIC on everything (it says why, in one line)
+            self.final = replace(self.options, components=self.options.components,
+                                 stability=self.modes[0], selection="bic")
+            self.record = None
+            return
+        self.final = replace(self.options, components=k, stability=mode)
+
+    def finish(self) -> DynamicalSystem:
+        """The DS fitted on every demonstration (a round 4 job)."""
+        assert self.final is not None
+        ds = self.build(self.everything, self.final, self.final_mixture())
+        if self.record is not None:
+            ds.info["selection"] = {"criterion": "held-out rollouts (dsmp.learn.selection)",
+                                    "chosen": {"components": self.final.components,
+                                               "stability": self.final.stability},
+                                    "candidates": self.record}
+        return ds
+
+
+@dataclass
+class _CouplingPart(_Part):
+    """The desired orientation as a function of position: a GMM over ``[x; r]``; with
+    ``--select rollout`` its K is the one predicting the left-out demonstrations' orientation
+    from their positions best (mean error, :func:`dsmp.learn.selection.folds`)."""
+
+    rates: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    duration: float = 0.0
+    ks: list[int] = field(init=False, default_factory=list)
+    splits: list[tuple[list[int], list[int]]] = field(init=False, default_factory=list)
+
+    def __post_init__(self) -> None:
+        options = self.options
+        self.final = options
+        if options.selection == "rollout" and options.components is None \
+                and len(self.per_demo) > 1:
+            self.ks = [k for k in options.candidate_components
+                       if options.min_components <= k <= options.max_components]
+        self.splits = folds(len(self.per_demo))
+
+    def selection_fits(self) -> list[_FitKey]:
+        return [("em", tuple(train), k) for k in self.ks for train, _ in self.splits]
+
+    def choose(self) -> None:
+        errors: dict[int, float] = {}
+        for k in self.ks:
+            try:
+                total = []
+                for train, test in self.splits:
+                    g = self.fits[("em", tuple(train), k)].get().gmm
+                    reg = GaussianMixtureRegression(g.priors, g.means, g.covariances, in_dim=3)
+                    held = np.vstack([self.per_demo[i] for i in test])
+                    total.append(np.linalg.norm(reg.predict_batch(held[:, :3]) - held[:, 3:],
+                                                axis=1))
+                errors[k] = float(np.mean(np.concatenate(total)))
+            except DsmpError:
+                continue
+        if errors:
+            self.final = replace(self.options,
+                                 components=min(errors, key=lambda k: (errors[k], k)))
+
+    def finish(self) -> OrientationCoupling:
+        """The coupling fitted on every demonstration (a round 4 job)."""
+        gmm = self.final_mixture().gmm
+        data = np.vstack(self.per_demo)
+        gmr = GaussianMixtureRegression(gmm.priors, gmm.means, gmm.covariances, in_dim=3)
+        return make_coupling(gmr, data[:, :3], data[:, 3:], self.rates, self.duration,
+                             self.options.coupling_gain)
+
+
+def _system_part(dataset: Dataset, name: str, representation: str,
+                 variables: tuple[list[str], list[str]], keys: tuple[str, str],
+                 attractor: np.ndarray, durations: np.ndarray, dt: float,
+                 options: FitOptions) -> _SystemPart:
+    return _SystemPart(
+        name=name, path=dataset.path, options=options,
+        per_demo=[np.hstack([getattr(demo, keys[0]), getattr(demo, keys[1])])
+                  for demo in dataset.demos],
+        phases=[demo.t / demo.t[-1] for demo in dataset.demos],
+        representation=representation, variables=variables, attractor=attractor,
+        durations=durations, dt=dt)
+
+
+def _coupling_part(dataset: Dataset, durations: np.ndarray,
+                   options: FitOptions) -> _CouplingPart:
+    return _CouplingPart(
+        name="coupling", path=dataset.path, options=options,
+        per_demo=[np.hstack([d.position, d.rotvec]) for d in dataset.demos],
+        phases=[d.t / d.t[-1] for d in dataset.demos],
+        rates=np.vstack([d.rotvec_velocity for d in dataset.demos]),
+        duration=float(np.median(durations)))
+
+
+def _run_fits(workers: _Workers, parts: Sequence[_Part],
+              keys_of: Callable[[_Part], list[_FitKey]]) -> None:
+    """Every shared fit the parts ask for and have not made yet, side by side."""
+    jobs: list[tuple[_Part, _FitKey]] = []
+    for part in parts:
+        if part.error is not None:
+            continue
+        try:
+            keys = keys_of(part)
+        except Exception as exc:
+            part.error = exc
+            continue
+        jobs += [(part, key) for key in keys if key not in part.fits]
+    outcomes = workers.run(lambda job: job[0].fit(job[1]), jobs,
+                           units=lambda job: int(job[1][0] == "em"))  # the bar counts EM fits
+    for (part, key), outcome in zip(jobs, outcomes, strict=True):
+        part.fits[key] = outcome
+
+
+def _fit_parts(parts: Sequence[_SystemPart | _CouplingPart],
+               workers: _Workers) -> list[_Outcome]:
+    """The four rounds (module doc); each part's model, or the first exception that part
+    raised, in the order of ``parts``."""
+    systems = [p for p in parts if isinstance(p, _SystemPart)]
+    couplings = [p for p in parts if isinstance(p, _CouplingPart)]
+    # 1: the selection's EM fits and Lyapunov candidates
+    _run_fits(workers, parts, lambda p: p.selection_fits())
+    # 2: every candidate built and rolled out on its fold's left-out demonstrations
+    jobs = [(p, job) for p in systems if p.error is None for job in p.score_jobs()]
+    outcomes = workers.run(lambda j: j[0].score(j[1]), jobs)
+    for part in systems:
+        if part.candidates and part.error is None:
+            scores = {job: out for (p, job), out in zip(jobs, outcomes, strict=True)
+                      if p is part}
+            try:
+                part.choose(scores)
+            except Exception as exc:
+                part.error = exc
+    for coupling in couplings:
+        try:
+            coupling.choose()
+        except Exception as exc:
+            coupling.error = exc
+    # 3: the EM fits (and the Lyapunov candidate) on every demonstration
+    _run_fits(workers, parts, lambda p: p.final_fits())
+    # 4: the models
+    todo = [p for p in parts if p.error is None]
+    done = dict(zip((id(p) for p in todo),
+                    workers.run(lambda p: p.finish(), todo), strict=True))
+    return [_Outcome(error=p.error) if p.error is not None else done[id(p)] for p in parts]
+
+
+def fit_policy(dataset: Dataset, options: FitOptions, jobs: int = 1) -> Policy:
+    """Learn the position and/or orientation DS of ``dataset``; ``jobs`` threads run the
+    independent fits (module doc; the model does not depend on it)."""
     if options.orientation not in ORIENTATIONS:
         raise DsmpError(
             f"unknown --orientation '{options.orientation}'; use one of {', '.join(ORIENTATIONS)}"
@@ -339,22 +706,24 @@ def fit_policy(dataset: Dataset, options: FitOptions) -> Policy:
         raise DsmpError(f"--decay-rate must be positive, got {options.decay_rate}")
     if options.samples_per_demo < 0:
         raise DsmpError(f"--samples-per-demo must be >= 0, got {options.samples_per_demo}")
+    if jobs < 1:
+        raise DsmpError(f"jobs must be at least 1, got {jobs}")
     dt = float(np.median(np.concatenate([np.diff(d.t) for d in dataset.demos])))
     dataset = thin(dataset, options.samples_per_demo)
-    phase = _phase(dataset)
     durations = np.array([d.t[-1] for d in dataset.demos])
-    position = orientation = None
     want_pos = options.which in ("both", "position")
     want_ori = options.which in ("both", "orientation")
     if options.which == "position" and not dataset.position_dim:
         raise DsmpError("has no position data; fit --only orientation", dataset.path)
     if options.which == "orientation" and not dataset.has_orientation:
         raise DsmpError("has no orientation data; fit --only position", dataset.path)
+    parts: dict[str, _SystemPart | _CouplingPart] = {}
     if want_pos and dataset.position_dim:
         d = dataset.position_dim
         names = VARIABLES["cartesian" if d == 3 else "cartesian2"]
-        position = _fit_system(dataset, "position", "cartesian", names, ("position", "velocity"),
-                               np.zeros(d), durations, dt, options)
+        parts["position"] = _system_part(dataset, "position", "cartesian", names,
+                                         ("position", "velocity"), np.zeros(d), durations, dt,
+                                         options)
     if want_ori and dataset.has_orientation:
         if options.orientation == "rotvec":
             keys = ("rotvec", "rotvec_velocity")
@@ -366,13 +735,18 @@ def fit_policy(dataset: Dataset, options: FitOptions) -> Policy:
             norm = np.linalg.norm(mean_axis)
             axis = mean_axis / norm if norm > 1e-9 else final_axes[0]
             attractor = np.concatenate([axis, [0.0]])
-        orientation = _fit_system(dataset, "orientation", options.orientation,
-                                  VARIABLES[options.orientation], keys, attractor, durations, dt,
-                                  options)
-    coupling = None
-    if (options.orientation_coupling == "position" and position is not None
-            and orientation is not None and dataset.position_dim == 3):
-        coupling = _coupling(dataset, phase, durations, options)
+        parts["orientation"] = _system_part(dataset, "orientation", options.orientation,
+                                            VARIABLES[options.orientation], keys, attractor,
+                                            durations, dt, options)
+    # the coupling needs both DS: fitted alongside them, used only if both succeed
+    if (options.orientation_coupling == "position" and "position" in parts
+            and "orientation" in parts and dataset.position_dim == 3):
+        parts["coupling"] = _coupling_part(dataset, durations, options)
+    with _fit_context(jobs) as workers:
+        models = dict(zip(parts, _fit_parts(list(parts.values()), workers), strict=True))
+    position = models["position"].get() if "position" in models else None
+    orientation = models["orientation"].get() if "orientation" in models else None
+    coupling = models["coupling"].get() if "coupling" in models else None
     provenance = {
         "dataset": dataset.provenance.get("output", ""),
         "fit_options": asdict(options),
@@ -380,41 +754,3 @@ def fit_policy(dataset: Dataset, options: FitOptions) -> Policy:
     }
     return Policy(position=position, orientation=orientation, provenance=provenance,
                   coupling=coupling)
-
-
-def _coupling(dataset: Dataset, phase: np.ndarray, durations: np.ndarray,
-              options: FitOptions) -> OrientationCoupling:
-    """The desired orientation as a function of position: a GMM over ``[x; r]``; with
-    ``--select rollout`` its K is the one predicting the left-out demonstrations' orientation
-    from their positions best (mean error, :func:`dsmp.learn.selection.folds`)."""
-    per_demo = [np.hstack([d.position, d.rotvec]) for d in dataset.demos]
-    rates = np.vstack([d.rotvec_velocity for d in dataset.demos])
-    phases = [d.t / d.t[-1] for d in dataset.demos]
-    data = np.vstack(per_demo)
-    opts = options
-    if options.selection == "rollout" and options.components is None and len(per_demo) > 1:
-        errors: dict[int, float] = {}
-        for k in options.candidate_components:
-            if not options.min_components <= k <= options.max_components:
-                continue
-            try:
-                total = []
-                for train, test in folds(len(per_demo)):
-                    fitted = _fit_one(np.vstack([per_demo[i] for i in train]),
-                                      np.concatenate([phases[i] for i in train]),
-                                      replace(options, components=k), "coupling", dataset.path)
-                    g = fitted.gmm
-                    reg = GaussianMixtureRegression(g.priors, g.means, g.covariances, in_dim=3)
-                    held = np.vstack([per_demo[i] for i in test])
-                    total.append(np.linalg.norm(reg.predict_batch(held[:, :3]) - held[:, 3:],
-                                                axis=1))
-                errors[k] = float(np.mean(np.concatenate(total)))
-            except DsmpError:
-                continue
-        if errors:
-            opts = replace(options, components=min(errors, key=lambda k: (errors[k], k)))
-    result = _fit_one(data, phase, opts, "coupling", dataset.path)
-    gmm = result.gmm
-    gmr = GaussianMixtureRegression(gmm.priors, gmm.means, gmm.covariances, in_dim=3)
-    return make_coupling(gmr, data[:, :3], data[:, 3:], rates, float(np.median(durations)),
-                         options.coupling_gain)

@@ -15,6 +15,19 @@ Initialisations (``init``):
   centre ``k`` is the mean of the samples whose normalised time lies in ``[k/K, (k+1)/K)`` —
   then Lloyd iterations, then EM.  Deterministic.
 * ``kmeans++``: k-means++ seeding (``seed``), then Lloyd, then EM.
+
+EM (:func:`em_full`, compiled; it releases the GIL) starts from the k-means clusters'
+weights, means and covariances and alternates
+
+* E-step: ``log r_nk = log pi_k + log N(z_n; mu_k, Sigma_k) - log sum_j pi_j N(z_n; mu_j,
+  Sigma_j)``, with ``Sigma_k^{-1} = U_k U_k^T`` (``U_k = L_k^{-T}``, ``L_k`` the Cholesky
+  factor of ``Sigma_k``) so that ``(z - mu)^T Sigma^{-1} (z - mu) = |U^T (z - mu)|^2``;
+* M-step: ``N_k = sum_n r_nk``, ``pi_k = N_k / N``, ``mu_k = sum_n r_nk z_n / N_k``,
+  ``Sigma_k = sum_n r_nk (z_n - mu_k)(z_n - mu_k)^T / N_k + reg_covar I``;
+
+until the mean log-likelihood (computed in the E-step) changes by less than ``tol`` or after
+``max_iter`` iterations: the algorithm of scikit-learn's ``GaussianMixture(covariance_type=
+"full")`` with those initial parameters.
 """
 
 from __future__ import annotations
@@ -24,9 +37,7 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-from sklearn.cluster import KMeans
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.mixture import GaussianMixture as SkGaussianMixture
+from numba import njit
 from threadpoolctl import threadpool_limits
 
 from dsmp.errors import DsmpError
@@ -146,16 +157,187 @@ def _mesh_centres(z: Array, phase: Array, k: int) -> Array:
 
 
 def fit_gmm(*args: object, **kwargs: object) -> FitResult:
-    """Fit a mixture (see :func:`_fit_gmm`), single-threaded.
+    """Fit a mixture (see :func:`fit_gmm_unlimited`), single-threaded, k-means' convergence
+    warnings (fewer distinct clusters than asked) silenced.
 
     The data of a DS are small (thousands of samples): one thread is as fast as several, and
     OpenMP worker threads spinning against other processes on a busy machine can be 10x slower.
     """
-    with threadpool_limits(limits=1):
-        return _fit_gmm(*args, **kwargs)  # type: ignore[arg-type]
+    from sklearn.cluster import KMeans  # noqa: F401  (its OpenMP runtime, before the limits)
+    from sklearn.exceptions import ConvergenceWarning
+
+    with threadpool_limits(limits=1), warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        return fit_gmm_unlimited(*args, **kwargs)  # type: ignore[arg-type]
 
 
-def _fit_gmm(
+_LOG_2PI = math.log(2.0 * math.pi)
+_TINY = 10.0 * float(np.finfo(float).eps)  # added to every N_k (as scikit-learn does)
+
+
+@njit(cache=True, nogil=True)
+def _precision_factors(cov: Array, prec: Array, log_det: Array) -> bool:
+    """``U_k = L_k^{-T}`` (upper triangular, ``Sigma_k^{-1} = U_k U_k^T``) and
+    ``log det U_k = -1/2 log det Sigma_k`` of every ``Sigma_k`` in ``cov`` (K, D, D), into
+    ``prec`` and ``log_det``; False if some ``Sigma_k`` is not positive definite."""
+    k, d = cov.shape[0], cov.shape[1]
+    chol = np.empty((d, d))
+    for c in range(k):
+        for j in range(d):  # Cholesky-Banachiewicz, column by column
+            s = cov[c, j, j]
+            for m in range(j):
+                s -= chol[j, m] * chol[j, m]
+            if not s > 0.0:  # also catches NaN
+                return False
+            chol[j, j] = math.sqrt(s)
+            for i in range(j + 1, d):
+                s = cov[c, i, j]
+                for m in range(j):
+                    s -= chol[i, m] * chol[j, m]
+                chol[i, j] = s / chol[j, j]
+        # X = L^{-1} by forward substitution (lower triangular); U = X^T
+        total = 0.0
+        for col in range(d):
+            for i in range(d):
+                if i < col:
+                    prec[c, col, i] = 0.0  # U[col, i] = X[i, col] = 0 above X's diagonal
+                    continue
+                s = 1.0 if i == col else 0.0
+                for m in range(col, i):
+                    s -= chol[i, m] * prec[c, col, m]
+                prec[c, col, i] = s / chol[i, i]
+            total += math.log(prec[c, col, col])
+        log_det[c] = total
+    return True
+
+
+# a responsibility below exp(-600) (~1e-261) is taken as 0: next to the other terms of its sums
+# it is far below double precision's resolution, and it keeps the arithmetic out of subnormal
+# numbers (10-40x slower)
+_LOG_FLUSH = -600.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _dot4(a: Array, b: Array) -> float:
+    """``sum_i a_i b_i`` in a fixed order (four interleaved partial sums, then
+    ``(s0 + s1) + (s2 + s3)``; no fast-math reassociation, so the result does not depend on
+    vector width or memory alignment) with four times the instruction-level parallelism of
+    one running sum."""
+    n = a.shape[0]
+    n4 = n - n % 4
+    s0 = s1 = s2 = s3 = 0.0
+    for i in range(0, n4, 4):
+        s0 += a[i] * b[i]
+        s1 += a[i + 1] * b[i + 1]
+        s2 += a[i + 2] * b[i + 2]
+        s3 += a[i + 3] * b[i + 3]
+    for i in range(n4, n):
+        s0 += a[i] * b[i]
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit(cache=True, nogil=True)
+def em_full(zt: Array, weights: Array, means: Array, covariances: Array, reg_covar: float,
+            max_iter: int, tol: float) -> tuple[Array, Array, Array, int, bool, bool]:
+    """EM for a full-covariance mixture on the columns of ``zt`` (D, N: the samples
+    transposed, so the inner loops run over samples) from the given parameters (see the
+    module doc): ``(weights, means, covariances, n_iter, converged, ok)``; ``ok`` is False
+    when a covariance stopped being positive definite."""
+    d, n = zt.shape
+    k = weights.shape[0]
+    w = weights.copy()
+    mu = means.copy()
+    cov = covariances.copy()
+    prec = np.zeros((k, d, d))
+    log_det = np.empty(k)
+    if not _precision_factors(cov, prec, log_det):
+        return w, mu, cov, 0, False, False
+    resp = np.empty((k, n))  # log-densities, then responsibilities
+    diff = np.empty((d, n))
+    weighted = np.empty((d, n))
+    y = np.empty(n)
+    sq = np.empty(n)
+    best = np.empty(n)
+    acc = np.empty(n)
+    ones = np.ones(n)
+    lower = -np.inf
+    n_iter = 0
+    converged = False
+    for it in range(1, max_iter + 1):
+        previous = lower
+        # E-step: log pi_c N(z_i; mu_c, Sigma_c) = const_c - |U_c^T (z_i - mu_c)|^2 / 2
+        for c in range(k):
+            const = -0.5 * d * _LOG_2PI + log_det[c] + math.log(w[c])
+            for m in range(d):
+                centre = mu[c, m]
+                for i in range(n):
+                    diff[m, i] = zt[m, i] - centre
+            sq[:] = 0.0
+            for j in range(d):  # y = (U^T (z - mu))_j = sum_{m <= j} U[m, j] (z - mu)_m
+                u = prec[c, 0, j]
+                for i in range(n):
+                    y[i] = u * diff[0, i]
+                for m in range(1, j + 1):
+                    u = prec[c, m, j]
+                    for i in range(n):
+                        y[i] += u * diff[m, i]
+                for i in range(n):
+                    sq[i] += y[i] * y[i]
+            for i in range(n):
+                resp[c, i] = const - 0.5 * sq[i]
+        # log-sum-exp over the components, per sample
+        best[:] = resp[0]
+        for c in range(1, k):
+            for i in range(n):
+                best[i] = max(best[i], resp[c, i])
+        acc[:] = 0.0
+        for c in range(k):
+            for i in range(n):
+                t = resp[c, i] - best[i]
+                e = math.exp(t) if t > _LOG_FLUSH else 0.0
+                resp[c, i] = e
+                acc[i] += e
+        total = 0.0
+        for i in range(n):
+            total += best[i] + math.log(acc[i])
+            acc[i] = 1.0 / acc[i]
+        for c in range(k):
+            for i in range(n):
+                resp[c, i] *= acc[i]
+        lower = total / n
+        # M-step
+        mass = 0.0
+        for c in range(k):
+            r = resp[c]
+            nk = _dot4(r, ones) + _TINY
+            w[c] = nk
+            mass += nk
+            for m in range(d):
+                mu[c, m] = _dot4(r, zt[m]) / nk
+            for m in range(d):
+                centre = mu[c, m]
+                for i in range(n):
+                    delta = zt[m, i] - centre
+                    diff[m, i] = delta
+                    weighted[m, i] = r[i] * delta
+            for a in range(d):
+                for b in range(a + 1):
+                    v = _dot4(weighted[a], diff[b]) / nk
+                    cov[c, a, b] = v
+                    cov[c, b, a] = v
+                cov[c, a, a] += reg_covar
+        for c in range(k):
+            w[c] /= mass
+        n_iter = it
+        if not _precision_factors(cov, prec, log_det):
+            return w, mu, cov, n_iter, False, False
+        if abs(lower - previous) < tol:
+            converged = True
+            break
+    return w, mu, cov, n_iter, converged, True
+
+
+def fit_gmm_unlimited(
     data: Array,
     n_components: int,
     *,
@@ -166,7 +348,10 @@ def _fit_gmm(
     max_iter: int = 500,
     tol: float = 1e-6,
 ) -> FitResult:
-    """Fit a ``n_components`` mixture to rows of ``data`` (``(N, D)``)."""
+    """Fit a ``n_components`` mixture to rows of ``data`` (``(N, D)``) as it is: the BLAS and
+    OpenMP thread limits and the warning filters are the caller's (:func:`fit_gmm` sets them;
+    a caller running fits in threads sets them once around all of them, since neither is
+    thread-safe to change)."""
     data = np.asarray(data, float)
     n, dim = data.shape
     if init not in INITS:
@@ -182,13 +367,15 @@ def _fit_gmm(
         )
     if not np.all(np.isfinite(data)):
         raise DsmpError("training data hold NaN or infinite values")
+    from sklearn.cluster import KMeans  # scikit-learn takes 0.7 s to import: only to fit
+
     centre = data.mean(axis=0)
     scale = data.std(axis=0)
     # a (nearly) constant dimension — e.g. a fixed rotation axis — would get no regularisation
     # at all: floor every scale at 1e-3 of the typical one
     floor = 1e-3 * float(np.sqrt(np.mean(scale**2)))
     scale = np.maximum(scale, floor) if floor > 0 else np.ones_like(scale)
-    z = (data - centre) / scale
+    z = np.ascontiguousarray((data - centre) / scale)
 
     if init == "mesh":
         if phase is None:
@@ -197,40 +384,34 @@ def _fit_gmm(
         km = KMeans(n_clusters=n_components, init=seeds, n_init=1, random_state=seed)
     else:
         km = KMeans(n_clusters=n_components, init="k-means++", n_init=4, random_state=seed)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        labels = km.fit_predict(z)
+    labels = km.fit_predict(z)
     weights = np.empty(n_components)
-    precisions = np.empty((n_components, dim, dim))
+    covs_init = np.empty((n_components, dim, dim))
     global_cov = np.cov(z.T) + reg_covar * np.eye(dim)
     for k in range(n_components):
         member = z[labels == k]
         weights[k] = max(len(member), 1)
-        cov = np.cov(member.T) + reg_covar * np.eye(dim) if len(member) > dim else global_cov
-        precisions[k] = np.linalg.inv(cov)
+        covs_init[k] = np.cov(member.T) + reg_covar * np.eye(dim) if len(member) > dim \
+            else global_cov
     weights /= weights.sum()
     means_init = np.stack(
         [z[labels == k].mean(axis=0) if (labels == k).any() else km.cluster_centers_[k]
          for k in range(n_components)]
     )
-    em = SkGaussianMixture(
-        n_components=n_components,
-        covariance_type="full",
-        reg_covar=reg_covar,
-        max_iter=max_iter,
-        tol=tol,
-        weights_init=weights,
-        means_init=means_init,
-        precisions_init=0.5 * (precisions + precisions.transpose(0, 2, 1)),
-        random_state=seed,
-    )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        em.fit(z)
-    priors = np.asarray(em.weights_, float)
+    em_weights, em_means, em_covs, n_iter, converged, ok = em_full(
+        np.ascontiguousarray(z.T), weights, np.ascontiguousarray(means_init),
+        0.5 * (covs_init + covs_init.transpose(0, 2, 1)), float(reg_covar), int(max_iter),
+        float(tol))
+    if not ok:
+        raise ValueError(
+            "Fitting the mixture model failed because some components have ill-defined "
+            "empirical covariance (for instance caused by singleton or collapsed samples). "
+            "Try to decrease the number of components, increase reg_covar, or scale the "
+            "input data.")
+    priors = np.asarray(em_weights, float)
     priors = priors / priors.sum()
-    means = centre + em.means_ * scale
-    covs = em.covariances_ * scale[None, :, None] * scale[None, None, :]
+    means = centre + em_means * scale
+    covs = em_covs * scale[None, :, None] * scale[None, None, :]
     covs = 0.5 * (covs + covs.transpose(0, 2, 1))
     gmm = GaussianMixture(priors=priors, means=means, covariances=covs)
     log_likelihood = float(gmm.log_pdf(data).sum())
@@ -240,13 +421,31 @@ def _fit_gmm(
         log_likelihood=log_likelihood,
         bic=bic,
         n_samples=n,
-        converged=bool(em.converged_),
-        n_iter=int(em.n_iter_),
+        converged=bool(converged),
+        n_iter=int(n_iter),
         reg_diagonal=reg_covar * scale**2,
         reg_covar=reg_covar,
         init=init,
         seed=seed,
     )
+
+
+def usable_components(n_samples: int, dim: int, candidates: range | list[int]) -> list[int]:
+    """The candidates the data allow (:func:`max_components`); a user error if none."""
+    usable = [k for k in candidates if 1 <= k <= max_components(n_samples, dim)]
+    if not usable:
+        raise DsmpError(
+            f"{n_samples} samples of dimension {dim} are too few for any mixture; add "
+            "demonstrations"
+        )
+    return usable
+
+
+def lowest_bic(results: list[FitResult]) -> FitResult:
+    """The fit of lowest BIC (the first of equals), with the curve of all recorded."""
+    best = min(results, key=lambda r: r.bic)
+    best.bic_curve = [(r.gmm.n_components, r.bic) for r in results]
+    return best
 
 
 def fit_gmm_bic(
@@ -256,12 +455,5 @@ def fit_gmm_bic(
 ) -> FitResult:
     """Fit each candidate number of components and keep the lowest BIC (curve recorded)."""
     n, dim = np.asarray(data).shape
-    usable = [k for k in candidates if 1 <= k <= max_components(n, dim)]
-    if not usable:
-        raise DsmpError(
-            f"{n} samples of dimension {dim} are too few for any mixture; add demonstrations"
-        )
-    results = [fit_gmm(data, k, **kwargs) for k in usable]  # type: ignore[arg-type]
-    best = min(results, key=lambda r: r.bic)
-    best.bic_curve = [(r.gmm.n_components, r.bic) for r in results]
-    return best
+    usable = usable_components(n, dim, candidates)
+    return lowest_bic([fit_gmm(data, k, **kwargs) for k in usable])  # type: ignore[arg-type]

@@ -44,8 +44,6 @@ from scipy.optimize import minimize
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.rotations import Array
 
-_RIDGE = 1e-8  # on the parameters, relative to the data's velocity scale
-
 
 @dataclass
 class LpvCertificate:
@@ -91,33 +89,11 @@ def slow_down(gains: Array, p: Array, alpha: float, step: float) -> Array:
     ``-alpha I`` (step ``1 / alpha``), as little as makes it ``>= step``: a system faster
     than the control period can follow (often fitted to demonstrations that end still
     moving) is slowed, and still contracts at ``alpha`` at least."""
-    out = np.array(gains, float)
-    d = out.shape[1]
-    for i, a in enumerate(out):
-        if euler_step(a[None], p) >= step:
-            continue
-        lo, hi = 0.0, 1.0
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            if euler_step(((1 - mid) * a - mid * alpha * np.eye(d))[None], p) >= step:
-                hi = mid
-            else:
-                lo = mid
-        out[i] = (1 - hi) * a - hi * alpha * np.eye(d)
-    return out
+    from dsmp.learn import lpv_kernels  # compiled: loaded only to fit
 
-
-def _unpack(theta: Array, k: int, d: int) -> tuple[Array, Array]:
-    tri = np.tril_indices(d)
-    up = np.triu_indices(d, 1)
-    nt, ns = len(tri[0]), len(up[0])
-    ls = np.zeros((k, d, d))
-    ss = np.zeros((k, d, d))
-    for i in range(k):
-        block = theta[i * (nt + ns):(i + 1) * (nt + ns)]
-        ls[i][tri] = block[:nt]
-        ss[i][up] = block[nt:]
-    return ls, ss - ss.transpose(0, 2, 1)
+    root, inv_root = _sqrt_and_inverse(p)
+    return lpv_kernels.slow_down(np.array(gains, float), root, inv_root, float(alpha),
+                                 float(step))
 
 
 def fit_lpv(states: Array, velocities: Array, weights: Array, attractor: Array, p: Array,
@@ -125,35 +101,26 @@ def fit_lpv(states: Array, velocities: Array, weights: Array, attractor: Array, 
     """Stable ``A_k`` minimising ``sum_i |v_i - sum_k h_ik A_k (x_i - x*)|^2``, each with an
     Euler step of at least ``step`` (:func:`slow_down`), and each component's residual
     covariance ``C_k``.  ``weights``: ``h_ik`` (N, K)."""
+    from dsmp.learn import lpv_kernels  # compiled: loaded only to fit
+
     x = np.asarray(states, float) - np.asarray(attractor, float)
     v = np.asarray(velocities, float)
     h = np.asarray(weights, float)
     n, d = x.shape
     k = h.shape[1]
+    p = np.ascontiguousarray(p, dtype=float)
     p_inv = np.linalg.inv(p)
     tri = np.tril_indices(d)
     up = np.triu_indices(d, 1)
     scale = float(np.mean(np.sum(v**2, axis=1))) or 1.0
-
-    def gains(theta: Array) -> tuple[Array, Array, Array]:
-        ls, ss = _unpack(theta, k, d)
-        b = ss - ls @ ls.transpose(0, 2, 1) - alpha * p_inv
-        return b @ p, ls, b
+    w_all = (h[:, :, None] * x[:, None, :]).reshape(n, k * d)  # W: h_ik (x_i - x*)
+    gram = np.ascontiguousarray(w_all.T @ w_all)
+    cross = np.ascontiguousarray(w_all.T @ v)
+    vv = float(np.sum(v * v))
 
     def objective(theta: Array) -> tuple[float, Array]:
-        a, ls, _ = gains(theta)
-        ax = np.einsum("kij,nj->nki", a, x)  # A_k x_i
-        r = np.einsum("nk,nki->ni", h, ax) - v
-        value = float(np.sum(r * r)) / (n * scale) + _RIDGE * float(theta @ theta)
-        g_a = 2.0 * np.einsum("nk,ni,nj->kij", h, r, x) / (n * scale)  # dJ/dA_k
-        g_b = g_a @ p  # dJ/dB_k (P symmetric)
-        grad = np.empty_like(theta)
-        for i in range(k):
-            g_l = -(g_b[i] + g_b[i].T) @ ls[i]
-            g_s = g_b[i] - g_b[i].T
-            block = slice(i * (len(tri[0]) + len(up[0])), (i + 1) * (len(tri[0]) + len(up[0])))
-            grad[block] = np.concatenate([g_l[tri], g_s[up]])
-        return value, grad + 2.0 * _RIDGE * theta
+        return lpv_kernels.objective(theta, gram, cross, vv, p, p_inv, float(alpha), k, d,
+                                     n * scale)
 
     # start: each component's least-squares gain, projected onto the stable set for P
     theta0 = []
@@ -169,7 +136,7 @@ def fit_lpv(states: Array, velocities: Array, weights: Array, attractor: Array, 
                                       (0.5 * (b - b.T))[up]]))
     result = minimize(objective, np.concatenate(theta0), jac=True, method="L-BFGS-B",
                       options={"maxiter": max_iter, "gtol": 1e-10})
-    a, _, _ = gains(result.x)
+    a, _, _ = lpv_kernels.gains(result.x, p, p_inv, float(alpha), k, d)
     a = slow_down(a, p, alpha, step)
     cond = np.empty((k, d, d))
     floor = 1e-6 * scale * np.eye(d)

@@ -9,7 +9,8 @@ scored against it::
     score = DTW(rollout, demo) / (n |demo|) + 0.05 |ln(T / T_demo)|
             + 0.05 mean_i |f(x_i) - x_dot_i| / mean_i |x_dot_i|      (+ 1 if not arrived)
 
-``DTW`` on both paths resampled to ``n = 100`` points (:func:`dsmp.metrics.dtw_distance`),
+``DTW`` on both paths resampled to ``n = 100`` points (the recursion of
+:func:`dsmp.metrics.dtw_distance`, here compiled: :func:`dtw`),
 divided by ``n`` and the demonstration's path length (so 0.05 is a mean distance of 5 % of
 the path); ``T`` the time the rollout first comes within 1 % of its start distance of the
 target, against the demonstration's duration (twice too fast or too slow costs 0.035); the
@@ -28,8 +29,9 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+from numba import njit
 
-from dsmp.metrics import dtw_distance, resample
+from dsmp.metrics import resample
 from dsmp.rotations import Array
 
 N_POINTS = 100
@@ -37,6 +39,33 @@ MAX_FOLDS = 3
 STEPS = 400  # Heun steps over 3x the demonstration's duration
 TIME_WEIGHT = 0.05  # of |ln(arrival time / demonstration duration)|
 VELOCITY_WEIGHT = 0.05  # of the field's mean velocity error on the demonstration, relative
+
+
+@njit(cache=True, nogil=True)
+def dtw(a: Array, b: Array) -> float:
+    """Dynamic time warping distance of ``a`` (N, d) and ``b`` (M, d), no band:
+    ``D(i, j) = |a_i - b_j| + min(D(i-1, j-1), D(i-1, j), D(i, j-1))``, ``D(0, 0) = |a_0 -
+    b_0|``, the result ``D(N-1, M-1)``: the same arithmetic as
+    :func:`dsmp.metrics.dtw_distance` (so the same number), one row at a time."""
+    n, m = a.shape[0], b.shape[0]
+    prev = np.full(m, np.inf)
+    cur = np.empty(m)
+    for i in range(n):
+        for j in range(m):
+            c = 0.0
+            for k in range(a.shape[1]):
+                delta = a[i, k] - b[j, k]
+                c += delta * delta
+            c = math.sqrt(c)
+            if i == 0 and j == 0:
+                cur[j] = c
+                continue
+            best = prev[j]  # D(i-1, j), inf on the first row
+            if j > 0:
+                best = min(best, prev[j - 1], cur[j - 1])
+            cur[j] = c + best
+        prev, cur = cur, prev
+    return prev[m - 1]
 
 
 def rollout_score(ds: Any, demo: Array, duration: float, velocity: Array | None = None) -> float:
@@ -56,7 +85,8 @@ def rollout_score(ds: Any, demo: Array, duration: float, velocity: Array | None 
     arrived = float(np.linalg.norm(path[-1] - attractor)) <= 0.01 * start
     length = float(np.linalg.norm(np.diff(demo, axis=0), axis=1).sum())
     scale = length if length > 0 else max(start, 1e-12)
-    score = dtw_distance(resample(path, N_POINTS), resample(demo, N_POINTS)) / (N_POINTS * scale)
+    score = dtw(np.ascontiguousarray(resample(path, N_POINTS)),
+                np.ascontiguousarray(resample(demo, N_POINTS))) / (N_POINTS * scale)
     if velocity is not None and len(velocity):
         predicted = ds.velocity_batch(demo)
         speed = float(np.mean(np.linalg.norm(velocity, axis=1)))
@@ -85,17 +115,37 @@ def select(candidates: Sequence[tuple[int, str]], n_demos: int,
     ``fit(train_demos, K, mode)`` returns a model or raises (the candidate is then out);
     ``score(model, demo)`` scores it on one left-out demonstration.
     """
+    splits = folds(n_demos)
+
+    def evaluate(k: int, mode: str, fold: int) -> list[float] | Exception:
+        train, test = splits[fold]
+        try:
+            model = fit(train, k, mode)
+        except Exception as exc:
+            return exc
+        return [score(model, i) for i in test]
+
+    return tally(candidates, len(splits), evaluate)
+
+
+def tally(candidates: Sequence[tuple[int, str]], n_folds: int,
+          evaluate: Callable[[int, str, int], list[float] | Exception]
+          ) -> tuple[tuple[int, str], list[dict[str, Any]]]:
+    """:func:`select` from the folds' results: ``evaluate(K, mode, fold)`` gives the scores of
+    that fold's left-out demonstrations, or the exception that fitting raised (the candidate
+    is then out, its later folds unused).  The results may have been computed in any order,
+    side by side: the choice depends only on them (ties: the fewer components, then the
+    earlier candidate)."""
     record = []
     for k, mode in candidates:
-        scores = []
-        for train, test in folds(n_demos):
-            try:
-                model = fit(train, k, mode)
-            except Exception as exc:
+        scores: list[float] = []
+        for fold in range(n_folds):
+            result = evaluate(k, mode, fold)
+            if isinstance(result, Exception):
                 record.append({"components": k, "stability": mode, "score": None,
-                               "error": str(exc)[:200]})
+                               "error": str(result)[:200]})
                 break
-            scores += [score(model, i) for i in test]
+            scores += result
         else:
             value = float(np.mean(scores)) if scores else math.inf
             record.append({"components": k, "stability": mode,
