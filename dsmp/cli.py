@@ -39,27 +39,29 @@ force_option = click.option(
          "without it an existing output is an error.")
 
 
+KERNELS = ("kernel.task-", "qp_kernel.qp_data-", "fast_loop.run_steps-")  # cache file prefixes
+
+
 def kernels_cached(places: list[Path] | None = None) -> bool:
-    """Whether numba's disk cache holds the control kernels (``kernel.task`` and
-    ``qp_kernel.qp_data``) in ``places`` (default: the package's ``__pycache__`` folders and
-    ``NUMBA_CACHE_DIR``)."""
+    """Whether numba's disk cache holds the control kernels (``kernel.task``,
+    ``qp_kernel.qp_data`` and the compiled loop's ``fast_loop.run_steps``) in ``places``
+    (default: the package's ``__pycache__`` folders and ``NUMBA_CACHE_DIR``)."""
     if places is None:
         package = Path(__file__).resolve().parent
         places = [package / "sim" / "__pycache__", package / "control" / "__pycache__"]
         if os.environ.get("NUMBA_CACHE_DIR"):
             places.append(Path(os.environ["NUMBA_CACHE_DIR"]))
     found = {name for place in places if place.is_dir()
-             for name in ("kernel.task-", "qp_kernel.qp_data-")
-             if any(place.rglob(f"{name}*.nbi"))}
-    return len(found) == 2
+             for name in KERNELS if any(place.rglob(f"{name}*.nbi"))}
+    return len(found) == len(KERNELS)
 
 
 def note_first_compile() -> None:
     """On a terminal, say so when the kernels are not cached yet: the first run after an
-    install compiles them, once, for about 25 s (quiet in pipes and logs, like the progress
+    install compiles them, once, for about a minute (quiet in pipes and logs, like the progress
     bars)."""
     if sys.stderr.isatty() and not kernels_cached():
-        click.echo("first run: compiling dsmp's control kernels (about 25 s, once; the result "
+        click.echo("first run: compiling dsmp's control kernels (about a minute, once; the result "
                    "is cached for the next runs; 'dsmp compile' does it ahead)", err=True)
 
 
@@ -944,7 +946,7 @@ def samples(name: str | None) -> None:
 @cli.command(name="compile")
 def compile_command() -> None:
     """Compile the control kernels now, once after installing (make setup does it), so that
-    no later command waits for the compiler (about 25 s here; cached on disk).
+    no later command waits for the compiler (about a minute here; cached on disk).
     """
     from dsmp.compile import compile_kernels
 

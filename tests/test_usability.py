@@ -167,13 +167,15 @@ def test_more_example_robot_data_arms_by_name(sample_files, tmp_path: Path, robo
 
 
 def test_the_kernel_cache_is_found(tmp_path: Path) -> None:
-    """The first-run note looks for numba's index files of both control kernels."""
+    """The first-run note looks for numba's index files of every control kernel."""
     from dsmp.cli import kernels_cached
 
     assert not kernels_cached([tmp_path])
     (tmp_path / "kernel.task-300.py311.nbi").write_bytes(b"")
     assert not kernels_cached([tmp_path])
     (tmp_path / "qp_kernel.qp_data-60.py311.nbi").write_bytes(b"")
+    assert not kernels_cached([tmp_path])  # the compiled loop is not there yet
+    (tmp_path / "fast_loop.run_steps-337.py311.nbi").write_bytes(b"")
     assert kernels_cached([tmp_path])
 
 
