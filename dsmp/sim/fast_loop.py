@@ -58,9 +58,19 @@ RAN_ALL, FINISHED, STALLED = 0, 1, 2
 STRETCH_STEPS = 4096
 
 
+# The state array of a rollout: q (nq), the applied joint velocity (nv), the QP's warm start
+# (nv), then these fields, offsets from ``nq + 2 nv`` (flags as floats; converged time -1 if
+# none).  One definition for the kernels and StateLayout.
+_TP, _TQ, _PREV_REL_Q, _TARGET_V, _TARGET_W, _NOISE_P, _NOISE_R = 0, 3, 7, 11, 14, 17, 20
+_ORIENTATION_ON, _HOLDING, _SKIP_QP, _CONVERGED_TIME, _STATE_TAIL = 23, 24, 25, 26, 27
+# The result of a step: the command (nv), then these fields, offsets from nv; theta (nv) at
+# _THETA, then ok and the QP's iterations after it.
+_POSITION, _QUATERNION, _COMMAND, _THETA = 0, 3, 7, 13
+
+
 @dataclass(frozen=True)
 class StateLayout:
-    """Offsets of the mutable state array of one rollout (or one controller)."""
+    """Slices of the mutable state array of one rollout (or one controller)."""
 
     nq: int
     nv: int
@@ -77,34 +87,44 @@ class StateLayout:
     def warm(self) -> slice:  # the last QP solution
         return slice(self.nq + self.nv, self.nq + 2 * self.nv)
 
-    def _at(self, k: int, n: int) -> slice:
+    def _at(self, k: int, n: int = 1) -> slice | int:
         base = self.nq + 2 * self.nv
-        return slice(base + k, base + k + n)
+        return base + k if n == 1 else slice(base + k, base + k + n)
 
-    tp = property(lambda self: self._at(0, 3))
-    tq = property(lambda self: self._at(3, 4))
-    prev_rel_q = property(lambda self: self._at(7, 4))
-    target_v = property(lambda self: self._at(11, 3))
-    target_w = property(lambda self: self._at(14, 3))
-    noise_p = property(lambda self: self._at(17, 3))  # sensor noise of this step (added)
-    noise_r = property(lambda self: self._at(20, 3))  # rotation vector (applied on the left)
-    # flags as floats: orientation_on, holding, homing (skip the QP), converged_time (or -1)
-    orientation_on = property(lambda self: self.nq + 2 * self.nv + 23)
-    holding = property(lambda self: self.nq + 2 * self.nv + 24)
-    skip_qp = property(lambda self: self.nq + 2 * self.nv + 25)
-    converged_time = property(lambda self: self.nq + 2 * self.nv + 26)
+    tp = property(lambda self: self._at(_TP, 3))
+    tq = property(lambda self: self._at(_TQ, 4))
+    prev_rel_q = property(lambda self: self._at(_PREV_REL_Q, 4))
+    target_v = property(lambda self: self._at(_TARGET_V, 3))
+    target_w = property(lambda self: self._at(_TARGET_W, 3))
+    noise_p = property(lambda self: self._at(_NOISE_P, 3))  # sensor noise of this step (added)
+    noise_r = property(lambda self: self._at(_NOISE_R, 3))  # rotation vector (on the left)
+    orientation_on = property(lambda self: self._at(_ORIENTATION_ON))
+    holding = property(lambda self: self._at(_HOLDING))
+    skip_qp = property(lambda self: self._at(_SKIP_QP))  # homing: no QP
+    converged_time = property(lambda self: self._at(_CONVERGED_TIME))
 
     @property
     def size(self) -> int:
-        return self.nq + 2 * self.nv + 27
+        return self.nq + 2 * self.nv + _STATE_TAIL
 
 
 def result_layout(nv: int) -> dict[str, slice]:
-    """Offsets of :func:`control_step`'s result array."""
-    return {"velocity": slice(0, nv), "position": slice(nv, nv + 3),
-            "quaternion": slice(nv + 3, nv + 7), "command": slice(nv + 7, nv + 13),
-            "theta": slice(nv + 13, 2 * nv + 13), "ok": slice(2 * nv + 13, 2 * nv + 14),
-            "iterations": slice(2 * nv + 14, 2 * nv + 15)}
+    """Slices of :func:`control_step`'s result array."""
+    theta = nv + _THETA
+    return {"velocity": slice(0, nv), "position": slice(nv + _POSITION, nv + _POSITION + 3),
+            "quaternion": slice(nv + _QUATERNION, nv + _QUATERNION + 4),
+            "command": slice(nv + _COMMAND, nv + _COMMAND + 6),
+            "theta": slice(theta, theta + nv), "ok": slice(theta + nv, theta + nv + 1),
+            "iterations": slice(theta + nv + 1, theta + nv + 2)}
+
+
+def _result_size(nv: int) -> int:
+    return 2 * nv + _THETA + 2
+
+
+def _is_ideal(kin) -> bool:
+    """The ideal end effector (``q = [p; quat]``, ``v`` the twist) has no compiled chain."""
+    return not hasattr(kin, "chain")
 
 
 def pack_controller(kin, policy_task, joints, dt: float,
@@ -124,7 +144,7 @@ def pack_controller(kin, policy_task, joints, dt: float,
         TASK_DAMPING,
     )
 
-    ideal = not hasattr(kin, "chain")  # the ideal end effector: q = [p; quat], v the twist
+    ideal = _is_ideal(kin)
     chain_floats = np.zeros(0) if ideal else kin.chain.floats
     chain_ints = np.zeros(0, dtype=np.int64) if ideal else kin.chain.ints
     t = policy_task
@@ -194,8 +214,8 @@ def _core(fl: Array, it: Array, st: Array, res: Array, nq: int, nv: int) -> bool
     base = nq + 2 * nv
     q = st[:nq]
     applied = st[nq:nq + nv]
-    tp = st[base:base + 3]
-    tq = st[base + 3:base + 7]
+    tp = st[base + _TP:base + _TP + 3]
+    tq = st[base + _TQ:base + _TQ + 4]
     ideal = fg[_G_IDEAL] != 0
     if ideal:  # the ideal end effector: q = [p; quat], J = I
         p, quat, jac = q[:3].copy(), q[3:7].copy(), np.eye(6)
@@ -203,22 +223,23 @@ def _core(fl: Array, it: Array, st: Array, res: Array, nq: int, nv: int) -> bool
         p, quat, jac = chain_pose_jacobian(q, _fblock(fl, it, _F_CHAIN),
                                            _iblock(it, _I_CHAIN))
     meas_p, meas_q = p, quat
-    noise_p = st[base + 17:base + 20]
-    noise_r = st[base + 20:base + 23]
+    noise_p = st[base + _NOISE_P:base + _NOISE_P + 3]
+    noise_r = st[base + _NOISE_R:base + _NOISE_R + 3]
     if noise_p[0] != 0.0 or noise_p[1] != 0.0 or noise_p[2] != 0.0 or noise_r[0] != 0.0 \
             or noise_r[1] != 0.0 or noise_r[2] != 0.0:
         meas_p = p + noise_p
         meas_q = _normalised(kernel._qmul(_rotvec_to_quat(noise_r), quat))
     coup_params = _fblock(fl, it, _F_COUPP)
     p_dot, omega, w_x, w_w, rel_q, orientation_on = kernel.task(
-        p, meas_p, meas_q, tp, tq, st[base + 11:base + 14], st[base + 14:base + 17],
-        st[base + 7:base + 11], _fblock(fl, it, _F_POS), _iblock(it, _I_POS),
+        p, meas_p, meas_q, tp, tq, st[base + _TARGET_V:base + _TARGET_V + 3],
+        st[base + _TARGET_W:base + _TARGET_W + 3], st[base + _PREV_REL_Q:base + _PREV_REL_Q + 4],
+        _fblock(fl, it, _F_POS), _iblock(it, _I_POS),
         _fblock(fl, it, _F_ORI), _iblock(it, _I_ORI), fg[_G_USE_ORI] != 0,
-        st[base + 23] != 0.0, fg[_G_SEQUENTIAL] != 0, sc[_S_SWITCH], sc[_S_HYSTERESIS],
+        st[base + _ORIENTATION_ON] != 0.0, fg[_G_SEQUENTIAL] != 0, sc[_S_SWITCH], sc[_S_HYSTERESIS],
         sc[_S_COV_FLOOR], _fblock(fl, it, _F_AXIS), _fblock(fl, it, _F_COUP),
         _iblock(it, _I_COUP), coup_params, fg[_G_COUPLED] != 0)
-    st[base + 7:base + 11] = rel_q
-    st[base + 23] = 1.0 if orientation_on else 0.0
+    st[base + _PREV_REL_Q:base + _PREV_REL_Q + 4] = rel_q
+    st[base + _ORIENTATION_ON] = 1.0 if orientation_on else 0.0
     theta = np.zeros(nv) if ideal else chain_theta(q, _iblock(it, _I_CHAIN))
     command = np.empty(6)
     command[:3] = p_dot
@@ -240,7 +261,7 @@ def _core(fl: Array, it: Array, st: Array, res: Array, nq: int, nv: int) -> bool
         ok = not ds_failed
         if ok:
             velocity[:] = command
-    elif st[base + 25] == 0.0:  # the DS is in charge (not homing): the QP of Eq. 9-10
+    elif st[base + _SKIP_QP] == 0.0:  # the DS is in charge (not homing): the QP of Eq. 9-10
         empty = np.zeros(0, dtype=np.int64)
         lower = _fblock(fl, it, _F_LOWER)
         upper = _fblock(fl, it, _F_UPPER)
@@ -275,12 +296,12 @@ def _core(fl: Array, it: Array, st: Array, res: Array, nq: int, nv: int) -> bool
     elif ds_failed:
         ok = False
     res[:nv] = velocity
-    res[nv:nv + 3] = p
-    res[nv + 3:nv + 7] = quat
-    res[nv + 7:nv + 13] = command
-    res[nv + 13:2 * nv + 13] = theta
-    res[2 * nv + 13] = 1.0 if ok else 0.0
-    res[2 * nv + 14] = iterations
+    res[nv + _POSITION:nv + _POSITION + 3] = p
+    res[nv + _QUATERNION:nv + _QUATERNION + 4] = quat
+    res[nv + _COMMAND:nv + _COMMAND + 6] = command
+    res[nv + _THETA:2 * nv + _THETA] = theta
+    res[2 * nv + _THETA] = 1.0 if ok else 0.0
+    res[2 * nv + _THETA + 1] = iterations
     return ok
 
 
@@ -386,10 +407,10 @@ def run_steps(fl: Array, it: Array, st: Array, step0: int, n: int, last_step: in
     bounded = _fblock(fl, it, _F_BOUNDED)
     chain_f, chain_i = _fblock(fl, it, _F_CHAIN), _iblock(it, _I_CHAIN)
     base = nq + 2 * nv
-    res = np.empty(2 * nv + 15)
-    holding = st[base + 24] != 0.0
-    tv = st[base + 11:base + 14].copy()
-    tw = st[base + 14:base + 17].copy()
+    res = np.empty(2 * nv + _THETA + 2)
+    holding = st[base + _HOLDING] != 0.0
+    tv = st[base + _TARGET_V:base + _TARGET_V + 3].copy()
+    tw = st[base + _TARGET_W:base + _TARGET_W + 3].copy()
     moving = tv[0] != 0.0 or tv[1] != 0.0 or tv[2] != 0.0 or tw[0] != 0.0 or tw[1] != 0.0 \
         or tw[2] != 0.0
     for k in range(n):
@@ -406,10 +427,11 @@ def run_steps(fl: Array, it: Array, st: Array, step0: int, n: int, last_step: in
         if holding:
             applied[:] = 0.0
         q = st[:nq]
-        tp = st[base:base + 3]
-        tq = st[base + 3:base + 7]
-        p = res[nv:nv + 3]
-        quat = res[nv + 3:nv + 7]
+        tp = st[base + _TP:base + _TP + 3]
+        tq = st[base + _TQ:base + _TQ + 4]
+        p = res[nv + _POSITION:nv + _POSITION + 3]
+        quat = res[nv + _QUATERNION:nv + _QUATERNION + 4]
+        command = res[nv + _COMMAND:nv + _COMMAND + 6]
         x, r = kernel.relative_pose(p, quat, tp, tq)
         r_time[k] = t
         r_q[k] = q
@@ -420,9 +442,9 @@ def run_steps(fl: Array, it: Array, st: Array, step0: int, n: int, last_step: in
         r_tq[k] = tq
         r_x[k] = x
         r_r[k] = r
-        r_cmd[k] = res[nv + 7:nv + 13]
+        r_cmd[k] = command
         r_ok[k] = ok
-        theta = res[nv + 13:2 * nv + 13]
+        theta = res[nv + _THETA:2 * nv + _THETA]
         bad = 0
         for i in range(nv):
             if bounded[i] != 0.0 and (theta[i] < lower[i] - 1e-9 or theta[i] > upper[i] + 1e-9):
@@ -430,15 +452,16 @@ def run_steps(fl: Array, it: Array, st: Array, step0: int, n: int, last_step: in
         r_viol[k] = bad
         reached = math.sqrt(x[0] ** 2 + x[1] ** 2 + x[2] ** 2) <= pos_tol and (
             not turning or math.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2) <= ori_tol)
-        if reached and t >= sc[_S_LAST_EVENT_END] and st[base + 26] < 0.0:
-            st[base + 26] = t
-        if st[base + 26] >= 0.0 and t >= st[base + 26] + sc[_S_SETTLE] - 1e-12:
+        conv = base + _CONVERGED_TIME
+        if reached and t >= sc[_S_LAST_EVENT_END] and st[conv] < 0.0:
+            st[conv] = t
+        if st[conv] >= 0.0 and t >= st[conv] + sc[_S_SETTLE] - 1e-12:
             return k + 1, FINISHED
         if monitor:
             if holding:
                 monitor_reset(mst)
             else:
-                monitor_observe(poses, asked, mst, x, r, res[nv + 7:nv + 13], turns, dt,
+                monitor_observe(poses, asked, mst, x, r, command, turns, dt,
                                 length_scale)
                 if not monitor_stalled(poses, asked, mst, pos_tol, monitor_constants[3],
                                        turns, progress, still, length_scale):
@@ -493,14 +516,14 @@ class FastLoop:
             self.ints = with_sequential(self.ints, True)
         self.layout = StateLayout(self.nq, self.nv)
         self.state = np.zeros(self.layout.size)
-        self.result = np.zeros(2 * self.nv + 15)
+        self.result = np.zeros(_result_size(self.nv))
         self.monitor = monitor
         self._res = result_layout(self.nv)
         # load the compiled kernels now (from numba's cache, or compile): not in the first step
         scratch = self.state.copy()
         scratch[self.layout.tq] = scratch[self.layout.prev_rel_q] = (1.0, 0.0, 0.0, 0.0)
-        if self.nq == self.nv + 1 and ik is None:  # the ideal end effector's q = [p; quat]
-            scratch[self.layout.q][3] = 1.0
+        if _is_ideal(kin):  # the ideal end effector's q = [p; quat]: a unit quaternion
+            scratch[3] = 1.0
         control_step(self.floats, self.ints, scratch, self.result.copy())
         poses, asked, mst, constants = self._monitor_arrays()
         run_steps(self.floats, self.ints, scratch, 0, 0, 0, poses.copy(), asked.copy(),

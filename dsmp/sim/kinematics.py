@@ -21,6 +21,7 @@ from dsmp.rotations import (
     quat_to_rotvec,
     rotvec_to_quat,
 )
+from dsmp.sim.fast_loop import move_target
 
 
 class ArmKinematics:
@@ -168,8 +169,6 @@ class IdealEndEffector:
 
     def integrate(self, q: Array, v: Array, dt: float) -> Array:
         """``[p + v dt; exp(omega dt) quat]`` (compiled: the code of the compiled loop)."""
-        from dsmp.sim.fast_loop import move_target
-
         q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
         p, quat = move_target(q[:3].copy(), q[3:].copy(), v[:3].copy(), v[3:].copy(), float(dt))
         return np.concatenate([p, quat])
