@@ -605,8 +605,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         import qpsolvers
 
         if qp_solver.removeprefix("qpsolvers:") not in qpsolvers.available_solvers:
-            raise DsmpError(f"unknown --qp-solver '{qp_solver}'; installed: "
-                            f"{', '.join(qpsolvers.available_solvers)}")
+            raise DsmpError(f"unknown --qp-solver '{qp_solver}'; give active-set, osqp or one "
+                            f"of qpsolvers': {', '.join(qpsolvers.available_solvers)}")
     rp.check_control_period(policy, dt, model_file)
     if policy.position is None or policy.position.dim != 3:
         raise DsmpError("has no 3-D position DS; reproduce needs one (fit a 3-D dataset)",
