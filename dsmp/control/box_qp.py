@@ -50,6 +50,7 @@ TIE_TOL = 1e-12
 RECENT = 64
 
 
+@njit(cache=True)
 def default_max_iter(n: int) -> int:
     """The iteration cap used when ``max_iter <= 0``: ``10 n + 20``."""
     return 10 * n + 20
@@ -139,7 +140,7 @@ def solve_box_qp(p: Array, q: Array, lb: Array, ub: Array, x0: Array,
     n = q.shape[0]
     if not _valid(p, q, lb, ub):
         return _safe_point(lb, ub, n), INVALID, 0
-    cap = max_iter if max_iter > 0 else 10 * n + 20
+    cap = max_iter if max_iter > 0 else default_max_iter(n)
     s = np.empty((n, n))
     work = np.empty((n, n))
     for i in range(n):

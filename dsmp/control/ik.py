@@ -42,7 +42,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.sparse as sp
 
-from dsmp.control.box_qp import solve_box_qp
+from dsmp.control.box_qp import default_max_iter, solve_box_qp
 from dsmp.control.qp_kernel import qp_data
 from dsmp.rotations import Array
 
@@ -194,7 +194,7 @@ class _Objective:
 class QpIk:
     """Eq. 9-10 with hard limits, one persistent warm-started OSQP problem (or qpsolvers)."""
 
-    def __init__(self, joints: JointSpace, dt: float, solver: str = "active-set",
+    def __init__(self, joints: JointSpace, dt: float, solver: str = ACTIVE_SET,
                  centering_weight: float = 1e-2, centering_gain: float = 1.0,
                  centering: str = "nullspace", compiled: bool = True) -> None:
         # finite velocity bounds, so every step's box is finite for the solvers
@@ -247,7 +247,7 @@ class QpIk:
             return IkResult(np.zeros(self.n), False, "invalid data", 0.0)
         start = time.perf_counter()
         if self.solver == ACTIVE_SET:
-            x, code, _ = solve_box_qp(p, q, lower, upper, self.warm, 10 * self.n + 20)
+            x, code, _ = solve_box_qp(p, q, lower, upper, self.warm, default_max_iter(self.n))
             elapsed = time.perf_counter() - start
             ok = code <= 1  # solved, or the iteration cap's best feasible point
             status = "solved" if code == 0 else ("iteration cap" if code == 1 else

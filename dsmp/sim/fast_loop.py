@@ -278,7 +278,7 @@ def _core(fl: Array, it: Array, st: Array, res: Array, nq: int, nv: int) -> bool
                 finite = False
         if finite:
             warm = st[nq + nv:nq + 2 * nv]
-            x, status, iterations = solve_box_qp(p_mat, q_vec, lb, ub, warm, 10 * nv + 20)
+            x, status, iterations = solve_box_qp(p_mat, q_vec, lb, ub, warm, 0)  # default cap
             ok = status <= 1
             if ok:
                 for i in range(nv):
