@@ -100,6 +100,7 @@ SHAPES = (
 VARIANTS: dict[str, dict[str, Any]] = {
     "default": {"cli_defaults": True},  # dsmp fit's defaults (dsmp.learn.fit.CLI_DEFAULTS)
     "lpv": {"stability": "lpv"},
+    "diffeo": {"cli_defaults": True, "stability": "diffeo"},  # dsmp fit's, straightened
     "none": {"stability": "none"},
     "local": {"stability": "local"},
     "global-identity": {"stability": "global", "lyapunov": "identity"},
@@ -278,7 +279,7 @@ def run_shape(task: ShapeTask) -> ShapeResult:
         for variant, kwargs in task.variants.items():
             kwargs = dict(kwargs)
             cli = bool(kwargs.pop("cli_defaults", False))
-            wanted = "auto" if cli else str(kwargs.get("stability", "none"))
+            wanted = str(kwargs.get("stability", "auto" if cli else "none"))
             try:
                 make = fit_options if cli else FitOptions
                 options = make(**{**task.common, **kwargs})

@@ -55,7 +55,7 @@ from dsmp.metrics import resample
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "robottasks"
-TASKS = ("pouring", "openbox", "pan2stove", "wineglass")
+TASKS = ("pouring", "openbox", "pan2stove", "wineglass", "bottle2shelf", "platestandingtolying")
 TRAIN, TEST = range(0, 6), range(6, 9)
 DEMO_DURATION = 10.0  # s, the protocol's
 POS_TOL, ORI_TOL = 2e-3, math.radians(1.0)
@@ -66,6 +66,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "decoupled": {"orientation_coupling": "none"},  # the paper's independent orientation DS
     "global": {"stability": "global"},  # only the repaired GMR
     "lpv": {"stability": "lpv"},  # only the mixture of stable linear systems
+    "diffeo": {"stability": "diffeo"},  # only the straightening diffeomorphism
     "bic": {"selection": "bic", "stability": "global"},  # K by BIC (cannot choose a mode)
     # before this work: BIC, repaired GMR, decoupled, every sample, no background, old rates
     "paper": {"selection": "bic", "stability": "global", "orientation_coupling": "none",

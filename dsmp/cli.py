@@ -253,8 +253,10 @@ def _components(value: str) -> int | None:
               type=click.Choice(["both", "position", "orientation"]),
               help="Fit only one of the two DS.")
 @click.option("--stability", default="auto", show_default=True,
-              type=click.Choice(["auto", "global", "lpv", "local", "none"]),
-              help="global: GMR repaired to converge from everywhere (Lyapunov certificate); "
+              type=click.Choice(["auto", "diffeo", "global", "lpv", "local", "none"]),
+              help="diffeo: the demonstrations' path straightened by a learned "
+                   "diffeomorphism, a straight approach pulled back (exact certificate); "
+                   "global: GMR repaired to converge from everywhere (Lyapunov certificate); "
                    "lpv: a mixture of stable linear systems (exact certificate); auto: the "
                    "better of the two by --select rollout; local: f(0) = 0 and a Hurwitz "
                    "Jacobian there; none: Eq. 7 alone.")

@@ -24,6 +24,8 @@ VARIANTS = {
                              seed=1),
     "coupled-lpv": fit_options(components=5, stability="lpv", seed=1),
     "coupled-global": fit_options(components=5, stability="global", seed=1),
+    "diffeo": FitOptions(components=5, stability="diffeo", seed=1),
+    "coupled-diffeo": fit_options(components=5, stability="diffeo", seed=1),
 }
 
 

@@ -24,6 +24,9 @@ Layout::
             local_eigenvalues (d, 2) [real, imag] of the Jacobian at the attractor,
             lyapunov_p0 (d, d), lyapunov_p (L, d, d), lyapunov_mu (L, d), lyapunov_centre (d,)
             lpv: attrs mode="lpv", decay_rate, step_margin, lpv_step; array lpv_p (d, d)
+            diffeo: attrs mode="diffeo", decay_rate, v_near (r_near^2), step_margin,
+                   arrival_time_bound, arrival_tolerance; arrays diffeo_centres (M, d),
+                   diffeo_shifts (M, d), diffeo_rhos (M,), diffeo_origin (d,)
     /coupling         (format_version 2; orientation coupled to position, dsmp.learn.coupling)
         attrs: kind ("position"), gain (k, 1/s), max_angle (rad), step (m), max_rate (rad/s)
         priors (K,), means (K, 6), covariances (K, 6, 6)   GMM over [x; r]
@@ -57,6 +60,7 @@ from dsmp.formats.hdf5 import (
     write_array,
 )
 from dsmp.learn.coupling import OrientationCoupling, check_coupling
+from dsmp.learn.diffeo import Diffeomorphism
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.lpv import LpvCertificate
 from dsmp.learn.lyapunov import Lyapunov
@@ -193,6 +197,15 @@ def _write_stability(g: h5py.Group, ds: DynamicalSystem) -> None:
         return
     g.attrs["decay_rate"] = float(field.decay_rate)
     g.attrs["v_near"] = float(field.v_near)
+    if field.diffeo is not None:
+        for key in ("arrival_time_bound", "arrival_tolerance"):
+            if key in ds.info:
+                g.attrs[key] = float(ds.info[key])
+        write_array(g, "diffeo_centres", field.diffeo.centres)
+        write_array(g, "diffeo_shifts", field.diffeo.shifts)
+        write_array(g, "diffeo_rhos", field.diffeo.rhos)
+        write_array(g, "diffeo_origin", field.diffeo.origin)
+        return
     local = field.local
     assert local is not None
     write_array(g, "local_offset", local.offset)
@@ -218,10 +231,31 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
                     box: np.ndarray, info: dict[str, Any], where: str,
                     path: str | Path) -> StableField:
     mode = text_attr(g, "mode")
-    if mode not in ("local", "global", "lpv"):
+    if mode not in ("local", "global", "lpv", "diffeo"):
         raise _damaged(f"'{where}/stability' has unknown mode {mode!r}", path)
     d = len(attractor)
     here = f"{where}/stability"
+    if mode == "diffeo":
+        alpha = _number_attr(g, "decay_rate", here, path, unit="1/s",
+                             what="the decay rate alpha")
+        v_near = _number_attr(g, "v_near", here, path)
+        tau = _number_attr(g, "step_margin", here, path, unit="s", default=0.0, minimum=0.0)
+        _check_rate_and_step(alpha, tau, info, here, path)
+        diffeo = Diffeomorphism(centres=_array(g, "diffeo_centres", path).reshape(-1, d),
+                                shifts=_array(g, "diffeo_shifts", path).reshape(-1, d),
+                                rhos=_array(g, "diffeo_rhos", path).ravel(),
+                                origin=_array(g, "diffeo_origin", path).ravel())
+        why = diffeo.check()
+        if why is None and diffeo.origin.shape != (d,):
+            why = "its origin is not a state"
+        if why is None and not np.allclose(
+                Diffeomorphism(diffeo.centres, diffeo.shifts, diffeo.rhos, np.zeros(d))
+                .forward_batch(attractor[None])[0], diffeo.origin, rtol=1e-9, atol=1e-12):
+            why = "its origin is not the attractor's image"
+        if why:
+            raise _damaged(f"'{here}': the diffeomorphism is invalid ({why})", path)
+        return StableField(gmr, decay_rate=alpha, v_near=v_near, step_margin=tau,
+                           diffeo=diffeo)
     if mode == "lpv":
         values = [g.attrs.get(k) for k in ("decay_rate", "lpv_step", "step_margin")]
         if not all(finite_number(v) for v in values):

@@ -35,6 +35,7 @@ from dsmp.errors import DsmpError
 from dsmp.formats.dataset import Dataset
 from dsmp.learn.coupling import KINDS as COUPLINGS
 from dsmp.learn.coupling import OrientationCoupling, make_coupling
+from dsmp.learn.diffeo import fit_diffeomorphism, mean_path, speed_scale
 from dsmp.learn.gmm import (
     FitResult,
     GaussianMixture,
@@ -109,6 +110,7 @@ def fit_options(**overrides: Any) -> FitOptions:
 # lpv systems' least contraction (they may contract faster where the demonstrations do)
 GLOBAL_RATE = 12.0
 LPV_RATE = 3.0
+DIFFEO_RATE = 12.0  # near the target; far from it the speed is set by the arrival time
 STILL_V_NEAR = 1e100  # V_near of a DS whose demonstrations never move: exponential decay
 
 
@@ -159,6 +161,8 @@ def _build_system(name: str, representation: str, variables: tuple[list[str], li
     rate = options.decay_rate
     if rate is None:
         rate = (LPV_RATE if options.stability == "lpv" else GLOBAL_RATE) / duration
+        if options.stability == "diffeo":
+            rate = DIFFEO_RATE / duration
     if options.background > 0 and options.stability != "lpv":  # lpv: added to its systems
         gmm = with_background(gmm, states, velocities, attractor, options.background)
     gmr = GaussianMixtureRegression(gmm.priors, gmm.means, gmm.covariances, in_dim=d)
@@ -182,6 +186,20 @@ def _build_system(name: str, representation: str, variables: tuple[list[str], li
         "demo_start": [float(v) for v in starts.mean(axis=0)],
     }
     field = StableField(gmr)
+    if options.stability == "diffeo":
+        field = _diffeo_field(states, phase, starts, attractor, gmr, rate, duration,
+                              representation, options)
+        info["decay_rate"] = rate
+        info["diffeo_kernels"] = field.diffeo.n_kernels  # type: ignore[union-attr]
+        tol = DEFAULT_TOLERANCE[representation]
+        region = scaled_box_samples(box, 2.0, 4000, np.random.default_rng(options.seed))
+        info["arrival_tolerance"] = tol
+        # within tol of x* once |y| <= sigma_min(J_phi(x*)) tol / 2 (half: the map's curvature
+        # over that tiny ball)
+        jac = field.diffeo.forward_and_jacobian(attractor)[1]  # type: ignore[union-attr]
+        v_end = (float(np.linalg.svd(jac, compute_uv=False).min()) * tol / 2.0) ** 2
+        info["arrival_time_bound"] = field.arrival_time_bound(
+            float(field.lyapunov_value(region).max()), v_end)
     if options.stability == "lpv":
         gmr, field = _lpv_field(states, velocities, gmm, gmr, attractor, rate, duration,
                                 options, lyapunov)
@@ -222,6 +240,34 @@ def _build_system(name: str, representation: str, variables: tuple[list[str], li
         info=info,
         field=field,
     )
+
+
+def _diffeo_field(states: np.ndarray, phase: np.ndarray, starts: np.ndarray,
+                  attractor: np.ndarray, gmr: GaussianMixtureRegression, rate: float,
+                  duration: float, representation: str, options: FitOptions) -> StableField:
+    """``--stability diffeo``: the demonstrations' mean path straightened by a learned
+    diffeomorphism, a straight approach pulled back through it (:mod:`dsmp.learn.diffeo`);
+    the GMR stays for the covariance.  The far-field speed is set so the median start
+    arrives within the tolerance in the median duration."""
+    if representation == "axis-angle":
+        raise DsmpError("--stability diffeo needs --orientation rotvec (the axis-angle state "
+                        "is not a vector space)")
+    per_demo, per_phase = _split_demos(states, phase)
+    path = mean_path(per_demo, per_phase)
+    diffeo = fit_diffeomorphism(path, attractor)
+    tol = DEFAULT_TOLERANCE[representation]
+    r_near = speed_scale(diffeo.forward_batch(starts), np.zeros(len(attractor)), duration,
+                         rate, tol)
+    field = StableField(gmr, decay_rate=rate, v_near=r_near**2, diffeo=diffeo)
+    field.step_margin = min(options.step_margin, options.step_fraction * duration)
+    return field
+
+
+def _split_demos(states: np.ndarray, phase: np.ndarray) -> tuple[list[np.ndarray],
+                                                                  list[np.ndarray]]:
+    """Stacked samples cut back into demonstrations where the phase restarts."""
+    cuts = np.flatnonzero(np.diff(phase) < 0) + 1
+    return np.split(states, cuts), np.split(phase, cuts)
 
 
 def _lpv_field(states: np.ndarray, velocities: np.ndarray, gmm: Any,

@@ -37,17 +37,19 @@ that period still descend ``V`` instead of chattering across a level set.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from dsmp.learn.diffeo import Diffeomorphism, diffeo_velocity_batch
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.lpv import LpvCertificate, check_lpv
 from dsmp.learn.lyapunov import Lyapunov, check_certificate
 from dsmp.region import scaled_box, scaled_box_samples
 from dsmp.rotations import Array
 
-MODES = ("none", "local", "global", "lpv")
+MODES = ("none", "local", "global", "lpv", "diffeo")
 
 
 @dataclass
@@ -102,9 +104,14 @@ class StableField:
     step_margin: float = 0.0  # tau (s): Euler steps up to tau keep the decrease
     # lpv: the GMR is itself a mixture of stable linear systems (dsmp.learn.lpv), no repair
     lpv: LpvCertificate | None = None
+    # diffeo: J_phi^{-1} of a straight approach in y = phi(x) (dsmp.learn.diffeo), no repair;
+    # V = |y|^2 falls at exactly rho(V) (decay_rate, v_near = r_near^2)
+    diffeo: Diffeomorphism | None = None
 
     @property
     def mode(self) -> str:
+        if self.diffeo is not None:
+            return "diffeo"
         if self.lpv is not None:
             return "lpv"
         if self.lyapunov is not None:
@@ -133,15 +140,32 @@ class StableField:
 
     def velocity(self, x: Array) -> Array:
         x = np.asarray(x, float)
+        if self.diffeo is not None:
+            return self._diffeo_velocity(x)
         return self._repair(x, self.gmr.predict(x))
+
+    def _diffeo_velocity(self, x: Array) -> Array:
+        """One state through the compiled pull-back (:meth:`Diffeomorphism.velocity_batch`
+        is the definition; tests check the two agree): a Python loop over 150 kernels costs a
+        millisecond a state."""
+        return self.velocity_batch(x[None])[0]
 
     def velocity_and_covariance(self, x: Array) -> tuple[Array, Array]:
         x = np.asarray(x, float)
         f, cov = self.gmr.predict_with_covariance(x)
+        if self.diffeo is not None:
+            return self._diffeo_velocity(x), cov
         return self._repair(x, f), cov
 
     def velocity_batch(self, x: Array) -> Array:
         x = np.atleast_2d(np.asarray(x, float))
+        phi = self.diffeo
+        if phi is not None:  # compiled (the NumPy definition: Diffeomorphism.velocity_batch)
+            if not np.all(np.isfinite(x)) or x.shape[1:] != phi.origin.shape:
+                return phi.velocity_batch(x, self.decay_rate, math.sqrt(self.v_near))
+            return diffeo_velocity_batch(np.ascontiguousarray(x), phi.centres, phi.shifts,
+                                         phi.rhos, phi.origin, self.decay_rate,
+                                         math.sqrt(self.v_near))
         f = self.gmr.predict_batch(x)
         assert isinstance(f, np.ndarray)
         if self.local is not None:
@@ -161,8 +185,20 @@ class StableField:
             f = f - scale[:, None] * grad
         return f
 
+    def lyapunov_value(self, x: Array) -> Array:
+        """``V`` at rows of ``x``: ``|phi(x) - phi(x*)|^2`` (diffeo) or the learned ``V``."""
+        if self.diffeo is not None:
+            y = self.diffeo.forward_batch(x)
+            return np.einsum("ni,ni->n", y, y)
+        assert self.lyapunov is not None
+        return self.lyapunov.value_and_gradient_batch(x)[0]
+
     def lyapunov_rates(self, x: Array) -> tuple[Array, Array]:
         """``dV/dt`` of the output field and the required ``-rho`` at rows of ``x``."""
+        if self.diffeo is not None:
+            y, jac = self.diffeo.forward_and_jacobian_batch(x)
+            rate = 2.0 * np.einsum("ni,nij,nj->n", y, jac, self.velocity_batch(x))
+            return rate, -np.asarray(self.margin(np.einsum("ni,ni->n", y, y)))
         assert self.lyapunov is not None
         value, grad = self.lyapunov.value_and_gradient_batch(x)
         rate = np.einsum("ni,ni->n", grad, self.velocity_batch(x))
@@ -212,6 +248,8 @@ def check_field(field: StableField, box: Array, samples: int = 2000, seed: int =
     candidate, ``alpha > 0``, and ``dV/dt <= -rho < 0`` on ``samples`` seeded states
     in ``box`` scaled by 2 about its centre, plus a shell around the attractor.
     """
+    if field.diffeo is not None:
+        return _check_diffeo(field, box, samples, seed)
     if field.lpv is not None:
         why = check_lpv(field.gmr, field.lpv)
         if why:
@@ -237,13 +275,9 @@ def check_field(field: StableField, box: Array, samples: int = 2000, seed: int =
             return (f"the stored Jacobian eigenvalues {np.round(stored, 6)} do not match the "
                     f"field's {np.round(np.sort_complex(eig), 6)}")
     if field.lyapunov is not None:
-        why = check_certificate(field.lyapunov)
+        why = check_certificate(field.lyapunov) or _rate_problem(field)
         if why:
             return why
-        if not (np.isfinite(field.decay_rate) and field.decay_rate > 0):
-            return "decay rate alpha must be positive"
-        if not field.v_near > 0 or not field.step_margin >= 0:
-            return "V_near must be positive and the step margin non-negative"
         rng = np.random.default_rng(seed)
         region = scaled_box_samples(box, 2.0, samples, rng)
         x_star = field.lyapunov.centre
@@ -259,4 +293,34 @@ def check_field(field: StableField, box: Array, samples: int = 2000, seed: int =
         if bad.any() or np.any(required >= 0):
             i = int(np.argmax(bad)) if bad.any() else int(np.argmax(required >= 0))
             return f"dV/dt = {rate[i]:.3g} is not below -rho = {required[i]:.3g} at a sampled state"
+    return None
+
+
+def _check_diffeo(field: StableField, box: Array, samples: int, seed: int) -> str | None:
+    """A diffeo field's certificate: every kernel invertible (exact), ``alpha > 0``,
+    ``V_near > 0``, and on sampled states of the 2x box ``dV/dt = -rho(V)`` to round-off."""
+    assert field.diffeo is not None
+    why = field.diffeo.check() or _rate_problem(field)
+    if why:
+        return why
+    if field.diffeo.origin.shape[0] != field.gmr.in_dim:
+        return "the diffeomorphism's dimension is not the DS's"
+    states = scaled_box_samples(box, 2.0, samples, np.random.default_rng(seed))
+    rate, required = field.lyapunov_rates(states)
+    if not np.all(np.isfinite(rate)):
+        return "dV/dt is not finite on sampled states"
+    bad = np.abs(rate - required) > 1e-6 * np.abs(required) + 1e-300
+    bad &= rate > required
+    if bad.any():
+        i = int(np.argmax(bad))
+        return f"dV/dt = {rate[i]:.3g} is not below -rho = {required[i]:.3g} at a sampled state"
+    return None
+
+
+def _rate_problem(field: StableField) -> str | None:
+    """Why the required decay ``rho`` of a certified field is not a decay, or None."""
+    if not (np.isfinite(field.decay_rate) and field.decay_rate > 0):
+        return "decay rate alpha must be positive"
+    if not field.v_near > 0 or not field.step_margin >= 0:
+        return "V_near must be positive and the step margin non-negative"
     return None

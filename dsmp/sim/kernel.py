@@ -22,14 +22,16 @@ from numba import njit
 
 from dsmp.control.qp_kernel import _dot, _mm, _mtv, _mv
 from dsmp.learn.coupling import OrientationCoupling
+from dsmp.learn.diffeo import diffeo_velocity
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.stability import StableField
 from dsmp.policy import DynamicalSystem
 from dsmp.rotations import Array
 
 # int layout of a packed DS
-_K, _D, _E, _LOCAL, _LYAP, _L, _AXIS_ANGLE = range(7)
-_N_INTS = 7 + 17  # then the 17 offsets of the 16 float blocks
+_K, _D, _E, _LOCAL, _LYAP, _L, _AXIS_ANGLE, _DIFFEO, _M = range(9)
+_HEAD = 9
+_N_INTS = _HEAD + 21  # then the 21 offsets of the 20 float blocks
 _NO_DS = (np.zeros(1), np.zeros(_N_INTS, dtype=np.int64))
 
 
@@ -73,10 +75,17 @@ def _pack(g: GaussianMixtureRegression, field: StableField,
     else:
         parts += [np.zeros(d * d), np.zeros(0), np.zeros(0), np.zeros(d),
                   np.array([1.0, 0.0, 0.0, np.inf, 0.0]), np.zeros(0)]
+    diffeo = field.diffeo
+    if diffeo is not None:
+        parts += [diffeo.centres.ravel(), diffeo.shifts.ravel(), diffeo.rhos,
+                  np.concatenate([diffeo.origin, [field.decay_rate, math.sqrt(field.v_near)]])]
+    else:
+        parts += [np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(d + 2)]
     offsets = np.cumsum([0] + [len(p) for p in parts])
     ints = np.zeros(_N_INTS, dtype=np.int64)
-    ints[:7] = (k, d, e, local is not None, lyap is not None, n_terms, axis_angle)
-    ints[7:7 + len(offsets)] = offsets
+    ints[:_HEAD] = (k, d, e, local is not None, lyap is not None, n_terms, axis_angle,
+                    diffeo is not None, 0 if diffeo is None else diffeo.n_kernels)
+    ints[_HEAD:_HEAD + len(offsets)] = offsets
     floats = np.concatenate(parts).astype(float)
     return floats, ints
 
@@ -117,7 +126,7 @@ def _moments(h: Array, y: Array, cond: Array, k: int, e: int) -> tuple[Array, Ar
 def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
     """``f(x)`` (GMR, local fix, global repair) and ``Cov[y | x]`` of a packed DS."""
     k, d, e = it[_K], it[_D], it[_E]
-    o = it[7:]
+    o = it[_HEAD:]
     whiten = fl[o[0]:o[1]].reshape(k * d, d)
     whiten_offset = fl[o[1]:o[2]]
     log_norm = fl[o[2]:o[3]]
@@ -130,6 +139,13 @@ def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
     y = _mv(gain, x) + offset
     mean, cov = _moments(h, y, cond, k, e)
     f = mean.copy()
+    # --- diffeo: the pulled-back straight approach replaces the GMR's mean (no repairs)
+    if it[_DIFFEO]:
+        m = it[_M]
+        params = fl[o[19]:o[20]]
+        f = diffeo_velocity(x, fl[o[16]:o[17]].reshape(m, d), fl[o[17]:o[18]].reshape(m, d),
+                            fl[o[18]:o[19]], params[:d], params[d], params[d + 1])
+        return f, cov
     # --- local fix: f -= w(x) (f(x*) + D (x - x*))
     if it[_LOCAL]:
         att = fl[o[6]:o[7]]
@@ -182,7 +198,7 @@ def _gmr_all(x: Array, fl: Array, it: Array) -> tuple[Array, Array, Array]:
     one pass: ``J = sum_k h_k A_k + sum_k h_k y_k (g_k - sum_j h_j g_j)^T``,
     ``g_k = -W_k^T z_k``."""
     k, d, e = it[_K], it[_D], it[_E]
-    o = it[7:]
+    o = it[_HEAD:]
     whiten = fl[o[0]:o[1]].reshape(k * d, d)
     gain = fl[o[3]:o[4]].reshape(k * e, d)
     cond = fl[o[5]:o[6]].reshape(k, e * e)

@@ -1,0 +1,229 @@
+r"""A learned diffeomorphism that straightens the demonstrations (``dsmp fit --stability
+diffeo``), after fast diffeomorphic matching (Perrin & Schlehuber-Caissier 2016) and the
+pull-back of a simple stable DS through it (Euclideanizing Flows, Rana et al. 2020).
+
+``phi`` is a composition of ``M`` Gaussian-kernel translations::
+
+    psi_j(x) = x + exp(-rho_j^2 |x - c_j|^2) v_j,     phi = psi_M o ... o psi_1
+
+Each ``psi_j`` is a diffeomorphism of R^d when ``rho_j |v_j| < sqrt(e / 2)``: its Jacobian
+``I - 2 rho_j^2 k_j(x) v_j (x - c_j)^T`` has determinant ``1 - 2 rho_j^2 k_j v_j . (x - c_j)
+>= 1 - rho_j |v_j| sqrt(2 / e) > 0``, and ``psi_j - id`` is bounded.  Kernels are added
+greedily (:func:`fit_diffeomorphism`): each moves the worst-matched point of the demonstrations'
+mean path toward its place on the straight line from the path's start to the attractor, with
+the width that lowers the mismatch most, ``rho_j |v_j| <= safety sqrt(e / 2)`` (``safety`` 0.5:
+each kernel stretches space at most 1.5x, so the map stays well conditioned).
+
+In ``y = phi(x) - phi(x*)`` the DS is a straight approach at a speed that falls to zero
+exponentially at the target, and the field is pulled back::
+
+    y_dot = -alpha y / (1 + |y| / r_near),       f(x) = J_phi(x)^{-1} y_dot
+
+so with ``V(x) = |phi(x) - phi(x*)|^2`` (radially unbounded, zero only at ``x*``)::
+
+    dV/dt = 2 y . y_dot = -2 alpha V / (1 + sqrt(V) / r_near)
+
+exactly, everywhere: the global repair's rate ``rho(V)`` with ``V_near = r_near^2``, the same
+arrival-time bound, and no on-line repair at all.  The certificate does not constrain the
+path's shape (the map may bend it as the demonstrations bend), only the speed along it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from dsmp.rotations import Array
+
+# rho |v| below this keeps a kernel translation invertible: max_r r exp(-r^2) = 1/sqrt(2e)
+INVERTIBLE = math.sqrt(math.e / 2.0)
+SAFETY = 0.5  # of INVERTIBLE: each kernel's Jacobian has singular values within [0.5, 1.5]
+MAX_KERNELS = 150
+PATH_POINTS = 100  # the mean path's samples
+WIDTHS = 25  # candidate kernel widths per step, log-spaced over two decades
+
+
+@dataclass
+class Diffeomorphism:
+    """``phi(x) - phi(x*)``: the kernel translations (module doc) and the attractor's image."""
+
+    centres: Array  # (M, d) c_j
+    shifts: Array  # (M, d) v_j
+    rhos: Array  # (M,) rho_j (inverse widths)
+    origin: Array  # (d,) phi(x*)
+
+    @property
+    def n_kernels(self) -> int:
+        return len(self.rhos)
+
+    def forward_batch(self, x: Array) -> Array:
+        """``y = phi(x) - phi(x*)`` at rows of ``x``."""
+        y = np.array(np.atleast_2d(x), float)
+        for c, v, r in zip(self.centres, self.shifts, self.rhos, strict=True):
+            d = y - c
+            y = y + np.exp(-r * r * np.einsum("ni,ni->n", d, d))[:, None] * v
+        return y - self.origin
+
+    def forward_and_jacobian(self, x: Array) -> tuple[Array, Array]:
+        """``y`` and ``J_phi(x)`` at one state (the chain rule over the kernels)."""
+        y = np.array(x, float)
+        jac = np.eye(len(y))
+        for c, v, r in zip(self.centres, self.shifts, self.rhos, strict=True):
+            d = y - c
+            k = math.exp(-r * r * float(d @ d))
+            jac = (np.eye(len(y)) - 2.0 * r * r * k * np.outer(v, d)) @ jac
+            y = y + k * v
+        return y - self.origin, jac
+
+    def forward_and_jacobian_batch(self, x: Array) -> tuple[Array, Array]:
+        """:meth:`forward_and_jacobian` at rows of ``x``: ``(n, d)`` and ``(n, d, d)``."""
+        y = np.array(np.atleast_2d(x), float)
+        n, dim = y.shape
+        jac = np.broadcast_to(np.eye(dim), (n, dim, dim)).copy()
+        for c, v, r in zip(self.centres, self.shifts, self.rhos, strict=True):
+            d = y - c
+            k = np.exp(-r * r * np.einsum("ni,ni->n", d, d))
+            g = np.einsum("na,nab->nb", d, jac)
+            jac = jac - (2.0 * r * r * k)[:, None, None] * v[None, :, None] * g[:, None, :]
+            y = y + k[:, None] * v
+        return y - self.origin, jac
+
+    def velocity_batch(self, x: Array, alpha: float, r_near: float) -> Array:
+        """The pulled-back field ``f(x) = J_phi^{-1} (-alpha y / (1 + |y| / r_near))``."""
+        y, jac = self.forward_and_jacobian_batch(x)
+        rate = alpha / (1.0 + np.linalg.norm(y, axis=1) / r_near)
+        return np.linalg.solve(jac, -(rate[:, None] * y)[..., None])[..., 0]
+
+    def check(self) -> str | None:
+        """Why this is not a diffeomorphism fixing the certificate, or None."""
+        m = self.n_kernels
+        d = self.origin.shape[0] if self.origin.ndim == 1 else -1
+        if (d < 1 or self.centres.shape != (m, d) or self.shifts.shape != (m, d)
+                or self.rhos.shape != (m,)):
+            return "the kernel arrays have inconsistent shapes"
+        if not all(np.all(np.isfinite(a)) for a in (self.centres, self.shifts, self.rhos,
+                                                     self.origin)):
+            return "the kernel arrays are not finite"
+        if np.any(self.rhos <= 0):
+            return "a kernel width is not positive"
+        worst = float(np.max(self.rhos * np.linalg.norm(self.shifts, axis=1), initial=0.0))
+        if worst >= INVERTIBLE:
+            return (f"a kernel translation is not invertible (rho |v| = {worst:.4g} >= "
+                    f"sqrt(e/2) = {INVERTIBLE:.4g})")
+        return None
+
+
+def mean_path(states: list[Array], phases: list[Array], n: int = PATH_POINTS) -> Array:
+    """The demonstrations' mean path: each resampled at ``n`` equal steps of its phase
+    (normalised time), then averaged sample by sample."""
+    grid = np.linspace(0.0, 1.0, n)
+    paths = []
+    for x, p in zip(states, phases, strict=True):
+        span = float(p[-1] - p[0])
+        u = (p - p[0]) / span if span > 0 else np.linspace(0.0, 1.0, len(p))
+        paths.append(np.stack([np.interp(grid, u, x[:, i]) for i in range(x.shape[1])], axis=1))
+    return np.mean(paths, axis=0)
+
+
+def straight_line(path: Array, attractor: Array) -> Array:
+    """The path's image under a perfect ``phi``: the segment from its start to the attractor,
+    each point placed at the fraction of the path's length travelled."""
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    u = s / s[-1] if s[-1] > 0 else np.linspace(0.0, 1.0, len(path))
+    return attractor + (1.0 - u)[:, None] * (path[0] - attractor)
+
+
+def fit_diffeomorphism(path: Array, attractor: Array, max_kernels: int = MAX_KERNELS,
+                       safety: float = SAFETY, tol: float = 1e-3) -> Diffeomorphism:
+    """Greedy matching of ``path`` onto :func:`straight_line` (module doc): at step ``j`` the
+    point ``p_i`` farthest from its target ``t_i`` gives ``c_j = p_i``, ``v_j = t_i - p_i``,
+    and ``rho_j`` is the candidate (``WIDTHS`` log-spaced up to ``safety sqrt(e/2) / |v_j|``)
+    that minimises ``sum_i |t_i - psi_j(p_i)|^2``; every point then moves by ``psi_j``.
+    Stops after ``max_kernels`` or when every point is within ``tol`` of the path's extent."""
+    attractor = np.asarray(attractor, float)
+    points = np.array(path, float)
+    target = straight_line(points, attractor)
+    extent = float(np.max(np.linalg.norm(points - attractor, axis=1), initial=0.0))
+    centres, shifts, rhos = [], [], []
+    for _ in range(max_kernels if extent > 0 else 0):
+        error = target - points
+        sq = np.einsum("ni,ni->n", error, error)
+        i = int(np.argmax(sq))
+        if sq[i] <= (tol * extent) ** 2:
+            break
+        c, v = points[i].copy(), error[i].copy()
+        top = safety * INVERTIBLE / math.sqrt(float(sq[i]))
+        rho = top * np.logspace(-2.0, 0.0, WIDTHS)
+        dist2 = np.einsum("ni,ni->n", points - c, points - c)
+        k = np.exp(-np.outer(rho * rho, dist2))  # (WIDTHS, n)
+        # sum_i |e_i - k_i v|^2 = sum |e|^2 - 2 k . (e v) + |v|^2 sum k^2
+        cost = -2.0 * k @ (error @ v) + float(v @ v) * np.einsum("wn,wn->w", k, k)
+        best = int(np.argmin(cost))
+        points = points + k[best][:, None] * v
+        centres.append(c)
+        shifts.append(v)
+        rhos.append(float(rho[best]))
+    d = len(attractor)
+    raw = Diffeomorphism(np.reshape(centres, (-1, d)), np.reshape(shifts, (-1, d)),
+                         np.asarray(rhos, float), np.zeros(d))
+    return Diffeomorphism(raw.centres, raw.shifts, raw.rhos,
+                          raw.forward_batch(attractor[None])[0])
+
+
+def speed_scale(starts: Array, attractor: Array, duration: float, alpha: float,
+                tolerance: float) -> float:
+    """``r_near`` such that the straight approach of the module doc, from the median start
+    distance ``w_0``, reaches ``tolerance`` in ``duration``:
+    ``(ln(w_0 / tol) + (w_0 - tol) / r_near) / alpha = duration`` (at least ``w_0``'s
+    exponential approach, when that alone takes longer)."""
+    w0 = float(np.median(np.linalg.norm(np.atleast_2d(starts) - attractor, axis=1)))
+    if w0 <= tolerance:
+        return math.inf
+    room = alpha * duration - math.log(w0 / tolerance)
+    return (w0 - tolerance) / room if room > 0 else math.inf
+
+
+@njit(cache=True)
+def diffeo_velocity(x: Array, centres: Array, shifts: Array, rhos: Array, origin: Array,
+                    alpha: float, r_near: float) -> Array:
+    """``f(x) = J_phi(x)^{-1} (-alpha y / (1 + |y| / r_near))`` (module doc), compiled."""
+    d = x.shape[0]
+    y = x.copy()
+    jac = np.eye(d)
+    for j in range(rhos.shape[0]):
+        r2 = rhos[j] * rhos[j]
+        s = 0.0
+        for a in range(d):
+            s += (y[a] - centres[j, a]) ** 2
+        k = math.exp(-r2 * s)
+        # J <- (I - 2 r^2 k v (y - c)^T) J: a rank-one update, row by row
+        g = np.empty(d)
+        for b in range(d):
+            acc = 0.0
+            for a in range(d):
+                acc += (y[a] - centres[j, a]) * jac[a, b]
+            g[b] = acc
+        for a in range(d):
+            for b in range(d):
+                jac[a, b] -= 2.0 * r2 * k * shifts[j, a] * g[b]
+        for a in range(d):
+            y[a] += k * shifts[j, a]
+    norm = 0.0
+    for a in range(d):
+        y[a] -= origin[a]
+        norm += y[a] * y[a]
+    rate = alpha / (1.0 + math.sqrt(norm) / r_near)
+    return np.linalg.solve(jac, -rate * y)
+
+
+@njit(cache=True)
+def diffeo_velocity_batch(x: Array, centres: Array, shifts: Array, rhos: Array,
+                          origin: Array, alpha: float, r_near: float) -> Array:
+    """:func:`diffeo_velocity` at every row of ``x``."""
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        out[i] = diffeo_velocity(x[i].copy(), centres, shifts, rhos, origin, alpha, r_near)
+    return out

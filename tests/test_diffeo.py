@@ -1,0 +1,155 @@
+"""The straightening diffeomorphism (``--stability diffeo``): the map, its certificate, the
+compiled field, the model file, and that it keeps a demonstrated detour."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from dsmp.demonstrations import Demonstration
+from dsmp.errors import DsmpError
+from dsmp.formats.dataset import Dataset
+from dsmp.formats.model import read_model, write_model
+from dsmp.learn.diffeo import (
+    INVERTIBLE,
+    diffeo_velocity,
+    fit_diffeomorphism,
+    mean_path,
+    straight_line,
+)
+from dsmp.learn.fit import FitOptions, fit_policy
+from dsmp.learn.stability import check_field
+from dsmp.metrics import resample
+from dsmp.sim.kernel import _ds_query, heun_rollout, pack_ds
+
+
+def detour_dataset(demos: int = 4, dim: int = 3, seed: int = 0) -> Dataset:
+    """Demonstrations that first move *away* from the target, round a bend, then come in:
+    a path no quadratic Lyapunov function descends."""
+    rng = np.random.default_rng(seed)
+    items = []
+    for i in range(demos):
+        t = np.linspace(0.0, 4.0, 400)
+        s = t / t[-1]
+        ease = 10 * s**3 - 15 * s**4 + 6 * s**5
+        start = np.zeros(dim)
+        start[0] = 0.3 + 0.02 * rng.normal()
+        start[1] = 0.02 * rng.normal()
+        bend = np.zeros(dim)
+        bend[0] = 0.25
+        bend[1] = 0.3
+        pos = (1 - ease)[:, None] * start + (np.sin(np.pi * ease) ** 2)[:, None] * bend
+        vel = np.gradient(pos, t, axis=0)
+        items.append(Demonstration(name=f"d{i}", source="detour", source_demo_id=str(i), t=t,
+                                   position=pos, velocity=vel))
+    return Dataset(demos=items, position_dim=dim, has_orientation=False, provenance={},
+                   path="detour")
+
+
+@pytest.fixture(scope="module")
+def policy():
+    return fit_policy(detour_dataset(), FitOptions(components=4, stability="diffeo", seed=0))
+
+
+def test_the_map_straightens_the_mean_path_and_every_kernel_is_invertible() -> None:
+    data = detour_dataset()
+    states = [d.position for d in data.demos]
+    phases = [d.t / d.t[-1] for d in data.demos]
+    path = mean_path(states, phases)
+    phi = fit_diffeomorphism(path, np.zeros(3))
+    assert phi.check() is None
+    assert np.all(phi.rhos * np.linalg.norm(phi.shifts, axis=1) < 0.51 * INVERTIBLE)
+    line = straight_line(path, np.zeros(3))
+    before = np.abs(path - line).max()
+    after = np.abs(phi.forward_batch(path) + phi.origin - line).max()
+    assert after < 0.05 * before
+    assert np.allclose(phi.forward_batch(np.zeros((1, 3))), 0.0, atol=1e-15)
+    # a diffeomorphism: the Jacobian's determinant is positive everywhere sampled
+    rng = np.random.default_rng(1)
+    x = rng.uniform(-1, 1, (2000, 3))
+    _, jac = phi.forward_and_jacobian_batch(x)
+    assert np.all(np.linalg.det(jac) > 0)
+
+
+def test_the_certificate_is_exact_everywhere(policy) -> None:
+    """dV/dt = -rho(V) with V = |phi(x) - phi(x*)|^2, near, inside and far from the data."""
+    field = policy.position.field
+    rng = np.random.default_rng(2)
+    states = np.vstack([rng.uniform(-1, 1, (2000, 3)), 1e-5 * rng.normal(size=(200, 3)),
+                        50 * rng.normal(size=(200, 3))])
+    rate, required = field.lyapunov_rates(states)
+    assert np.all(required < 0)
+    assert np.allclose(rate, required, rtol=1e-7, atol=1e-300)
+    assert check_field(field, policy.position.bounding_box) is None
+    assert np.allclose(field.velocity(np.zeros(3)), 0.0)
+
+
+def test_the_compiled_field_equals_the_numpy_definition(policy) -> None:
+    ds = policy.position
+    phi = ds.field.diffeo
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-0.5, 0.5, (50, 3))
+    ref = phi.velocity_batch(x, ds.field.decay_rate, math.sqrt(ds.field.v_near))
+    assert np.allclose(ds.velocity_batch(x), ref, rtol=1e-10, atol=1e-13)
+    floats, ints = pack_ds(ds)
+    for xi, fi in zip(x, ref, strict=True):
+        direct = diffeo_velocity(xi, phi.centres, phi.shifts, phi.rhos, phi.origin,
+                                 ds.field.decay_rate, math.sqrt(ds.field.v_near))
+        packed, cov = _ds_query(xi, floats, ints)
+        assert np.allclose(direct, fi, rtol=1e-10, atol=1e-13)
+        assert np.allclose(packed, fi, rtol=1e-10, atol=1e-13)
+        assert np.allclose(cov, ds.velocity_and_covariance(xi)[1], rtol=1e-9, atol=1e-15)
+
+
+def test_it_keeps_the_demonstrated_detour(policy) -> None:
+    """From the demonstrations' start the DS moves away from the target round the bend, as
+    shown, and arrives; the certified quadratic-V repair cuts the corner."""
+    data = detour_dataset()
+    demo = data.demos[0].position
+    other = fit_policy(data, FitOptions(components=4, stability="global", lyapunov="quadratic",
+                                        seed=0))
+
+    def mean_gap(ds) -> tuple[float, bool]:
+        floats, ints = pack_ds(ds)
+        out, n, finite = heun_rollout(demo[0].copy(), np.zeros(3), 0.01, 3000, 1e-3, floats,
+                                      ints)
+        path = out[:n]
+        near = np.linalg.norm(path[-1]) < 2e-3
+        a, b = resample(path, 200), resample(demo, 200)
+        gap = np.linalg.norm(a[:, None] - b[None], axis=2).min(axis=1).mean()
+        return float(gap), bool(finite and near)
+
+    gap, arrived = mean_gap(policy.position)
+    assert arrived
+    assert gap < 0.01  # within 1 cm of the demonstration all along (the bend is 30 cm out)
+    gap_global, _ = mean_gap(other.position)
+    assert gap < 0.5 * gap_global
+
+
+def test_model_file_round_trip_and_tampering(policy, tmp_path: Path) -> None:
+    path = tmp_path / "model.h5"
+    write_model(path, policy)
+    back = read_model(path)
+    assert back.position.stability == "diffeo"
+    x = np.random.default_rng(4).uniform(-0.4, 0.4, (20, 3))
+    assert np.array_equal(back.position.velocity_batch(x), policy.position.velocity_batch(x))
+    with h5py.File(path, "r+") as f:  # one kernel made non-invertible
+        shifts = f["position/stability/diffeo_shifts"][...]
+        rhos = f["position/stability/diffeo_rhos"][...]
+        shifts[0] *= 1.1 * INVERTIBLE / (rhos[0] * np.linalg.norm(shifts[0]))
+        f["position/stability/diffeo_shifts"][...] = shifts
+    with pytest.raises(DsmpError, match="not invertible"):
+        read_model(path)
+
+
+def test_axis_angle_is_refused(sample_files) -> None:
+    from dsmp.formats.dataset import read_dataset
+
+    dataset = read_dataset(sample_files["katana_brick"]["dataset"])
+    with pytest.raises(DsmpError, match="rotvec"):
+        fit_policy(dataset, FitOptions(components=2, stability="diffeo",
+                                       orientation="axis-angle", which="orientation"))
