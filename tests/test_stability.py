@@ -18,7 +18,7 @@ from dsmp.formats.model import read_model, write_model
 from dsmp.learn.fit import FitOptions, fit_policy
 from dsmp.learn.lyapunov import Lyapunov, check_certificate, fit_lyapunov
 from dsmp.learn.stability import StableField, check_field, jacobian_numeric
-from dsmp.region import region_of_applicability
+from dsmp.region import DEFAULT_TOLERANCE, MAX_STEP, region_starts
 
 
 def random_dataset(seed: int, dim: int = 2, demos: int = 3, n: int = 150) -> Dataset:
@@ -68,12 +68,27 @@ def test_global_certificate_holds_on_sampled_states(kind: str, seed: int) -> Non
                                    atol=1e-12)
 
 
-@pytest.mark.parametrize("seed", [0, 3])
+@pytest.mark.parametrize("seed", [0, 1, 3, 4])  # 2 passes too, after 80 s of slow approach
 def test_global_reaches_the_attractor_from_the_whole_region(seed: int) -> None:
+    """The certificate's claim, with margin: every start of the 2x region arrives within
+    half the stored arrival-time bound, at the certified Euler step.  (A fixed budget of 10x
+    the demonstrations' duration is no claim of the certificate: a start 0.87 from the
+    target that the field moves slowly arrives after ~70 s, and floating point decided on
+    which side of a 21 s budget it landed, machine by machine.)"""
     policy = fit_policy(planar(seed), FitOptions(components=5, stability="global", seed=seed))
-    result = region_of_applicability(policy.position, factor=2.0, n_starts=60, seed=seed)
-    assert result["reached_fraction"] == 1.0, result
-    assert result["diverged"] == 0
+    ds = policy.position
+    bound = float(ds.info["arrival_time_bound"])
+    dt = min(ds.field.step_margin, MAX_STEP)
+    tol = DEFAULT_TOLERANCE[ds.representation]
+    x = region_starts(ds, 2.0, 60, seed)
+    arrived = np.full(len(x), np.inf)
+    t = 0.0
+    while t < 0.5 * bound and not np.all(np.isfinite(arrived)):
+        x = x + dt * ds.velocity_batch(x)
+        t += dt
+        arrived[(np.linalg.norm(x, axis=1) <= tol) & ~np.isfinite(arrived)] = t
+    assert np.all(np.isfinite(arrived)), (bound, int(np.sum(~np.isfinite(arrived))))
+    assert np.all(np.isfinite(x))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

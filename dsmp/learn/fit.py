@@ -519,6 +519,10 @@ class _SystemPart(_Part):
               and k * (2 * d + 1) <= n_samples] or [options.min_components]
         if options.components is not None:
             ks = [options.components]
+        if modes == ["diffeo"]:  # its field does not depend on K: every K's held-out
+            # rollouts tie, and a tie goes to the smallest K (the GMR's, for the covariance)
+            self.final = replace(options, components=ks[0], stability="diffeo")
+            return
         self.candidates = [(k, m) for m in modes for k in ks]
 
     def fit(self, key: _FitKey) -> Any:
