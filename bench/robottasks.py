@@ -1,6 +1,7 @@
 """Imitation benchmark on real demonstrations with orientation (RoboTasks9, Franka Panda).
 
-Data: four RoboTasks9 tasks (Auddy et al., MIT licence), NumPy arrays ``[9, 1000, 7]``:
+Data: the six RoboTasks9 tasks of the shared folder (Auddy et al., MIT licence), NumPy
+arrays ``[9, 1000, 7]``:
 positions in cm in the robot's base frame, then the unit quaternion ``qw, qx, qy, qz``.  The
 data are not part of dsmp: this script reads them from ``--data`` (default
 ``../shared/data/robottasks`` beside the repository) and stops with one line when they are
@@ -55,7 +56,8 @@ from dsmp.metrics import resample
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "robottasks"
-TASKS = ("pouring", "openbox", "pan2stove", "wineglass", "bottle2shelf", "platestandingtolying")
+TASKS = ("pouring", "openbox", "pan2stove", "wineglass", "bottle2shelf",
+         "platestandingtolying")
 TRAIN, TEST = range(0, 6), range(6, 9)
 DEMO_DURATION = 10.0  # s, the protocol's
 POS_TOL, ORI_TOL = 2e-3, math.radians(1.0)
@@ -428,7 +430,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     text = compact(table, args.tasks) + "\n\n" + markdown(table)
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)
-    report = {"benchmark": "RoboTasks9 imitation (4 tasks, demos 0-5 train, 6-8 test)",
+    report = {"benchmark": f"RoboTasks9 imitation ({len(args.tasks)} tasks, demos 0-5 train, "
+                           "6-8 test)",
               "command": shlex.join(["python", "bench/robottasks.py", *(argv or sys.argv[1:])]),
               "wall_s": wall, "variants": VARIANTS, "summary": table, "results": results}
     (args.out / "robottasks.json").write_text(json.dumps(report, indent=1, default=float))
