@@ -107,7 +107,8 @@ def test_the_compiled_field_equals_the_numpy_definition(policy) -> None:
 
 def test_it_keeps_the_demonstrated_detour(policy) -> None:
     """From the demonstrations' start the DS moves away from the target round the bend, as
-    shown, and arrives; the certified quadratic-V repair cuts the corner."""
+    shown, and arrives, at less than half the certified quadratic-V repair's distance (here
+    1.6 mm against 3.7 mm)."""
     data = detour_dataset()
     demo = data.demos[0].position
     other = fit_policy(data, FitOptions(components=4, stability="global", lyapunov="quadratic",
@@ -153,3 +154,46 @@ def test_axis_angle_is_refused(sample_files) -> None:
     with pytest.raises(DsmpError, match="rotvec"):
         fit_policy(dataset, FitOptions(components=2, stability="diffeo",
                                        orientation="axis-angle", which="orientation"))
+
+
+def test_the_cli_refuses_axis_angle_in_one_line_and_writes_nothing(sample_files, tmp_path,
+                                                                   capsys) -> None:
+    from tests.conftest import run_captured
+
+    out = tmp_path / "model.h5"
+    code, _, stderr = run_captured(
+        ["fit", sample_files["katana_brick"]["dataset"], "--stability", "diffeo",
+         "--orientation", "axis-angle", "-o", out], capsys)
+    assert code != 0
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and "rotvec" in lines[0]
+    assert "Traceback" not in stderr
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_demonstrations_that_never_move_fit_and_load(tmp_path: Path) -> None:
+    """A held orientation (or position): no kernels, an exponential approach, a model that
+    loads (its V_near the global repair's 'still' value, not infinity)."""
+    t = np.linspace(0.0, 2.0, 100)
+    items = [Demonstration(name=f"d{i}", source="still", source_demo_id=str(i), t=t,
+                           position=np.zeros((100, 3)), velocity=np.zeros((100, 3)))
+             for i in range(3)]
+    data = Dataset(demos=items, position_dim=3, has_orientation=False, provenance={},
+                   path="still")
+    held = fit_policy(data, FitOptions(components=2, stability="diffeo"))
+    assert held.position.field.diffeo.n_kernels == 0
+    write_model(tmp_path / "m.h5", held)
+    back = read_model(tmp_path / "m.h5")
+    x = np.array([0.1, -0.2, 0.05])
+    assert np.allclose(back.position.velocity(x), -back.position.field.decay_rate * x)
+
+
+def test_a_model_with_misshapen_kernels_is_refused_in_one_line(policy, tmp_path: Path) -> None:
+    path = tmp_path / "model.h5"
+    write_model(path, policy)
+    with h5py.File(path, "r+") as f:
+        shifts = f["position/stability/diffeo_shifts"][...]
+        del f["position/stability/diffeo_shifts"]
+        f["position/stability/diffeo_shifts"] = shifts.ravel()[:-1]
+    with pytest.raises(DsmpError, match=r"\(M, 3\)"):
+        read_model(path)

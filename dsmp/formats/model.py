@@ -241,8 +241,10 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
         v_near = _number_attr(g, "v_near", here, path)
         tau = _number_attr(g, "step_margin", here, path, unit="s", default=0.0, minimum=0.0)
         _check_rate_and_step(alpha, tau, info, here, path)
-        diffeo = Diffeomorphism(centres=_array(g, "diffeo_centres", path).reshape(-1, d),
-                                shifts=_array(g, "diffeo_shifts", path).reshape(-1, d),
+        centres, shifts = _array(g, "diffeo_centres", path), _array(g, "diffeo_shifts", path)
+        if centres.size % d or shifts.size % d:
+            raise _damaged(f"'{here}': diffeo_centres and diffeo_shifts must be (M, {d})", path)
+        diffeo = Diffeomorphism(centres=centres.reshape(-1, d), shifts=shifts.reshape(-1, d),
                                 rhos=_array(g, "diffeo_rhos", path).ravel(),
                                 origin=_array(g, "diffeo_origin", path).ravel())
         why = diffeo.check()

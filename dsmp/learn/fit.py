@@ -160,9 +160,8 @@ def _build_system(name: str, representation: str, variables: tuple[list[str], li
     duration = float(np.median(durations))
     rate = options.decay_rate
     if rate is None:
-        rate = (LPV_RATE if options.stability == "lpv" else GLOBAL_RATE) / duration
-        if options.stability == "diffeo":
-            rate = DIFFEO_RATE / duration
+        rate = {"lpv": LPV_RATE, "diffeo": DIFFEO_RATE}.get(options.stability,
+                                                             GLOBAL_RATE) / duration
     if options.background > 0 and options.stability != "lpv":  # lpv: added to its systems
         gmm = with_background(gmm, states, velocities, attractor, options.background)
     gmr = GaussianMixtureRegression(gmm.priors, gmm.means, gmm.covariances, in_dim=d)
@@ -192,14 +191,11 @@ def _build_system(name: str, representation: str, variables: tuple[list[str], li
         info["decay_rate"] = rate
         info["diffeo_kernels"] = field.diffeo.n_kernels  # type: ignore[union-attr]
         tol = DEFAULT_TOLERANCE[representation]
-        region = scaled_box_samples(box, 2.0, 4000, np.random.default_rng(options.seed))
-        info["arrival_tolerance"] = tol
         # within tol of x* once |y| <= sigma_min(J_phi(x*)) tol / 2 (half: the map's curvature
         # over that tiny ball)
         jac = field.diffeo.forward_and_jacobian(attractor)[1]  # type: ignore[union-attr]
         v_end = (float(np.linalg.svd(jac, compute_uv=False).min()) * tol / 2.0) ** 2
-        info["arrival_time_bound"] = field.arrival_time_bound(
-            float(field.lyapunov_value(region).max()), v_end)
+        _store_arrival_bound(info, field, box, tol, v_end, options.seed)
     if options.stability == "lpv":
         gmr, field = _lpv_field(states, velocities, gmm, gmr, attractor, rate, duration,
                                 options, lyapunov)
@@ -222,11 +218,7 @@ def _build_system(name: str, representation: str, variables: tuple[list[str], li
             np.median(lyap.value_and_gradient_batch(starts)[0])), v_end)
         # a fast motion (milliseconds) needs finer steps than a slow one
         field.step_margin = min(options.step_margin, options.step_fraction * duration)
-        # arrival-time bound from the region of applicability (the 2x box) into the tolerance
-        region = scaled_box_samples(box, 2.0, 4000, np.random.default_rng(options.seed))
-        v_start = float(lyap.value_and_gradient_batch(region)[0].max())
-        info["arrival_tolerance"] = tol
-        info["arrival_time_bound"] = field.arrival_time_bound(v_start, v_end)
+        _store_arrival_bound(info, field, box, tol, v_end, options.seed)
     if options.stability != "none":
         why = check_field(field, box)
         if why:  # by construction only on degenerate data (outliers, overflowing values)
@@ -240,6 +232,16 @@ def _build_system(name: str, representation: str, variables: tuple[list[str], li
         info=info,
         field=field,
     )
+
+
+def _store_arrival_bound(info: dict[str, Any], field: StableField, box: np.ndarray,
+                         tol: float, v_end: float, seed: int) -> None:
+    """The certified arrival-time bound from the region of applicability (the largest ``V``
+    on 4000 seeded states of the 2x box) into ``V = v_end`` (the tolerance), into ``info``."""
+    region = scaled_box_samples(box, 2.0, 4000, np.random.default_rng(seed))
+    info["arrival_tolerance"] = tol
+    info["arrival_time_bound"] = field.arrival_time_bound(
+        float(field.lyapunov_value(region).max()), v_end)
 
 
 def _diffeo_field(states: np.ndarray, phase: np.ndarray, starts: np.ndarray,
@@ -258,7 +260,10 @@ def _diffeo_field(states: np.ndarray, phase: np.ndarray, starts: np.ndarray,
     tol = DEFAULT_TOLERANCE[representation]
     r_near = speed_scale(diffeo.forward_batch(starts), np.zeros(len(attractor)), duration,
                          rate, tol)
-    field = StableField(gmr, decay_rate=rate, v_near=r_near**2, diffeo=diffeo)
+    # demonstrations that never leave the attractor (a held orientation) set no speed: then
+    # the approach is exponential everywhere, as the global repair's
+    v_near = r_near**2 if math.isfinite(r_near) else STILL_V_NEAR
+    field = StableField(gmr, decay_rate=rate, v_near=v_near, diffeo=diffeo)
     field.step_margin = min(options.step_margin, options.step_fraction * duration)
     return field
 

@@ -140,21 +140,15 @@ class StableField:
 
     def velocity(self, x: Array) -> Array:
         x = np.asarray(x, float)
-        if self.diffeo is not None:
-            return self._diffeo_velocity(x)
+        if self.diffeo is not None:  # compiled (a Python loop over 150 kernels: 1 ms)
+            return self.velocity_batch(x[None])[0]
         return self._repair(x, self.gmr.predict(x))
-
-    def _diffeo_velocity(self, x: Array) -> Array:
-        """One state through the compiled pull-back (:meth:`Diffeomorphism.velocity_batch`
-        is the definition; tests check the two agree): a Python loop over 150 kernels costs a
-        millisecond a state."""
-        return self.velocity_batch(x[None])[0]
 
     def velocity_and_covariance(self, x: Array) -> tuple[Array, Array]:
         x = np.asarray(x, float)
         f, cov = self.gmr.predict_with_covariance(x)
         if self.diffeo is not None:
-            return self._diffeo_velocity(x), cov
+            return self.velocity_batch(x[None])[0], cov
         return self._repair(x, f), cov
 
     def velocity_batch(self, x: Array) -> Array:
