@@ -67,19 +67,9 @@ class Diffeomorphism:
             y = y + np.exp(-r * r * np.einsum("ni,ni->n", d, d))[:, None] * v
         return y - self.origin
 
-    def forward_and_jacobian(self, x: Array) -> tuple[Array, Array]:
-        """``y`` and ``J_phi(x)`` at one state (the chain rule over the kernels)."""
-        y = np.array(x, float)
-        jac = np.eye(len(y))
-        for c, v, r in zip(self.centres, self.shifts, self.rhos, strict=True):
-            d = y - c
-            k = math.exp(-r * r * float(d @ d))
-            jac = (np.eye(len(y)) - 2.0 * r * r * k * np.outer(v, d)) @ jac
-            y = y + k * v
-        return y - self.origin, jac
-
     def forward_and_jacobian_batch(self, x: Array) -> tuple[Array, Array]:
-        """:meth:`forward_and_jacobian` at rows of ``x``: ``(n, d)`` and ``(n, d, d)``."""
+        """``y`` and ``J_phi`` at rows of ``x`` (the chain rule over the kernels):
+        ``(n, d)`` and ``(n, d, d)``."""
         y = np.array(np.atleast_2d(x), float)
         n, dim = y.shape
         jac = np.broadcast_to(np.eye(dim), (n, dim, dim)).copy()

@@ -193,7 +193,7 @@ def _build_system(name: str, representation: str, variables: tuple[list[str], li
         tol = DEFAULT_TOLERANCE[representation]
         # within tol of x* once |y| <= sigma_min(J_phi(x*)) tol / 2 (half: the map's curvature
         # over that tiny ball)
-        jac = field.diffeo.forward_and_jacobian(attractor)[1]  # type: ignore[union-attr]
+        jac = field.diffeo.forward_and_jacobian_batch(attractor)[1][0]  # type: ignore[union-attr]
         v_end = (float(np.linalg.svd(jac, compute_uv=False).min()) * tol / 2.0) ** 2
         _store_arrival_bound(info, field, box, tol, v_end, options.seed)
     if options.stability == "lpv":
