@@ -328,8 +328,7 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
         "reference_target": policy.provenance["reference_target"],
     }
     write_model(output, policy, replace=force)
-    parts = [f"{ds.name} K={ds.info.get('n_components', ds.gmr.n_components)} "
-             f"({ds.stability})" for ds in policy.systems]
+    parts = [f"{ds.name} K = {ds.components_label} ({ds.stability})" for ds in policy.systems]
     if policy.coupling is not None:
         parts.append("orientation coupled to position")
     click.echo(f"wrote {output}: {', '.join(parts)}", err=True)
@@ -358,7 +357,12 @@ def inspect(files: tuple[str, ...], fmt: str, as_json: bool) -> None:
 @cli.command()
 @click.argument("rollout_files", nargs=-1, metavar="[ROLLOUT.h5...]")
 @click.option("--dataset", "dataset_file", default=None, metavar="DATASET.h5",
-              help="Compare the rollouts with these demonstrations (DTW, e_dot, RMSE).")
+              help="Compare the rollouts with these demonstrations: mean distance (mm, deg) "
+                   "from the nearest, time over its duration, velocity RMSE, e_dot.")
+@click.option("--held-out", "held_out_file", default=None, metavar="DATASET.h5",
+              help="Demonstrations kept out of the fit (ingested alone): each rollout is "
+                   "also measured against the one starting nearest it, over the demo-to-demo "
+                   "floor.")
 @click.option("--model", "model_file", default=None, metavar="MODEL.h5",
               help="Without rollouts: the model's region of applicability.")
 @click.option("--region", "factor", default=2.0, show_default=True, type=opt.positive(1000.0),
@@ -389,11 +393,11 @@ def inspect(files: tuple[str, ...], fmt: str, as_json: bool) -> None:
               callback=_dask_address,
               help="Evaluate on this Dask scheduler (the workers must see the files).")
 @force_option
-def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: str | None,
-             factor: float, starts: int, seed: int, time_budget: float | None, pos_tol: float,
-             ori_tol: float, fmt: str, output: str | None, require_success: bool,
-             robot_urdf: str | None, n_jobs: int | None, dask_address: str | None,
-             force: bool) -> None:
+def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None,
+             held_out_file: str | None, model_file: str | None, factor: float, starts: int,
+             seed: int, time_budget: float | None, pos_tol: float, ori_tol: float, fmt: str,
+             output: str | None, require_success: bool, robot_urdf: str | None,
+             n_jobs: int | None, dask_address: str | None, force: bool) -> None:
     """Metrics of rollouts, or the region of applicability of a model.
 
     \b
@@ -408,7 +412,8 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
                         "both; run dsmp evaluate once for each")
     if not rollout_files and not model_file:
         raise DsmpError("give rollout files (ROLLOUT.h5...) or --model MODEL.h5")
-    inputs = [*rollout_files, *(f for f in (dataset_file, model_file, robot_urdf) if f)]
+    inputs = [*rollout_files,
+              *(f for f in (dataset_file, held_out_file, model_file, robot_urdf) if f)]
     to_stdout = output == "-"
     if to_stdout:
         output, fmt = None, "json"
@@ -423,7 +428,7 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
         jobs = min(n_jobs or default_jobs(), len(rollout_files))
         report = evaluation.evaluate_rollouts(list(rollout_files), dataset_file, pos_tol,
                                               math.radians(ori_tol), jobs, dask_address,
-                                              robot_urdf)
+                                              robot_urdf, held_out_file)
         text = evaluation.format_json(report)
         printed = {"json": text.rstrip("\n"), "csv": evaluation.format_csv(report).rstrip("\n"),
                    "table": evaluation.format_table(report).rstrip("\n")}[fmt]
@@ -454,18 +459,38 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
             write_bytes(tmp, text.encode("utf-8"))
     if fmt == "table" or not output:
         click.echo(printed)
+    else:  # the JSON went to the file: say so (and what it holds) in one line
+        count = report["aggregate"]["count"] if rollout_files else len(report["region"])
+        what = ("rollout", "rollouts") if rollout_files else ("region study", "region studies")
+        click.echo(f"wrote {output}: {count} {what[count != 1]}", err=True)
     if require_success and failed:
         raise DsmpError(failure)
 
 
+def _region_unit(representation: str) -> tuple[str, float]:
+    """The unit the region table shows a DS's state distances in, and its scale from SI."""
+    if representation.startswith("cartesian"):
+        return "mm", 1e3
+    if representation == "rotvec":
+        return "deg", 180.0 / math.pi
+    return "state", 1.0  # axis-angle [s; phi]: a unit axis and an angle, no one unit
+
+
 def _region_table(results: list[dict[str, Any]]) -> str:
+    """The region study, each distance in its DS's unit (mm or deg)."""
     lines = [f"{'system':<12} {'state':<10} {'stability':<9} {'region':>6} {'starts':>6} "
-             f"{'reached':>8} {'median final':>12} {'max final':>10} {'tolerance':>9}"]
+             f"{'reached':>8} {'median final':>14} {'max final':>14} {'tolerance':>14}"]
     for r in results:
         fd = r["final_distance"]
+        unit, scale = _region_unit(str(r["representation"]))
+
+        def cell(value: float, unit: str = unit, scale: float = scale) -> str:
+            return f"{value * scale:.3g} {unit}"
+
         lines.append(f"{r['system']:<12} {r['representation']:<10} {r['stability']:<9} "
                      f"{r['factor']:>5.1f}x {r['starts']:>6} {r['reached_fraction']:>8.1%} "
-                     f"{fd['median']:>12.3g} {fd['max']:>10.3g} {r['tolerance']:>9.3g}")
+                     f"{cell(fd['median']):>14} {cell(fd['max']):>14} "
+                     f"{cell(r['tolerance']):>14}")
     return "\n".join(lines)
 
 

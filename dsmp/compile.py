@@ -59,4 +59,7 @@ def compile_kernels(robot: str = "katana") -> float:
     run_loop(learner.model_, controller.kinematics, q)
     for ds in learner.model_.systems:
         region_of_applicability(ds, 2.0, 4, 0, time_budget=0.05)
+    from dsmp.metrics import dtw_pairs
+
+    dtw_pairs(np.zeros((2, 3)), np.ones((3, 3)))  # evaluate's imitation measure
     return time.perf_counter() - started

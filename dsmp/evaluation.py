@@ -29,9 +29,11 @@ everywhere below):
   the uniform time grid (``dt`` the median sample period), over the ``K`` stencils that span
   no jump.  Exact for a cubic: ``p = a t^3`` gives ``j = 6 a``.
 * **joint-limit margin** of a bounded joint: ``min_t min(theta - lower, upper - theta)`` (rad,
-  or m for a prismatic joint; negative when the limit was crossed); the overall margin is the
-  minimum over bounded joints.  ``violations`` is the sum of the per-step ``violations``
-  array (joints outside their limits, summed over steps).
+  or m for a prismatic joint; negative when the limit was crossed); the overall margins are
+  the minimum over the bounded revolute joints (``min_margin_rad``) and, apart, over the
+  prismatic ones (``min_margin_m``): a metre and a radian are not compared.  ``violations``
+  is the sum of the per-step ``violations`` array (joints outside their limits, summed over
+  steps).
 * **time to recover** from an event: with ``t_end`` its end (``applied_at + duration`` for
   ``target_motion``, ``hold``, ``sensor_noise``; ``applied_at`` for the instantaneous ones)
   and the references ``e_p^ref = max(e_p(t_before), pos_tol)``, ``e_r^ref = max(e_r(t_before),
@@ -43,11 +45,22 @@ everywhere below):
   fallback); ``fallback_episodes`` = maximal runs of consecutive such steps; solve-time
   percentiles (linear interpolation, ``numpy.percentile``) in microseconds over the steps with
   ``qp_time > 0`` (``None`` when there are none, e.g. the ideal end effector).
-* **against a dataset** (positions in the target frame, the DS state): the rollout's
-  ``rel_position`` path, subsampled to the demonstrations' sample period (every ``s``-th
-  sample, ``s = round(median demo period / dt)``, the last sample kept), is compared with each
-  demonstration by :func:`dsmp.metrics.dtw_distance` (sum of matched distances, m): minimum
-  and mean over demonstrations.  **Rollout-side velocity RMSE and e_dot**: the LASA
+* **against a dataset** (positions in the target frame, the DS state), the imitation
+  measures a person reads: the rollout up to its arrival (``converge_time_s``; the whole
+  rollout if it never converged: waiting at the target afterwards would dilute the mean) is
+  compared with each demonstration by :func:`dsmp.metrics.imitation_distance` (both
+  resampled by time at one period, the longer to 1000 points, then paired by DTW):
+  ``path_distance_m``, the mean distance between paired points, and
+  ``orientation_distance_deg``, the same pairs' mean rotation angle, for the nearest
+  demonstration (smallest path distance, ``closest_demo``; every one in ``per_demo``);
+  ``duration_ratio`` = ``converge_time_s`` / that demonstration's duration (1: on time).
+  **Held out** (``--held-out DATASET.h5``, demonstrations kept out of the fit): the rollout
+  against the held-out demonstration whose first position is nearest to the rollout's start,
+  and that demonstration against its nearest training demonstration, the demo-to-demo floor
+  (the smallest path distance and, separately, the smallest orientation distance over the
+  training demonstrations): ``path_distance_ratio`` and ``orientation_distance_ratio``, the
+  rollout's measure over the floor (1: as close as another demonstration is).
+  **Rollout-side velocity RMSE and e_dot**: the LASA
   benchmark evaluates the model's field at the demonstrated states; a rollout file holds no
   model, so here the rollout's own velocity in the target frame,
   ``(x_{k+1} - x_k) / (t_{k+1} - t_k)`` at state ``x_k`` (kept intervals only), is compared with
@@ -55,9 +68,11 @@ everywhere below):
   all demonstrations), by :func:`dsmp.metrics.velocity_rmse` and
   :func:`dsmp.metrics.direction_error`.  It measures how closely the closed loop moves like
   the demonstrations where it goes, perturbations included (a hold counts as a zero velocity).
-  The **swept error area** (:func:`dsmp.metrics.swept_area`, m^2) between the subsampled path
-  and the DTW-closest demonstration is given for planar tasks only: 2-D positions, or 3-D
-  demonstrations whose z extent is zero (the rollout's z is then dropped); else ``None``.
+  The **swept error area** (:func:`dsmp.metrics.swept_area`, m^2) between the path,
+  subsampled to the demonstrations' sample period (every ``s``-th sample, ``s = round(median
+  demo period / dt)``, the last kept), and the closest demonstration is given for planar
+  tasks only: 2-D positions, or 3-D demonstrations whose z extent is zero (the rollout's z
+  is then dropped); else ``None``.
 
 Every float in a report is finite: NaN and infinities become ``None``.
 """
@@ -76,9 +91,16 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from dsmp.errors import DsmpError
-from dsmp.metrics import direction_error, dtw_distance, swept_area, velocity_rmse
+from dsmp.metrics import (
+    Imitation,
+    direction_error,
+    imitation_distance,
+    swept_area,
+    velocity_rmse,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
+    from dsmp.demonstrations import Demonstration
     from dsmp.formats.dataset import Dataset
     from dsmp.sim.kinematics import ArmKinematics
 
@@ -103,7 +125,7 @@ __all__ = [
 ]
 
 FORMAT = "dsmp-metrics"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: imitation measures in the unit they read in (the DTW sums went)
 DEFAULT_POSITION_TOLERANCE = 2e-3  # m, as the reproduction loop
 DEFAULT_ORIENTATION_TOLERANCE = math.radians(1.0)  # rad
 TIME_EPS = 1e-9  # s: sample times and event times are compared with this slack
@@ -129,6 +151,7 @@ SCALAR_METRICS: tuple[tuple[str, tuple[str, ...], str, str], ...] = (
     ("motion.mean_squared_jerk_m2_s6", ("motion", "mean_squared_jerk_m2_s6"), "max",
      "m^2/s^6"),
     ("joint_limits.min_margin_rad", ("joint_limits", "min_margin_rad"), "min", "rad"),
+    ("joint_limits.min_margin_m", ("joint_limits", "min_margin_m"), "min", "m"),
     ("joint_limits.violations", ("joint_limits", "violations"), "max", "count"),
     ("qp.failures", ("qp", "failures"), "max", "count"),
     ("qp.fallback_episodes", ("qp", "fallback_episodes"), "max", "count"),
@@ -136,11 +159,15 @@ SCALAR_METRICS: tuple[tuple[str, tuple[str, ...], str, str], ...] = (
     ("qp.time_us.p90", ("qp", "time_us", "p90"), "max", "us"),
     ("qp.time_us.p99", ("qp", "time_us", "p99"), "max", "us"),
     ("qp.time_us.max", ("qp", "time_us", "max"), "max", "us"),
-    ("dataset.dtw_min_m", ("dataset", "dtw_min_m"), "max", "m"),
-    ("dataset.dtw_mean_m", ("dataset", "dtw_mean_m"), "max", "m"),
+    ("dataset.path_distance_m", ("dataset", "path_distance_m"), "max", "m"),
+    ("dataset.orientation_distance_deg", ("dataset", "orientation_distance_deg"), "max", "deg"),
+    ("dataset.duration_ratio", ("dataset", "duration_ratio"), "max", "1"),
     ("dataset.velocity_rmse_m_s", ("dataset", "velocity_rmse_m_s"), "max", "m/s"),
     ("dataset.direction_error", ("dataset", "direction_error"), "max", "1"),
     ("dataset.swept_area_m2", ("dataset", "swept_area_m2"), "max", "m^2"),
+    ("held_out.path_distance_ratio", ("dataset", "held_out", "path_distance_ratio"), "max", "1"),
+    ("held_out.orientation_distance_ratio",
+     ("dataset", "held_out", "orientation_distance_ratio"), "max", "1"),
 )
 
 
@@ -391,8 +418,11 @@ def _motion(time: np.ndarray, position: np.ndarray, keep: np.ndarray) -> dict[st
 
 def _joint_block(arrays: dict[str, np.ndarray], joints: ArmKinematics | None,
                  note: str | None) -> dict[str, Any]:
+    """Joint-limit margins, each joint in its own unit: revolute joints in rad
+    (``min_margin_rad``), prismatic ones in m (``min_margin_m``), never mixed in one minimum."""
     out: dict[str, Any] = {"available": False, "note": note, "min_margin_rad": None,
-                           "min_margin_joint": None, "joints": [],
+                           "min_margin_joint": None, "min_margin_m": None,
+                           "min_margin_m_joint": None, "joints": [],
                            "violations": int(np.sum(arrays["violations"]))}
     if joints is None:
         if out["note"] is None:
@@ -401,21 +431,25 @@ def _joint_block(arrays: dict[str, np.ndarray], joints: ArmKinematics | None,
     q = np.asarray(arrays["q"], dtype=float)
     theta = np.array([joints.theta(row) for row in q]).reshape(len(q), joints.nv)
     space = joints.joints
-    margins, overall = joint_limit_margins(theta, space.lower, space.upper, space.bounded)
+    margins, _ = joint_limit_margins(theta, space.lower, space.upper, space.bounded)
+    units = list(getattr(joints, "units", None) or ["rad"] * joints.nv)
     names = [f"v{i}" for i in range(joints.nv)]
     for j, name in enumerate(joints.joint_names):
         i = joints.joint_velocity_index(j)
         if 0 <= i < joints.nv:
             names[i] = name
     out["available"] = True
-    out["joints"] = [{"index": i, "name": names[i], "lower_rad": float(space.lower[i]),
-                      "upper_rad": float(space.upper[i]), "min_margin_rad": float(margins[i])}
+    out["joints"] = [{"index": i, "name": names[i], "unit": units[i],
+                      "lower": float(space.lower[i]), "upper": float(space.upper[i]),
+                      "min_margin": float(margins[i])}
                      for i in range(joints.nv) if space.bounded[i]]
-    out["min_margin_rad"] = overall
-    if overall is not None:
-        bounded = np.flatnonzero(space.bounded)
-        out["min_margin_joint"] = names[int(bounded[np.argmin(margins[bounded])])]
-    elif out["note"] is None:
+    for unit, value_key, joint_key in (("rad", "min_margin_rad", "min_margin_joint"),
+                                       ("m", "min_margin_m", "min_margin_m_joint")):
+        of_unit = [i for i in range(joints.nv) if space.bounded[i] and units[i] == unit]
+        if of_unit:
+            k = min(of_unit, key=lambda i: (float(margins[i]), i))
+            out[value_key], out[joint_key] = float(margins[k]), names[k]
+    if not out["joints"] and out["note"] is None:
         out["note"] = "the robot has no bounded joints"
     return out
 
@@ -429,9 +463,73 @@ def _qp_block(arrays: dict[str, np.ndarray]) -> dict[str, Any]:
             "time_us": qp_time_percentiles(qp_time)}
 
 
-def _dataset_block(time: np.ndarray, rel: np.ndarray, keep: np.ndarray,
-                   dataset: Dataset) -> dict[str, Any]:
+def _compare_with(time: np.ndarray, rel: np.ndarray, quat: np.ndarray | None,
+                  demo: Demonstration) -> Imitation:
+    """:func:`dsmp.metrics.imitation_distance` of the rollout part ``(time, rel, quat)`` and
+    one demonstration (orientation when both have it)."""
+    q_demo = demo.quaternion if quat is not None else None
+    return imitation_distance(time, rel, demo.t, demo.position,
+                              quat if q_demo is not None else None, q_demo)
+
+
+def _duration(demo: Demonstration) -> float:
+    return float(demo.t[-1] - demo.t[0]) if len(demo.t) > 1 else 0.0
+
+
+FLOOR_RESOLUTION = {"m": 1e-9, "rad": 1e-6}  # a floor below this: the demo is a training one
+
+
+def _ratio(value: float | None, floor: float | None, unit: str) -> float | None:
+    """``value / floor``; ``None`` when either is missing or the floor is below resolution (a
+    held-out demonstration that is also a training one has no floor to speak of)."""
+    if value is None or floor is None or floor <= FLOOR_RESOLUTION[unit]:
+        return None
+    return value / floor
+
+
+def _held_out_block(start: np.ndarray, time: np.ndarray, rel: np.ndarray,
+                    quat: np.ndarray | None, arrival: float | None, held_out: Dataset,
+                    training: list[Demonstration]) -> dict[str, Any]:
+    """The rollout against the held-out demonstration that starts nearest to it, and that
+    demonstration against its nearest training demonstration (the floor)."""
+    where = held_out.path or None
+    tests = [d for d in held_out.demos if d.position is not None and len(d.position)]
+    if not tests:
+        raise DsmpError("the held-out dataset holds no demonstrated positions", where)
+    if held_out.position_dim != rel.shape[1]:
+        raise DsmpError(f"the held-out dataset holds {held_out.position_dim}-D positions but "
+                        f"the rollouts' are {rel.shape[1]}-D; give held-out demonstrations of "
+                        "the same task", where)
+    test = tests[int(np.argmin([np.linalg.norm(d.position[0] - start) for d in tests]))]
+    own = _compare_with(time, rel, quat, test)
+    q_test = test.quaternion if quat is not None else None
+    floors = [imitation_distance(test.t, test.position, d.t, d.position, q_test,
+                                 d.quaternion if q_test is not None else None)
+              for d in training]
+    floor_p = min(f.path_distance for f in floors)
+    angles = [f.orientation_distance for f in floors if f.orientation_distance is not None]
+    floor_r = min(angles) if angles else None
+    own_r = own.orientation_distance
+    return {
+        "demo": test.name,
+        "start_gap_m": float(np.linalg.norm(test.position[0] - start)),
+        "path_distance_m": own.path_distance,
+        "orientation_distance_deg": _deg(own_r),
+        "duration_ratio": (None if arrival is None or _duration(test) <= 0
+                           else arrival / _duration(test)),
+        "floor_path_distance_m": floor_p,
+        "floor_orientation_distance_deg": _deg(floor_r),
+        "path_distance_ratio": _ratio(own.path_distance, floor_p, "m"),
+        "orientation_distance_ratio": _ratio(own_r, floor_r, "rad"),
+    }
+
+
+def _dataset_block(time: np.ndarray, rel: np.ndarray, rel_rotvec: np.ndarray | None,
+                   keep: np.ndarray, arrival: float | None, dataset: Dataset,
+                   held_out: Dataset | None = None) -> dict[str, Any]:
     from scipy.spatial import cKDTree
+
+    from dsmp.rotations import rotvec_to_quat
 
     dim = rel.shape[1]
     where = dataset.path or None
@@ -443,6 +541,15 @@ def _dataset_block(time: np.ndarray, rel: np.ndarray, keep: np.ndarray,
     demos = [d for d in dataset.demos if d.position is not None and len(d.position)]
     if not demos:
         raise DsmpError("the dataset holds no demonstrated positions to compare with", where)
+    # the motion up to its arrival (the rest waits at the target and would dilute the mean)
+    end = len(time) if arrival is None else int(np.searchsorted(time, arrival - TIME_EPS)) + 1
+    end = max(2, min(end, len(time))) if len(time) > 1 else 1
+    quat = None
+    if rel_rotvec is not None and dataset.has_orientation:
+        quat = rotvec_to_quat(rel_rotvec[:end])
+    scores = [_compare_with(time[:end], rel[:end], quat, d) for d in demos]
+    best = int(np.argmin([s.path_distance for s in scores]))
+    nearest = scores[best]
     dt = float(np.median(np.diff(time))) if len(time) > 1 else 0.0
     periods = np.concatenate([np.diff(d.t) for d in demos if len(d.t) > 1] or [np.zeros(0)])
     stride = 1
@@ -452,15 +559,19 @@ def _dataset_block(time: np.ndarray, rel: np.ndarray, keep: np.ndarray,
     if idx[-1] != len(rel) - 1:
         idx = np.append(idx, len(rel) - 1)
     path = rel[idx]
-    dtw = [dtw_distance(path, d.position) for d in demos]
-    best = int(np.argmin(dtw))
     out: dict[str, Any] = {
         "demos": len(demos), "stride": stride,
-        "dtw_per_demo": [{"demo": d.name, "dtw_m": v} for d, v in zip(demos, dtw, strict=True)],
-        "dtw_min_m": float(np.min(dtw)), "dtw_mean_m": float(np.mean(dtw)),
+        "compared_until_s": float(time[end - 1]),
+        "per_demo": [{"demo": d.name, "path_distance_m": sc.path_distance,
+                      "orientation_distance_deg": _deg(sc.orientation_distance)}
+                     for d, sc in zip(demos, scores, strict=True)],
         "closest_demo": demos[best].name,
+        "path_distance_m": nearest.path_distance,
+        "orientation_distance_deg": _deg(nearest.orientation_distance),
+        "duration_ratio": (None if arrival is None or _duration(demos[best]) <= 0
+                           else arrival / _duration(demos[best])),
         "velocity_samples": 0, "velocity_rmse_m_s": None, "direction_error": None,
-        "planar": False, "swept_area_m2": None,
+        "planar": False, "swept_area_m2": None, "held_out": None,
     }
     with_velocity = [d for d in demos if d.velocity is not None]
     if len(rel) > 1 and keep.any() and with_velocity:
@@ -468,15 +579,18 @@ def _dataset_block(time: np.ndarray, rel: np.ndarray, keep: np.ndarray,
         vel = (np.diff(rel, axis=0) / np.diff(time)[:, None])[keep]
         ref_x = np.concatenate([d.position for d in with_velocity])
         ref_v = np.concatenate([d.velocity for d in with_velocity])
-        _, nearest = cKDTree(ref_x).query(states)
+        _, nearest_sample = cKDTree(ref_x).query(states)
         out["velocity_samples"] = len(states)
-        out["velocity_rmse_m_s"] = velocity_rmse(vel, ref_v[nearest])
-        out["direction_error"] = direction_error(vel, ref_v[nearest])
+        out["velocity_rmse_m_s"] = velocity_rmse(vel, ref_v[nearest_sample])
+        out["direction_error"] = direction_error(vel, ref_v[nearest_sample])
     planar = dim == 2 or (dim == 3 and all(float(np.ptp(d.position[:, 2])) <= PLANAR_EXTENT
                                            for d in demos))
     out["planar"] = bool(planar)
     if planar:
         out["swept_area_m2"] = swept_area(path[:, :2], demos[best].position[:, :2])
+    if held_out is not None:
+        out["held_out"] = _held_out_block(rel[0], time[:end], rel[:end], quat, arrival,
+                                          held_out, demos)
     return out
 
 
@@ -484,15 +598,17 @@ def rollout_metrics(arrays: dict[str, np.ndarray], attrs: dict[str, Any],
                     dataset: Dataset | None = None, joints: ArmKinematics | None = None,
                     pos_tol: float = DEFAULT_POSITION_TOLERANCE,
                     ori_tol: float = DEFAULT_ORIENTATION_TOLERANCE,
-                    joints_note: str | None = None) -> dict[str, Any]:
+                    joints_note: str | None = None,
+                    held_out: Dataset | None = None) -> dict[str, Any]:
     """Metrics of one rollout (definitions in the module docstring), JSON-ready.
 
     ``arrays``, ``attrs``: as :func:`dsmp.formats.rollout.read_rollout` returns them (only
     ``time``, ``q``, ``ee_position``, ``rel_position``, ``rel_rotvec``, ``qp_ok``, ``qp_time``,
     ``violations`` and the ``events`` / ``position_only`` attributes are used).  ``dataset``:
-    the task's demonstrations (adds the ``dataset`` block); ``joints``: the robot's kinematics
-    for joint-limit margins (``None``: skipped, ``joints_note`` says why).  Tolerances in m and
-    rad.
+    the task's demonstrations (adds the ``dataset`` block); ``held_out``: demonstrations kept
+    out of the fit (adds ``dataset.held_out``, the ratios to the demo-to-demo floor; needs
+    ``dataset``); ``joints``: the robot's kinematics for joint-limit margins (``None``:
+    skipped, ``joints_note`` says why).  Tolerances in m and rad.
     """
     time = np.asarray(arrays["time"], dtype=float)
     if len(time) == 0:
@@ -556,9 +672,14 @@ def rollout_metrics(arrays: dict[str, np.ndarray], attrs: dict[str, Any],
         "qp": _qp_block(arrays),
         "dataset": None,
     }
+    if held_out is not None and dataset is None:
+        raise ValueError("held-out demonstrations are compared with a floor from the training "
+                         "demonstrations: give the dataset too")
     if dataset is not None:
-        out["dataset"] = _dataset_block(time, rel, _jump_mask(time, events, RELATIVE_JUMPS),
-                                        dataset)
+        rotvec = None if position_only else np.asarray(arrays["rel_rotvec"], dtype=float)
+        out["dataset"] = _dataset_block(time, rel, rotvec,
+                                        _jump_mask(time, events, RELATIVE_JUMPS),
+                                        out["converge_time_s"], dataset, held_out)
     return _clean(out)
 
 
@@ -707,17 +828,18 @@ def _read_checked(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, An
 _JOINTS_CACHE: dict[tuple[str, str | None], Any] = {}  # per process, for sweeps
 
 
-def _metrics_of_files(job: tuple[list[str], Any, float, float, str | None]
+def _metrics_of_files(job: tuple[list[str], Any, float, float, str | None, Any]
                       ) -> list[dict[str, Any]]:
     """The metrics of a chunk of rollout files (one sweep job)."""
-    paths, dataset, pos_tol, ori_tol, urdf = job
+    paths, dataset, pos_tol, ori_tol, urdf, held_out = job
     out = []
     for path in paths:
         arrays, attrs = _read(path)
         q = np.asarray(arrays["q"])
         kin, note = rollout_kinematics(str(attrs.get("robot", "")), attrs.get("ee_frame"),
                                        q.shape[1] if q.ndim == 2 else 0, _JOINTS_CACHE, urdf)
-        metrics = rollout_metrics(arrays, attrs, dataset, kin, pos_tol, ori_tol, note)
+        metrics = rollout_metrics(arrays, attrs, dataset, kin, pos_tol, ori_tol, note,
+                                  held_out)
         out.append({"file": str(path), **metrics})
     return out
 
@@ -725,9 +847,10 @@ def _metrics_of_files(job: tuple[list[str], Any, float, float, str | None]
 def evaluate_rollouts(paths: Sequence[str | Path], dataset_path: str | Path | None = None,
                       pos_tol: float = DEFAULT_POSITION_TOLERANCE,
                       ori_tol: float = DEFAULT_ORIENTATION_TOLERANCE, n_jobs: int = 1,
-                      dask_address: str | None = None, robot_urdf: str | None = None
-                      ) -> dict[str, Any]:
-    """Load rollout files (and optionally the task's dataset) and build the metrics report.
+                      dask_address: str | None = None, robot_urdf: str | None = None,
+                      held_out_path: str | Path | None = None) -> dict[str, Any]:
+    """Load rollout files (and optionally the task's dataset, and demonstrations held out of
+    the fit) and build the metrics report.
 
     ``{"format": "dsmp-metrics", "format_version": 1, "tolerances": {...}, "dataset": file or
     None, "rollouts": [{"file": path as given, ...}], "aggregate": {...}}``, in the order the
@@ -740,19 +863,24 @@ def evaluate_rollouts(paths: Sequence[str | Path], dataset_path: str | Path | No
     if not (math.isfinite(pos_tol) and pos_tol > 0 and math.isfinite(ori_tol) and ori_tol > 0):
         raise DsmpError(f"the tolerances must be positive, got {pos_tol!r} m and "
                         f"{ori_tol!r} rad")
-    dataset = None
+    if held_out_path is not None and dataset_path is None:
+        raise DsmpError("held-out demonstrations are measured against the training ones (the "
+                        "floor): give --dataset too", held_out_path)
+    dataset = held_out = None
     if dataset_path is not None:
         from dsmp.formats.dataset import read_dataset
 
         dataset = read_dataset(dataset_path)
+        if held_out_path is not None:
+            held_out = read_dataset(held_out_path)
     names = [str(p) for p in paths]
     if n_jobs == 1 and not dask_address:
-        rollouts = _metrics_of_files((names, dataset, pos_tol, ori_tol, robot_urdf))
+        rollouts = _metrics_of_files((names, dataset, pos_tol, ori_tol, robot_urdf, held_out))
     else:
         from dsmp.sweep import run_jobs
 
         size = max(1, math.ceil(len(names) / (4 * max(n_jobs, 1))))  # a few chunks per worker
-        chunks = [(names[i:i + size], dataset, pos_tol, ori_tol, robot_urdf)
+        chunks = [(names[i:i + size], dataset, pos_tol, ori_tol, robot_urdf, held_out)
                   for i in range(0, len(names), size)]
         rollouts = [m for chunk in run_jobs(_metrics_of_files, chunks, n_jobs, dask_address,
                                             label="rollout files") for m in chunk]
@@ -761,6 +889,7 @@ def evaluate_rollouts(paths: Sequence[str | Path], dataset_path: str | Path | No
         "tolerances": {"position_m": pos_tol, "orientation_rad": ori_tol,
                        "orientation_deg": math.degrees(ori_tol)},
         "dataset": None if dataset_path is None else str(dataset_path),
+        "held_out": None if held_out_path is None else str(held_out_path),
         "rollouts": rollouts,
         "aggregate": aggregate(rollouts),
     })
@@ -807,11 +936,34 @@ _TABLE = (
     ("pos mm", "final_position_error_m", 1e3, 2),
     ("ori deg", "final_orientation_error_deg", 1.0, 2),
     ("conv s", "converge_time_s", 1.0, 2),
-    ("path m", "motion.path_length_m", 1.0, 3),
+    ("length m", "motion.path_length_m", 1.0, 3),
     ("margin rad", "joint_limits.min_margin_rad", 1.0, 3),
     ("recov s", "worst_recovery_time_s", 1.0, 2),
     ("QP p99 us", "qp.time_us.p99", 1.0, 0),
 )
+# with --dataset: how far from the nearest demonstration; with --held-out: over the floor
+_IMITATION_TABLE = (
+    ("dist mm", "dataset.path_distance_m", 1e3, 2),
+    ("dist deg", "dataset.orientation_distance_deg", 1.0, 2),
+    ("T/T_demo", "dataset.duration_ratio", 1.0, 2),
+)
+_HELD_OUT_TABLE = (
+    ("dist/floor", "held_out.path_distance_ratio", 1.0, 2),
+    ("deg/floor", "held_out.orientation_distance_ratio", 1.0, 2),
+)
+
+
+def _table_columns(report: dict[str, Any]) -> tuple[tuple[str, str, float, int], ...]:
+    """The table's columns: the imitation ones when the report compares with demonstrations."""
+    rollouts = report.get("rollouts", [])
+    columns = _TABLE
+    if any((r.get("joint_limits") or {}).get("min_margin_m") is not None for r in rollouts):
+        columns += (("margin mm", "joint_limits.min_margin_m", 1e3, 1),)  # prismatic joints
+    if any(r.get("dataset") for r in rollouts):
+        columns += _IMITATION_TABLE
+    if any((r.get("dataset") or {}).get("held_out") for r in rollouts):
+        columns += _HELD_OUT_TABLE
+    return columns
 
 
 def describe_outcome(metrics: dict[str, Any]) -> str:
@@ -832,15 +984,19 @@ def describe_outcome(metrics: dict[str, Any]) -> str:
 def format_table(report: dict[str, Any]) -> str:
     """A plain-text table, one row per rollout (success, final errors in mm and deg, time to
     converge, path length, smallest joint-limit margin, worst recovery time, QP p99 solve
-    time), then the aggregate: success rate and mean / std / worst of those columns.  ``-``:
-    not applicable; ``never``: an event the rollout did not recover from / never converged."""
+    time; against a dataset the mean distance in mm and deg from the nearest demonstration and
+    the time over its duration; with held-out demonstrations those distances over the
+    demo-to-demo floor), then the aggregate: success rate and mean / std / worst of those
+    columns.  ``-``: not applicable; ``never``: an event the rollout did not recover from /
+    never converged."""
     rollouts = report.get("rollouts", [])
     paths = {c: p for c, p, _, _ in SCALAR_METRICS}
-    heads = ["file", "ok", *(h for h, _, _, _ in _TABLE)]
+    columns = _table_columns(report)
+    heads = ["file", "ok", *(h for h, _, _, _ in columns)]
     rows = []
     for r in rollouts:
         cells = [str(r.get("file", "")), "yes" if r.get("success") else "NO"]
-        for _, column, scale, digits in _TABLE:
+        for _, column, scale, digits in columns:
             value = _lookup(r, paths[column])
             if column == "converge_time_s" and value is None:
                 cells.append("never")
@@ -880,7 +1036,7 @@ def format_table(report: dict[str, Any]) -> str:
         if not r.get("success"):
             out.append(f"  why {r.get('file', i)}: {describe_outcome(r)}")
     stats = agg.get("metrics", {})
-    for head, column, scale, digits in _TABLE:
+    for head, column, scale, digits in columns:
         s = stats.get(column)
         if not s or s.get("n", 0) == 0:
             out.append(f"  {head:<10} n/a")

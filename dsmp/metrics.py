@@ -9,20 +9,26 @@ NaN for finite inputs.
   ``e_dot``);
 * :func:`dtw_distance` and :func:`swept_area` compare a reproduced path with a demonstrated one
   (DTWD and the swept error area, SEA);
+* :func:`imitation_distance` is the measure a person reads: the mean distance (and angle)
+  between the points of two motions paired by DTW, both resampled by time;
 * :func:`convergence` is the fraction of rollouts that end at the attractor.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike
 
 __all__ = [
     "convergence",
     "direction_error",
     "dtw_distance",
+    "dtw_pairs",
+    "imitation_distance",
     "swept_area",
     "velocity_rmse",
 ]
@@ -140,6 +146,127 @@ def dtw_distance(a: ArrayLike, b: ArrayLike, band: int | None = None) -> float:
     if not math.isfinite(result):  # cannot happen for finite inputs: the band keeps a path
         raise ValueError("no warping path inside the band (non-finite trajectory values?)")
     return result
+
+
+IMITATION_SAMPLES = 1000  # the longer of two motions is resampled to this many points
+MAX_DTW_CELLS = 25_000_000  # N * M of one alignment (a 200 MB cost matrix)
+
+
+@njit(cache=True, nogil=True)
+def _dtw_alignment(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Index pairs ``(L, 2)`` of the optimal DTW path of ``x`` (N, d) and ``y`` (M, d)."""
+    n, m = x.shape[0], y.shape[0]
+    acc = np.full((n + 1, m + 1), np.inf)  # acc[i+1, j+1] = D(i, j); borders inf, acc[0, 0] 0
+    acc[0, 0] = 0.0
+    for i in range(n):
+        for j in range(m):
+            c = 0.0
+            for k in range(x.shape[1]):
+                delta = x[i, k] - y[j, k]
+                c += delta * delta
+            best = min(acc[i, j], acc[i, j + 1], acc[i + 1, j])
+            acc[i + 1, j + 1] = math.sqrt(c) + best
+    path = np.empty((n + m, 2), np.int64)
+    i, j, length = n, m, 0
+    while i > 0 and j > 0:
+        path[length, 0], path[length, 1] = i - 1, j - 1
+        length += 1
+        diag, up, left = acc[i - 1, j - 1], acc[i - 1, j], acc[i, j - 1]
+        if diag <= up and diag <= left:  # ties: the diagonal, then a step in x
+            i, j = i - 1, j - 1
+        elif up <= left:
+            i -= 1
+        else:
+            j -= 1
+    return path[:length][::-1].copy()
+
+
+def dtw_pairs(a: ArrayLike, b: ArrayLike) -> np.ndarray:
+    """The optimal DTW alignment of ``a`` (N, d) and ``b`` (M, d): index pairs ``(L, 2)``,
+    from ``(0, 0)`` to ``(N-1, M-1)``, monotone, along which the sum of Euclidean distances
+    is :func:`dtw_distance` (no band).  Ties prefer the diagonal step."""
+    x = _rows(a, "a")
+    y = _rows(b, "b")
+    if x.shape[1] != y.shape[1]:
+        raise ValueError(f"a and b differ in dimension ({x.shape[1]} vs {y.shape[1]})")
+    if len(x) * len(y) > MAX_DTW_CELLS:
+        raise ValueError(f"{len(x)} x {len(y)} samples is too many to align; resample first")
+    if not (np.isfinite(x).all() and np.isfinite(y).all()):
+        raise ValueError("cannot align trajectories with non-finite values")
+    return _dtw_alignment(np.ascontiguousarray(x), np.ascontiguousarray(y))
+
+
+def resample_in_time(t: ArrayLike, values: ArrayLike, period: float) -> np.ndarray:
+    """``values`` (N, d) sampled at times ``t`` (N,), linearly interpolated at ``t_0, t_0 +
+    h, ...`` up to and including ``t_{N-1}`` (``h = period``; the last point is the last
+    sample even when ``h`` does not divide the duration)."""
+    times = np.asarray(t, dtype=float)
+    v = _rows(values, "values")
+    if len(times) != len(v):
+        raise ValueError(f"{len(times)} times for {len(v)} samples")
+    span = float(times[-1] - times[0])
+    if len(v) == 1 or span <= 0:
+        return v[:1].copy()
+    steps = max(1, math.ceil(span / period - 1e-9))
+    grid = np.minimum(times[0] + period * np.arange(steps + 1), times[-1])
+    return np.column_stack([np.interp(grid, times, v[:, i]) for i in range(v.shape[1])])
+
+
+@dataclass(frozen=True)
+class Imitation:
+    """How far one motion is from another (see :func:`imitation_distance`)."""
+
+    path_distance: float  # mean distance between paired points, in the positions' unit
+    orientation_distance: float | None  # mean angle between paired orientations (rad)
+    pairs: int  # length of the DTW path
+
+
+def _angles(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+    """Rotation angle between unit quaternions, row by row: ``2 acos |q_a . q_b|``."""
+    dots = np.abs(np.einsum("ij,ij->i", qa, qb))
+    return 2.0 * np.arccos(np.clip(dots, 0.0, 1.0))
+
+
+def imitation_distance(t_a: ArrayLike, p_a: ArrayLike, t_b: ArrayLike, p_b: ArrayLike,
+                       q_a: ArrayLike | None = None, q_b: ArrayLike | None = None,
+                       samples: int = IMITATION_SAMPLES) -> Imitation:
+    """Mean distance between the DTW-paired points of two motions, both resampled by time.
+
+    Each motion ``(t, p)`` is resampled at one common period ``h = max(T_a, T_b) / (samples
+    - 1)`` (``T`` a motion's duration), so the longer has ``samples`` points and a slower
+    motion has proportionally more: ``a_i = p_a(t_a0 + i h)``, ``b_j`` alike.  With ``(i_k,
+    j_k)``, ``k = 1..L``, the optimal DTW alignment of the resampled positions
+    (:func:`dtw_pairs`)::
+
+        path_distance        = (1/L) sum_k |a_{i_k} - b_{j_k}|
+        orientation_distance = (1/L) sum_k angle(qa_{i_k}, qb_{j_k})
+
+    the second with unit quaternions ``q_a``, ``q_b`` ([w, x, y, z], one per sample; made
+    sign-continuous, interpolated linearly and normalised), ``angle = 2 acos|qa . qb|`` in rad.
+    A perfect imitation scores 0; the mean is in the positions' unit, so it reads as "the
+    reproduction stays this far from the demonstration".
+    """
+    if samples < 2:
+        raise ValueError(f"samples must be >= 2, got {samples}")
+    ta, tb = np.asarray(t_a, dtype=float), np.asarray(t_b, dtype=float)
+    pa, pb = _rows(p_a, "p_a"), _rows(p_b, "p_b")
+    if len(ta) != len(pa) or len(tb) != len(pb):
+        raise ValueError("each motion needs one time per sample")
+    span = max(float(ta[-1] - ta[0]), float(tb[-1] - tb[0]))
+    period = span / (samples - 1) if span > 0 else 1.0
+    ra, rb = resample_in_time(ta, pa, period), resample_in_time(tb, pb, period)
+    pairs = dtw_pairs(ra, rb)
+    gaps = np.linalg.norm(ra[pairs[:, 0]] - rb[pairs[:, 1]], axis=1)
+    angle = None
+    if q_a is not None and q_b is not None:
+        from dsmp.rotations import make_continuous
+
+        qa = resample_in_time(ta, make_continuous(_rows(q_a, "q_a")), period)
+        qb = resample_in_time(tb, make_continuous(_rows(q_b, "q_b")), period)
+        qa /= np.linalg.norm(qa, axis=1, keepdims=True)
+        qb /= np.linalg.norm(qb, axis=1, keepdims=True)
+        angle = float(np.mean(_angles(qa[pairs[:, 0]], qb[pairs[:, 1]])))
+    return Imitation(float(np.mean(gaps)), angle, len(pairs))
 
 
 def resample(curve: np.ndarray, n: int) -> np.ndarray:

@@ -323,7 +323,7 @@ def plot_phase(dataset: Dataset, policy: Policy, path: str | Path,
         for ax in axes[d:]:
             ax.set_visible(False)
         axes[0].legend(loc="best")
-        fig.suptitle(f"{ds.name} DS ({ds.representation}, K = {ds.gmr.n_components}, "
+        fig.suptitle(f"{ds.name} DS ({ds.representation}, K = {ds.components_label}, "
                      f"stability {ds.stability})")
         return save_figure(fig, path)
 

@@ -61,6 +61,13 @@ class DynamicalSystem:
         assert self.field is not None
         return self.field.mode
 
+    @property
+    def components_label(self) -> str:
+        """K as every output shows it: the fitted components, ``+ background`` when the
+        mixture also holds the broad background component (``8 + background``)."""
+        fitted = int(self.info.get("n_components", self.gmr.n_components))
+        return f"{fitted} + background" if self.gmr.n_components > fitted else f"{fitted}"
+
     def velocity(self, state: Array) -> Array:
         """``f(state)`` (Eq. 7, repaired by the stability mode)."""
         return self.field.velocity(state)  # type: ignore[union-attr]

@@ -49,11 +49,28 @@ def _table(heads: list[str], rows: list[list[str]]) -> str:
 
 
 def metrics_table(report: dict[str, Any]) -> str:
-    """Per-rollout rows (success, final errors, convergence, recovery, limits, QP) and the
-    aggregate success rate."""
+    """Per-rollout rows (success, final errors, convergence, recovery, limits, QP; with a
+    dataset how far from the nearest demonstration, in mm and deg, and the time over its
+    duration; with held-out demonstrations those distances over the demo-to-demo floor) and
+    the aggregate success rate."""
     rows = []
-    for r in report.get("rollouts", []):
+    rollouts = report.get("rollouts", [])
+    compared = any(r.get("dataset") for r in rollouts)
+    held_out = any((r.get("dataset") or {}).get("held_out") for r in rollouts)
+    prismatic = any((r.get("joint_limits") or {}).get("min_margin_m") is not None
+                    for r in rollouts)
+    for r in rollouts:
         ok = r.get("success")
+        d = r.get("dataset") or {}
+        h = d.get("held_out") or {}
+        limits = r.get("joint_limits") or {}
+        extra = [_cell(limits.get("min_margin_m"), 1e3)] if prismatic else []
+        imitation = ([_cell(d.get("path_distance_m"), 1e3),
+                      _cell(d.get("orientation_distance_deg")),
+                      _cell(d.get("duration_ratio"))] if compared else [])
+        if held_out:
+            imitation += [_cell(h.get("path_distance_ratio")),
+                          _cell(h.get("orientation_distance_ratio"))]
         rows.append([
             html.escape(Path(str(r.get("file", ""))).name),
             html.escape(str(r.get("robot", ""))),
@@ -66,6 +83,7 @@ def metrics_table(report: dict[str, Any]) -> str:
             _cell((r.get("joint_limits") or {}).get("min_margin_rad")),
             _cell((r.get("joint_limits") or {}).get("violations")),
             _cell(((r.get("qp") or {}).get("time_us") or {}).get("p99")),
+            *extra, *imitation,
         ])
     agg = report.get("aggregate", {})
     summary = (f"<p>{_cell(agg.get('successes', 0))} of {_cell(agg.get('count', 0))} "
@@ -75,6 +93,12 @@ def metrics_table(report: dict[str, Any]) -> str:
     heads = ["rollout", "robot", "scenario", "success", "final mm", "final deg",
              "converged (s)", "worst recovery (s)", "min limit margin (rad)",
              "limit violations", "QP p99 (us)"]
+    if prismatic:
+        heads += ["min prismatic margin (mm)"]
+    if compared:
+        heads += ["path distance (mm)", "orientation distance (deg)", "time / demo's"]
+    if held_out:
+        heads += ["path distance / floor", "orientation distance / floor"]
     return summary + _table(heads, rows)
 
 

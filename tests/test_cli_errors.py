@@ -601,7 +601,7 @@ def test_valid_dataset_fits(pipeline: Pipeline, tmp_path: Path,
     out = out_path(tmp_path, "model.h5")
     run_ok(["fit", dataset, "-o", out, "--components", "1"])
     assert out.is_file()
-    assert "position K=1" in capsys.readouterr().err
+    assert "position K = 1" in capsys.readouterr().err
     assert leftover_temporaries(out) == []
     assert dataset.read_bytes() == pipeline.dataset.read_bytes()
 

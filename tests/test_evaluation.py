@@ -256,6 +256,33 @@ def test_event_sizes() -> None:
     assert shift == {"displacement_m": pytest.approx(0.05), "rotation_deg": 0.0}
 
 
+class FakeArmWithSlide(FakeArm):
+    """FakeArm whose middle joint is a bounded prismatic slide (m)."""
+
+    units = ("rad", "m", "rad")
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.joints = JointSpace(lower=np.array([-1.5, 0.0, -1.0]),
+                                 upper=np.array([2.0, 0.3, 1.0]),
+                                 velocity_limit=np.ones(3), middle=np.zeros(3),
+                                 bounded=np.ones(3, bool))
+
+
+def test_a_prismatic_margin_is_in_metres_and_apart_from_the_revolute_ones() -> None:
+    time = np.linspace(0.0, 1.0, 201)
+    arrays, attrs = synthetic(time, np.full(len(time), 1e-3))
+    # the slide comes within 46 mm of its end, the elbow within 0.3 rad of its limit
+    arrays["q"] = np.column_stack([np.zeros_like(time), 0.1 + 0.154 * time, 0.7 - time])
+    block = rollout_metrics(arrays, attrs, joints=FakeArmWithSlide())["joint_limits"]  # type: ignore[arg-type]
+    assert block["min_margin_m"] == pytest.approx(0.046) and block["min_margin_m_joint"] == "free"
+    assert block["min_margin_rad"] == pytest.approx(0.3) and block["min_margin_joint"] == "elbow"
+    slide = next(j for j in block["joints"] if j["name"] == "free")
+    assert slide["unit"] == "m" and slide["upper"] == 0.3
+    table = format_table({"rollouts": [{"file": "r.h5", "joint_limits": block}]})
+    assert "margin mm" in table and "46.0" in table
+
+
 def test_aggregate_mean_std_worst_with_a_missing_value() -> None:
     entries = [
         {"success": True, "final_position_error_m": 1.0, "joint_limits": {"min_margin_rad": 0.3}},
@@ -293,12 +320,14 @@ def test_dataset_comparison_on_a_planar_line() -> None:
     arrays["rel_position"] = rel
     block = rollout_metrics(arrays, attrs, dataset)["dataset"]
     assert block["stride"] == 5 and block["demos"] == 2
-    # subsampled to the demos' 100 Hz the samples pair up one to one: DTW = 101 x offset
-    assert block["dtw_per_demo"][0] == {"demo": "a", "dtw_m": pytest.approx(101 * 0.01)}
-    assert block["dtw_per_demo"][1]["dtw_m"] == pytest.approx(101 * 0.04)
-    assert block["dtw_min_m"] == pytest.approx(1.01)
-    assert block["dtw_mean_m"] == pytest.approx((1.01 + 4.04) / 2)
+    # the same timing: the points pair up one to one, each pair the offset apart
+    assert block["per_demo"][0] == {"demo": "a", "path_distance_m": pytest.approx(0.01),
+                                    "orientation_distance_deg": None}
+    assert block["per_demo"][1]["path_distance_m"] == pytest.approx(0.04)
+    assert block["path_distance_m"] == pytest.approx(0.01)
     assert block["closest_demo"] == "a"
+    # it never arrives (it ends 1 cm from the target): compared whole, no duration ratio
+    assert block["compared_until_s"] == pytest.approx(1.0) and block["duration_ratio"] is None
     assert block["velocity_samples"] == 500
     assert block["velocity_rmse_m_s"] == pytest.approx(0.0, abs=1e-9)
     assert block["direction_error"] == pytest.approx(0.0, abs=1e-12)
@@ -315,6 +344,28 @@ def test_dataset_comparison_on_a_planar_line() -> None:
     with pytest.raises(DsmpError, match=r"2-D positions.*3-D") as err:
         rollout_metrics(arrays, attrs, Dataset([flat], 2, False, {}, "flat.h5"))
     assert err.value.path == "flat.h5"
+
+
+def test_held_out_demonstrations_give_ratios_to_the_demo_to_demo_floor() -> None:
+    training = Dataset([line_demo("a"), line_demo("b", 0.05)], 3, False, {}, "train.h5")
+    held_out = Dataset([line_demo("far", 0.2), line_demo("c", 0.02)], 3, False, {}, "test.h5")
+    time = np.arange(501) * 0.002
+    rel = np.column_stack([0.5 * time - 0.5, np.full_like(time, 0.01), np.zeros_like(time)])
+    arrays, attrs = synthetic(time, np.zeros(len(time)))
+    arrays["rel_position"] = rel
+    h = rollout_metrics(arrays, attrs, training, held_out=held_out)["dataset"]["held_out"]
+    # paired with the held-out demo starting nearest (c, 1 cm away), whose nearest training
+    # demo (a) is 2 cm away: half the floor
+    assert h["demo"] == "c" and h["start_gap_m"] == pytest.approx(0.01)
+    assert h["path_distance_m"] == pytest.approx(0.01)
+    assert h["floor_path_distance_m"] == pytest.approx(0.02)
+    assert h["path_distance_ratio"] == pytest.approx(0.5)
+    assert h["orientation_distance_ratio"] is None  # no orientation in these demos
+    # a held-out demonstration that is a training one has no floor: no ratio, not a huge one
+    same = rollout_metrics(arrays, attrs, training, held_out=training)["dataset"]["held_out"]
+    assert same["floor_path_distance_m"] == 0.0 and same["path_distance_ratio"] is None
+    with pytest.raises(ValueError, match="give the dataset too"):
+        rollout_metrics(arrays, attrs, held_out=held_out)
 
 
 def test_non_finite_values_become_null() -> None:
@@ -350,7 +401,7 @@ def report(rollouts, sample_files) -> dict[str, Any]:
 
 def test_report_of_real_rollouts_matches_the_schema_and_the_files(report, rollouts) -> None:
     validate(report)
-    assert report["format"] == "dsmp-metrics" and report["format_version"] == 1
+    assert report["format"] == "dsmp-metrics" and report["format_version"] == 2
     assert [r["file"] for r in report["rollouts"]] == [str(rollouts["none"]),
                                                       str(rollouts["katana"])]
     for entry, path in zip(report["rollouts"], (rollouts["none"], rollouts["katana"]),
@@ -370,7 +421,11 @@ def test_report_of_real_rollouts_matches_the_schema_and_the_files(report, rollou
         assert entry["qp"]["failures"] == s["qp_failures"]
         assert entry["motion"]["path_length_m"] > 0.1
         d = entry["dataset"]
-        assert d["demos"] == 4 and d["dtw_min_m"] <= d["dtw_mean_m"]
+        assert d["demos"] == 4
+        assert d["path_distance_m"] == min(e["path_distance_m"] for e in d["per_demo"])
+        assert d["compared_until_s"] == pytest.approx(entry["converge_time_s"])
+        assert 0.0 < d["path_distance_m"] < 0.05 and 0.0 < d["orientation_distance_deg"] < 20
+        assert 0.5 < d["duration_ratio"] < 3.0
         assert d["planar"] is False and d["swept_area_m2"] is None
         assert 0.0 <= d["direction_error"] <= 2.0
     none, katana = report["rollouts"]
@@ -381,7 +436,8 @@ def test_report_of_real_rollouts_matches_the_schema_and_the_files(report, rollou
                                                    "target_shift", "target_motion"}
     limits = katana["joint_limits"]
     assert limits["available"] is True and len(limits["joints"]) == 6
-    assert limits["min_margin_rad"] == min(j["min_margin_rad"] for j in limits["joints"]) > 0
+    assert limits["min_margin_rad"] == min(j["min_margin"] for j in limits["joints"]) > 0
+    assert {j["unit"] for j in limits["joints"]} == {"rad"} and limits["min_margin_m"] is None
     _, attrs = read_rollout(rollouts["katana"])
     # the compiled loop times no QP on its own (the rollout's loop_step_us times the steps)
     assert katana["qp"]["timed_steps"] == 0 and katana["qp"]["time_us"]["p99"] is None

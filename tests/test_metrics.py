@@ -14,6 +14,8 @@ from dsmp.metrics import (
     convergence,
     direction_error,
     dtw_distance,
+    dtw_pairs,
+    imitation_distance,
     swept_area,
     velocity_rmse,
 )
@@ -243,3 +245,90 @@ def test_convergence_fraction() -> None:
     assert convergence([[np.inf, 0.0]], [0.0, 0.0], tol=1e9) == 0.0
     with pytest.raises(ValueError):
         convergence(np.zeros((2, 3)), np.zeros(2), tol=1.0)
+
+
+# ---- the imitation measure: mean distance between DTW-paired points -----------------------
+
+def independent_imitation(t_a: np.ndarray, p_a: np.ndarray, t_b: np.ndarray,
+                          p_b: np.ndarray, samples: int) -> float:
+    """The definition written again: scipy's interpolation, a DTW with back-pointers."""
+    from scipy.interpolate import interp1d
+
+    h = max(t_a[-1] - t_a[0], t_b[-1] - t_b[0]) / (samples - 1)
+
+    def grid(t: np.ndarray) -> np.ndarray:
+        g = list(np.arange(t[0], t[-1], h))
+        if t[-1] - g[-1] > 1e-9 * h:
+            g.append(t[-1])
+        return np.array(g)
+
+    a = interp1d(t_a, p_a, axis=0)(grid(t_a))
+    b = interp1d(t_b, p_b, axis=0)(grid(t_b))
+    n, m = len(a), len(b)
+    cost = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
+    acc = np.full((n, m), math.inf)
+    back = {}
+    for i in range(n):
+        for j in range(m):
+            if i == 0 and j == 0:
+                acc[0, 0] = cost[0, 0]
+                continue
+            options = [(acc[i - 1, j - 1], (i - 1, j - 1)) if i and j else (math.inf, None),
+                       (acc[i - 1, j], (i - 1, j)) if i else (math.inf, None),
+                       (acc[i, j - 1], (i, j - 1)) if j else (math.inf, None)]
+            best = min(options, key=lambda o: o[0])  # first on ties: the diagonal
+            acc[i, j] = cost[i, j] + best[0]
+            back[i, j] = best[1]
+    pairs, cell = [], (n - 1, m - 1)
+    while cell is not None:
+        pairs.append(cell)
+        cell = back.get(cell)
+    return float(np.mean([cost[c] for c in pairs]))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.floats(0.5, 2.0), st.integers(8, 60))
+def test_imitation_distance_matches_an_independent_computation(seed: int, speed: float,
+                                                                samples: int) -> None:
+    rng = np.random.default_rng(seed)
+    t_a = np.sort(np.r_[0.0, rng.uniform(0, 1.0, 30), 1.0])
+    t_b = np.linspace(0.0, speed, 45)
+    p_a = np.cumsum(rng.normal(size=(len(t_a), 3)), axis=0) * 0.01
+    p_b = np.cumsum(rng.normal(size=(len(t_b), 3)), axis=0) * 0.01
+    got = imitation_distance(t_a, p_a, t_b, p_b, samples=samples)
+    assert got.path_distance == pytest.approx(
+        independent_imitation(t_a, p_a, t_b, p_b, samples), rel=1e-9, abs=1e-12)
+
+
+def test_dtw_pairs_sum_to_the_dtw_distance_and_run_corner_to_corner() -> None:
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=(40, 2)), rng.normal(size=(25, 2))
+    pairs = dtw_pairs(a, b)
+    assert tuple(pairs[0]) == (0, 0) and tuple(pairs[-1]) == (39, 24)
+    steps = np.diff(pairs, axis=0)
+    assert ((steps >= 0) & (steps <= 1)).all() and (steps.sum(axis=1) >= 1).all()
+    total = np.linalg.norm(a[pairs[:, 0]] - b[pairs[:, 1]], axis=1).sum()
+    assert total == pytest.approx(dtw_distance(a, b), rel=1e-12)
+    with pytest.raises(ValueError, match="non-finite"):
+        dtw_pairs([[0.0], [np.nan]], [[0.0]])
+
+
+def test_imitation_distance_reads_in_the_positions_unit() -> None:
+    t = np.linspace(0.0, 2.0, 201)
+    line = np.column_stack([0.25 * t, np.zeros_like(t), np.zeros_like(t)])
+    beside = line + np.array([0.0, 0.003, 0.004])  # 5 mm to the side all along
+    assert imitation_distance(t, beside, t, line).path_distance == pytest.approx(0.005)
+    # the same path at another pace: DTW pairs it up, the distance stays small
+    slow_t = np.linspace(0.0, 5.0, 501)
+    s = slow_t / 5.0
+    slow = np.column_stack([0.5 * (3 * s**2 - 2 * s**3), 0 * s, 0 * s])
+    assert imitation_distance(slow_t, slow, t, line).path_distance < 0.5e-3
+    # the orientation: a constant 10 degree turn about z, paired in time
+    half = math.radians(10.0) / 2
+    q_a = np.tile([1.0, 0.0, 0.0, 0.0], (len(t), 1))
+    q_b = np.tile([math.cos(half), 0.0, 0.0, math.sin(half)], (len(t), 1))
+    q_b[::2] *= -1.0  # the sign of a quaternion is not the rotation
+    got = imitation_distance(t, line, t, line, q_a, q_b)
+    assert math.degrees(got.orientation_distance) == pytest.approx(10.0)
+    with pytest.raises(ValueError, match="samples"):
+        imitation_distance(t, line, t, line, samples=1)

@@ -216,9 +216,13 @@ def test_coupled_reaches_the_target_sooner_than_sequential(sample_files) -> None
 
 def test_clipped_joint_sticks_to_its_limit_and_the_qp_leaves_it(sample_files, tmp_path) -> None:
     """The paper's argument (§V-A): a joint merely set to its boundary sticks there; the QP
-    with hard limits and centering leaves the stop and completes the task (the paper's model:
-    its orientation DS drives the wrist on into the stop)."""
-    model = sample_files["katana_brick"]["paper_model"]
+    with hard limits and centering leaves the stop and completes the task (the paper's model,
+    fitted by the CLI as the README's tutorial does: its orientation DS drives the wrist on
+    into the stop)."""
+    model = tmp_path / "paper-model.h5"
+    assert run_cli(["fit", sample_files["katana_brick"]["dataset"], "--orientation", "rotvec",
+                    "--stability", "global", "--select", "bic", "--orientation-coupling",
+                    "none", "--background", "0", "--seed", "1", "-o", model]) == 0
     scenario = SCENARIOS / "joint_limit.toml"
     kin = ArmKinematics(load_robot("katana"))
     lower = kin.joints.lower[4]
