@@ -742,6 +742,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                       "joint_limit_violations": sum(r["joint_limit_violations"]
                                                     for r in results),
                       "qp_failures": sum(r["qp_failures"] for r in results),
+                      "homed": sum(1 for r in results
+                                   if any(st.get("homing") for st in r.get("stalls") or [])),
                       "rollouts": results}
             (folder / "summary.json").write_text(json.dumps(report, indent=2, sort_keys=True)
                                                  + "\n", encoding="utf-8")
@@ -749,7 +751,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             click.echo(json.dumps(report, indent=2, sort_keys=True))
         click.echo(f"wrote {output}/: {converged} of {n_starts} rollouts converged, "
                    f"{report['joint_limit_violations']} limit violations, "
-                   f"{report['qp_failures']} QP fallbacks", err=True)
+                   f"{report['qp_failures']} QP fallbacks, {report['homed']} needed a homing",
+                   err=True)
         if converged < n_starts:
             click.echo("outcomes: " + ", ".join(f"{k} {v}" for k, v in outcomes.items()),
                        err=True)
