@@ -771,10 +771,11 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         click.echo(json.dumps({"file": str(output), **result}, indent=2, sort_keys=True))
     state = (f"converged in {result['duration_s']:.2f} s" if result["converged"] else
              f"did not converge in {result['duration_s']:.2f} s ({describe_outcome(result)})")
+    angle = ("(position only)" if position_only
+             else f"/ {result['final_orientation_error_deg']:.2f} deg")
     click.echo(
         f"wrote {output}: {state}, final error "
-        f"{result['final_position_error_m'] * 1000:.2f} mm / "
-        f"{result['final_orientation_error_deg']:.2f} deg, {result['qp_failures']} QP "
+        f"{result['final_position_error_m'] * 1000:.2f} mm {angle}, {result['qp_failures']} QP "
         f"fallbacks, {result['joint_limit_violations']} limit violations", err=True)
     if require_success and not result["converged"]:
         raise DsmpError(f"did not converge to {pos_tol * 1000:g} mm / {ori_tol:g} deg within "

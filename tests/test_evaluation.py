@@ -169,7 +169,9 @@ def test_position_only_rollouts_ignore_the_orientation() -> None:
     assert m["success"] is False and m["converge_time_s"] is None
     m = rollout_metrics(*synthetic(time, e_p, e_r, position_only=True))
     assert m["success"] is True and m["converge_time_s"] == 0.0
-    assert m["final_orientation_error_deg"] == pytest.approx(math.degrees(0.5))
+    assert m["final_orientation_error_deg"] is None  # never controlled: nothing to report
+    row = format_table({"rollouts": [{**m, "file": "r.h5"}]}).splitlines()[2].split()
+    assert row[:4] == ["r.h5", "yes", "1.00", "-"]  # the table's ori deg: not applicable
 
 
 def test_joint_limit_margins_on_a_synthetic_trajectory() -> None:
