@@ -326,12 +326,21 @@ def markdown(table: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+# SE(3) LPV-DS on the same protocol and measures, as the data's README reports it (mean of 3
+# seeds, ideal integrator): position DTW / floor, orientation tracking / floor
+PEER = {"pouring": (1.03, 3.66), "openbox": (1.25, 2.94), "pan2stove": (1.28, 0.68),
+        "wineglass": (1.46, 0.79), "bottle2shelf": (1.02, 0.74),
+        "platestandingtolying": (1.39, 1.45)}
+
+
 def compact(table: dict[str, Any], tasks: Sequence[str]) -> str:
-    """One row per variant and robot: position / orientation ratio per task, the slowest
-    first reach, rollouts converged and the mean fit time."""
+    """One row per variant and robot: position / orientation ratio per task and their mean
+    over the tasks, the slowest first reach, rollouts converged and the mean fit time; then
+    the peer's row (its published figures, where the data's README gives them)."""
     head = " | ".join(f"{t} pos / ori" for t in tasks)
-    lines = [f"| variant | robot | {head} | slowest first reach (s) | converged | fit (s) |",
-             "|---|---|" + "---|" * len(tasks) + "---|---|---|"]
+    lines = [f"| variant | robot | {head} | mean pos / ori | slowest first reach (s) | "
+             "converged | fit (s) |",
+             "|---|---|" + "---|" * len(tasks) + "---|---|---|---|"]
     for variant, by_robot in table.items():
         for robot, by_task in by_robot.items():
             if robot == "error":
@@ -339,13 +348,27 @@ def compact(table: dict[str, Any], tasks: Sequence[str]) -> str:
             cells = [f"{_fmt(by_task[t]['position_dtw_ratio'])} / "
                      f"{_fmt(by_task[t]['orientation_ratio'])}" if t in by_task else "-"
                      for t in tasks]
-            reach = [r for t in tasks if t in by_task for r in by_task[t]["first_reach_s"]]
+            have = [t for t in tasks if t in by_task]
+            mean = "-"
+            if len(have) == len(tasks):
+                pos = float(np.mean([by_task[t]["position_dtw_ratio"] for t in have]))
+                ori = float(np.mean([by_task[t]["orientation_ratio"] for t in have]))
+                mean = f"{_fmt(pos)} / {_fmt(ori)}"
+            reach = [r for t in have for r in by_task[t]["first_reach_s"]]
             slowest = "never" if any(r is None for r in reach) else _fmt(max(reach), ".1f")
-            done = sum(by_task[t]["converged"] for t in tasks if t in by_task)
-            total = sum(by_task[t]["rollouts"] for t in tasks if t in by_task)
-            fit = np.mean([by_task[t]["fit_time_s"] for t in tasks if t in by_task])
-            lines.append(f"| {variant} | {robot} | {' | '.join(cells)} | {slowest} | "
+            done = sum(by_task[t]["converged"] for t in have)
+            total = sum(by_task[t]["rollouts"] for t in have)
+            fit = np.mean([by_task[t]["fit_time_s"] for t in have])
+            lines.append(f"| {variant} | {robot} | {' | '.join(cells)} | {mean} | {slowest} | "
                          f"{done}/{total} | {fit:.1f} |")
+    if any(t in PEER for t in tasks):
+        cells = [f"{PEER[t][0]:.2f} / {PEER[t][1]:.2f}" if t in PEER else "-" for t in tasks]
+        mean = "-"
+        if all(t in PEER for t in tasks):
+            mean = (f"{np.mean([PEER[t][0] for t in tasks]):.2f} / "
+                    f"{np.mean([PEER[t][1] for t in tasks]):.2f}")
+        lines.append(f"| peer (SE(3) LPV-DS, the data's README) | none | {' | '.join(cells)} | "
+                     f"{mean} | - | - | - |")
     return "\n".join(lines)
 
 
