@@ -1,0 +1,215 @@
+"""Does the model selection choose what tests best?  (RoboTasks9, the six shared tasks.)
+
+``dsmp fit``'s default selection (``--select rollout``) scores each candidate ``(K,
+stability)`` by held-out rollouts on the training demonstrations (its folds) and keeps the
+lowest score; every score is stored in the model.  Here each candidate is then fitted on all
+the training demonstrations (``--components K --stability MODE``, the rest ``dsmp fit``'s
+defaults) and reproduced on the ideal end effector from each test demonstration's start, with
+:mod:`robottasks`'s protocol and measures (position DTW and orientation tracking over the
+demo-to-demo floor).  Per task and DS:
+
+* Spearman's rank correlation between the candidates' selection scores and their test
+  measure (position ratio for the position DS, orientation ratio for the orientation DS):
+  1 means the selection orders the candidates as the test does;
+* the chosen candidate's test measure against the best candidate's (the oracle) and the
+  mean over candidates.
+
+Writes ``--out`` (default ``bench/results/selection``): ``selection.json`` and
+``selection.md`` (also printed).
+
+    python bench/selection.py --data PATH [--protocol cv] [--jobs N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shlex
+import sys
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from robottasks import (  # the benchmark's protocol, measures and data reader
+    DEFAULT_DATA,
+    TASKS,
+    Job,
+    load_task,
+    make_dataset,
+    raw_demos,
+    run_job,
+    splits,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
+MEASURE = {"position": "position_dtw_ratio", "orientation": "orientation_ratio"}
+
+
+def selection_record(job: Job) -> dict[str, Any]:
+    """The default fit's selection on the training demonstrations: per DS the candidates'
+    scores and the chosen one."""
+    from threadpoolctl import threadpool_limits
+
+    from dsmp.learn.fit import fit_options, fit_policy
+
+    data = load_task(Path(job.data_path))
+    dataset = make_dataset(raw_demos(data, job.train, job.task))
+    with threadpool_limits(limits=1):
+        policy = fit_policy(dataset, fit_options(seed=1))
+    out: dict[str, Any] = {"task": job.task, "train": job.train, "test": job.test}
+    for ds in policy.systems:
+        record = ds.info.get("selection") or {}
+        out[ds.name] = {"chosen": record.get("chosen"),
+                        "candidates": record.get("candidates", [])}
+    return out
+
+
+def spearman(x: Sequence[float], y: Sequence[float]) -> float | None:
+    """Spearman's rank correlation (ties: mean ranks); None with fewer than 3 pairs or no
+    spread."""
+    from scipy.stats import spearmanr
+
+    if len(x) < 3 or len(set(x)) < 2 or len(set(y)) < 2:
+        return None
+    value = float(spearmanr(x, y).statistic)
+    return value if math.isfinite(value) else None
+
+
+def candidate_measures(result: dict[str, Any]) -> dict[str, float] | None:
+    """Mean test measures of one candidate's rollouts (None if it failed)."""
+    rows = [r for r in result.get("rollouts", []) if "error" not in r]
+    if "error" in result or not rows:
+        return None
+    return {name: float(np.mean([r[key] for r in rows])) for name, key in MEASURE.items()}
+
+
+def study(records: list[dict[str, Any]], results: dict[tuple[Any, ...], dict[str, Any]]
+          ) -> list[dict[str, Any]]:
+    """Per task, fold and DS: the rank correlation, the chosen and the oracle measure."""
+    rows = []
+    for rec in records:
+        for system in MEASURE:
+            if system not in rec:
+                continue
+            scores, measures, labels = [], [], []
+            for cand in rec[system]["candidates"]:
+                if cand.get("score") is None:
+                    continue
+                key = (rec["task"], rec["train"], cand["components"], cand["stability"])
+                got = candidate_measures(results.get(key, {"error": "not run"}))
+                if got is None:
+                    continue
+                scores.append(float(cand["score"]))
+                measures.append(got[system])
+                labels.append(f"{cand['stability']} K={cand['components']}")
+            chosen = rec[system]["chosen"] or {}
+            key = (rec["task"], rec["train"], chosen.get("components"), chosen.get("stability"))
+            chosen_measure = (candidate_measures(results[key]) or {}).get(system) \
+                if key in results else None
+            rows.append({
+                "task": rec["task"], "test": list(rec["test"]), "system": system,
+                "candidates": [{"candidate": lab, "score": s, "test": m}
+                               for lab, s, m in zip(labels, scores, measures, strict=True)],
+                "spearman": spearman(scores, measures),
+                "chosen": f"{chosen.get('stability')} K={chosen.get('components')}",
+                "chosen_test": chosen_measure,
+                "oracle_test": min(measures) if measures else None,
+                "mean_test": float(np.mean(measures)) if measures else None,
+            })
+    return rows
+
+
+def _fmt(x: float | None, spec: str = ".2f") -> str:
+    return "-" if x is None or not math.isfinite(x) else format(x, spec)
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    lines = ["| task | test demos | DS | candidates | Spearman (score, test) | chosen | "
+             "chosen test / floor | best candidate | mean of candidates |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['task']} | {','.join(map(str, r['test']))} | {r['system']} | "
+                     f"{len(r['candidates'])} | {_fmt(r['spearman'])} | {r['chosen']} | "
+                     f"{_fmt(r['chosen_test'])} | {_fmt(r['oracle_test'])} | "
+                     f"{_fmt(r['mean_test'])} |")
+    for system in MEASURE:
+        mine = [r for r in rows if r["system"] == system]
+        rho = [r["spearman"] for r in mine if r["spearman"] is not None]
+        chosen = [r["chosen_test"] for r in mine if r["chosen_test"] is not None]
+        best = [r["oracle_test"] for r in mine if r["oracle_test"] is not None]
+        mean = [r["mean_test"] for r in mine if r["mean_test"] is not None]
+        if mine:
+            lines.append(f"| **mean** | | {system} | | "
+                         f"{_fmt(float(np.mean(rho)) if rho else None)} | | "
+                         f"{_fmt(float(np.mean(chosen)) if chosen else None)} | "
+                         f"{_fmt(float(np.mean(best)) if best else None)} | "
+                         f"{_fmt(float(np.mean(mean)) if mean else None)} |")
+    return "\n".join(lines)
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", type=Path, default=DEFAULT_DATA,
+                        help="folder of the RoboTasks9 .npy files")
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS))
+    parser.add_argument("--protocol", choices=("split", "cv"), default="split")
+    parser.add_argument("--duration", type=float, default=40.0, help="rollout budget (s)")
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "selection")
+    return parser.parse_args(argv)
+
+
+def _map(fn: Any, items: list[Any], jobs: int) -> list[Any]:
+    if jobs == 1:
+        return list(map(fn, items))
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        return list(pool.map(fn, items))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parse_args(argv)
+    missing = [t for t in args.tasks if not (args.data / f"{t}.npy").is_file()]
+    if missing:
+        print(f"error: {args.data}: RoboTasks9 data not found "
+              f"({', '.join(t + '.npy' for t in missing)} missing); give the folder with --data",
+              file=sys.stderr)
+        return 2
+    started = time.perf_counter()
+    base = [Job(task, str(args.data / f"{task}.npy"), "default", {}, args.duration, ("none",),
+                train, test)
+            for task in args.tasks for train, test in splits(args.protocol)]
+    records = _map(selection_record, base, args.jobs)
+    wanted: dict[tuple[Any, ...], Job] = {}
+    for rec, job in zip(records, base, strict=True):
+        for system in MEASURE:
+            for cand in (rec.get(system) or {}).get("candidates", []):
+                k, mode = cand["components"], cand["stability"]
+                wanted[(job.task, job.train, k, mode)] = Job(
+                    job.task, job.data_path, f"{mode}-K{k}",
+                    {"components": k, "stability": mode}, args.duration, ("none",),
+                    job.train, job.test)
+    keys = list(wanted)
+    results = dict(zip(keys, _map(run_job, [wanted[k] for k in keys], args.jobs),
+                       strict=True))
+    rows = study(records, results)
+    text = markdown(rows)
+    print(text)
+    args.out.mkdir(parents=True, exist_ok=True)
+    report = {"benchmark": "model selection against the test measure (RoboTasks9)",
+              "command": shlex.join(["python", "bench/selection.py", *(argv or sys.argv[1:])]),
+              "protocol": args.protocol, "wall_s": time.perf_counter() - started, "rows": rows}
+    (args.out / "selection.json").write_text(json.dumps(report, indent=1, default=float))
+    (args.out / "selection.md").write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
