@@ -633,7 +633,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     else:
         q_target = rp.check_reachable(kin, tp, tq if use_orientation else None,
                                       "the target pose", rng,
-                                      source=None if target_pose else model_file)
+                                      source=None if target_pose else model_file,
+                                      full_pose=True)
     if n_starts is not None:
         starts = rp.region_start_configurations(kin, policy, tp, tq, n_starts, factor, seed,
                                                 use_orientation, q_seed=q_target)
@@ -645,8 +646,12 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             sp, sq = pose_given
         else:
             sp, sq = rp.to_world(tp, tq, *rp.relative_start(policy))
-        q0 = rp.check_reachable(kin, sp, sq if use_orientation else None, "the start pose", rng,
-                                q_target, source=None if start_pose else model_file)
+        fix = ("give another --start-pose or --start-q, or use another robot"
+               if target_pose == "auto" else None)
+        q0 = rp.check_reachable(kin, sp, sq if use_orientation else None, "the start pose",
+                                rp.search_rng(seed, rp.POSE_SEARCH),
+                                q_target, source=None if start_pose else model_file,
+                                **({"fix": fix} if fix else {}))
     loaded = None
     if scenario:
         from dsmp.samples import resolve_scenario

@@ -226,7 +226,8 @@ def load_robot(name_or_path: str | os.PathLike[str], ee_frame: str | None = None
         raise DsmpError("a URDF robot needs an end-effector frame (--ee-frame FRAME); "
                         f"links in the model: {', '.join(_link_names(model))}", path)
     model = _build_from_urdf(path)
-    return _make_robot(path.stem, model, ee_frame, path)
+    _make_robot(path.stem, model, ee_frame, path)  # the frame checked before the locking
+    return _make_robot(path.stem, _lock_beyond_frame(model, ee_frame, path), ee_frame, path)
 
 
 def describe_robot(name_or_path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -445,6 +446,26 @@ def _lock_joints(model: pinocchio.Model, names: tuple[str, ...], values: tuple[f
         q_ref[model.idx_qs[jid]] = value
         ids.append(jid)
     return pin.buildReducedModel(model, ids, q_ref)
+
+
+def _lock_beyond_frame(model: pinocchio.Model, ee_frame: str,
+                       path: Path) -> pinocchio.Model:
+    """``model`` with every joint that does not move ``ee_frame`` (not on its path from the
+    base: a gripper's fingers, another arm, a head) locked at 0 within its limits, so the
+    controller does not drive joints the task cannot use.  A URDF's registry entry names its
+    locks instead (``_Entry.lock_joints``)."""
+    on_path = set(model.supports[model.frames[_frame_id(model, ee_frame)].parentJoint])
+    names, values = [], []
+    for j in range(1, model.njoints):
+        if j in on_path:
+            continue
+        iq = model.idx_qs[j]
+        names.append(model.names[j])  # a continuous joint's q entry is cos: 1 at angle 0
+        values.append(1.0 if model.nqs[j] == 2 else float(np.clip(
+            0.0, model.lowerPositionLimit[iq], model.upperPositionLimit[iq])))
+    if not names:
+        return model
+    return _lock_joints(model, tuple(names), tuple(values), path)
 
 
 def _link_names(model: pinocchio.Model) -> list[str]:

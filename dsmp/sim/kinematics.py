@@ -12,7 +12,7 @@ import numpy as np
 
 from dsmp.control.ik import JointSpace
 from dsmp.robots import Robot, difference, random_configuration
-from dsmp.robots.chain import chain_integrate, chain_pose_jacobian, pack_chain
+from dsmp.robots.chain import _NPATH, chain_integrate, chain_pose_jacobian, pack_chain
 from dsmp.rotations import (
     Array,
     quat_conjugate,
@@ -23,6 +23,20 @@ from dsmp.rotations import (
 )
 from dsmp.sim.fast_loop import move_target
 
+# IK searches rank their candidates by scores rounded to these steps, the first candidate
+# winning a tie: errors below the solver's own accuracy (or a joint-range fraction below
+# 1e-6) do not pick a branch, so a 1e-12 change of the kinematics or of a seed posture picks
+# the same one (floating point differs between machines, compilers and library versions)
+POSE_SCORE_STEP = 1e-6  # m (+ 0.1 m per rad)
+FRACTION_SCORE_STEP = 1e-6
+LM_DAMPING = 1e-4  # lambda of solve_pose's steps (m^2): its smallest value
+LM_DAMPING_MAX = 1e6  # beyond it no step lowers the error: a local minimum
+
+
+def rounded_score(value: float, step: float) -> float:
+    """``value`` rounded to a multiple of ``step`` (inf stays inf): the rank of a candidate."""
+    return value if not np.isfinite(value) else float(np.round(value / step))
+
 
 class ArmKinematics:
     """A fixed-base arm: FK, the 6 x nv Jacobian and the integration of the joints by the
@@ -32,6 +46,10 @@ class ArmKinematics:
     def __init__(self, robot: Robot) -> None:
         self.robot = robot
         self.chain = pack_chain(robot)
+        # joints moving the end effector: below 6 it reaches a position with a subset of the
+        # orientations only (a 5-DOF arm), so a start's orientation is matched as closely
+        # as it allows
+        self.task_dof = int(self.chain.ints[_NPATH])
         self.name = robot.name
         self.nq, self.nv = robot.nq, robot.nv
         model = robot.model
@@ -109,38 +127,57 @@ class ArmKinematics:
         q[idx] = np.clip(q[idx], self.joints.lower[has], self.joints.upper[has])
         return q
 
+    def _pose_residual(self, q: Array, position: Array,
+                       quaternion: Array | None) -> tuple[Array, Array]:
+        """The weighted pose error ``[p* - p; 0.3 log(q* q^-1)]`` (position alone without a
+        quaternion) and its Jacobian rows."""
+        p, quat, jac = self.pose_and_jacobian(q)
+        err_p = position - p
+        if quaternion is None:
+            return err_p, jac[:3]
+        dq = quat_multiply(quaternion, quat_conjugate(quat))
+        err_r = quat_to_rotvec(dq if dq[0] >= 0 else -dq)
+        return np.concatenate([err_p, 0.3 * err_r]), np.vstack([jac[:3], 0.3 * jac[3:]])
+
     def solve_pose(self, position: Array, quaternion: Array | None, q0: Array,
                    rng: np.random.Generator, restarts: int = 20,
                    iterations: int = 300) -> tuple[Array, float, float]:
-        """Configuration reaching a pose (damped least squares within limits, with restarts).
+        """Configuration reaching a pose: damped least squares within limits (Levenberg-
+        Marquardt: a step ``J^T (J J^T + lambda I)^-1 e`` is taken only if it lowers ``|e|``,
+        else ``lambda`` grows ten-fold), with restarts from seeded random postures.  The error
+        falls monotonically, so a start converges to one local solution, the same one after a
+        1e-12 change of the inputs (a plain unit step can wander chaotically far from any).
 
-        Returns ``(q, position error m, angle error rad)`` of the best attempt.
+        Returns ``(q, position error m, angle error rad)`` of the best attempt: the smallest
+        ``e_p + 0.1 e_r`` rounded to :data:`POSE_SCORE_STEP`, the earliest on a tie.
         """
         best = (q0, np.inf, np.inf)
+        best_score = np.inf
         for attempt in range(restarts + 1):
             q = q0.copy() if attempt == 0 else random_configuration(self.robot, rng, 0.05)
+            err, j = self._pose_residual(q, position, quaternion)
+            norm = float(np.linalg.norm(err))
+            damping = LM_DAMPING
             for _ in range(iterations):
-                p, quat, jac = self.pose_and_jacobian(q)
-                err_p = position - p
-                if quaternion is None:
-                    err = err_p
-                    j = jac[:3]
-                else:
-                    dq = quat_multiply(quaternion, quat_conjugate(quat))
-                    err_r = quat_to_rotvec(dq if dq[0] >= 0 else -dq)
-                    err = np.concatenate([err_p, 0.3 * err_r])
-                    j = np.vstack([jac[:3], 0.3 * jac[3:]])
-                if np.linalg.norm(err) < 1e-7:
+                if norm < 1e-7 or damping > LM_DAMPING_MAX:
                     break
-                step = j.T @ np.linalg.solve(j @ j.T + 1e-4 * np.eye(len(j)), err)
-                q = self.clip(self.integrate(q, step, 1.0))
+                step = j.T @ np.linalg.solve(j @ j.T + damping * np.eye(len(j)), err)
+                trial = self.clip(self.integrate(q, step, 1.0))
+                err_t, j_t = self._pose_residual(trial, position, quaternion)
+                norm_t = float(np.linalg.norm(err_t))
+                if norm_t < norm:
+                    q, err, j, norm = trial, err_t, j_t, norm_t
+                    damping = max(LM_DAMPING, 0.5 * damping)
+                else:
+                    damping *= 10.0
             p, quat, _ = self.pose_and_jacobian(q)
             e_p = float(np.linalg.norm(position - p))
             e_r = 0.0
             if quaternion is not None:
                 e_r = float(2 * np.arccos(min(1.0, abs(float(np.dot(quat, quaternion))))))
-            if e_p + 0.1 * e_r < best[1] + 0.1 * best[2]:
-                best = (q, e_p, e_r)
+            score = rounded_score(e_p + 0.1 * e_r, POSE_SCORE_STEP)
+            if score < best_score:
+                best, best_score = (q, e_p, e_r), score
             if e_p < 1e-5 and e_r < 1e-4:
                 break
         return best
@@ -151,6 +188,7 @@ class IdealEndEffector:
 
     name = "none"
     nq, nv = 7, 6
+    task_dof = 6
 
     def __init__(self) -> None:
         self.joints = JointSpace(lower=np.full(6, -np.inf), upper=np.full(6, np.inf),

@@ -19,9 +19,24 @@ from dsmp.rotations import (
     quat_to_matrix,
     rotvec_to_quat,
 )
-from dsmp.sim.kinematics import ArmKinematics, IdealEndEffector
+from dsmp.sim.kinematics import (
+    FRACTION_SCORE_STEP,
+    ArmKinematics,
+    IdealEndEffector,
+    rounded_score,
+)
 
 IDEAL_NAMES = ("none",)
+# streams of the seeded searches: each candidate, draw and posture search has its own
+# generator, keyed by (seed, search, index), so one search taking another branch (a
+# restart more or less) cannot shift the random numbers of the others
+TARGET_SEARCH, START_SEARCH, POSE_SEARCH = 0, 1, 2
+
+
+def search_rng(seed: int, search: int, *index: int) -> np.random.Generator:
+    """The generator of candidate ``index`` (one or more integers) of search ``search``."""
+    return np.random.default_rng([seed, search, *index])
+
 UNREACHABLE_POSITION = 2e-3  # m
 UNREACHABLE_ANGLE = math.radians(2.0)
 
@@ -209,26 +224,49 @@ def target_for_start(start_p: Array, start_q: Array, rel_p: Array,
     return start_p - quat_to_matrix(target_q) @ rel_p, target_q
 
 
+FULL_POSE_DOF = 6  # joints an arm needs to reach every orientation at a position
+
+
 def check_reachable(kin: ArmKinematics | IdealEndEffector, position: Array, quat: Array | None,
                     what: str, rng: np.random.Generator, q0: Array | None = None,
-                    source: str | None = None) -> Array:
+                    source: str | None = None, full_pose: bool | None = None,
+                    fix: str = "move the target (--target-pose, or 'auto'), the start, or use "
+                               "another robot") -> Array:
     """A configuration reaching the pose, or a DsmpError saying by how much it is missed
-    (naming ``source``, the model file, when the pose comes from its demonstrations)."""
+    (naming ``source``, the model file, when the pose comes from its demonstrations, and
+    ``fix``).  ``full_pose``: the orientation must be reached too (within 2 degrees);
+    default: when the arm has 6 or more joints moving the end effector, else (a 5-DOF arm)
+    the position within 2 mm and the orientation as closely as the arm allows, the rule of
+    the region's starts (:func:`region_start_configurations`)."""
     if isinstance(kin, IdealEndEffector):
         return np.concatenate([position, quat if quat is not None else [1.0, 0, 0, 0]])
     start = kin.robot.q_middle if q0 is None else q0
+    if full_pose is None:
+        full_pose = kin.task_dof >= FULL_POSE_DOF
+    closest = not full_pose and quat is not None
     centred = _centred_solution(kin, position, quat, start, rng, attempts=12,
-                                angle_tolerance=UNREACHABLE_ANGLE)
+                                angle_tolerance=None if closest else UNREACHABLE_ANGLE)
     if centred is not None:
         return centred
-    q, err_p, err_r = kin.solve_pose(position, quat, start, rng)
+    q, err_p, err_r = kin.solve_pose(position, None if closest else quat, start, rng)
     if err_p > UNREACHABLE_POSITION or err_r > UNREACHABLE_ANGLE:
-        raise DsmpError(
-            f"{what} is out of reach of {kin.name}: the closest configuration misses it by "
-            f"{err_p * 1000:.1f} mm and {math.degrees(err_r):.1f} degrees; move the target "
-            "(--target-pose, or 'auto'), the start, or use another robot", source
-        )
+        missed = (f"{err_p * 1000:.1f} mm (the position; a {kin.task_dof}-joint arm matches "
+                  "the orientation as closely as it can)" if closest else
+                  f"{err_p * 1000:.1f} mm and {math.degrees(err_r):.1f} degrees")
+        raise DsmpError(f"{what} is out of reach of {kin.name}: the closest configuration "
+                        f"misses it by {missed}; {fix}", source)
     return q
+
+
+def start_solution(kin: ArmKinematics, position: Array, quat: Array | None, q_seed: Array,
+                   rng: np.random.Generator, attempts: int = 2) -> Array | None:
+    """The demonstrations' start as :func:`check_reachable` judges it, in ``attempts``
+    (``--target-pose auto`` places the target by it, so the start it promises is reached):
+    the full pose on an arm of 6 or more joints, else the position and the closest
+    orientation."""
+    full = quat is not None and kin.task_dof >= FULL_POSE_DOF
+    return _centred_solution(kin, position, quat, q_seed, rng, attempts=attempts,
+                             angle_tolerance=UNREACHABLE_ANGLE if full else None)
 
 
 def check_start_q(kin: ArmKinematics | IdealEndEffector, q: Array) -> Array:
@@ -292,7 +330,6 @@ def region_start_configurations(
     positions = region_starts(policy.position, factor, count, seed)
     orientations = (region_starts(policy.orientation, factor, count, seed + 1)
                     if use_orientation and policy.orientation is not None else None)
-    rng = np.random.default_rng(seed)
     starts: list[Array] = []
     for i in range(count):
         if len(starts) == n:
@@ -305,7 +342,8 @@ def region_start_configurations(
             starts.append(np.concatenate([position, quat]))
             continue
         q = _centred_solution(kin, position, quat if orientations is not None else None,
-                              kin.robot.q_middle if q_seed is None else q_seed, rng)
+                              kin.robot.q_middle if q_seed is None else q_seed,
+                              search_rng(seed, START_SEARCH, i))
         if q is not None:
             starts.append(q)
     if len(starts) < n:
@@ -323,17 +361,19 @@ def place_target(kin: ArmKinematics | IdealEndEffector, policy: Policy, seed: in
 
     Candidates are the end-effector poses of seeded random configurations 25 % inside the joint
     ranges (so the target itself is reachable, in a posture natural for the arm); the first
-    one from which the demonstrations' mean start and ``probes`` seeded poses of the ``factor``
-    region (:func:`region_start_configurations`' draws) are all within reach wins, else the
-    one reaching the most.  Returns the target position, quaternion and the configuration
-    reaching it.  Deterministic given ``seed``.
+    one from which the demonstrations' mean start (judged as :func:`check_reachable` judges
+    it: :func:`start_solution`) and ``probes`` seeded poses of the ``factor`` region
+    (:func:`region_start_configurations`' draws, judged as it does) are all within reach
+    wins, else the one reaching the mean start and the most probes.  Returns the target
+    position, quaternion and the configuration reaching it.  Deterministic given ``seed``:
+    each candidate draws from its own stream (:func:`search_rng`), and candidates rank by
+    the integer count, the earliest on a tie.
     """
     if isinstance(kin, IdealEndEffector):
         return np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.array([0, 0, 0, 1.0, 0, 0, 0])
     from dsmp.region import region_starts
     from dsmp.robots import random_configuration
 
-    rng = np.random.default_rng(seed)
     rel = [relative_start(policy)]
     positions = region_starts(policy.position, factor, probes, seed)
     rotations = (region_starts(policy.orientation, factor, probes, seed + 1)
@@ -344,24 +384,30 @@ def place_target(kin: ArmKinematics | IdealEndEffector, policy: Policy, seed: in
             rel_q = _state_to_quat(policy, rotations[i])
         rel.append((positions[i], rel_q))
     best: tuple[int, Array, Array, Array] | None = None
-    for _ in range(candidates):
-        q_target = random_configuration(kin.robot, rng, 0.25)
+    for c in range(candidates):
+        q_target = random_configuration(kin.robot, search_rng(seed, TARGET_SEARCH, c, 0), 0.25)
         tp, tq, _ = kin.pose_and_jacobian(q_target)
         reached = 0
-        for rel_p, rel_q in rel:
+        for j, (rel_p, rel_q) in enumerate(rel):
             p, quat = to_world(tp, tq, rel_p, rel_q)
-            _, err_p, _ = kin.solve_pose(p, quat if use_orientation else None, q_target, rng,
-                                         restarts=1, iterations=150)
-            if err_p > UNREACHABLE_POSITION:
-                if reached == 0:  # the mean start is the first probe: skip this candidate
+            rng = search_rng(seed, TARGET_SEARCH, c, j + 1)
+            quat = quat if use_orientation else None
+            q = (start_solution(kin, p, quat, q_target, rng) if j == 0 else
+                 _centred_solution(kin, p, quat, q_target, rng, attempts=1))
+            if q is None:
+                if j == 0:  # the mean start is the first probe: skip this candidate
                     break
                 continue
             reached += 1
-        if best is None or reached > best[0]:
+        if reached and (best is None or reached > best[0]):
             best = (reached, tp, tq, q_target)
         if reached == len(rel):
             break
-    assert best is not None
+    if best is None:
+        raise DsmpError(
+            f"--target-pose auto: none of {candidates} targets in the workspace of {kin.name} "
+            "puts the demonstrations' mean start within its reach (is the task larger than "
+            "the arm?); give --target-pose and --start-q, or use another robot")
     return best[1], best[2], best[3]
 
 
@@ -382,7 +428,9 @@ def _centred_solution(kin: ArmKinematics, position: Array, quat: Array | None, q
     without one as closely as the arm allows), its joints as far from their limits as the
     attempts find: IK from ``q_seed`` first, then from seeded random postures; the reaching
     solution with the smallest ``max |zeta|`` is kept (a person places the arm in a
-    comfortable posture, not against its stops)."""
+    comfortable posture, not against its stops).  ``max |zeta|`` is ranked rounded to
+    :data:`FRACTION_SCORE_STEP`, the earliest attempt winning a tie, so a 1e-12 change of the
+    inputs keeps the choice."""
     from dsmp.robots import random_configuration
 
     best: tuple[float, Array] | None = None
@@ -397,10 +445,11 @@ def _centred_solution(kin: ArmKinematics, position: Array, quat: Array | None, q
             q, err_p, _ = kin.solve_pose(position, None, q, rng, restarts=0, iterations=150)
         if err_p > UNREACHABLE_POSITION:
             continue
-        worst = float(np.max(np.abs(kin.joint_position_fraction(q)), initial=0.0))
+        worst = rounded_score(float(np.max(np.abs(kin.joint_position_fraction(q)),
+                                           initial=0.0)), FRACTION_SCORE_STEP)
         if best is None or worst < best[0]:
             best = (worst, q)
-        if worst <= CENTRED_ENOUGH:
+        if worst <= CENTRED_ENOUGH / FRACTION_SCORE_STEP:
             break
     return None if best is None else best[1]
 
