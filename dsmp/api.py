@@ -59,8 +59,8 @@ class Policy:
         from dsmp.sim.reproduce import default_target
 
         self.model = model
-        if model.position is None or model.position.dim != 3:
-            raise ValueError("the model has no 3-D position DS")
+        if model.position is None or model.position.dim not in (2, 3):
+            raise ValueError("the model has no position DS")
         if target_position is None:
             target_position, default_q = default_target(model, "the model")
             target_quaternion = default_q if target_quaternion is None else target_quaternion

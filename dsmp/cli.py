@@ -610,9 +610,12 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             raise DsmpError(f"unknown --qp-solver '{qp_solver}'; give active-set, osqp or one "
                             f"of qpsolvers': {', '.join(qpsolvers.available_solvers)}")
     rp.check_control_period(policy, dt, model_file)
-    if policy.position is None or policy.position.dim != 3:
-        raise DsmpError("has no 3-D position DS; reproduce needs one (fit a 3-D dataset)",
-                        model_file)
+    if policy.position is None or policy.position.dim not in (2, 3):
+        raise DsmpError("has no position DS; reproduce needs one (fit a dataset with "
+                        "positions, x,y,z or planar x,y)", model_file)
+    planar = policy.position.dim == 2
+    if planar and policy.orientation is None:
+        position_only = True  # the plane's task has no orientation to control
     if policy.orientation is None and not position_only:
         raise DsmpError("has no orientation DS; to control the position only, pass "
                         "--position-only (or fit a dataset with orientation)", model_file)
@@ -681,6 +684,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         attrs = {
             "robot": robot, "ee_frame": frame, "dt": dt, "ik": ik, "coupling": coupling,
             "qp_solver": qp_solver, "motor_lag": motor_lag, "position_only": position_only,
+            "planar": planar,
             "recovery": recovery,
             "position_tolerance": options.position_tolerance,
             "orientation_tolerance": options.orientation_tolerance,

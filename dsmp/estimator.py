@@ -66,7 +66,7 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
                                                                    "demos": len(raws)}],
                       "options": {"window_s": options.window, "order": options.order,
                                   "trim": options.trim}}
-        self.dataset_ = Dataset(demos=demos, position_dim=3,
+        self.dataset_ = Dataset(demos=demos, position_dim=raws[0].position.shape[1],
                                 has_orientation=raws[0].quaternion is not None,
                                 provenance=provenance)
         k = None if self.components == "auto" else int(self.components)
@@ -87,6 +87,10 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
         to the position when the model has the coupling); each row on its own."""
         policy = self._fitted()
         x = np.atleast_2d(np.asarray(X, float))
+        if self.model_.position is not None and self.model_.position.dim == 2:
+            if x.ndim != 2 or x.shape[1] != 2 or not np.all(np.isfinite(x)):
+                raise ValueError("this model is planar: predict takes finite positions (M, 2)")
+            return np.asarray(self.model_.position.velocity_batch(x - policy.target_position[:2]))
         if x.ndim != 2 or x.shape[1] not in (3, 7) or not np.all(np.isfinite(x)):
             raise ValueError("predict takes finite world positions (M, 3) or poses "
                              "[x, y, z, qw, qx, qy, qz] (M, 7)")
@@ -130,9 +134,10 @@ def _raw_demonstrations(X: Sequence[Array], t: Sequence[Array] | None,
     raws = []
     for i, demo in enumerate(X):
         a = np.asarray(demo, float)
-        if a.ndim != 2 or a.shape[1] not in (3, 7) or len(a) < 5:
-            raise DsmpError(f"demonstration {i} has shape {a.shape}; give (N, 3) positions or "
-                            "(N, 7) poses [x, y, z, qw, qx, qy, qz] with N >= 5")
+        if a.ndim != 2 or a.shape[1] not in (2, 3, 7) or len(a) < 5:
+            raise DsmpError(f"demonstration {i} has shape {a.shape}; give (N, 3) positions, "
+                            "(N, 2) planar positions or (N, 7) poses [x, y, z, qw, qx, qy, qz] "
+                            "with N >= 5")
         if not np.all(np.isfinite(a)):
             raise DsmpError(f"demonstration {i} holds NaN or infinite values")
         times = np.arange(len(a)) * float(dt) if t is None else np.asarray(t[i], float)
@@ -147,6 +152,6 @@ def _raw_demonstrations(X: Sequence[Array], t: Sequence[Array] | None,
             quat = a[:, 3:] / norms[:, None]
         raws.append(RawDemonstration(
             source="arrays", demo_id=str(i + 1), rows=(0, len(a) - 1), t=times - times[0],
-            position=a[:, :3].copy(), quaternion=quat, target_position=None,
+            position=a[:, :min(a.shape[1], 3)].copy(), quaternion=quat, target_position=None,
             target_quaternion=None, orientation_columns=None if quat is None else "quaternion"))
     return raws

@@ -557,8 +557,10 @@ def rollout_metrics(arrays: dict[str, np.ndarray], attrs: dict[str, Any],
         "dataset": None,
     }
     if dataset is not None:
-        out["dataset"] = _dataset_block(time, rel, _jump_mask(time, events, RELATIVE_JUMPS),
-                                        dataset)
+        # a planar task ran on the target frame's x-y plane: compared there
+        planar = bool(attrs.get("planar", False)) and rel.shape[1] == 3
+        out["dataset"] = _dataset_block(time, rel[:, :2] if planar else rel,
+                                        _jump_mask(time, events, RELATIVE_JUMPS), dataset)
     return _clean(out)
 
 

@@ -32,6 +32,21 @@ VARIABLES = {
 }
 
 
+# a planar (x, y) position DS is reproduced in 3-D, its plane the target frame's x-y: the
+# lifted field is [f(x, y); -PLANAR_RATE z] (z held at the plane, exponentially stable), the
+# covariance block-diagonal with the z variance the mean of the planar ones
+PLANAR_RATE = 2.0  # 1/s
+
+
+def lift_planar(x: Array) -> Array:
+    """Positions ``(..., 2)`` of a planar task as ``(..., 3)`` on its plane (``z = 0``);
+    3-D positions unchanged."""
+    x = np.asarray(x, float)
+    if x.shape[-1] != 2:
+        return x
+    return np.concatenate([x, np.zeros((*x.shape[:-1], 1))], axis=-1)
+
+
 @dataclass
 class DynamicalSystem:
     """One learned DS ``xi_dot = f(xi)``: a GMR, its stability repair, what it was learned from.
@@ -71,6 +86,18 @@ class DynamicalSystem:
 
     def velocity_batch(self, states: Array) -> Array:
         return self.field.velocity_batch(states)  # type: ignore[union-attr]
+
+    def task_velocity_and_covariance(self, x: Array) -> tuple[Array, Array]:
+        """:meth:`velocity_and_covariance` at a 3-D position ``x``: a planar DS lifted,
+        ``[f(x, y); -k z]`` with ``k`` :data:`PLANAR_RATE` and ``Var z_dot`` the mean of the
+        planar variances."""
+        if self.dim != 2:
+            return self.velocity_and_covariance(x)
+        f, cov = self.velocity_and_covariance(np.asarray(x, float)[:2])
+        lifted = np.zeros((3, 3))
+        lifted[:2, :2] = cov
+        lifted[2, 2] = 0.5 * float(np.trace(cov))
+        return np.array([f[0], f[1], -PLANAR_RATE * float(x[2])]), lifted
 
     def integrate(self, x0: Array, dt: float, steps: int, method: str = "euler") -> Array:
         """Roll the DS out from ``x0``: ``(steps + 1, d)`` states (explicit Euler or RK4)."""

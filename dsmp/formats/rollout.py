@@ -140,8 +140,9 @@ def _check_attrs(attrs: dict[str, Any], path: str | Path) -> None:
     for key, allowed in (("ik", ("qp", "clip", "pinv")), ("coupling", ("coupled", "sequential"))):
         if attrs.get(key) not in allowed:
             raise damaged(f"'{key}' is {attrs.get(key)!r}, not one of {', '.join(allowed)}")
-    if "position_only" in attrs and not isinstance(attrs["position_only"], (bool, np.bool_)):
-        raise damaged("'position_only' is not true or false")
+    for key in ("position_only", "planar"):
+        if key in attrs and not isinstance(attrs[key], (bool, np.bool_)):
+            raise damaged(f"'{key}' is not true or false")
     for key in ("position_tolerance", "orientation_tolerance"):
         if key in attrs and not (finite_number(attrs[key]) and attrs[key] > 0):
             raise damaged(f"'{key}' is not a positive number")

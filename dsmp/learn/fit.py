@@ -49,7 +49,7 @@ from dsmp.learn.lpv import certify, fit_lpv, lpv_mixture
 from dsmp.learn.lyapunov import KINDS, Lyapunov, fit_lyapunov
 from dsmp.learn.selection import folds, rollout_score, tally
 from dsmp.learn.stability import MODES, StableField, check_field, make_local_fix
-from dsmp.policy import VARIABLES, DynamicalSystem, Policy
+from dsmp.policy import VARIABLES, DynamicalSystem, Policy, lift_planar
 from dsmp.region import DEFAULT_TOLERANCE, scaled_box_samples
 from dsmp.rotations import mean_quaternion
 
@@ -330,9 +330,10 @@ def _system(*args: Any, path: str, **kwargs: Any) -> DynamicalSystem:
 def reference_target(dataset: Dataset) -> dict[str, list[float]] | None:
     """The demonstrations' mean target pose in the world frame (a default for reproduction)."""
     demos = [d for d in dataset.demos if d.target_position is not None]
-    if not demos or dataset.position_dim != 3:
+    if not demos or dataset.position_dim not in (2, 3):
         return None
-    position = np.mean([d.target_position[-1] for d in demos], axis=0)
+    # a planar task's target on its plane z = 0 (dsmp.policy.lift_planar)
+    position = lift_planar(np.mean([d.target_position[-1] for d in demos], axis=0))
     quats = [d.target_quaternion[-1] for d in demos if d.target_quaternion is not None]
     if quats:
         quat = mean_quaternion(np.stack(quats))

@@ -25,7 +25,7 @@ from dsmp.learn.coupling import OrientationCoupling
 from dsmp.learn.diffeo import diffeo_velocity
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.stability import StableField
-from dsmp.policy import DynamicalSystem
+from dsmp.policy import PLANAR_RATE, DynamicalSystem
 from dsmp.rotations import Array
 
 # int layout of a packed DS
@@ -368,6 +368,20 @@ def _cross(a: Array, b: Array) -> Array:
 
 
 @njit(cache=True)
+def _position_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
+    """:func:`_ds_query` at the 3-D position ``x``; a planar DS lifted as
+    :meth:`dsmp.policy.DynamicalSystem.task_velocity_and_covariance`."""
+    if it[_D] != 2:
+        return _ds_query(x, fl, it)
+    f2, c2 = _ds_query(x[:2].copy(), fl, it)
+    f = np.array([f2[0], f2[1], -PLANAR_RATE * x[2]])
+    cov = np.zeros((3, 3))
+    cov[:2, :2] = c2
+    cov[2, 2] = 0.5 * (c2[0, 0] + c2[1, 1])
+    return f, cov
+
+
+@njit(cache=True)
 def task(p: Array, meas_p: Array, meas_q: Array, tp: Array, tq: Array, target_v: Array,
          target_w: Array,
          prev_rel_q: Array, pos_f: Array, pos_i: Array, ori_f: Array, ori_i: Array,
@@ -385,7 +399,7 @@ def task(p: Array, meas_p: Array, meas_q: Array, tp: Array, tq: Array, target_v:
         rel_q = -rel_q
     if rel_q[0] < -hysteresis:
         rel_q = -rel_q
-    x_dot, cov_x = _ds_query(x, pos_f, pos_i)
+    x_dot, cov_x = _position_query(x, pos_f, pos_i)
     p_dot = target_v + _cross(target_w, p - tp) + _mv(rot_t, x_dot)
     w_x = _weight(_mm(_mm(rot_t, cov_x), rot_t.T), floor)
     omega = np.zeros(3)

@@ -160,7 +160,7 @@ def task_reference(pos_ds: DynamicalSystem, ori_ds: DynamicalSystem | None, p: A
     if rel_q[0] < -_BRANCH_HYSTERESIS:  # ... but past pi + h, go back to the short way
         rel_q = -rel_q
     r = quat_to_rotvec(rel_q)
-    x_dot, cov_x = pos_ds.velocity_and_covariance(x)
+    x_dot, cov_x = pos_ds.task_velocity_and_covariance(x)
     p_dot = target_v + skew(target_w) @ (p - tp) + rot_t @ x_dot
     w_x = _weight(rot_t @ cov_x @ rot_t.T)
     omega = np.zeros(3)

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from dsmp.errors import DsmpError
-from dsmp.policy import Policy
+from dsmp.policy import Policy, lift_planar
 from dsmp.rotations import (
     Array,
     axis_angle_to_quat,
@@ -203,7 +203,8 @@ def relative_start(policy: Policy) -> tuple[Array, Array]:
         value = ds.info.get("demo_start")  # the model reader decodes it from JSON
         return np.asarray(value if value is not None else ds.bounding_box.mean(axis=0), float)
 
-    position = start_of(policy.position) if policy.position is not None else np.zeros(3)
+    position = (lift_planar(start_of(policy.position)) if policy.position is not None
+                else np.zeros(3))
     quat = np.array([1.0, 0.0, 0.0, 0.0])
     if policy.orientation is not None:
         quat = _state_to_quat(policy, start_of(policy.orientation))
@@ -327,7 +328,7 @@ def region_start_configurations(
     from dsmp.region import region_starts
 
     count = n * max_draws
-    positions = region_starts(policy.position, factor, count, seed)
+    positions = lift_planar(region_starts(policy.position, factor, count, seed))
     orientations = (region_starts(policy.orientation, factor, count, seed + 1)
                     if use_orientation and policy.orientation is not None else None)
     starts: list[Array] = []
@@ -361,10 +362,11 @@ def place_target(kin: ArmKinematics | IdealEndEffector, policy: Policy, seed: in
 
     Candidates are the end-effector poses of seeded random configurations 25 % inside the joint
     ranges (so the target itself is reachable, in a posture natural for the arm); the first
-    one from which the demonstrations' mean start (judged as :func:`check_reachable` judges
-    it: :func:`start_solution`) and ``probes`` seeded poses of the ``factor`` region
-    (:func:`region_start_configurations`' draws, judged as it does) are all within reach
-    wins, else the one reaching the mean start and the most probes.  Returns the target
+    one from which the demonstrations' mean start (the full pose, or on an arm of fewer
+    than 6 joints the position and the closest orientation, as :func:`check_reachable`
+    judges it) and the positions of ``probes`` seeded poses of the ``factor`` region
+    (:func:`region_start_configurations`' draws) are all within reach wins, else the one
+    reaching the mean start and the most probes.  Returns the target
     position, quaternion and the configuration reaching it.  Deterministic given ``seed``:
     each candidate draws from its own stream (:func:`search_rng`), and candidates rank by
     the integer count, the earliest on a tie.
@@ -375,7 +377,7 @@ def place_target(kin: ArmKinematics | IdealEndEffector, policy: Policy, seed: in
     from dsmp.robots import random_configuration
 
     rel = [relative_start(policy)]
-    positions = region_starts(policy.position, factor, probes, seed)
+    positions = lift_planar(region_starts(policy.position, factor, probes, seed))
     rotations = (region_starts(policy.orientation, factor, probes, seed + 1)
                  if use_orientation and policy.orientation is not None else None)
     for i in range(probes):
@@ -387,14 +389,20 @@ def place_target(kin: ArmKinematics | IdealEndEffector, policy: Policy, seed: in
     for c in range(candidates):
         q_target = random_configuration(kin.robot, search_rng(seed, TARGET_SEARCH, c, 0), 0.25)
         tp, tq, _ = kin.pose_and_jacobian(q_target)
+        if policy.position is not None and policy.position.dim == 2:
+            tq = np.array([1.0, 0.0, 0.0, 0.0])  # a planar task: the horizontal plane
         reached = 0
         for j, (rel_p, rel_q) in enumerate(rel):
             p, quat = to_world(tp, tq, rel_p, rel_q)
             rng = search_rng(seed, TARGET_SEARCH, c, j + 1)
             quat = quat if use_orientation else None
-            q = (start_solution(kin, p, quat, q_target, rng) if j == 0 else
-                 _centred_solution(kin, p, quat, q_target, rng, attempts=1))
-            if q is None:
+            if j == 0 and quat is not None and kin.task_dof < FULL_POSE_DOF:
+                ok = start_solution(kin, p, quat, q_target, rng) is not None
+            else:  # the full pose from the target's posture (and one restart)
+                _, err_p, err_r = kin.solve_pose(p, quat, q_target, rng, restarts=1,
+                                                 iterations=150)
+                ok = err_p <= UNREACHABLE_POSITION and (j > 0 or err_r <= UNREACHABLE_ANGLE)
+            if not ok:
                 if j == 0:  # the mean start is the first probe: skip this candidate
                     break
                 continue
