@@ -635,9 +635,12 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             raise DsmpError(f"unknown --qp-solver '{qp_solver}'; give active-set, osqp or one "
                             f"of qpsolvers': {', '.join(qpsolvers.available_solvers)}")
     rp.check_control_period(policy, dt, model_file)
-    if policy.position is None or policy.position.dim != 3:
-        raise DsmpError("has no 3-D position DS; reproduce needs one (fit a 3-D dataset)",
-                        model_file)
+    if policy.position is None or policy.position.dim not in (2, 3):
+        raise DsmpError("has no position DS; reproduce needs one (fit a dataset with "
+                        "positions, x,y,z or planar x,y)", model_file)
+    planar = policy.position.dim == 2
+    if planar and policy.orientation is None:
+        position_only = True  # the plane's task has no orientation to control
     if policy.orientation is None and not position_only:
         raise DsmpError("has no orientation DS; to control the position only, pass "
                         "--position-only (or fit a dataset with orientation)", model_file)
@@ -658,7 +661,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     else:
         q_target = rp.check_reachable(kin, tp, tq if use_orientation else None,
                                       "the target pose", rng,
-                                      source=None if target_pose else model_file)
+                                      source=None if target_pose else model_file,
+                                      full_pose=True)
     if n_starts is not None:
         starts = rp.region_start_configurations(kin, policy, tp, tq, n_starts, factor, seed,
                                                 use_orientation, q_seed=q_target)
@@ -670,8 +674,12 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             sp, sq = pose_given
         else:
             sp, sq = rp.to_world(tp, tq, *rp.relative_start(policy))
-        q0 = rp.check_reachable(kin, sp, sq if use_orientation else None, "the start pose", rng,
-                                q_target, source=None if start_pose else model_file)
+        fix = ("give another --start-pose or --start-q, or use another robot"
+               if target_pose == "auto" else None)
+        q0 = rp.check_reachable(kin, sp, sq if use_orientation else None, "the start pose",
+                                rp.search_rng(seed, rp.POSE_SEARCH),
+                                q_target, source=None if start_pose else model_file,
+                                **({"fix": fix} if fix else {}))
     loaded = None
     if scenario:
         from dsmp.samples import resolve_scenario
@@ -701,6 +709,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         attrs = {
             "robot": robot, "ee_frame": frame, "dt": dt, "ik": ik, "coupling": coupling,
             "qp_solver": qp_solver, "motor_lag": motor_lag, "position_only": position_only,
+            "planar": planar,
             "recovery": recovery,
             "position_tolerance": options.position_tolerance,
             "orientation_tolerance": options.orientation_tolerance,

@@ -678,7 +678,9 @@ def rollout_metrics(arrays: dict[str, np.ndarray], attrs: dict[str, Any],
                          "demonstrations: give the dataset too")
     if dataset is not None:
         rotvec = None if position_only else np.asarray(arrays["rel_rotvec"], dtype=float)
-        out["dataset"] = _dataset_block(time, rel, rotvec,
+        # a planar task ran on the target frame's x-y plane: compared there
+        planar = bool(attrs.get("planar", False)) and rel.shape[1] == 3
+        out["dataset"] = _dataset_block(time, rel[:, :2] if planar else rel, rotvec,
                                         _jump_mask(time, events, RELATIVE_JUMPS),
                                         out["converge_time_s"], dataset, held_out)
     return _clean(out)
