@@ -565,6 +565,9 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
 @click.option("--position-only", is_flag=True, help="Control the position only.")
 @click.option("--starts", "n_starts", default=None, type=opt.count(1, opt.MAX_STARTS),
               help="Reproduce from N seeded starts in the --region box; -o is then a directory.")
+@click.option("--starts-from", "starts_from", default=None, metavar="DATASET.h5",
+              help="Reproduce from the first pose of each demonstration in this dataset (e.g. "
+                   "ones held out of the fit, for evaluate --held-out); -o is then a directory.")
 @click.option("--region", "factor", default=2.0, show_default=True, type=opt.positive(1000.0),
               help="With --starts: scale of the demonstrations' bounding box.")
 @click.option("--jobs", "n_jobs", default=None, type=opt.count(1, opt.MAX_JOBS),
@@ -580,8 +583,9 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
               require_success: bool, fmt: str, scenario: str | None, perturb: str | None,
               seed: int, ik: str,
               coupling: str, qp_solver: str, motor_lag: float, recovery: str,
-              position_only: bool, n_starts: int | None, factor: float, n_jobs: int | None,
-              dask_address: str | None, force: bool) -> None:
+              position_only: bool, n_starts: int | None, starts_from: str | None,
+              factor: float, n_jobs: int | None, dask_address: str | None,
+              force: bool) -> None:
     """Closed-loop reproduction on a robot arm (Table I) with optional perturbations.
 
     Example: dsmp reproduce out/katana_brick/model.h5 --robot katana -o out/katana_brick/rollout.h5
@@ -595,12 +599,17 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     from dsmp.sim import reproduce as rp
     from dsmp.sim.loop import LoopOptions, run, summary
 
-    if n_starts is None:
-        check_output_path(output, [model_file, *(f for f in (scenario, robot) if f)], force)
+    sweep = n_starts is not None or starts_from is not None
+    inputs = [model_file, *(f for f in (scenario, robot, starts_from) if f)]
+    if not sweep:
+        check_output_path(output, inputs, force)
         if n_jobs is not None or dask_address:
             raise DsmpError("--jobs and --dask parallelise a sweep; give --starts N")
     else:
         out_dir = Path(output)
+        if n_starts is not None and starts_from is not None:
+            raise DsmpError("give --starts N (region starts) or --starts-from DATASET.h5 "
+                            "(the demonstrations' starts), not both")
         if start_q or start_pose:
             raise DsmpError("give --starts or a single start (--start-q/--start-pose), not both")
         if not out_dir.parent.exists():
@@ -608,7 +617,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                             f"first (mkdir -p {out_dir.parent})", out_dir)
         if out_dir.exists() and not out_dir.is_dir():
             raise DsmpError("exists and is not a directory; --starts writes a directory", out_dir)
-        check_output_dir(out_dir, [model_file, *(f for f in (scenario, robot) if f)])
+        check_output_dir(out_dir, inputs)
         if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
             raise DsmpError(f"exists; {REPLACE_HINT}", out_dir)
     auto_duration = duration_text.strip().lower() == "auto"
@@ -663,7 +672,17 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                                       "the target pose", rng,
                                       source=None if target_pose else model_file,
                                       full_pose=True)
-    if n_starts is not None:
+    start_demos: list[str] = []
+    if starts_from is not None:
+        from dsmp.formats.dataset import read_dataset
+
+        shown = read_dataset(starts_from)
+        starts = rp.demonstration_start_configurations(kin, shown, tp, tq, seed,
+                                                       use_orientation, q_seed=q_target)
+        start_demos = [d.name for d in shown.demos]
+        n_starts = len(starts)
+        q0 = starts[0]
+    elif n_starts is not None:
         starts = rp.region_start_configurations(kin, policy, tp, tq, n_starts, factor, seed,
                                                 use_orientation, q_seed=q_target)
         q0 = starts[0]
@@ -724,10 +743,10 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         }
         # a sweep writes fresh names in its own new folder; a single rollout replaces only
         # with --force
-        write_rollout(path, arrays, attrs, provenance, replace=force or n_starts is not None)
+        write_rollout(path, arrays, attrs, provenance, replace=force or sweep)
         return result
 
-    if n_starts is not None:
+    if n_starts is not None:  # a sweep (region starts or the demonstrations')
         from dsmp.formats.files import atomic_directory
         from dsmp.sweep import run_jobs
 
@@ -741,6 +760,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             for i, (q_start, outcome) in enumerate(zip(starts, outcomes, strict=True)):
                 name = f"rollout_{i:03d}.h5"
                 results.append({"file": name, **save(q_start, folder / name, *outcome)})
+                if start_demos:
+                    results[-1]["start_demo"] = start_demos[i]
             converged = sum(r["converged"] for r in results)
             outcomes = outcome_counts(results)
             report = {"format": "dsmp-sweep", "format_version": 1,
@@ -754,6 +775,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                       "homed": sum(1 for r in results
                                    if any(st.get("homing") for st in r.get("stalls") or [])),
                       "rollouts": results}
+            if starts_from is not None:
+                report["starts_from"] = Path(starts_from).name
             (folder / "summary.json").write_text(json.dumps(report, indent=2, sort_keys=True)
                                                  + "\n", encoding="utf-8")
         if fmt == "json":

@@ -58,3 +58,11 @@ def test_every_readme_command_block_runs_in_order(tmp_path: Path) -> None:
     got = re.search(r"parameters (\d+) bytes vs demonstrations (\d+) bytes \(([\d.]+)x", shown)
     assert got is not None, shown
     assert [stated.group(i).replace(",", "") for i in (1, 2, 3)] == list(got.groups()), shown
+    # the held-out evaluation's row stated in the README is the one evaluate prints
+    held_out = next(v for k, v in printed.items()
+                    if k.startswith("dsmp evaluate tutorial/held_out"))
+    stated_row = re.search(r"^(tutorial/held_out/rollouts/rollout_000\.h5 .*)$", readme,
+                           re.MULTILINE)
+    assert stated_row is not None
+    rows = [ln.split() for ln in held_out.splitlines() if ln.startswith("tutorial/held_out")]
+    assert rows and rows[0] == stated_row.group(1).split(), held_out

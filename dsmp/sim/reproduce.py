@@ -355,6 +355,40 @@ def region_start_configurations(
     return starts
 
 
+def demonstration_start_configurations(
+    kin: ArmKinematics | IdealEndEffector, dataset: Any, target_p: Array, target_q: Array,
+    seed: int, use_orientation: bool, q_seed: Array | None = None,
+) -> list[Array]:
+    """One start per demonstration of ``dataset``: its first pose (position, and orientation
+    when the dataset and the run have one), taken relative to the target as recorded and
+    placed at ``(target_p, target_q)``, solved by IK as the region starts are (from
+    ``q_seed``, on the task's IK branch).  A start out of the arm's reach is a
+    :class:`DsmpError` naming the demonstration."""
+    starts: list[Array] = []
+    where = getattr(dataset, "path", None) or None
+    for i, demo in enumerate(dataset.demos):
+        if demo.position is None or not len(demo.position):
+            raise DsmpError(f"demonstration '{demo.name}' has no positions to start from", where)
+        rel_p = lift_planar(np.asarray(demo.position[:1], float))[0]
+        rel_q = np.array([1.0, 0.0, 0.0, 0.0])
+        if use_orientation and demo.quaternion is not None:
+            rel_q = np.asarray(demo.quaternion[0], float)
+        position, quat = to_world(target_p, target_q, rel_p, rel_q)
+        if isinstance(kin, IdealEndEffector):
+            starts.append(np.concatenate([position, quat]))
+            continue
+        with_orientation = use_orientation and demo.quaternion is not None
+        q = _centred_solution(kin, position, quat if with_orientation else None,
+                              kin.robot.q_middle if q_seed is None else q_seed,
+                              search_rng(seed, START_SEARCH, i))
+        if q is None:
+            raise DsmpError(f"the start of demonstration '{demo.name}' is out of reach of "
+                            f"{kin.name} at this target; move the target (--target-pose)",
+                            where)
+        starts.append(q)
+    return starts
+
+
 def place_target(kin: ArmKinematics | IdealEndEffector, policy: Policy, seed: int,
                  factor: float = 2.0, candidates: int = 60, probes: int = 8,
                  use_orientation: bool = True) -> tuple[Array, Array, Array]:
