@@ -13,18 +13,22 @@ import pytest
 from dsmp.demonstrations import Demonstration
 from dsmp.errors import DsmpError
 from dsmp.formats.dataset import Dataset
+from dsmp.formats.hdf5 import describe
 from dsmp.formats.model import read_model, write_model
 from dsmp.learn.diffeo import (
     INVERTIBLE,
+    SPEED_NODES,
+    Diffeomorphism,
     diffeo_velocity,
     fit_diffeomorphism,
     mean_path,
     straight_line,
 )
 from dsmp.learn.fit import FitOptions, fit_policy
-from dsmp.learn.stability import check_field
+from dsmp.learn.stability import StableField, check_field
 from dsmp.metrics import resample
 from dsmp.sim.kernel import _ds_query, heun_rollout, pack_ds
+from dsmp.validate import check
 
 
 def detour_dataset(demos: int = 4, dim: int = 3, seed: int = 0) -> Dataset:
@@ -75,17 +79,87 @@ def test_the_map_straightens_the_mean_path_and_every_kernel_is_invertible() -> N
     assert np.all(np.linalg.det(jac) > 0)
 
 
-def test_the_certificate_is_exact_everywhere(policy) -> None:
-    """dV/dt = -rho(V) with V = |phi(x) - phi(x*)|^2, near, inside and far from the data."""
+def random_states(seed: int) -> np.ndarray:
+    """Near, inside and far from the detour's data."""
+    rng = np.random.default_rng(seed)
+    return np.vstack([rng.uniform(-1, 1, (2000, 3)), 1e-5 * rng.normal(size=(200, 3)),
+                      50 * rng.normal(size=(200, 3))])
+
+
+def test_the_certificate_holds_everywhere(policy) -> None:
+    """dV/dt = -2 |y| sigma <= -rho(V) with V = |phi(x) - phi(x*)|^2, near, inside and far
+    from the data; and dV/dt is exactly -2 |y| sigma: the y-speed sigma computed apart."""
     field = policy.position.field
-    rng = np.random.default_rng(2)
-    states = np.vstack([rng.uniform(-1, 1, (2000, 3)), 1e-5 * rng.normal(size=(200, 3)),
-                        50 * rng.normal(size=(200, 3))])
+    phi = field.diffeo
+    assert len(phi.speeds) == SPEED_NODES  # the demonstrated speed is on
+    states = random_states(2)
     rate, required = field.lyapunov_rates(states)
     assert np.all(required < 0)
-    assert np.allclose(rate, required, rtol=1e-7, atol=1e-300)
+    assert np.all(rate <= required * (1 - 1e-9))
+    y, jac = phi.forward_and_jacobian_batch(states)
+    w = np.linalg.norm(y, axis=1)
+    q = np.linalg.solve(jac, (y / w[:, None])[..., None])[..., 0]
+    sigma = np.clip(phi.speed(w) / np.linalg.norm(q, axis=1), None, phi.speed_cap * w)
+    sigma = np.maximum(sigma, field.decay_rate * w / (1 + w / math.sqrt(field.v_near)))
+    assert np.allclose(rate, -2.0 * w * sigma, rtol=1e-7, atol=1e-300)
+    # the floor and the cap are both active somewhere: the test exercises every branch
+    floor = field.decay_rate * w / (1 + w / math.sqrt(field.v_near))
+    assert np.any(np.isclose(sigma, floor)) and np.any(np.isclose(sigma, phi.speed_cap * w))
     assert check_field(field, policy.position.bounding_box) is None
     assert np.allclose(field.velocity(np.zeros(3)), 0.0)
+
+
+def test_without_a_speed_table_the_certificate_is_exact(policy) -> None:
+    """The fixed-profile approach (models written before the speed table): dV/dt = -rho(V)."""
+    field = policy.position.field
+    phi = field.diffeo
+    fixed = StableField(field.gmr, decay_rate=field.decay_rate, v_near=field.v_near,
+                        diffeo=Diffeomorphism(phi.centres, phi.shifts, phi.rhos, phi.origin))
+    rate, required = fixed.lyapunov_rates(random_states(5))
+    assert np.allclose(rate, required, rtol=1e-7, atol=1e-300)
+    assert check_field(fixed, policy.position.bounding_box) is None
+
+
+def test_the_speed_follows_the_demonstration() -> None:
+    """Straight demonstrations that accelerate and brake (a bell-shaped speed): on the
+    demonstrated path the field's speed is the demonstrated speed at that progress, within
+    10 % of the peak, and the rollout from the start takes the demonstrated time within 15 %;
+    the fixed-profile approach is much further from both."""
+    t = np.linspace(0.0, 3.0, 300)
+    s = t / t[-1]
+    ease = 10 * s**3 - 15 * s**4 + 6 * s**5
+    items = []
+    for i in range(3):
+        start = np.array([0.4 + 0.01 * i, 0.1, -0.05 * i])
+        pos = (1 - ease)[:, None] * start
+        items.append(Demonstration(name=f"d{i}", source="bell", source_demo_id=str(i), t=t,
+                                   position=pos, velocity=np.gradient(pos, t, axis=0)))
+    data = Dataset(demos=items, position_dim=3, has_orientation=False, provenance={},
+                   path="bell")
+    ds = fit_policy(data, FitOptions(components=3, stability="diffeo")).position
+    demo = items[1]
+    inner = slice(90, 240)  # not the start (three starts share one table) nor the braking
+    speed = np.linalg.norm(ds.velocity_batch(demo.position[inner]), axis=1)
+    shown = np.linalg.norm(demo.velocity[inner], axis=1)
+    peak = shown.max()
+    assert np.abs(speed - shown).max() < 0.1 * peak
+    field = ds.field
+    phi = field.diffeo
+    fixed = StableField(field.gmr, decay_rate=phi.speed_cap, v_near=field.v_near,
+                        diffeo=Diffeomorphism(phi.centres, phi.shifts, phi.rhos, phi.origin))
+    old = np.linalg.norm(fixed.velocity_batch(demo.position[inner]), axis=1)
+    assert np.abs(old - shown).max() > 2 * np.abs(speed - shown).max()
+
+    def arrival(f: StableField) -> float:
+        x, dt = demo.position[0].copy(), 1e-3
+        for i in range(20000):
+            if np.linalg.norm(x) < 0.02 * np.linalg.norm(demo.position[0]):
+                return i * dt
+            x = x + dt * f.velocity(x)
+        return math.inf
+    shown_time = float(t[np.argmax(np.linalg.norm(demo.position, axis=1)
+                                   < 0.02 * np.linalg.norm(demo.position[0]))])
+    assert abs(arrival(field) - shown_time) < 0.15 * shown_time
 
 
 def test_the_compiled_field_equals_the_numpy_definition(policy) -> None:
@@ -93,12 +167,15 @@ def test_the_compiled_field_equals_the_numpy_definition(policy) -> None:
     phi = ds.field.diffeo
     rng = np.random.default_rng(3)
     x = rng.uniform(-0.5, 0.5, (50, 3))
+    x = np.vstack([x, 20 * x, 1e-4 * x])  # inside, beyond the table (floor), close in (cap)
     ref = phi.velocity_batch(x, ds.field.decay_rate, math.sqrt(ds.field.v_near))
+    assert len(phi.speeds) and np.all(np.isfinite(ref))
     assert np.allclose(ds.velocity_batch(x), ref, rtol=1e-10, atol=1e-13)
     floats, ints = pack_ds(ds)
     for xi, fi in zip(x, ref, strict=True):
         direct = diffeo_velocity(xi, phi.centres, phi.shifts, phi.rhos, phi.origin,
-                                 ds.field.decay_rate, math.sqrt(ds.field.v_near))
+                                 ds.field.decay_rate, math.sqrt(ds.field.v_near), phi.speeds,
+                                 phi.speed_step, phi.speed_cap)
         packed, cov = _ds_query(xi, floats, ints)
         assert np.allclose(direct, fi, rtol=1e-10, atol=1e-13)
         assert np.allclose(packed, fi, rtol=1e-10, atol=1e-13)
@@ -138,7 +215,16 @@ def test_model_file_round_trip_and_tampering(policy, tmp_path: Path) -> None:
     assert back.position.stability == "diffeo"
     x = np.random.default_rng(4).uniform(-0.4, 0.4, (20, 3))
     assert np.array_equal(back.position.velocity_batch(x), policy.position.velocity_batch(x))
-    with h5py.File(path, "r+") as f:  # one kernel made non-invertible
+    assert np.array_equal(back.position.field.diffeo.speeds, policy.position.field.diffeo.speeds)
+    check(describe(path), "model.schema.json", path)
+    with h5py.File(path, "r+") as f:  # a negative speed
+        speeds = f["position/stability/diffeo_speeds"][...]
+        speeds[3] = -1.0
+        f["position/stability/diffeo_speeds"][...] = speeds
+    with pytest.raises(DsmpError, match="speed table"):
+        read_model(path)
+    with h5py.File(path, "r+") as f:  # restored, then one kernel made non-invertible
+        f["position/stability/diffeo_speeds"][3] = policy.position.field.diffeo.speeds[3]
         shifts = f["position/stability/diffeo_shifts"][...]
         rhos = f["position/stability/diffeo_rhos"][...]
         shifts[0] *= 1.1 * INVERTIBLE / (rhos[0] * np.linalg.norm(shifts[0]))

@@ -26,7 +26,9 @@ Layout::
             lpv: attrs mode="lpv", decay_rate, step_margin, lpv_step; array lpv_p (d, d)
             diffeo: attrs mode="diffeo", decay_rate, v_near (r_near^2), step_margin,
                    arrival_time_bound, arrival_tolerance; arrays diffeo_centres (M, d),
-                   diffeo_shifts (M, d), diffeo_rhos (M,), diffeo_origin (d,)
+                   diffeo_shifts (M, d), diffeo_rhos (M,), diffeo_origin (d,); the
+                   demonstrated speed: attrs diffeo_speed_step (in |y|), diffeo_speed_cap
+                   (kappa, 1/s), array diffeo_speeds (G,) (absent: the fixed profile)
     /coupling         (format_version 2; orientation coupled to position, dsmp.learn.coupling)
         attrs: kind ("position"), gain (k, 1/s), max_angle (rad), step (m), max_rate (rad/s)
         priors (K,), means (K, 6), covariances (K, 6, 6)   GMM over [x; r]
@@ -205,6 +207,10 @@ def _write_stability(g: h5py.Group, ds: DynamicalSystem) -> None:
         write_array(g, "diffeo_shifts", field.diffeo.shifts)
         write_array(g, "diffeo_rhos", field.diffeo.rhos)
         write_array(g, "diffeo_origin", field.diffeo.origin)
+        if len(field.diffeo.speeds):
+            g.attrs["diffeo_speed_step"] = float(field.diffeo.speed_step)
+            g.attrs["diffeo_speed_cap"] = float(field.diffeo.speed_cap)
+            write_array(g, "diffeo_speeds", field.diffeo.speeds)
         return
     local = field.local
     assert local is not None
@@ -247,6 +253,11 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
         diffeo = Diffeomorphism(centres=centres.reshape(-1, d), shifts=shifts.reshape(-1, d),
                                 rhos=_array(g, "diffeo_rhos", path).ravel(),
                                 origin=_array(g, "diffeo_origin", path).ravel())
+        if "diffeo_speeds" in g:  # the demonstrated speed (absent: the fixed profile)
+            diffeo = diffeo.with_speeds(
+                _array(g, "diffeo_speeds", path).ravel(),
+                _number_attr(g, "diffeo_speed_step", here, path),
+                _number_attr(g, "diffeo_speed_cap", here, path, unit="1/s"))
         why = diffeo.check()
         if why is None and diffeo.origin.shape != (d,):
             why = "its origin is not a state"

@@ -26,12 +26,25 @@ so with ``V(x) = |phi(x) - phi(x*)|^2`` (radially unbounded, zero only at ``x*``
 exactly, everywhere: the global repair's rate ``rho(V)`` with ``V_near = r_near^2``, the same
 arrival-time bound, and no on-line repair at all.  The certificate does not constrain the
 path's shape (the map may bend it as the demonstrations bend), only the speed along it.
+
+The demonstrated speed (:func:`speed_profile`): a table ``s(w)`` of the demonstrations'
+speed ``|x_dot|`` against their progress ``w = |y|``; the direction stays the straight
+approach's, ``q = J_phi^{-1} y / |y|`` (so ``J_phi q = y / |y|``), and its rate in ``y`` is::
+
+    sigma(x) = max(min(s(|y|) / |q|, kappa |y|), alpha |y| / (1 + |y| / r_near)),
+    f(x) = -sigma q,      y_dot = -sigma y / |y|,      dV/dt = -2 |y| sigma <= -rho(V)
+
+``|f| = s(|y|)`` wherever neither clamp is active: the demonstrated speed at that progress;
+``kappa`` (the exponential approach's rate) bounds it close in, the old law (with a smaller
+``alpha``) is its floor away from the target, so the decrease ``rho(V)`` and its arrival-time
+bound stay certified.  Without a table (``speeds`` empty) ``sigma`` is the floor alone: the
+fixed-profile approach above.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
@@ -44,6 +57,8 @@ SAFETY = 0.5  # of INVERTIBLE: each kernel's Jacobian has singular values within
 MAX_KERNELS = 150
 PATH_POINTS = 100  # the mean path's samples
 WIDTHS = 25  # candidate kernel widths per step, log-spaced over two decades
+SPEED_NODES = 50  # the speed table's nodes, equally spaced in |y| from 0 to the farthest sample
+SPEED_BANDWIDTH = 1.0  # the table's Gaussian smoothing, in node steps
 
 
 @dataclass
@@ -54,6 +69,11 @@ class Diffeomorphism:
     shifts: Array  # (M, d) v_j
     rhos: Array  # (M,) rho_j (inverse widths)
     origin: Array  # (d,) phi(x*)
+    # the demonstrated speed s(w) at w = 0, step, 2 step, ... (constant beyond), its cap's
+    # rate kappa (1/s); empty: the fixed-profile approach (module doc)
+    speeds: Array = field(default_factory=lambda: np.zeros(0))
+    speed_step: float = 0.0
+    speed_cap: float = 0.0
 
     @property
     def n_kernels(self) -> int:
@@ -81,11 +101,30 @@ class Diffeomorphism:
             y = y + k[:, None] * v
         return y - self.origin, jac
 
+    def with_speeds(self, speeds: Array, step: float, cap: float) -> Diffeomorphism:
+        """The same map with the speed table ``speeds`` (nodes ``step`` apart) and cap
+        ``kappa``."""
+        return Diffeomorphism(self.centres, self.shifts, self.rhos, self.origin,
+                              np.asarray(speeds, float), float(step), float(cap))
+
+    def speed(self, w: Array) -> Array:
+        """``s(w)``: the table interpolated linearly, its last node's value beyond it."""
+        return np.interp(w, self.speed_step * np.arange(len(self.speeds)), self.speeds)
+
     def velocity_batch(self, x: Array, alpha: float, r_near: float) -> Array:
-        """The pulled-back field ``f(x) = J_phi^{-1} (-alpha y / (1 + |y| / r_near))``."""
+        """The pulled-back field: ``J_phi^{-1} (-alpha y / (1 + |y| / r_near))`` without a
+        speed table, ``-sigma J_phi^{-1} y / |y|`` with one (module doc)."""
         y, jac = self.forward_and_jacobian_batch(x)
-        rate = alpha / (1.0 + np.linalg.norm(y, axis=1) / r_near)
-        return np.linalg.solve(jac, -(rate[:, None] * y)[..., None])[..., 0]
+        w = np.linalg.norm(y, axis=1)
+        rate = alpha / (1.0 + w / r_near)
+        if not len(self.speeds):
+            return np.linalg.solve(jac, -(rate[:, None] * y)[..., None])[..., 0]
+        safe = np.where(w > 0, w, 1.0)
+        q = np.linalg.solve(jac, (y / safe[:, None])[..., None])[..., 0]
+        qn = np.linalg.norm(q, axis=1)
+        sigma = np.minimum(self.speed(w) / np.where(qn > 0, qn, 1.0), self.speed_cap * w)
+        sigma = np.maximum(sigma, rate * w)
+        return -sigma[:, None] * q
 
     def check(self) -> str | None:
         """Why this is not a diffeomorphism fixing the certificate, or None."""
@@ -103,6 +142,13 @@ class Diffeomorphism:
         if worst >= INVERTIBLE:
             return (f"a kernel translation is not invertible (rho |v| = {worst:.4g} >= "
                     f"sqrt(e/2) = {INVERTIBLE:.4g})")
+        if len(self.speeds) and not (
+                self.speeds.ndim == 1 and len(self.speeds) >= 2
+                and np.all(np.isfinite(self.speeds)) and np.all(self.speeds >= 0)
+                and math.isfinite(self.speed_step) and self.speed_step > 0
+                and math.isfinite(self.speed_cap) and self.speed_cap > 0):
+            return ("the speed table is not at least two finite non-negative speeds with a "
+                    "positive step and cap")
         return None
 
 
@@ -163,6 +209,25 @@ def fit_diffeomorphism(path: Array, attractor: Array, max_kernels: int = MAX_KER
                           raw.forward_batch(attractor[None])[0])
 
 
+def speed_profile(diffeo: Diffeomorphism, states: Array, velocities: Array,
+                  nodes: int = SPEED_NODES) -> tuple[Array, float]:
+    """The demonstrated speed against progress: ``w_i = |phi(x_i) - phi(x*)|`` of every
+    sample, and at ``nodes`` equally spaced ``w_g`` from 0 to ``max w_i`` the Gaussian-weighted
+    mean ``s_g = sum_i k_gi |x_dot_i| / sum_i k_gi`` (bandwidth ``SPEED_BANDWIDTH`` steps),
+    ``s_0 = 0``.  Returns ``(speeds, step)``; no table (empty) for motionless data."""
+    w = np.linalg.norm(diffeo.forward_batch(states), axis=1)
+    speed = np.linalg.norm(velocities, axis=1)
+    top = float(w.max(initial=0.0))
+    if not (top > 0 and math.isfinite(top) and float(speed.max(initial=0.0)) > 0):
+        return np.zeros(0), 0.0
+    step = top / (nodes - 1)
+    z = (step * np.arange(nodes)[:, None] - w[None]) / (SPEED_BANDWIDTH * step)
+    k = np.exp(-0.5 * z * z)
+    table = (k @ speed) / np.maximum(k.sum(axis=1), 1e-300)
+    table[0] = 0.0
+    return table, step
+
+
 def speed_scale(starts: Array, attractor: Array, duration: float, alpha: float,
                 tolerance: float) -> float:
     """``r_near`` such that the straight approach of the module doc, from the median start
@@ -178,8 +243,9 @@ def speed_scale(starts: Array, attractor: Array, duration: float, alpha: float,
 
 @njit(cache=True)
 def diffeo_velocity(x: Array, centres: Array, shifts: Array, rhos: Array, origin: Array,
-                    alpha: float, r_near: float) -> Array:
-    """``f(x) = J_phi(x)^{-1} (-alpha y / (1 + |y| / r_near))`` (module doc), compiled."""
+                    alpha: float, r_near: float, speeds: Array, step: float,
+                    cap: float) -> Array:
+    """:meth:`Diffeomorphism.velocity_batch` at one state, compiled."""
     d = x.shape[0]
     y = x.copy()
     jac = np.eye(d)
@@ -205,15 +271,31 @@ def diffeo_velocity(x: Array, centres: Array, shifts: Array, rhos: Array, origin
     for a in range(d):
         y[a] -= origin[a]
         norm += y[a] * y[a]
-    rate = alpha / (1.0 + math.sqrt(norm) / r_near)
-    return np.linalg.solve(jac, -rate * y)
+    w = math.sqrt(norm)
+    rate = alpha / (1.0 + w / r_near)
+    n = speeds.shape[0]
+    if n == 0:
+        return np.linalg.solve(jac, -rate * y)
+    q = np.linalg.solve(jac, y / w) if w > 0.0 else np.zeros(d)
+    qn = math.sqrt(np.sum(q * q))
+    g = w / step
+    if g >= n - 1:
+        s = speeds[n - 1]
+    else:
+        i = int(g)
+        s = speeds[i] + (g - i) * (speeds[i + 1] - speeds[i])
+    sigma = min(s / (qn if qn > 0.0 else 1.0), cap * w)
+    sigma = max(sigma, rate * w)
+    return -sigma * q
 
 
 @njit(cache=True)
 def diffeo_velocity_batch(x: Array, centres: Array, shifts: Array, rhos: Array,
-                          origin: Array, alpha: float, r_near: float) -> Array:
+                          origin: Array, alpha: float, r_near: float, speeds: Array,
+                          step: float, cap: float) -> Array:
     """:func:`diffeo_velocity` at every row of ``x``."""
     out = np.empty_like(x)
     for i in range(x.shape[0]):
-        out[i] = diffeo_velocity(x[i].copy(), centres, shifts, rhos, origin, alpha, r_near)
+        out[i] = diffeo_velocity(x[i].copy(), centres, shifts, rhos, origin, alpha, r_near,
+                                 speeds, step, cap)
     return out

@@ -35,7 +35,7 @@ from dsmp.errors import DsmpError
 from dsmp.formats.dataset import Dataset
 from dsmp.learn.coupling import KINDS as COUPLINGS
 from dsmp.learn.coupling import OrientationCoupling, make_coupling
-from dsmp.learn.diffeo import fit_diffeomorphism, mean_path, speed_scale
+from dsmp.learn.diffeo import fit_diffeomorphism, mean_path, speed_profile, speed_scale
 from dsmp.learn.gmm import (
     FitResult,
     GaussianMixture,
@@ -111,6 +111,11 @@ def fit_options(**overrides: Any) -> FitOptions:
 GLOBAL_RATE = 12.0
 LPV_RATE = 3.0
 DIFFEO_RATE = 12.0  # near the target; far from it the speed is set by the arrival time
+# diffeo's demonstrated speed: its certified floor is this fraction of the fixed-profile
+# approach (DIFFEO_RATE, arrival in the median duration); close in it is capped at the rate
+# DIFFEO_CAP x DIFFEO_RATE in y (an exponential approach; demonstrations brake later)
+DIFFEO_FLOOR = 0.1
+DIFFEO_CAP = 2.0
 STILL_V_NEAR = 1e100  # V_near of a DS whose demonstrations never move: exponential decay
 
 
@@ -186,9 +191,9 @@ def _build_system(name: str, representation: str, variables: tuple[list[str], li
     }
     field = StableField(gmr)
     if options.stability == "diffeo":
-        field = _diffeo_field(states, phase, starts, attractor, gmr, rate, duration,
-                              representation, options)
-        info["decay_rate"] = rate
+        field = _diffeo_field(states, velocities, phase, starts, attractor, gmr, rate,
+                              duration, representation, options)
+        info["decay_rate"] = field.decay_rate
         info["diffeo_kernels"] = field.diffeo.n_kernels  # type: ignore[union-attr]
         tol = DEFAULT_TOLERANCE[representation]
         # within tol of x* once |y| <= sigma_min(J_phi(x*)) tol / 2 (half: the map's curvature
@@ -244,13 +249,16 @@ def _store_arrival_bound(info: dict[str, Any], field: StableField, box: np.ndarr
         float(field.lyapunov_value(region).max()), v_end)
 
 
-def _diffeo_field(states: np.ndarray, phase: np.ndarray, starts: np.ndarray,
-                  attractor: np.ndarray, gmr: GaussianMixtureRegression, rate: float,
-                  duration: float, representation: str, options: FitOptions) -> StableField:
+def _diffeo_field(states: np.ndarray, velocities: np.ndarray, phase: np.ndarray,
+                  starts: np.ndarray, attractor: np.ndarray, gmr: GaussianMixtureRegression,
+                  rate: float, duration: float, representation: str,
+                  options: FitOptions) -> StableField:
     """``--stability diffeo``: the demonstrations' mean path straightened by a learned
-    diffeomorphism, a straight approach pulled back through it (:mod:`dsmp.learn.diffeo`);
-    the GMR stays for the covariance.  The far-field speed is set so the median start
-    arrives within the tolerance in the median duration."""
+    diffeomorphism, a straight approach pulled back through it at the demonstrated speed
+    (:mod:`dsmp.learn.diffeo`); the GMR stays for the covariance.  The fixed-profile
+    approach (speed set so the median start arrives within the tolerance in the median
+    duration, rate ``alpha``): ``DIFFEO_FLOOR`` of it is the certified floor, and the speed
+    close in is capped at ``DIFFEO_CAP alpha |y|``."""
     if representation == "axis-angle":
         raise DsmpError("--stability diffeo needs --orientation rotvec (the axis-angle state "
                         "is not a vector space)")
@@ -263,6 +271,10 @@ def _diffeo_field(states: np.ndarray, phase: np.ndarray, starts: np.ndarray,
     # demonstrations that never leave the attractor (a held orientation) set no speed: then
     # the approach is exponential everywhere, as the global repair's
     v_near = r_near**2 if math.isfinite(r_near) else STILL_V_NEAR
+    speeds, step = speed_profile(diffeo, states, velocities)
+    if len(speeds):
+        diffeo = diffeo.with_speeds(speeds, step, DIFFEO_CAP * rate)
+        rate = DIFFEO_FLOOR * rate
     field = StableField(gmr, decay_rate=rate, v_near=v_near, diffeo=diffeo)
     field.step_margin = min(options.step_margin, options.step_fraction * duration)
     return field

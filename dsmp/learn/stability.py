@@ -105,7 +105,8 @@ class StableField:
     # lpv: the GMR is itself a mixture of stable linear systems (dsmp.learn.lpv), no repair
     lpv: LpvCertificate | None = None
     # diffeo: J_phi^{-1} of a straight approach in y = phi(x) (dsmp.learn.diffeo), no repair;
-    # V = |y|^2 falls at exactly rho(V) (decay_rate, v_near = r_near^2)
+    # V = |y|^2 falls at rho(V) (decay_rate, v_near = r_near^2), exactly without a speed
+    # table, at least that fast with one
     diffeo: Diffeomorphism | None = None
 
     @property
@@ -159,7 +160,8 @@ class StableField:
                 return phi.velocity_batch(x, self.decay_rate, math.sqrt(self.v_near))
             return diffeo_velocity_batch(np.ascontiguousarray(x), phi.centres, phi.shifts,
                                          phi.rhos, phi.origin, self.decay_rate,
-                                         math.sqrt(self.v_near))
+                                         math.sqrt(self.v_near), phi.speeds, phi.speed_step,
+                                         phi.speed_cap)
         f = self.gmr.predict_batch(x)
         assert isinstance(f, np.ndarray)
         if self.local is not None:

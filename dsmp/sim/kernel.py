@@ -31,7 +31,7 @@ from dsmp.rotations import Array
 # int layout of a packed DS
 _K, _D, _E, _LOCAL, _LYAP, _L, _AXIS_ANGLE, _DIFFEO, _M = range(9)
 _HEAD = 9
-_N_INTS = _HEAD + 21  # then the 21 offsets of the 20 float blocks
+_N_INTS = _HEAD + 22  # then the 22 offsets of the 21 float blocks
 _NO_DS = (np.zeros(1), np.zeros(_N_INTS, dtype=np.int64))
 
 
@@ -78,9 +78,11 @@ def _pack(g: GaussianMixtureRegression, field: StableField,
     diffeo = field.diffeo
     if diffeo is not None:
         parts += [diffeo.centres.ravel(), diffeo.shifts.ravel(), diffeo.rhos,
-                  np.concatenate([diffeo.origin, [field.decay_rate, math.sqrt(field.v_near)]])]
+                  np.concatenate([diffeo.origin, [field.decay_rate, math.sqrt(field.v_near),
+                                                  diffeo.speed_step, diffeo.speed_cap]]),
+                  diffeo.speeds]
     else:
-        parts += [np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(d + 2)]
+        parts += [np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(d + 4), np.zeros(0)]
     offsets = np.cumsum([0] + [len(p) for p in parts])
     ints = np.zeros(_N_INTS, dtype=np.int64)
     ints[:_HEAD] = (k, d, e, local is not None, lyap is not None, n_terms, axis_angle,
@@ -144,7 +146,8 @@ def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
         m = it[_M]
         params = fl[o[19]:o[20]]
         f = diffeo_velocity(x, fl[o[16]:o[17]].reshape(m, d), fl[o[17]:o[18]].reshape(m, d),
-                            fl[o[18]:o[19]], params[:d], params[d], params[d + 1])
+                            fl[o[18]:o[19]], params[:d], params[d], params[d + 1],
+                            fl[o[20]:o[21]], params[d + 2], params[d + 3])
         return f, cov
     # --- local fix: f -= w(x) (f(x*) + D (x - x*))
     if it[_LOCAL]:
