@@ -185,7 +185,7 @@ def test_the_compiled_field_equals_the_numpy_definition(policy) -> None:
 def test_it_keeps_the_demonstrated_detour(policy) -> None:
     """From the demonstrations' start the DS moves away from the target round the bend, as
     shown, and arrives, at less than half the certified quadratic-V repair's distance (here
-    1.6 mm against 3.7 mm)."""
+    1.5 mm against 3.7 mm)."""
     data = detour_dataset()
     demo = data.demos[0].position
     other = fit_policy(data, FitOptions(components=4, stability="global", lyapunov="quadratic",
