@@ -101,6 +101,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "default": {"cli_defaults": True},  # dsmp fit's defaults (dsmp.learn.fit.CLI_DEFAULTS)
     "lpv": {"stability": "lpv"},
     "diffeo": {"cli_defaults": True, "stability": "diffeo"},  # dsmp fit's, straightened
+    "auto3": {"cli_defaults": True, "auto_modes": ("global", "lpv", "diffeo")},
     "none": {"stability": "none"},
     "local": {"stability": "local"},
     "global-identity": {"stability": "global", "lyapunov": "identity"},

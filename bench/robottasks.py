@@ -69,6 +69,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "global": {"stability": "global"},  # only the repaired GMR
     "lpv": {"stability": "lpv"},  # only the mixture of stable linear systems
     "diffeo": {"stability": "diffeo"},  # only the straightening diffeomorphism
+    # --stability auto choosing among the three constructions (held-out rollouts)
+    "auto3": {"auto_modes": ("global", "lpv", "diffeo")},
     "bic": {"selection": "bic", "stability": "global"},  # K by BIC (cannot choose a mode)
     # before this work: BIC, repaired GMR, decoupled, every sample, no background, old rates
     "paper": {"selection": "bic", "stability": "global", "orientation_coupling": "none",

@@ -42,14 +42,27 @@ def run_loop(policy, kin, q0: np.ndarray) -> None:
         scenario)
 
 
-def compile_kernels(robot: str = "katana") -> float:
-    """Run every compiled kernel once; return the seconds it took (small when cached)."""
-    from dsmp.api import Controller
+def _fit_part() -> None:
+    """The fit's kernels (EM, the stable constructions, the selection's rollouts), the region
+    study's and evaluate's imitation measure."""
     from dsmp.estimator import MotionLearner
+    from dsmp.metrics import dtw_pairs
     from dsmp.region import region_of_applicability
 
-    started = time.perf_counter()
     learner = MotionLearner(components="auto").fit(synthetic_demonstrations(), dt=0.01)
+    for ds in learner.model_.systems:
+        region_of_applicability(ds, 2.0, 4, 0, time_budget=0.05)
+    dtw_pairs(np.zeros((2, 3)), np.ones((3, 3)))
+
+
+def _control_part(robot: str) -> None:
+    """The controller's kernels: the one-call step, the loop's stretches and its monitor (on
+    a small model fitted without the selection)."""
+    from dsmp.api import Controller
+    from dsmp.estimator import MotionLearner
+
+    learner = MotionLearner(components=2, stability="global").fit(synthetic_demonstrations(),
+                                                                  dt=0.01)
     controller = Controller(learner.policy_, robot=robot)
     q = controller.integrate(np.zeros(controller.nq) if controller.nq == controller.nv
                              else np.r_[np.ones(1), np.zeros(controller.nq - 1)],
@@ -57,9 +70,27 @@ def compile_kernels(robot: str = "katana") -> float:
     for _ in range(3):
         q = controller.integrate(q, controller.step(q))
     run_loop(learner.model_, controller.kinematics, q)
-    for ds in learner.model_.systems:
-        region_of_applicability(ds, 2.0, 4, 0, time_budget=0.05)
-    from dsmp.metrics import dtw_pairs
 
-    dtw_pairs(np.zeros((2, 3)), np.ones((3, 3)))  # evaluate's imitation measure
+
+def compile_kernels(robot: str = "katana", parallel: bool = True) -> float:
+    """Run every compiled kernel once; return the seconds it took (small when cached).
+
+    The controller's kernels (the largest) compile in a second process while this one
+    compiles the fit's, when there is more than one core: numba caches each on disk, so both
+    processes fill the same cache (about half the wall time on two cores)."""
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    started = time.perf_counter()
+    if parallel and (os.cpu_count() or 1) > 1:
+        # forked before this process compiles anything: the child starts from a clean slate
+        context = multiprocessing.get_context("fork")
+        with ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
+            control = pool.submit(_control_part, robot)
+            _fit_part()
+            control.result()
+    else:
+        _control_part(robot)
+        _fit_part()
     return time.perf_counter() - started

@@ -85,6 +85,7 @@ class FitOptions:
     background: float = 0.0  # prior of the broad component heading for the target (0: none)
     selection: str = "bic"  # rollout | bic: how K (and an 'auto' stability) are chosen
     candidate_components: tuple[int, ...] = (3, 5, 8, 12)  # tried by --select rollout
+    auto_modes: tuple[str, ...] = ("global", "lpv")  # the constructions --stability auto tries
     samples_per_demo: int = 0  # at most this many samples of each demo, evenly spaced (0: all)
     orientation_coupling: str = "none"  # none | position (dsmp.learn.coupling)
     coupling_gain: float = 10.0  # k x median duration: e-folds of the tracking error
@@ -525,7 +526,8 @@ class _SystemPart(_Part):
         d = self.per_demo[0].shape[1] // 2
         modes = [options.stability]
         if options.stability == "auto":
-            modes = ["global", "lpv"] if self.representation != "axis-angle" else ["global"]
+            modes = [m for m in options.auto_modes
+                     if self.representation != "axis-angle" or m == "global"] or ["global"]
         self.modes = modes
         self.splits = folds(len(self.per_demo))
         if options.selection == "bic" or (options.components is not None and len(modes) == 1):
@@ -541,7 +543,8 @@ class _SystemPart(_Part):
             # rollouts tie, and a tie goes to the smallest K (the GMR's, for the covariance)
             self.final = replace(options, components=ks[0], stability="diffeo")
             return
-        self.candidates = [(k, m) for m in modes for k in ks]
+        # diffeo's field does not depend on K (the GMR's, for the covariance): one candidate
+        self.candidates = [(k, m) for m in modes for k in (ks[:1] if m == "diffeo" else ks)]
 
     def fit(self, key: _FitKey) -> Any:
         """An EM fit, or the Lyapunov candidate of one kind for demonstrations ``idx``."""

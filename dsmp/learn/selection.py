@@ -16,8 +16,11 @@ the path); ``T`` the time the rollout first comes within 1 % of its start distan
 target, against the demonstration's duration (twice too fast or too slow costs 0.035); the
 last term the field's velocity error at the demonstration's own samples (its speed profile,
 which a path distance does not see); a rollout that has not arrived within 3x the duration
-scores 1 more.  Folds: the demonstrations dealt
-round-robin into ``min(3, n_demos)`` groups (one demonstration: fitted and scored on itself).
+scores 1 more.  Folds: leave one demonstration out (each fold trains on all the others, so
+its model is close to the final one), dealt round-robin into ``min(10, n_demos)`` groups
+when there are more than ten (one demonstration: fitted and scored on itself).  Three folds
+of two thirds, the previous rule, chose candidates whose test measure ranks against their
+score (``bench/selection.py``: Spearman -0.16 in position on RoboTasks9).
 The candidate with the lowest mean score is refitted on all demonstrations; every score is
 stored in the model.
 """
@@ -35,7 +38,7 @@ from dsmp.metrics import resample
 from dsmp.rotations import Array
 
 N_POINTS = 100
-MAX_FOLDS = 3
+MAX_FOLDS = 10  # leave-one-out up to ten demonstrations, then ten round-robin folds
 STEPS = 400  # Heun steps over 3x the demonstration's duration
 TIME_WEIGHT = 0.05  # of |ln(arrival time / demonstration duration)|
 VELOCITY_WEIGHT = 0.05  # of the field's mean velocity error on the demonstration, relative
