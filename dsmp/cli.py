@@ -258,7 +258,7 @@ def _components(value: str) -> int | None:
                    "diffeomorphism, a straight approach pulled back (exact certificate); "
                    "global: GMR repaired to converge from everywhere (Lyapunov certificate); "
                    "lpv: a mixture of stable linear systems (exact certificate); auto: the "
-                   "better of the two by --select rollout; local: f(0) = 0 and a Hurwitz "
+                   "best of the three by --select rollout; local: f(0) = 0 and a Hurwitz "
                    "Jacobian there; none: Eq. 7 alone.")
 @click.option("--lyapunov", default="quadratic", show_default=True,
               type=click.Choice(["identity", "quadratic", "wsaqf"]),

@@ -96,7 +96,7 @@ class FitOptions:
 CLI_DEFAULTS: dict[str, Any] = {
     "stability": "auto", "lyapunov": "quadratic", "selection": "rollout",
     "samples_per_demo": 200, "orientation_coupling": "position", "background": 1e-3,
-    "tol": 1e-4,
+    "tol": 1e-4, "auto_modes": ("global", "lpv", "diffeo"),
 }
 
 

@@ -7,7 +7,7 @@ part of the demonstrations and rolled out from the first sample of each left-out
 scored against it::
 
     score = DTW(rollout, demo) / (n |demo|) + 0.05 |ln(T / T_demo)|
-            + 0.05 mean_i |f(x_i) - x_dot_i| / mean_i |x_dot_i|      (+ 1 if not arrived)
+            + 0.2 mean_i |f(x_i) - x_dot_i| / mean_i |x_dot_i|       (+ 1 if not arrived)
 
 ``DTW`` on both paths resampled to ``n = 100`` points (the recursion of
 :func:`dsmp.metrics.dtw_distance`, here compiled: :func:`dtw`),
@@ -41,7 +41,10 @@ N_POINTS = 100
 MAX_FOLDS = 10  # leave-one-out up to ten demonstrations, then ten round-robin folds
 STEPS = 400  # Heun steps over 3x the demonstration's duration
 TIME_WEIGHT = 0.05  # of |ln(arrival time / demonstration duration)|
-VELOCITY_WEIGHT = 0.05  # of the field's mean velocity error on the demonstration, relative
+# of the field's mean velocity error on the demonstration, relative: 0.2 keeps a construction
+# whose path is close but whose field runs against the demonstrations (diffeo on LASA's
+# BendedLine) from winning; 0.05 and 0.4 measured worse (README, benchmarks)
+VELOCITY_WEIGHT = 0.2
 
 
 @njit(cache=True, nogil=True)
