@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -17,9 +18,10 @@ from dsmp import __version__, progress
 from dsmp import options as opt
 from dsmp.errors import DsmpError
 from dsmp.formats.demo_csv import ANGLE_UNITS, LENGTH_UNITS, TIME_UNITS
+from dsmp.validation import printable
 
 ROBOT_URDF_OPTION = click.option(
-    "--robot-urdf", default=None, type=click.Path(dir_okay=False),
+    "--robot-urdf", default=None, type=opt.Given(),
     help="The URDF of rollouts reproduced on a URDF path (for joint margins and plots); a "
          "path recorded in a rollout file is never opened by itself.")
 
@@ -85,7 +87,7 @@ def cli() -> None:
 
 @cli.command()
 @click.argument("csv_files", nargs=-1, required=True, metavar="DEMO.csv...")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+@click.option("-o", "--output", required=True, type=opt.Output(),
               help="Dataset file to write (HDF5).")
 @click.option("--length-unit", default="m", show_default=True,
               type=click.Choice(list(LENGTH_UNITS)), help="Unit of the position columns.")
@@ -222,7 +224,7 @@ def _components(value: str) -> int | None:
 
 @cli.command()
 @click.argument("dataset_file", metavar="DATASET.h5")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+@click.option("-o", "--output", required=True, type=opt.Output(),
               help="Model file to write (HDF5).")
 @click.option("--components", default="auto", show_default=True,
               help="Number of Gaussians K, or 'auto' to choose it by --select.")
@@ -357,9 +359,9 @@ def inspect(files: tuple[str, ...], fmt: str, as_json: bool) -> None:
 
 @cli.command()
 @click.argument("rollout_files", nargs=-1, metavar="[ROLLOUT.h5...]")
-@click.option("--dataset", "dataset_file", default=None, metavar="DATASET.h5",
+@click.option("--dataset", "dataset_file", default=None, type=opt.Given(), metavar="DATASET.h5",
               help="Compare the rollouts with these demonstrations (DTW, e_dot, RMSE).")
-@click.option("--model", "model_file", default=None, metavar="MODEL.h5",
+@click.option("--model", "model_file", default=None, type=opt.Given(), metavar="MODEL.h5",
               help="Without rollouts: the model's region of applicability.")
 @click.option("--region", "factor", default=2.0, show_default=True, type=opt.positive(1000.0),
               help="With --model: scale of the demonstrations' bounding box the starts fill.")
@@ -376,7 +378,7 @@ def inspect(files: tuple[str, ...], fmt: str, as_json: bool) -> None:
               help="Orientation tolerance of a successful rollout (degrees).")
 @click.option("--format", "fmt", default="table", show_default=True,
               type=click.Choice(["table", "json", "csv"]), help="What to print.")
-@click.option("-o", "--output", default=None, type=click.Path(dir_okay=False, allow_dash=True),
+@click.option("-o", "--output", default=None, type=opt.Output(stream=True),
               help="Write the JSON report here (the table is still printed with "
                    "--format table); '-' prints the JSON on stdout instead.")
 @click.option("--require-success", is_flag=True,
@@ -486,21 +488,24 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
 
 @cli.command()
 @click.argument("model_file", metavar="MODEL.h5")
-@click.option("--robot", required=True, help="Robot name (see dsmp robots), 'none', or a URDF.")
-@click.option("--ee-frame", default=None, help="End-effector frame (required with a URDF).")
-@click.option("-o", "--output", required=True, type=click.Path(),
+@click.option("--robot", required=True, type=opt.Given(),
+              help="Robot name (see dsmp robots), 'none', or a URDF.")
+@click.option("--ee-frame", default=None, type=opt.Given(),
+              help="End-effector frame (required with a URDF).")
+@click.option("-o", "--output", required=True, type=opt.Output(dir_okay=True),
               help="Rollout file to write (HDF5); with --starts, a folder.")
-@click.option("--target-pose", default=None,
+@click.option("--target-pose", default=None, type=opt.Given(),
               help="Target pose x,y,z,qw,qx,qy,qz in the world frame, or 'auto': placed in "
                    "the robot's workspace so the --region box is within reach (for a robot "
                    "the task was not recorded on) [default: the demonstrations' mean target].")
-@click.option("--start-q", default=None, help="Start configuration q1,q2,... (rad).")
-@click.option("--start-pose", default=None,
+@click.option("--start-q", default=None, type=opt.Given(),
+              help="Start configuration q1,q2,... (rad).")
+@click.option("--start-pose", default=None, type=opt.Given(),
               help="Start pose x,y,z,qw,qx,qy,qz in the world frame, solved by IK [default: "
                    "the demonstrations' mean start relative to the target].")
 @click.option("--dt", default=0.002, show_default=True, type=opt.Number(1e-5, 1.0, unit="s"),
               help="Control period (s).")
-@click.option("--duration", "duration_text", default="auto", show_default=True,
+@click.option("--duration", "duration_text", default="auto", show_default=True, type=opt.Given(),
               help="Longest rollout (s), or auto: the largest of 10 s, 10 x the "
                    "demonstrations' duration and 1.5 x the model's certified arrival bound; a "
                    "rollout stops earlier once converged (see --settle).")
@@ -516,7 +521,7 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
               type=click.Choice(["table", "json"]),
               help="json: also print the rollout's summary (a sweep: its summary.json) on "
                    "stdout.")
-@click.option("--scenario", default=None,
+@click.option("--scenario", default=None, type=opt.Given(),
               help="Perturbation scenario (TOML, schemas/scenario.schema.json).")
 @click.option("--perturb", default=None, type=click.Choice(["random"]),
               help="Draw a random perturbation scenario (with --seed).")
@@ -527,7 +532,7 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
 @click.option("--coupling", default="coupled", show_default=True,
               type=click.Choice(["coupled", "sequential"]),
               help="coupled (the paper) or sequential (position first, then orientation).")
-@click.option("--qp-solver", default="active-set", show_default=True,
+@click.option("--qp-solver", default="active-set", show_default=True, type=opt.Given(),
               help="active-set (exact, compiled with the whole loop), osqp (persistent, "
                    "warm-started) or any solver qpsolvers offers.")
 @click.option("--motor-lag", default=0.0, show_default=True, type=opt.non_negative(10.0, "s"),
@@ -756,11 +761,11 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
 
 @cli.command()
 @click.argument("rollout_files", nargs=-1, metavar="[ROLLOUT.h5...]")
-@click.option("--dataset", "dataset_file", default=None, metavar="DATASET.h5",
+@click.option("--dataset", "dataset_file", default=None, type=opt.Given(), metavar="DATASET.h5",
               help="Demonstrations to draw (paths, phase plots).")
-@click.option("--model", "model_file", default=None, metavar="MODEL.h5",
+@click.option("--model", "model_file", default=None, type=opt.Given(), metavar="MODEL.h5",
               help="Model to draw (phase plots with the GMM, streamlines).")
-@click.option("-o", "--output-dir", required=True, type=click.Path(file_okay=False),
+@click.option("-o", "--output-dir", required=True, type=opt.Output(file_okay=False, dir_okay=True),
               help="Folder for the PNG files (created if its parent exists).")
 @click.option("--region", "factor", default=2.0, show_default=True, type=opt.positive(1000.0),
               help="Region box drawn on the streamlines (x the demonstrations' extent).")
@@ -842,9 +847,10 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
 
 @cli.command()
 @click.argument("folders", nargs=-1, required=True, metavar="TASK_DIR...")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+@click.option("-o", "--output", required=True, type=opt.Output(),
               help="HTML file to write (one self-contained page).")
-@click.option("--title", default="dsmp report", show_default=True, help="Page title.")
+@click.option("--title", default="dsmp report", show_default=True, type=opt.Text(),
+              help="Page title.")
 @force_option
 def report(folders: tuple[str, ...], output: str, title: str, force: bool) -> None:
     """One static HTML page of each task folder's figures and metrics (no server, no network).
@@ -912,7 +918,8 @@ def robots(robot: str | None, fmt: str, as_json: bool) -> None:
         dof = f"{e['nv']} DOF" if e["nv"] is not None else "free end effector"
         if e["nq"] is not None and e["nq"] != e["nv"]:
             dof += f" (nq = {e['nq']})"
-        click.echo(f"{e['name']:<12} {dof:<18} ee {e['ee_frame'] or '-':<24} {e['description']}")
+        click.echo(f"{printable(e['name']):<12} {dof:<18} ee {printable(e['ee_frame'] or '-'):<24} "
+                   f"{printable(e['description'])}")
         if "joint_ranges_deg" in e:
             ranges = ", ".join("free" if lo is None else f"{lo:g}..{hi:g}"
                                for lo, hi in e["joint_ranges_deg"])
@@ -974,7 +981,8 @@ def _csv(rows: list[dict[str, Any]]) -> str:
 
 def _robot_text(d: dict[str, Any]) -> str:
     """``dsmp robots ROBOT`` as text: joints (angles in degrees), links, end-effector frame."""
-    lines = [f"{d['name']}: {d['nv']} joints (nq = {d['nq']}), {d['urdf']}",
+    lines = [f"{printable(d['name'])}: {d['nv']} joints (nq = {d['nq']}), "
+             f"{printable(str(d['urdf']))}",
              f"  {'joint':<28} {'type':<10} {'lower':>9} {'upper':>9} {'max speed':>10}"]
     for j in d["joints"]:
         deg = j["type"] != "prismatic"
@@ -982,14 +990,16 @@ def _robot_text(d: dict[str, Any]) -> str:
         lo = "-" if j["lower"] is None else f"{unit(j['lower']):.4g}"
         hi = "-" if j["upper"] is None else f"{unit(j['upper']):.4g}"
         speed = "-" if j["velocity_limit"] is None else f"{unit(j['velocity_limit']):.4g}"
-        lines.append(f"  {j['name']:<28} {j['type']:<10} {lo:>9} {hi:>9} {speed:>10}")
+        lines.append(f"  {printable(j['name']):<28} {j['type']:<10} {lo:>9} {hi:>9} "
+                     f"{speed:>10}")
     lines.append("  (limits in degrees and deg/s; prismatic joints in m and m/s)")
-    lines.append(f"  links: {', '.join(d['links'])}")
+    lines.append(f"  links: {printable(', '.join(d['links']))}")
     if d["ee_frame"]:
-        lines.append(f"  end-effector frame: {d['ee_frame']} (default; --ee-frame to change)")
+        lines.append(f"  end-effector frame: {printable(d['ee_frame'])} (default; --ee-frame "
+                     "to change)")
     else:
         lines.append(f"  end-effector frame: give --ee-frame; the last link is "
-                     f"{d['suggested_ee_frame']}")
+                     f"{printable(str(d['suggested_ee_frame']))}")
     return "\n".join(lines)
 
 
@@ -1011,11 +1021,11 @@ def validate(files: tuple[str, ...], fmt: str) -> None:
             rows.append({"file": name, "valid": True, "kind": validate_file(name),
                          "error": None})
         except DsmpError as exc:
-            click.echo(f"error: {exc}", err=True)
+            click.echo(f"error: {printable(str(exc))}", err=True)
             rows.append({"file": name, "valid": False, "kind": None, "error": str(exc)})
             continue
         if fmt == "table":
-            click.echo(f"{name}: valid {rows[-1]['kind']}")
+            click.echo(f"{printable(name)}: valid {rows[-1]['kind']}")
     if fmt == "json":
         click.echo(json.dumps(rows, indent=2, sort_keys=True))
     elif fmt == "csv":
@@ -1025,11 +1035,19 @@ def validate(files: tuple[str, ...], fmt: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: user mistakes become one ``error:`` line and a non-zero exit."""
+    """Entry point: user mistakes become one ``error:`` line (names in it escaped, so it stays
+    one line) and a non-zero exit."""
+    for stream in (sys.stdout, sys.stderr):  # a non-UTF-8 name is shown, never a crash
+        with contextlib.suppress(AttributeError, ValueError):
+            stream.reconfigure(errors="backslashreplace")  # type: ignore[union-attr]
     try:
         cli.main(args=argv, prog_name="dsmp", standalone_mode=False)
     except DsmpError as exc:
-        click.echo(f"error: {exc}", err=True)
+        click.echo(f"error: {printable(str(exc))}", err=True)
+        sys.exit(1)
+    except MemoryError:
+        click.echo("error: out of memory: the inputs need more than this machine (or its "
+                   "limits) allow; give smaller inputs", err=True)
         sys.exit(1)
     except click.exceptions.NoArgsIsHelpError as exc:
         click.echo(exc.ctx.get_help() if exc.ctx else str(exc))
@@ -1040,7 +1058,7 @@ def main(argv: list[str] | None = None) -> None:
         if command == "dsmp":  # an option error inside a subcommand is raised at group level
             named = [a for a in args if a in cli.commands]  # type: ignore[attr-defined]
             command = f"dsmp {named[0]}" if named else command
-        message = exc.format_message().replace("\n", " ")
+        message = printable(exc.format_message().replace("\n", " "))
         click.echo(f"error: {message} (see '{command} --help')", err=True)
         sys.exit(2)
     except click.exceptions.Exit as exc:
@@ -1049,7 +1067,7 @@ def main(argv: list[str] | None = None) -> None:
         click.echo("error: aborted", err=True)
         sys.exit(130)
     except click.ClickException as exc:
-        click.echo(f"error: {exc.format_message()}", err=True)
+        click.echo(f"error: {printable(exc.format_message())}", err=True)
         sys.exit(exc.exit_code)
 
 

@@ -7,57 +7,89 @@ that no option can make dsmp allocate without bound, loop forever or compute wit
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import click
 
-SEED_MAX = 2**32 - 1  # numpy's and scikit-learn's seeds are 32-bit
+from dsmp.validation import MAX_COMPONENTS as MAX_COMPONENTS
+from dsmp.validation import MAX_SAMPLES_PER_DEMO as MAX_SAMPLES_PER_DEMO
+from dsmp.validation import SEED_MAX as SEED_MAX
+from dsmp.validation import Interval, check_file_name, decoded
+
 MAX_STARTS = 100_000  # rollouts of one sweep or region study
 MAX_JOBS = 1024  # parallel processes
-MAX_COMPONENTS = 200  # Gaussians of one DS
 MAX_LYAPUNOV_TERMS = 32  # asymmetric terms of a wsaqf Lyapunov function
-MAX_SAMPLES_PER_DEMO = 1_000_000
 
 
 class Number(click.ParamType):
-    """A finite float in ``[low, high]`` (an end excluded when ``open_low``/``open_high``)."""
+    """A finite float in ``[low, high]`` (an end excluded when ``open_low``/``open_high``);
+    the rule is :class:`dsmp.validation.Interval`'s, as in the API."""
 
     name = "float"
 
     def __init__(self, low: float | None = None, high: float | None = None,
                  open_low: bool = False, open_high: bool = False, unit: str = "") -> None:
-        self.low, self.high = low, high
-        self.open_low, self.open_high = open_low, open_high
-        self.unit = f" {unit}" if unit else ""
+        self.interval = Interval(low, high, open_low, open_high, unit)
 
     def describe(self) -> str:
         """The range in words, e.g. ``> 0 and <= 10 s``."""
-        parts = []
-        if self.low is not None:
-            parts.append(f"{'>' if self.open_low else '>='} {self.low:g}")
-        if self.high is not None:
-            parts.append(f"{'<' if self.open_high else '<='} {self.high:g}")
-        return " and ".join(parts) + self.unit if parts else "finite"
+        return self.interval.describe()
 
     def convert(self, value: Any, param: click.Parameter | None,
                 ctx: click.Context | None) -> float:
-        if isinstance(value, float) and math.isfinite(value):
-            number = value
-        else:
-            try:
-                number = float(str(value).strip())
-            except ValueError:
-                self.fail(f"{value!r} is not a number", param, ctx)
-        if not math.isfinite(number):
-            self.fail(f"{value} is not a finite number; give one {self.describe()}", param, ctx)
-        below = self.low is not None and (number <= self.low if self.open_low
-                                          else number < self.low)
-        above = self.high is not None and (number >= self.high if self.open_high
-                                           else number > self.high)
-        if below or above:
-            self.fail(f"{value} is out of range; give a number {self.describe()}", param, ctx)
+        number, problem = self.interval.problem(value)
+        if problem is not None:
+            self.fail(problem, param, ctx)
         return number
+
+
+class Output(click.Path):
+    """An output path (click's checks too): ``-`` (stdout) only where the command streams
+    (``stream``); a name the file system can hold (no part over 255 bytes); never empty."""
+
+    def __init__(self, stream: bool = False, file_okay: bool = True,
+                 dir_okay: bool = False) -> None:
+        super().__init__(file_okay=file_okay, dir_okay=dir_okay, allow_dash=stream)
+        self.stream = stream
+
+    def convert(self, value: Any, param: click.Parameter | None,
+                ctx: click.Context | None) -> str:
+        text = str(value)
+        if text == "-":
+            if self.stream:
+                return text
+            what = "a file" if not self.dir_okay else "a folder" if not self.file_okay \
+                else "files"
+            self.fail(f"'-' (standard output) is not a place for {what}; give a path (only "
+                      "evaluate streams its report with -o -)", param, ctx)
+        try:
+            check_file_name(text, "the path")
+        except ValueError as exc:
+            self.fail(str(exc).removeprefix("the path: "), param, ctx)
+        return str(super().convert(value, param, ctx))
+
+
+class Text(click.ParamType):
+    """Free text (a title): bytes that are not UTF-8 become U+FFFD instead of failing."""
+
+    name = "text"
+
+    def convert(self, value: Any, param: click.Parameter | None,
+                ctx: click.Context | None) -> str:
+        return decoded(str(value))
+
+
+class Given(click.ParamType):
+    """A string option that, when given, is not empty (``--scenario ''`` is refused)."""
+
+    name = "text"
+
+    def convert(self, value: Any, param: click.Parameter | None,
+                ctx: click.Context | None) -> str:
+        text = str(value)
+        if not text.strip():
+            self.fail("empty; give a value (or leave the option out)", param, ctx)
+        return text
 
 
 def positive(high: float, unit: str = "") -> Number:

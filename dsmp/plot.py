@@ -95,10 +95,12 @@ class PlotResult:
 
 @contextlib.contextmanager
 def _style() -> Iterator[None]:
-    """Matplotlib's default style (ignoring the user's rc) plus a few house settings."""
+    """Matplotlib's default style (ignoring the user's rc) plus a few house settings; no text
+    is parsed as mathtext (names of files, robots and joints are drawn as they are, ``$``
+    included)."""
     with style_context("default"), style_context({
         "font.size": 9, "axes.titlesize": 10, "legend.fontsize": 8,
-        "savefig.facecolor": "white", "figure.facecolor": "white",
+        "savefig.facecolor": "white", "figure.facecolor": "white", "text.parse_math": False,
     }):
         yield
 

@@ -1,0 +1,212 @@
+"""Argument checks shared by the command line and the Python API (scikit-learn style).
+
+Each ``check_*`` helper returns the value, converted, or raises :class:`InvalidArgument`
+naming the argument as its caller spells it (``--window`` on the command line, ``window`` in
+the API).  :class:`InvalidArgument` is both a :class:`~dsmp.errors.DsmpError` (one
+``error:`` line in the CLI) and a :class:`ValueError` (what a Python caller expects).  The
+click option types of :mod:`dsmp.options` call the same helpers, so the rules are one.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import unicodedata
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from dsmp.errors import DsmpError
+
+SEED_MAX = 2**32 - 1  # numpy's and scikit-learn's seeds are 32-bit
+MAX_COMPONENTS = 200  # Gaussians of one DS
+MAX_SAMPLES_PER_DEMO = 1_000_000
+MAX_POSITION = 100.0  # m: |position| of a pose given by a user (beyond it: a unit mistake)
+MAX_STATE = 1e6  # m: |position| of an end effector a policy is asked about
+MAX_SPEED = 1e3  # m/s or rad/s: a target's velocity
+NAME_MAX = 255  # bytes of one path component on the usual file systems
+
+TRIMS = ("none", "head", "tail", "both")
+STABILITY_MODES = ("auto", "diffeo", "global", "lpv", "local", "none")
+COUPLINGS = ("position", "none")
+
+
+class InvalidArgument(DsmpError, ValueError):
+    """A bad argument: an ``error:`` line in the CLI, a :class:`ValueError` in Python."""
+
+
+@dataclass(frozen=True)
+class Interval:
+    """Finite numbers in ``[low, high]`` (an end excluded when ``open_low``/``open_high``)."""
+
+    low: float | None = None
+    high: float | None = None
+    open_low: bool = False
+    open_high: bool = False
+    unit: str = ""
+
+    def describe(self) -> str:
+        """The range in words, e.g. ``> 0 and <= 10 s``."""
+        parts = []
+        if self.low is not None:
+            parts.append(f"{'>' if self.open_low else '>='} {self.low:g}")
+        if self.high is not None:
+            parts.append(f"{'<' if self.open_high else '<='} {self.high:g}")
+        unit = f" {self.unit}" if self.unit else ""
+        return " and ".join(parts) + unit if parts else "finite"
+
+    def problem(self, value: Any) -> tuple[float, str | None]:
+        """``value`` as a float and what is wrong with it (``None``: nothing)."""
+        if isinstance(value, bool):
+            return math.nan, f"{value!r} is not a number"
+        if isinstance(value, float | int | np.floating | np.integer):
+            number = float(value)
+        else:
+            try:
+                number = float(str(value).strip())
+            except ValueError:
+                return math.nan, f"{value!r} is not a number"
+        if not math.isfinite(number):
+            return number, f"{value} is not a finite number; give one {self.describe()}"
+        below = self.low is not None and (number <= self.low if self.open_low
+                                          else number < self.low)
+        above = self.high is not None and (number >= self.high if self.open_high
+                                           else number > self.high)
+        if below or above:
+            return number, f"{value} is out of range; give a number {self.describe()}"
+        return number, None
+
+
+def check_number(value: Any, name: str, interval: Interval = Interval()) -> float:
+    """``value`` as a finite float within ``interval``."""
+    number, problem = interval.problem(value)
+    if problem is not None:
+        raise InvalidArgument(f"{name}: {problem}")
+    return number
+
+
+def check_int(value: Any, name: str, low: int, high: int) -> int:
+    """``value`` as an integer in ``[low, high]`` (a bool or a fractional number refused)."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        if isinstance(value, float | np.floating) and float(value).is_integer():
+            value = int(value)
+        else:
+            raise InvalidArgument(f"{name}: {value!r} is not an integer; give one from {low} "
+                                  f"to {high}")
+    if not low <= int(value) <= high:
+        raise InvalidArgument(f"{name}: {value} is not from {low} to {high}")
+    return int(value)
+
+
+def check_choice(value: Any, name: str, choices: tuple[str, ...]) -> str:
+    """``value`` if it is one of ``choices``."""
+    if not isinstance(value, str) or value not in choices:
+        raise InvalidArgument(f"{name}: {value!r} is not one of {', '.join(choices)}")
+    return value
+
+
+def check_vector(value: Any, name: str, size: int, limit: float | None = None,
+                 what: str = "numbers") -> np.ndarray:
+    """``value`` as ``size`` finite floats, their norm at most ``limit``."""
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidArgument(f"{name}: not an array of {size} {what}") from None
+    if array.shape != (size,):
+        raise InvalidArgument(f"{name}: has shape {array.shape}; give {size} {what}")
+    if not np.all(np.isfinite(array)):
+        raise InvalidArgument(f"{name}: holds NaN or infinite values; give {size} finite "
+                              f"{what}")
+    if limit is not None:
+        norm = math.hypot(*(float(v) for v in array))  # no overflow for 1e300
+        if norm > limit:
+            raise InvalidArgument(f"{name}: its norm is {norm:g}, more than {limit:g} (a unit "
+                                  "mistake?)")
+    return array
+
+
+def check_quaternion(value: Any, name: str) -> np.ndarray:
+    """A finite, non-zero quaternion ``[w, x, y, z]``, normalised."""
+    q = check_vector(value, name, 4, what="numbers [w, x, y, z]")
+    norm = math.hypot(*(float(v) for v in q))
+    if norm < 1e-9:
+        raise InvalidArgument(f"{name}: the quaternion is zero; give a unit quaternion "
+                              "[w, x, y, z], e.g. [1, 0, 0, 0]")
+    return q / norm
+
+
+# the derivative and trimming settings of ingest (and MotionLearner): rule, what, default
+_INGEST_RULES: dict[str, tuple[Any, str, str]] = {
+    "window": (lambda v: v > 0, "a positive number of seconds", "0.15"),
+    "still_speed": (lambda v: v >= 0, "a speed >= 0 (m/s)", "0.01"),
+    "still_angular_speed": (lambda v: v >= 0, "an angular speed >= 0 (rad/s)", "0.2"),
+    "axis_hold_angle": (lambda v: 0 <= v < 180, "an angle from 0 to 180 degrees", "5"),
+}
+
+
+def check_ingest_setting(key: str, value: Any, name: str) -> float:
+    """One of ingest's numeric settings (``window``, ``still_speed``, ...), named ``name``."""
+    rule, what, default = _INGEST_RULES[key]
+    number, problem = Interval().problem(value)
+    shown = repr(value) if problem and "not a number" in problem else f"{number:g}"
+    if not (math.isfinite(number) and rule(number)):
+        raise InvalidArgument(f"{name}: {shown} is not {what}; give one such as {default} "
+                              "(the default)")
+    return number
+
+
+def check_order(value: Any, name: str) -> int:
+    """The local polynomial's degree, 1 to 5."""
+    if isinstance(value, bool) or not (isinstance(value, int | np.integer) or (
+            isinstance(value, float) and value.is_integer())) or not 1 <= value <= 5:
+        raise InvalidArgument(f"{name}: {value!r} is not from 1 to 5; give one such as 2 (the "
+                              "default)")
+    return int(value)
+
+
+def check_text(value: Any, name: str) -> str:
+    """A non-empty string (a name, a path), given as such."""
+    if not isinstance(value, str) or not value.strip():
+        raise InvalidArgument(f"{name}: {'is empty' if isinstance(value, str) else 'not text'}"
+                              "; give a value")
+    return value
+
+
+def check_file_name(path: str, name: str) -> str:
+    """A path the file system can hold: not empty, each part at most :data:`NAME_MAX` bytes."""
+    check_text(path, name)
+    for part in str(path).split(os.sep):
+        size = len(os.fsencode(part))
+        if size > NAME_MAX:
+            raise InvalidArgument(f"{name}: a file name of {size} bytes, more than the "
+                                  f"{NAME_MAX} a file system allows; give a shorter name")
+    return path
+
+
+_ESCAPES = {"\n": "\\n", "\r": "\\r", "\t": "\\t"}
+
+
+def printable(text: str) -> str:
+    """``text`` safe for one terminal line: control and line-breaking characters escaped
+    (``\\n``, ``\\x1b``), bytes that were not UTF-8 (surrogate-escaped) shown as ``\\xff``."""
+    if text.isprintable():
+        return text
+    out = []
+    for ch in text:
+        if ch.isprintable() or ch == " ":
+            out.append(ch)
+        elif ch in _ESCAPES:
+            out.append(_ESCAPES[ch])
+        elif 0xDC80 <= ord(ch) <= 0xDCFF:  # a byte of a non-UTF-8 name (surrogateescape)
+            out.append(f"\\x{ord(ch) - 0xDC00:02x}")
+        elif unicodedata.category(ch) in ("Zs",):
+            out.append(ch)
+        else:
+            out.append(repr(ch)[1:-1] if ord(ch) < 0x10000 else f"\\U{ord(ch):08x}")
+    return "".join(out)
+
+
+def decoded(text: str) -> str:
+    """``text`` with bytes of a non-UTF-8 argument (surrogate-escaped) as U+FFFD."""
+    return text.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
