@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import json
 import math
 import os
 import sys
@@ -18,6 +17,7 @@ from dsmp import __version__, progress
 from dsmp import options as opt
 from dsmp.errors import DsmpError
 from dsmp.formats.demo_csv import ANGLE_UNITS, LENGTH_UNITS, TIME_UNITS
+from dsmp.jsontext import dumps
 from dsmp.validation import printable
 
 ROBOT_URDF_OPTION = click.option(
@@ -352,7 +352,7 @@ def inspect(files: tuple[str, ...], fmt: str, as_json: bool) -> None:
     summaries = [summarise(f) for f in files]  # every file read before anything is printed
     if as_json or fmt == "json":
         shown = summaries[0] if len(summaries) == 1 else summaries
-        click.echo(json.dumps(shown, indent=2, sort_keys=True))
+        click.echo(dumps(shown))
     else:
         click.echo("\n\n".join(render_text(s) for s in summaries))
 
@@ -445,7 +445,7 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
                        for ds in policy.systems]
         report = {"format": "dsmp-region", "format_version": 1,
                   "model": Path(model_file).name, "region": results}
-        text = json.dumps(report, indent=2, sort_keys=True) + "\n"
+        text = dumps(report) + "\n"
         printed = {"json": text.rstrip("\n"), "csv": _region_csv(results),
                    "table": _region_table(results)}[fmt]
         missed = [r["system"] for r in results if r["reached_fraction"] < 1.0]
@@ -723,10 +723,9 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                                                     for r in results),
                       "qp_failures": sum(r["qp_failures"] for r in results),
                       "rollouts": results}
-            (folder / "summary.json").write_text(json.dumps(report, indent=2, sort_keys=True)
-                                                 + "\n", encoding="utf-8")
+            (folder / "summary.json").write_text(dumps(report) + "\n", encoding="utf-8")
         if fmt == "json":
-            click.echo(json.dumps(report, indent=2, sort_keys=True))
+            click.echo(dumps(report))
         click.echo(f"wrote {output}/: {converged} of {n_starts} rollouts converged, "
                    f"{report['joint_limit_violations']} limit violations, "
                    f"{report['qp_failures']} QP fallbacks", err=True)
@@ -745,7 +744,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     rollout = run(policy, kin, q0, tp, tq, options, loaded)
     result = save(q0, output, rollout.arrays(), rollout.events, summary(rollout, options))
     if fmt == "json":
-        click.echo(json.dumps({"file": str(output), **result}, indent=2, sort_keys=True))
+        click.echo(dumps({"file": str(output), **result}))
     state = (f"converged in {result['duration_s']:.2f} s" if result["converged"] else
              f"did not converge in {result['duration_s']:.2f} s ({describe_outcome(result)})")
     click.echo(
@@ -887,7 +886,7 @@ def robots(robot: str | None, fmt: str, as_json: bool) -> None:
     if robot is not None:
         described = describe_robot(robot)
         if fmt == "json":
-            click.echo(json.dumps(described, indent=2, sort_keys=True))
+            click.echo(dumps(described))
         elif fmt == "csv":
             click.echo(_csv([{k: v for k, v in j.items() if not isinstance(v, (list, dict))}
                              for j in described["joints"]]), nl=False)
@@ -908,7 +907,7 @@ def robots(robot: str | None, fmt: str, as_json: bool) -> None:
                 for lo, hi in zip(robot.lower, robot.upper, strict=True)]
         entries.append(entry)
     if fmt == "json":
-        click.echo(json.dumps(entries, indent=2, sort_keys=True))
+        click.echo(dumps(entries))
         return
     if fmt == "csv":
         click.echo(_csv([{k: v for k, v in e.items() if k != "joint_ranges_deg"}
@@ -1027,7 +1026,7 @@ def validate(files: tuple[str, ...], fmt: str) -> None:
         if fmt == "table":
             click.echo(f"{printable(name)}: valid {rows[-1]['kind']}")
     if fmt == "json":
-        click.echo(json.dumps(rows, indent=2, sort_keys=True))
+        click.echo(dumps(rows))
     elif fmt == "csv":
         click.echo(_csv(rows), nl=False)
     if any(not r["valid"] for r in rows):

@@ -66,7 +66,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -76,6 +75,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from dsmp.errors import DsmpError
+from dsmp.jsontext import dumps, json_ready
 from dsmp.metrics import direction_error, dtw_distance, swept_area, velocity_rmse
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -154,23 +154,6 @@ def _finite(x: Any) -> float | None:
         return None
     value = float(x)
     return value if math.isfinite(value) else None
-
-
-def _clean(value: Any) -> Any:
-    """JSON-ready copy: numpy scalars to Python, tuples to lists, non-finite floats to None."""
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return [_clean(v) for v in value.tolist()]
-    if isinstance(value, bool | np.bool_):
-        return bool(value)
-    if isinstance(value, int | np.integer):
-        return int(value)
-    if isinstance(value, float | np.floating):
-        return _finite(value)
-    return value
 
 
 def _sample_index(time: np.ndarray, t: float) -> int:
@@ -559,7 +542,7 @@ def rollout_metrics(arrays: dict[str, np.ndarray], attrs: dict[str, Any],
     if dataset is not None:
         out["dataset"] = _dataset_block(time, rel, _jump_mask(time, events, RELATIVE_JUMPS),
                                         dataset)
-    return _clean(out)
+    return json_ready(out)
 
 
 OUTCOME_OUTSIDE_TOLERANCE = "outside_tolerance"
@@ -636,7 +619,7 @@ def aggregate(metrics_list: Sequence[dict[str, Any]]) -> dict[str, Any]:
             entry.update(mean=float(np.mean(arr)), std=float(np.std(arr)), worst=values[k],
                          worst_index=where[k])
         stats[column] = entry
-    return _clean({"count": count, "successes": successes,
+    return json_ready({"count": count, "successes": successes,
                    "success_rate": successes / count if count else None,
                    "outcomes": outcomes, "reachable": reachable,
                    "reachable_success_rate": successes / reachable if reachable else None,
@@ -756,7 +739,7 @@ def evaluate_rollouts(paths: Sequence[str | Path], dataset_path: str | Path | No
                   for i in range(0, len(names), size)]
         rollouts = [m for chunk in run_jobs(_metrics_of_files, chunks, n_jobs, dask_address,
                                             label="rollout files") for m in chunk]
-    return _clean({
+    return json_ready({
         "format": FORMAT, "format_version": FORMAT_VERSION,
         "tolerances": {"position_m": pos_tol, "orientation_rad": ori_tol,
                        "orientation_deg": math.degrees(ori_tol)},
@@ -772,7 +755,7 @@ def evaluate_rollouts(paths: Sequence[str | Path], dataset_path: str | Path | No
 
 def format_json(report: dict[str, Any]) -> str:
     """The report as byte-stable JSON: sorted keys, 2-space indent, no NaN, final newline."""
-    return json.dumps(_clean(report), sort_keys=True, indent=2, allow_nan=False) + "\n"
+    return dumps(report) + "\n"
 
 
 CSV_LEADING = ("file", "robot", "scenario", "success", "steps", "events")
