@@ -33,7 +33,16 @@ from typing import Any
 
 import numpy as np
 
-from dsmp.rotations import Array, quat_normalize
+from dsmp.rotations import Array
+from dsmp.validation import (
+    MAX_POSITION,
+    MAX_SPEED,
+    MAX_STATE,
+    Interval,
+    check_number,
+    check_quaternion,
+    check_vector,
+)
 
 _IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
@@ -61,36 +70,34 @@ class Policy:
         self.model = model
         if model.position is None or model.position.dim != 3:
             raise ValueError("the model has no 3-D position DS")
-        if target_position is None:
+        if target_position is None:  # the model's own target (checked by its reader)
             target_position, default_q = default_target(model, "the model")
-            target_quaternion = default_q if target_quaternion is None else target_quaternion
-        self.set_target(target_position,
-                        _IDENTITY if target_quaternion is None else target_quaternion)
+            self.target_position = np.asarray(target_position, float)
+            self.target_quaternion = default_q
+            if target_quaternion is not None:
+                self.set_target(self.target_position, target_quaternion)
+        else:
+            self.set_target(target_position,
+                            _IDENTITY if target_quaternion is None else target_quaternion)
         ori = model.orientation if use_orientation else None
         self._task = CompiledTask(model.position, ori,
                                   model.coupling if ori is not None else None)
         self._prev = _IDENTITY.copy()
 
     def set_target(self, position: Array, quaternion: Array) -> None:
-        """Move the target (the DS is time-invariant: the motion adapts at once)."""
-        p = np.asarray(position, float)
-        q = np.asarray(quaternion, float)
-        if p.shape != (3,) or q.shape != (4,) or not np.all(np.isfinite(np.r_[p, q])) \
-                or np.linalg.norm(q) < 1e-9:
-            raise ValueError("the target needs a finite position (3,) and a non-zero "
-                             "quaternion (4,), scalar first")
-        self.target_position, self.target_quaternion = p, quat_normalize(q)
+        """Move the target (the DS is time-invariant: the motion adapts at once); within
+        100 m of the origin, as ``--target-pose``."""
+        self.target_position = check_vector(position, "position", 3, MAX_POSITION)
+        self.target_quaternion = check_quaternion(quaternion, "quaternion")
 
     def twist(self, position: Array, quaternion: Array, target_velocity: Array | None = None,
               target_angular_velocity: Array | None = None) -> Twist:
         """The world-frame command at the end-effector pose ``(position, quaternion)``; a
         moving target's own velocity is added (``target_velocity``, m/s, and
         ``target_angular_velocity``, rad/s)."""
-        p = np.asarray(position, float)
-        quat = quat_normalize(np.asarray(quaternion, float))
-        tv = np.zeros(3) if target_velocity is None else np.asarray(target_velocity, float)
-        tw = (np.zeros(3) if target_angular_velocity is None
-              else np.asarray(target_angular_velocity, float))
+        p = check_vector(position, "position", 3, MAX_STATE)
+        quat = check_quaternion(quaternion, "quaternion")
+        tv, tw = _target_velocities(target_velocity, target_angular_velocity)
         linear, angular, w_x, w_w, rel_q, _ = self._task(
             p, p, quat, self.target_position, self.target_quaternion, tv, tw, self._prev,
             True, False, 0.0)
@@ -130,8 +137,8 @@ class Controller:
         from dsmp.sim.reproduce import check_control_period, load_kinematics
 
         self.policy = policy if isinstance(policy, Policy) else load_policy(policy)
-        if not (dt > 0 and math.isfinite(dt) and motor_lag >= 0 and math.isfinite(motor_lag)):
-            raise ValueError("dt must be positive and motor_lag >= 0, both finite")
+        dt = check_number(dt, "dt", _PERIOD)
+        motor_lag = check_number(motor_lag, "motor_lag", Interval(0.0, 10.0, unit="s"))
         check_control_period(self.policy.model, dt, "the model")
         kin, _ = load_kinematics(robot, ee_frame)
         if not isinstance(kin, ArmKinematics):
@@ -159,7 +166,7 @@ class Controller:
 
     def pose(self, q: Array) -> tuple[Array, Array]:
         """The end-effector position and quaternion at ``q``."""
-        p, quat, _ = self.kinematics.pose_and_jacobian(np.asarray(q, float))
+        p, quat, _ = self.kinematics.pose_and_jacobian(check_vector(q, "q", self.nq))
         return p, quat
 
     def step(self, q: Array, joint_velocity: Array | None = None,
@@ -170,22 +177,19 @@ class Controller:
         motor lag."""
         from dsmp.control.ik import IkTask, lagged_limit_theta
 
-        q = np.asarray(q, float)
-        if q.shape != (self.nq,) or not np.all(np.isfinite(q)):
-            raise ValueError(f"q must be {self.nq} finite numbers")
-        applied = np.zeros(self.nv) if joint_velocity is None else np.asarray(joint_velocity,
-                                                                                float)
+        q = check_vector(q, "q", self.nq)
+        applied = (np.zeros(self.nv) if joint_velocity is None
+                   else check_vector(joint_velocity, "joint_velocity", self.nv))
+        tv, tw = _target_velocities(target_velocity, target_angular_velocity)
         if self._fast is not None:
-            policy, zero = self.policy, np.zeros(3)
+            policy = self.policy
             self._fast.load(q, applied, policy.target_position, policy.target_quaternion,
-                            policy._prev, zero if target_velocity is None else target_velocity,
-                            zero if target_angular_velocity is None
-                            else target_angular_velocity, False, True, None)
+                            policy._prev, tv, tw, False, True, None)
             velocity, self.last_ok = self._fast.command()
             policy._prev = self._fast.relative_quaternion()
             return velocity
         p, quat, jac = self.kinematics.pose_and_jacobian(q)
-        twist = self.policy.twist(p, quat, target_velocity, target_angular_velocity)
+        twist = self.policy.twist(p, quat, tv, tw)
         theta = self.kinematics.theta(q)
         limit = lagged_limit_theta(theta, applied, self.motor_lag, self.dt)
         result = self._ik.solve(IkTask(jac, twist.linear, twist.angular, twist.linear_weight,
@@ -196,5 +200,17 @@ class Controller:
     def integrate(self, q: Array, v: Array, dt: float | None = None) -> Array:
         """``q`` moved by ``v`` for ``dt`` (default the control period): Pinocchio's integrate,
         so continuous joints stay on their circle."""
-        return self.kinematics.integrate(np.asarray(q, float), np.asarray(v, float),
-                                         self.dt if dt is None else dt)
+        return self.kinematics.integrate(
+            check_vector(q, "q", self.nq), check_vector(v, "v", self.nv),
+            self.dt if dt is None else check_number(dt, "dt", Interval(-1e5, 1e5, unit="s")))
+
+
+_PERIOD = Interval(1e-5, 1.0, unit="s")  # the control period, as reproduce's --dt
+
+
+def _target_velocities(linear: Array | None, angular: Array | None) -> tuple[Array, Array]:
+    """A moving target's velocities (zero when not given), checked."""
+    return (np.zeros(3) if linear is None
+            else check_vector(linear, "target_velocity", 3, MAX_SPEED),
+            np.zeros(3) if angular is None
+            else check_vector(angular, "target_angular_velocity", 3, MAX_SPEED))

@@ -18,7 +18,14 @@ from dsmp import options as opt
 from dsmp.errors import DsmpError
 from dsmp.formats.demo_csv import ANGLE_UNITS, LENGTH_UNITS, TIME_UNITS
 from dsmp.jsontext import dumps
-from dsmp.validation import printable
+from dsmp.validation import (
+    COUPLINGS,
+    STABILITY_MODES,
+    TRIMS,
+    check_ingest_setting,
+    check_order,
+    printable,
+)
 
 ROBOT_URDF_OPTION = click.option(
     "--robot-urdf", default=None, type=opt.Given(),
@@ -100,7 +107,7 @@ def cli() -> None:
 @click.option("--order", default=2, show_default=True, type=int,
               help="Degree of the local polynomial.")
 @click.option("--trim", default="head", show_default=True,
-              type=click.Choice(["none", "head", "tail", "both"]),
+              type=click.Choice(TRIMS),
               help="Cut the motionless head and/or tail of each demonstration (the still "
                    "tail at the target teaches the DS that the velocity vanishes there).")
 @click.option("--still-speed", default=0.01, show_default=True, type=float,
@@ -143,20 +150,11 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
     from dsmp.formats.files import check_output_path
 
     check_output_path(output, [f for f in csv_files if f != "-"], force)
-    # (option, value, accepted, what it must be, its default)
-    for name, value, ok, what, default in (
-        ("--window", window, window > 0, "a positive number of seconds", "0.15"),
-        ("--still-speed", still_speed, still_speed >= 0, "a speed >= 0 (m/s)", "0.01"),
-        ("--still-angular-speed", still_angular_speed, still_angular_speed >= 0,
-         "an angular speed >= 0 (rad/s)", "0.2"),
-        ("--axis-hold-angle", axis_hold_angle, 0 <= axis_hold_angle < 180,
-         "an angle from 0 to 180 degrees", "5"),
-    ):
-        if not (ok and math.isfinite(value)):
-            raise DsmpError(f"{name}: {value:g} is not {what}; give one such as {default} (the "
-                            "default)")
-    if not 1 <= order <= 5:
-        raise DsmpError(f"--order: {order} is not from 1 to 5; give one such as 2 (the default)")
+    for key, value in (("window", window), ("still_speed", still_speed),
+                       ("still_angular_speed", still_angular_speed),
+                       ("axis_hold_angle", axis_hold_angle)):  # the API's rules
+        check_ingest_setting(key, value, "--" + key.replace("_", "-"))
+    check_order(order, "--order")
     options = IngestOptions(
         window=window, order=order, trim=trim, still_speed=still_speed,
         still_angular_speed=still_angular_speed, axis_hold_angle=math.radians(axis_hold_angle),
@@ -255,7 +253,7 @@ def _components(value: str) -> int | None:
               type=click.Choice(["both", "position", "orientation"]),
               help="Fit only one of the two DS.")
 @click.option("--stability", default="auto", show_default=True,
-              type=click.Choice(["auto", "diffeo", "global", "lpv", "local", "none"]),
+              type=click.Choice(STABILITY_MODES),
               help="diffeo: the demonstrations' path straightened by a learned "
                    "diffeomorphism, a straight approach pulled back (exact certificate); "
                    "global: GMR repaired to converge from everywhere (Lyapunov certificate); "
@@ -274,7 +272,7 @@ def _components(value: str) -> int | None:
 @click.option("--local-radius", default=0.1, show_default=True, type=opt.positive(100.0),
               help="Radius of the local repair, in standard deviations of the states.")
 @click.option("--orientation-coupling", default="position", show_default=True,
-              type=click.Choice(["position", "none"]),
+              type=click.Choice(COUPLINGS),
               help="position: the orientation follows the position's progress (the desired "
                    "orientation learned as a function of position, tracked); none: the "
                    "paper's independent orientation DS.")

@@ -29,6 +29,21 @@ from sklearn.base import BaseEstimator
 
 from dsmp.errors import DsmpError
 from dsmp.rotations import Array, quat_to_matrix
+from dsmp.validation import (
+    COUPLINGS,
+    MAX_COMPONENTS,
+    MAX_SAMPLES_PER_DEMO,
+    SEED_MAX,
+    STABILITY_MODES,
+    TRIMS,
+    Interval,
+    InvalidArgument,
+    check_choice,
+    check_ingest_setting,
+    check_int,
+    check_number,
+    check_order,
+)
 
 
 class MotionLearner(BaseEstimator):  # type: ignore[misc]
@@ -47,6 +62,22 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
         self.window = window
         self.order = order
         self.trim = trim
+        self._check_params()
+
+    def _check_params(self) -> None:
+        """The parameters by ``dsmp ingest``'s and ``dsmp fit``'s rules, named as here."""
+        if self.components != "auto":
+            check_int(self.components, "components", 1, MAX_COMPONENTS)
+        check_choice(self.stability, "stability", STABILITY_MODES)
+        check_choice(self.orientation_coupling, "orientation_coupling", COUPLINGS)
+        check_number(self.reg_covar, "reg_covar", Interval(0.0, 10.0, open_low=True))
+        if check_int(self.samples_per_demo, "samples_per_demo", 0,
+                     MAX_SAMPLES_PER_DEMO) == 1:
+            raise InvalidArgument("samples_per_demo: 1; give 0 (all) or at least 2")
+        check_int(self.seed, "seed", 0, SEED_MAX)
+        check_ingest_setting("window", self.window, "window")
+        check_order(self.order, "order")
+        check_choice(self.trim, "trim", TRIMS)
 
     def fit(self, X: Sequence[Array], y: None = None, t: Sequence[Array] | None = None,
             dt: float | None = None) -> MotionLearner:
@@ -57,6 +88,7 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
         from dsmp.formats.dataset import Dataset
         from dsmp.learn.fit import fit_options, fit_policy
 
+        self._check_params()  # again: set_params does not pass through __init__
         raws = _raw_demonstrations(X, t, dt)
         check_consistent(raws)
         options = IngestOptions(window=float(self.window), order=int(self.order),
@@ -135,7 +167,8 @@ def _raw_demonstrations(X: Sequence[Array], t: Sequence[Array] | None,
                             "(N, 7) poses [x, y, z, qw, qx, qy, qz] with N >= 5")
         if not np.all(np.isfinite(a)):
             raise DsmpError(f"demonstration {i} holds NaN or infinite values")
-        times = np.arange(len(a)) * float(dt) if t is None else np.asarray(t[i], float)
+        times = (np.arange(len(a)) * check_number(dt, "dt", Interval(0.0, 1e4, open_low=True))
+                 if t is None else np.asarray(t[i], float))
         if times.shape != (len(a),) or not np.all(np.diff(times) > 0):
             raise DsmpError(f"demonstration {i}: its times must be {len(a)} increasing values")
         quat = None

@@ -69,7 +69,7 @@ def test_controller_with_a_motor_lag_keeps_the_joints_inside(katana) -> None:
 def test_api_refuses_what_it_cannot_do(katana) -> None:
     model, *_ = katana
     policy = dsmp.load_policy(model)
-    with pytest.raises(ValueError, match="non-zero quaternion"):
+    with pytest.raises(ValueError, match="quaternion: the quaternion is zero"):
         policy.set_target([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="arm"):
         dsmp.Controller(policy, robot="none")

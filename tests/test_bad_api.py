@@ -1,0 +1,92 @@
+"""Hostile arguments of the Python API (``tests/bad_inputs/api.toml``): each raises a
+``ValueError`` (or ``TypeError``) whose message starts with the argument's name, never a
+numba or floating-point traceback, never a NaN returned."""
+
+from __future__ import annotations
+
+import tomllib
+from functools import cache
+from typing import Any
+
+import numpy as np
+import pytest
+
+import dsmp
+from tests.test_bad_inputs import CORPUS
+
+with open(CORPUS / "api.toml", "rb") as _f:
+    CASES: list[dict[str, Any]] = tomllib.load(_f)["case"]
+MODEL = CORPUS / "good" / "model.h5"
+
+
+@cache
+def _controller() -> dsmp.Controller:
+    return dsmp.Controller(dsmp.load_policy(MODEL), robot="ur5")
+
+
+def _value(value: Any) -> Any:
+    """A case's value: ``"nan:nq"`` and the like become arrays of the arm's sizes."""
+    if isinstance(value, str) and value.split(":")[-1] in ("nq", "nv"):
+        fill, size = value.split(":")
+        n = getattr(_controller(), size)
+        return np.full(n, np.nan) if fill == "nan" else np.zeros(n)
+    return value
+
+
+def _demos() -> list[np.ndarray]:
+    from dsmp.compile import synthetic_demonstrations
+
+    return synthetic_demonstrations(2, 40)
+
+
+def _call(call: str, kwargs: dict[str, Any]) -> Any:
+    if call == "MotionLearner":
+        return dsmp.MotionLearner(**kwargs)
+    if call == "set_params_fit":
+        return dsmp.MotionLearner().set_params(**kwargs).fit(_demos(), dt=0.01)
+    if call == "fit":
+        return dsmp.MotionLearner().fit(_demos(), **kwargs)
+    if call in ("twist", "set_target"):
+        return getattr(dsmp.load_policy(MODEL), call)(**kwargs)
+    if call == "Controller":
+        return dsmp.Controller(dsmp.load_policy(MODEL), robot="ur5", **kwargs)
+    return getattr(_controller(), call)(**kwargs)
+
+
+def test_cases_are_well_formed() -> None:
+    ids = [c["id"] for c in CASES]
+    assert len(ids) == len(set(ids))
+    for case in CASES:
+        assert set(case) <= {"id", "call", "kwargs", "argument"}, case["id"]
+        assert case["argument"] in case["kwargs"], case["id"]
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c["id"] for c in CASES])
+def test_bad_api_call(case: dict[str, Any]) -> None:
+    kwargs = {k: _value(v) for k, v in case["kwargs"].items()}
+    with pytest.raises((ValueError, TypeError)) as caught:
+        _call(case["call"], kwargs)
+    message = str(caught.value)
+    assert message.startswith(f"{case['argument']}: "), message
+    assert "\n" not in message and "--" not in message.split(":")[0]
+
+
+def test_api_errors_are_cli_errors_too() -> None:
+    """One rule: the API's argument error is a ``DsmpError`` the CLI prints as one line."""
+    from dsmp.errors import DsmpError
+
+    with pytest.raises(DsmpError):
+        dsmp.MotionLearner(window=-1)
+
+
+def test_good_arguments_still_work() -> None:
+    """The checks pass what is valid: a finite twist, a step, a pose."""
+    policy = dsmp.load_policy(MODEL)
+    twist = policy.twist(policy.target_position + 0.05, [1.0, 0.0, 0.0, 0.0],
+                         target_velocity=[0.0, 0.0, 0.0])
+    assert np.all(np.isfinite(twist.linear))
+    controller = _controller()
+    q = np.zeros(controller.nq)
+    assert np.all(np.isfinite(controller.step(q)))
+    assert np.all(np.isfinite(controller.pose(q)[0]))
+    assert np.all(np.isfinite(controller.integrate(q, np.ones(controller.nv))))
