@@ -8,6 +8,10 @@ system for the end-effector's position and one for its orientation (Eq. 8).
 
 from typing import Any
 
+from dsmp import numba_cache as _numba_cache
+
+_numba_cache.configure()  # before any compiled kernel is declared (numba reads it then)
+
 __version__ = "0.1.0"
 __all__ = ["Controller", "MotionLearner", "Policy", "Twist", "load_policy"]
 

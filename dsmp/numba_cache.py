@@ -1,0 +1,83 @@
+"""Where numba caches dsmp's compiled kernels, chosen before any kernel module is imported.
+
+numba picks a cache folder when a ``cache=True`` function is declared, and raises
+``RuntimeError: cannot cache function`` when none is writable.  :func:`configure` (run by
+``import dsmp``) decides first, in this order: ``NUMBA_CACHE_DIR`` if it is a writable folder;
+the package's own ``__pycache__`` folders; a user folder (``$XDG_CACHE_HOME/dsmp/numba``,
+default ``~/.cache/dsmp/numba``); else no disk cache at all, said in one warning line (every
+run then compiles the kernels again).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parent
+KERNEL_FOLDERS = ("sim", "control", "learn", "robots")  # the folders of cache=True modules
+WARNED = "DSMP_NUMBA_CACHE_WARNED"  # set once warned, so worker processes stay quiet
+WARNING = ("warning: no writable folder for numba's cache (NUMBA_CACHE_DIR, the dsmp package, "
+           "{user}): the kernels are compiled in every run (about a minute); set "
+           "NUMBA_CACHE_DIR to a writable folder")
+
+
+def writable(folder: Path) -> bool:
+    """Whether ``folder`` exists or can be made, and a file can be created in it."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=folder).close()
+    except OSError:
+        return False
+    return True
+
+
+def user_folder(env: dict[str, str] | os._Environ[str] = os.environ) -> Path:
+    """The per-user cache folder: ``$XDG_CACHE_HOME/dsmp/numba`` or ``~/.cache/dsmp/numba``."""
+    base = env.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "dsmp" / "numba"
+
+
+def choose(env: dict[str, str] | os._Environ[str] = os.environ,
+           package_folders: list[Path] | None = None) -> Path | None:
+    """The cache folder to give numba as ``NUMBA_CACHE_DIR``: ``env``'s own if usable, no
+    folder (``PACKAGE``, i.e. numba's default beside the code) if the package is writable,
+    the user folder, else ``None`` (no cache)."""
+    given = env.get("NUMBA_CACHE_DIR")
+    if given and writable(Path(given)):
+        return Path(given)
+    folders = package_folders if package_folders is not None else [
+        PACKAGE / name / "__pycache__" for name in KERNEL_FOLDERS]
+    if all(writable(f) for f in folders):
+        return PACKAGE
+    user = user_folder(env)
+    return user if writable(user) else None
+
+
+def configure() -> None:
+    """Apply :func:`choose` to this process (and the workers it starts) before numba
+    declares any kernel."""
+    choice = choose()
+    if choice == PACKAGE:
+        os.environ.pop("NUMBA_CACHE_DIR", None)  # numba's default: beside the code
+    elif choice is not None:
+        os.environ["NUMBA_CACHE_DIR"] = str(choice)
+    else:
+        os.environ.pop("NUMBA_CACHE_DIR", None)
+        _disable_cache()
+        if not os.environ.get(WARNED):
+            os.environ[WARNED] = "1"
+            sys.stderr.write(WARNING.format(user=user_folder()) + "\n")
+        return
+    if "numba" in sys.modules:  # imported before dsmp: its configuration is already read
+        from numba.core import config
+
+        config.CACHE_DIR = os.environ.get("NUMBA_CACHE_DIR", "")
+
+
+def _disable_cache() -> None:
+    """Make ``cache=True`` a no-op: the kernels compile in memory only."""
+    from numba.core.dispatcher import Dispatcher
+
+    Dispatcher.enable_caching = lambda self: None  # type: ignore[method-assign]
