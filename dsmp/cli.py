@@ -6,6 +6,7 @@ import contextlib
 import hashlib
 import math
 import os
+import signal
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -1037,6 +1038,7 @@ def main(argv: list[str] | None = None) -> None:
     for stream in (sys.stdout, sys.stderr):  # a non-UTF-8 name is shown, never a crash
         with contextlib.suppress(AttributeError, ValueError):
             stream.reconfigure(errors="backslashreplace")  # type: ignore[union-attr]
+    previous = signal.signal(signal.SIGINT, _interrupted)
     try:
         cli.main(args=argv, prog_name="dsmp", standalone_mode=False)
     except DsmpError as exc:
@@ -1066,6 +1068,25 @@ def main(argv: list[str] | None = None) -> None:
     except click.ClickException as exc:
         click.echo(f"error: {printable(exc.format_message())}", err=True)
         sys.exit(exc.exit_code)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _interrupted(_signum: int, _frame: Any) -> None:
+    """Ctrl-C: stop a sweep's workers, remove the temporaries of the outputs being written,
+    one line, exit 130 — at once and whatever runs (an exception raised here could land where
+    Python ignores exceptions, such as a weakref callback, and be lost)."""
+    sweep = sys.modules.get("dsmp.sweep")
+    if sweep is not None:
+        sweep.stop_workers()
+    from dsmp.formats.files import remove_temporaries
+
+    remove_temporaries()
+    with contextlib.suppress(Exception):
+        sys.stderr.write("error: interrupted; no output is left half-written (each is "
+                         "written whole or not at all)\n")
+        sys.stderr.flush()
+    os._exit(130)
 
 
 if __name__ == "__main__":

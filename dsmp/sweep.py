@@ -10,7 +10,9 @@ drawn on a terminal only.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -70,14 +72,52 @@ def run_jobs(fn: Callable[[J], R], jobs: Sequence[J], n_jobs: int | None = None,
                 results.append(fn(job))
                 bar.update()
             return results
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
-            results = []
-            for result in pool.map(fn, jobs):
-                results.append(result)
-                bar.update()
-            return results
+        return _on_processes(fn, jobs, min(workers, len(jobs)), bar)
     finally:
         bar.close()
+
+
+def _ignore_interrupts() -> None:
+    """In a worker: Ctrl-C is the parent's to handle (it stops the workers)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+_running: list[ProcessPoolExecutor] = []  # the pools of this process, for stop_workers
+
+
+def stop_workers() -> None:
+    """End the worker processes of every running sweep (Ctrl-C)."""
+    for pool in list(_running):
+        _terminate(pool)
+
+
+def _terminate(pool: ProcessPoolExecutor) -> None:
+    # the executor cannot stop running jobs: end its processes (it then marks the queued jobs
+    # failed, and its shutdown returns at once)
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        with contextlib.suppress(Exception):
+            process.terminate()
+
+
+def _on_processes(fn: Callable[[J], R], jobs: Sequence[J], workers: int, bar: Any) -> list[R]:
+    """The jobs on ``workers`` local processes.  When the caller is interrupted (Ctrl-C) or a
+    job fails, the workers are stopped at once, not after the jobs still queued."""
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_interrupts)
+    _running.append(pool)
+    try:
+        futures = [pool.submit(fn, job) for job in jobs]  # (map would cancel them on exit)
+        results = []
+        for future in futures:
+            results.append(future.result())
+            bar.update()
+    except BaseException:
+        _terminate(pool)
+        pool.shutdown(wait=True)
+        raise
+    finally:
+        _running.remove(pool)
+    pool.shutdown(wait=True)
+    return results
 
 
 def _on_dask(fn: Callable[[J], R], jobs: Sequence[J], address: str, bar: Any) -> list[R]:

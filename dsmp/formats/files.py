@@ -237,6 +237,20 @@ def check_output_dir(path: str | Path, inputs: Iterable[str | Path] = (),
     return out
 
 
+_temporaries: set[Path] = set()  # of the outputs being written now, for remove_temporaries
+
+
+def remove_temporaries() -> None:
+    """Delete the temporaries of every output being written (Ctrl-C: nothing half-written
+    stays behind)."""
+    for tmp in list(_temporaries):
+        with contextlib.suppress(OSError):
+            if tmp.is_dir():
+                shutil.rmtree(tmp, ignore_errors=True)
+            else:
+                tmp.unlink()
+
+
 def _temporary_prefix(out: Path) -> str:
     return f".{out.name}."
 
@@ -319,6 +333,7 @@ def atomic_output(path: str | Path, replace: bool = True) -> Iterator[Path]:
         raise write_error(exc, out) from None
     os.close(fd)
     tmp_path = Path(tmp)
+    _temporaries.add(tmp_path)
     try:
         yield tmp_path
         os.chmod(tmp_path, 0o666 & ~_UMASK)  # mkstemp makes 0600: give the usual mode
@@ -329,6 +344,8 @@ def atomic_output(path: str | Path, replace: bool = True) -> Iterator[Path]:
         if isinstance(exc, OSError) and exc.errno in WRITE_ERRNOS:
             raise write_error(exc, out) from None
         raise
+    finally:
+        _temporaries.discard(tmp_path)
 
 
 @contextlib.contextmanager
@@ -346,6 +363,7 @@ def atomic_directory(path: str | Path, replace: bool = True) -> Iterator[Path]:
                                          suffix=".tmp", dir=out.parent or "."))
     except OSError as exc:
         raise write_error(exc, out) from None
+    _temporaries.add(tmp_path)
     try:
         yield tmp_path
         os.chmod(tmp_path, 0o777 & ~_UMASK)
@@ -364,6 +382,8 @@ def atomic_directory(path: str | Path, replace: bool = True) -> Iterator[Path]:
         shutil.rmtree(tmp_path, ignore_errors=True)
         _raise_for_folder(exc, tmp_path, out)
         raise
+    finally:
+        _temporaries.discard(tmp_path)
 
 
 def write_bytes(path: Path, data: bytes) -> None:
@@ -388,6 +408,7 @@ def staged_files(path: str | Path, replace: bool = False) -> Iterator[Path]:
                                       suffix=".tmp", dir=parent))
     except OSError as exc:
         raise write_error(exc, out) from None
+    _temporaries.add(stage)
     try:
         yield stage
         os.chmod(stage, 0o777 & ~_UMASK)
@@ -401,6 +422,8 @@ def staged_files(path: str | Path, replace: bool = False) -> Iterator[Path]:
         shutil.rmtree(stage, ignore_errors=True)
         _raise_for_folder(exc, stage, out)
         raise
+    finally:
+        _temporaries.discard(stage)
 
 
 def _raise_for_folder(exc: BaseException, tmp: Path, out: Path) -> None:

@@ -1,0 +1,63 @@
+"""Ctrl-C (SIGINT to the process group, as a terminal sends it) stops a two-process sweep at
+once: one ``error:`` line, a non-zero exit, no worker left running, nothing written."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from tests.test_bad_inputs import CORPUS
+
+MODEL = CORPUS / "good" / "model.h5"
+STOP_S = 5.0
+
+
+def _interrupt_when_working(argv: list[str], cwd: Path) -> tuple[int, str, float, list[int]]:
+    """Run ``dsmp argv``, SIGINT its group once two workers run; the exit code, stderr, the
+    seconds it took to stop and the workers' pids."""
+    proc = subprocess.Popen([sys.executable, "-m", "dsmp", *argv], cwd=cwd,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    try:
+        parent = psutil.Process(proc.pid)
+        deadline = time.monotonic() + 120
+        workers: list[psutil.Process] = []
+        while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
+            workers = [c for c in parent.children(recursive=True)
+                       if "resource_tracker" not in " ".join(c.cmdline())]
+            time.sleep(0.2)
+        assert proc.poll() is None and len(workers) >= 2, "the sweep never ran two workers"
+        time.sleep(1.0)  # into the rollouts
+        started = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        return proc.returncode, err.decode(), time.monotonic() - started, [w.pid for w in
+                                                                             workers]
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+
+
+@pytest.mark.parametrize("argv", [
+    ["reproduce", str(MODEL), "--robot", "none", "--starts", "400", "--jobs", "2", "-o",
+     "out/sweep"],
+], ids=["reproduce-sweep"])
+def test_sigint_stops_a_two_process_sweep(argv: list[str], tmp_path: Path) -> None:
+    (tmp_path / "out").mkdir()
+    code, err, seconds, workers = _interrupt_when_working(argv, tmp_path)
+    assert seconds < STOP_S, f"took {seconds:.1f} s to stop"
+    assert code != 0
+    assert err.count("\n") == 1 and err.startswith("error: interrupted"), err
+    assert "Traceback" not in err
+    assert list((tmp_path / "out").iterdir()) == [], "something was written"
+    time.sleep(0.5)
+    assert not [p for p in workers if psutil.pid_exists(p)
+                and psutil.Process(p).status() != psutil.STATUS_ZOMBIE], "a worker still runs"
