@@ -6,12 +6,13 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 DSMP   := $(BIN)/dsmp
 STAMP  := $(VENV)/.installed-stamp
+CONSTRAINTS := constraints.txt
 OUT    := out
 SEED   := 1
 SOURCES := $(wildcard dsmp/*.py dsmp/*/*.py)
 
 .PHONY: setup demo test lint docs bench bench-lasa bench-reproduce bench-robottasks soak clean \
-	sample-data help
+	sample-data constraints help
 .DELETE_ON_ERROR:
 
 help:
@@ -22,12 +23,14 @@ help:
 	@echo "make bench-reproduce  20 region starts x 6 arms x perturbation types and motor lag (~1 min)"
 	@echo "make bench-robottasks  imitation of real demonstrations (RoboTasks9; ROBOTTASKS=folder)"
 	@echo "make soak    400 random-perturbation rollouts on each of 6 arms, must all be clean (~6 min)"
+	@echo "make constraints  re-resolve the pinned versions ($(CONSTRAINTS)) in a fresh venv"
 	@echo "make clean   remove $(OUT)/ and the virtual environment"
 
-$(STAMP): pyproject.toml
+# the versions tested: every install of the project's environment is pinned by $(CONSTRAINTS)
+$(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e '.[dev]'
 	$(BIN)/dsmp compile
 	touch $@
 
@@ -106,7 +109,7 @@ test: $(STAMP) lint
 
 BENCH_STAMP := $(VENV)/.bench-stamp
 $(BENCH_STAMP): $(STAMP)
-	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'
+	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e '.[dev,bench]'
 	touch $@
 
 bench: $(BENCH_STAMP) $(OUT)/katana_brick/model.h5 $(OUT)/hoap3_grasp/model.h5
@@ -129,6 +132,18 @@ bench-reproduce: $(STAMP) $(OUT)/katana_brick/model.h5 $(OUT)/hoap3_grasp/model.
 
 soak: $(STAMP)
 	$(BIN)/python bench/soak.py --rollouts 400 --duration 3 --output bench/soak.json
+
+# re-resolve the newest versions pyproject.toml allows, in a fresh temporary venv, and pin them
+# (then run make test on them before committing the new file)
+constraints:
+	tmp=$$(mktemp -d) && trap 'rm -rf "$$tmp"' EXIT && \
+	$(PYTHON) -m venv "$$tmp/venv" && \
+	"$$tmp/venv/bin/python" -m pip install --quiet --upgrade pip && \
+	"$$tmp/venv/bin/python" -m pip install --quiet -e '.[dev,bench]' && \
+	{ printf '# The exact versions dsmp is tested with (make setup installs with them: pip install -c).\n# pyproject.toml keeps loose lower bounds for users; refresh this file with make constraints.\n'; \
+	  "$$tmp/venv/bin/python" -m pip freeze --all --exclude-editable | grep -v '^pip=='; } \
+	  > "$$tmp/constraints.txt" && \
+	mv "$$tmp/constraints.txt" $(CONSTRAINTS)
 
 clean:
 	rm -rf $(OUT) $(VENV)
