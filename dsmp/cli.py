@@ -858,6 +858,9 @@ def report(folders: tuple[str, ...], output: str, title: str, force: bool) -> No
     from dsmp.formats.files import atomic_output, check_output_path, write_bytes
     from dsmp.report import build_report, report_inputs
 
+    if any(not f.strip() for f in folders):
+        raise DsmpError("an empty name is not a task folder; give the path of one (e.g. "
+                        "out/katana_brick)")
     check_output_path(output, report_inputs([Path(f) for f in folders]), force)
     page = build_report([Path(f) for f in folders], title)
     with atomic_output(output, replace=force) as tmp:
@@ -955,10 +958,15 @@ def compile_command() -> None:
     """Compile the control kernels now, once after installing (make setup does it), so that
     no later command waits for the compiler (about a minute here; cached on disk).
     """
+    from dsmp import numba_cache
     from dsmp.compile import compile_kernels
 
     cached = kernels_cached()
     seconds = compile_kernels()
+    if not numba_cache.cached:
+        click.echo(f"dsmp's kernels compiled ({seconds:.1f} s) but not cached: no writable "
+                   "cache folder (see the warning above)", err=True)
+        return
     state = "were already cached" if cached else "compiled and cached"
     click.echo(f"dsmp's kernels {state} ({seconds:.1f} s); later runs start without "
                "compiling", err=True)

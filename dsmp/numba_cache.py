@@ -17,6 +17,7 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent
 KERNEL_FOLDERS = ("sim", "control", "learn", "robots")  # the folders of cache=True modules
+cached = True  # False once configure found no writable folder (the kernels compile each run)
 WARNED = "DSMP_NUMBA_CACHE_WARNED"  # set once warned, so worker processes stay quiet
 WARNING = ("warning: no writable folder for numba's cache (NUMBA_CACHE_DIR, the dsmp package, "
            "{user}): the kernels are compiled in every run (about a minute); set "
@@ -58,6 +59,7 @@ def choose(env: dict[str, str] | os._Environ[str] = os.environ,
 def configure() -> None:
     """Apply :func:`choose` to this process (and the workers it starts) before numba
     declares any kernel."""
+    global cached
     choice = choose()
     if choice == PACKAGE:
         os.environ.pop("NUMBA_CACHE_DIR", None)  # numba's default: beside the code
@@ -65,6 +67,7 @@ def configure() -> None:
         os.environ["NUMBA_CACHE_DIR"] = str(choice)
     else:
         os.environ.pop("NUMBA_CACHE_DIR", None)
+        cached = False
         _disable_cache()
         if not os.environ.get(WARNED):
             os.environ[WARNED] = "1"

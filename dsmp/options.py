@@ -55,6 +55,8 @@ class Output(click.Path):
     def convert(self, value: Any, param: click.Parameter | None,
                 ctx: click.Context | None) -> str:
         text = str(value)
+        if not text.strip():
+            self.fail("empty; give a path", param, ctx)
         if text == "-":
             if self.stream:
                 return text

@@ -80,16 +80,16 @@ def read_input_bytes(path: str | Path, what: str = "a file",
     p = regular_input(path, what)
     try:
         with open(p, "rb") as f:
-            data = f.read() if max_bytes is None else read_stream(f, str(path), max_bytes)
+            if max_bytes is None:
+                return f.read()
+            return read_stream(f, str(path), max_bytes,
+                               f"is larger than {_size(max_bytes)}, more than {what} dsmp "
+                               "reads holds; give the right file (or split it)")
     except OSError as exc:
         raise DsmpError(f"cannot read ({exc.strerror or exc})", path) from None
     except MemoryError:
         raise DsmpError("does not fit in the memory available; give a smaller file",
                         path) from None
-    if max_bytes is not None and len(data) > max_bytes:
-        raise DsmpError(f"is larger than {_size(max_bytes)}, more than {what} dsmp reads "
-                        "holds; give the right file (or split it)", path)
-    return data
 
 
 STDIN_NAME = "<stdin>"  # how an input given as '-' is named in messages and provenance
@@ -97,26 +97,29 @@ MAX_STDIN_BYTES = 1 * 2**30  # a CSV piped in; a larger one is a file's job
 STREAM_CHUNK = 1 << 20  # streams are read in bounded chunks, never the whole limit at once
 
 
-def read_stream(stream: BinaryIO, name: str, max_bytes: int) -> bytes:
-    """At most ``max_bytes + 1`` bytes of ``stream`` (one more than allowed tells the caller
-    it is too long), read in :data:`STREAM_CHUNK` pieces: memory grows with what arrives,
-    never with the limit.  Running out of memory on the way is one line."""
+def read_stream(stream: BinaryIO, name: str, max_bytes: int, too_large: str) -> bytes:
+    """All of ``stream``, read in :data:`STREAM_CHUNK` pieces (memory grows with what
+    arrives, never with the limit); more than ``max_bytes`` is the line ``too_large``, and
+    so is running out of memory on the way."""
     chunks: list[bytes] = []
     size = 0
     try:
-        while size <= max_bytes:
+        while True:
             chunk = stream.read(min(STREAM_CHUNK, max_bytes + 1 - size))
             if not chunk:
+                return b"".join(chunks)
+            size += len(chunk)
+            if size > max_bytes:
                 break
             chunks.append(chunk)
-            size += len(chunk)
-        return b"".join(chunks)
     except MemoryError:
         chunks.clear()
         raise DsmpError(f"does not fit in the memory available ({_size(size)} read); give "
                         "smaller data", name) from None
     except OSError as exc:
         raise DsmpError(f"cannot read ({exc.strerror or exc})", name) from None
+    chunks.clear()
+    raise DsmpError(too_large, name)
 
 
 def read_stdin_bytes(what: str = "a file", max_bytes: int = MAX_STDIN_BYTES) -> bytes:
@@ -127,11 +130,8 @@ def read_stdin_bytes(what: str = "a file", max_bytes: int = MAX_STDIN_BYTES) -> 
     if sys.stdin is None or sys.stdin.isatty():
         raise DsmpError(f"'-' reads {what} from standard input, which is a terminal; pipe or "
                         "redirect one in (dsmp ingest - < demo.csv)", STDIN_NAME)
-    data = read_stream(sys.stdin.buffer, STDIN_NAME, max_bytes)
-    if len(data) > max_bytes:
-        raise DsmpError(f"is larger than {_size(max_bytes)}; give the data as a file",
-                        STDIN_NAME)
-    return data
+    return read_stream(sys.stdin.buffer, STDIN_NAME, max_bytes,
+                       f"is larger than {_size(max_bytes)}; give the data as a file")
 
 
 def _size(n: int) -> str:
