@@ -26,6 +26,7 @@ from dsmp.validation import (
     check_ingest_setting,
     check_order,
     printable,
+    printable_strings,
 )
 
 ROBOT_URDF_OPTION = click.option(
@@ -204,8 +205,8 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
                    f"{dist.max() * 1000:.1f} mm and {math.degrees(angle.max()):.1f} degrees "
                    "from their mean (the model's reference target); dsmp inspect shows each",
                    err=True)
-    click.echo(f"wrote {output}: {len(demos)} demonstrations, {dataset.n_samples} samples",
-               err=True)
+    click.echo(f"wrote {printable(output)}: {len(demos)} demonstrations, "
+               f"{dataset.n_samples} samples", err=True)
 
 
 def _components(value: str) -> int | None:
@@ -333,7 +334,7 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
              f"({ds.stability})" for ds in policy.systems]
     if policy.coupling is not None:
         parts.append("orientation coupled to position")
-    click.echo(f"wrote {output}: {', '.join(parts)}", err=True)
+    click.echo(f"wrote {printable(output)}: {', '.join(parts)}", err=True)
 
 
 @cli.command()
@@ -353,7 +354,7 @@ def inspect(files: tuple[str, ...], fmt: str, as_json: bool) -> None:
         shown = summaries[0] if len(summaries) == 1 else summaries
         click.echo(dumps(shown))
     else:
-        click.echo("\n\n".join(render_text(s) for s in summaries))
+        click.echo("\n\n".join(render_text(printable_strings(s)) for s in summaries))
 
 
 @cli.command()
@@ -427,7 +428,7 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
                                               robot_urdf)
         text = evaluation.format_json(report)
         printed = {"json": text.rstrip("\n"), "csv": evaluation.format_csv(report).rstrip("\n"),
-                   "table": evaluation.format_table(report).rstrip("\n")}[fmt]
+                   "table": evaluation.format_table(printable_strings(report)).rstrip("\n")}[fmt]
         failed = report["aggregate"]["count"] - report["aggregate"]["successes"]
         failure = (f"{failed} of {report['aggregate']['count']} rollouts missed "
                    f"{pos_tol * 1000:g} mm / {ori_tol:g} deg")
@@ -725,7 +726,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             (folder / "summary.json").write_text(dumps(report) + "\n", encoding="utf-8")
         if fmt == "json":
             click.echo(dumps(report))
-        click.echo(f"wrote {output}/: {converged} of {n_starts} rollouts converged, "
+        click.echo(f"wrote {printable(output)}/: {converged} of {n_starts} rollouts converged, "
                    f"{report['joint_limit_violations']} limit violations, "
                    f"{report['qp_failures']} QP fallbacks", err=True)
         if converged < n_starts:
@@ -733,7 +734,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                        err=True)
             for r in results:
                 if not r["converged"]:
-                    click.echo(f"  {r['file']}: {describe_outcome(r)}", err=True)
+                    click.echo(printable(f"  {r['file']}: {describe_outcome(r)}"), err=True)
         if require_success and converged < n_starts:
             raise DsmpError(f"{n_starts - converged} of {n_starts} rollouts did not converge "
                             f"to {pos_tol * 1000:g} mm / {ori_tol:g} deg within {duration:g} s "
@@ -747,7 +748,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     state = (f"converged in {result['duration_s']:.2f} s" if result["converged"] else
              f"did not converge in {result['duration_s']:.2f} s ({describe_outcome(result)})")
     click.echo(
-        f"wrote {output}: {state}, final error "
+        f"wrote {printable(output)}: {state}, final error "
         f"{result['final_position_error_m'] * 1000:.2f} mm / "
         f"{result['final_orientation_error_deg']:.2f} deg, {result['qp_failures']} QP "
         f"fallbacks, {result['joint_limit_violations']} limit violations", err=True)
@@ -839,8 +840,8 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
             for name, draw in plan:
                 written.append(out / draw(stage / name).name)
                 progress.tick()
-    click.echo(f"wrote {len(written)} figures to {out}/: "
-               + ", ".join(p.name for p in written), err=True)
+    click.echo(printable(f"wrote {len(written)} figures to {out}/: "
+                         + ", ".join(p.name for p in written)), err=True)
 
 
 @cli.command()
@@ -865,7 +866,7 @@ def report(folders: tuple[str, ...], output: str, title: str, force: bool) -> No
     page = build_report([Path(f) for f in folders], title)
     with atomic_output(output, replace=force) as tmp:
         write_bytes(tmp, page.encode("utf-8"))
-    click.echo(f"wrote {output} ({len(page) // 1024} KiB)", err=True)
+    click.echo(f"wrote {printable(output)} ({len(page) // 1024} KiB)", err=True)
 
 
 @cli.command()

@@ -207,6 +207,18 @@ def printable(text: str) -> str:
     return "".join(out)
 
 
+def printable_strings(value: Any) -> Any:
+    """A copy of ``value`` (dicts, lists, strings) with every string :func:`printable`: the
+    data of a table for a terminal, so no name in it can add lines or control the terminal."""
+    if isinstance(value, str):
+        return printable(value)
+    if isinstance(value, dict):
+        return {k: printable_strings(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [printable_strings(v) for v in value]
+    return value
+
+
 def decoded(text: str) -> str:
     """``text`` with bytes of a non-UTF-8 argument (surrogate-escaped) as U+FFFD."""
     return text.encode("utf-8", "surrogateescape").decode("utf-8", "replace")

@@ -144,3 +144,16 @@ def test_stdin_is_read_in_bounded_chunks_under_a_memory_cap(tmp_path: Path,
         assert done.returncode == 1 and err.count("\n") == 1, err
         assert err.startswith("error: <stdin>: ") and "Traceback" not in err
         assert not (tmp_path / "dataset.h5").exists()
+
+
+def test_control_characters_in_file_names_are_escaped_in_tables(tmp_path: Path) -> None:
+    """A rollout whose name holds an escape sequence and a line break: the evaluate and
+    inspect tables show it escaped, one line per row."""
+    name = "a\x1b[31m\nforged.h5"
+    shutil.copyfile(GOOD / "rollout.h5", tmp_path / name)
+    for argv in (["evaluate", name], ["inspect", name]):
+        done = dsmp(argv, tmp_path)
+        assert done.returncode == 0, done.stderr.decode()
+        text = done.stdout.decode()
+        assert "\x1b" not in text and "\nforged" not in text, text
+        assert "a\\x1b[31m\\nforged.h5" in text

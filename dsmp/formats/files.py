@@ -58,6 +58,9 @@ def regular_input(path: str | Path, what: str = "a file") -> Path:
     """
     if not str(path).strip():
         raise DsmpError(f"an empty name is not {what}; give the path of one")
+    if str(path) == "-":
+        raise DsmpError(f"'-' (standard input) is read by dsmp ingest only; give the path of "
+                        f"{what}")
     p = Path(path)
     try:
         mode = os.stat(p).st_mode
