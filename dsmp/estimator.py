@@ -27,7 +27,6 @@ from typing import Any
 import numpy as np
 from sklearn.base import BaseEstimator
 
-from dsmp.errors import DsmpError
 from dsmp.rotations import Array, quat_to_matrix
 from dsmp.validation import (
     COUPLINGS,
@@ -120,13 +119,14 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
         policy = self._fitted()
         x = np.atleast_2d(np.asarray(X, float))
         if x.ndim != 2 or x.shape[1] not in (3, 7) or not np.all(np.isfinite(x)):
-            raise ValueError("predict takes finite world positions (M, 3) or poses "
+            raise InvalidArgument("X: predict takes finite world positions (M, 3) or poses "
                              "[x, y, z, qw, qx, qy, qz] (M, 7)")
         if x.shape[1] == 7:
             if self.model_.orientation is None:
-                raise ValueError("this model has no orientation DS: predict positions (M, 3)")
+                raise InvalidArgument("X: this model has no orientation DS: predict positions "
+                                      "(M, 3)")
             if np.any(np.linalg.norm(x[:, 3:], axis=1) < 1e-9):
-                raise ValueError("a pose's quaternion is zero")
+                raise InvalidArgument("X: a pose's quaternion is zero")
             out = np.empty((len(x), 6))
             for i, row in enumerate(x):
                 policy.reset()  # each pose on its own: no quaternion-sign history
@@ -156,27 +156,30 @@ def _raw_demonstrations(X: Sequence[Array], t: Sequence[Array] | None,
     from dsmp.formats.demo_csv import RawDemonstration
 
     if (t is None) == (dt is None):
-        raise DsmpError("give the sample times: t (one vector per demonstration) or dt")
+        raise InvalidArgument("t, dt: give the sample times: t (one vector per demonstration) "
+                              "or dt")
     if len(X) == 0:
-        raise DsmpError("no demonstrations given")
+        raise InvalidArgument("X: no demonstrations given")
     raws = []
     for i, demo in enumerate(X):
         a = np.asarray(demo, float)
         if a.ndim != 2 or a.shape[1] not in (3, 7) or len(a) < 5:
-            raise DsmpError(f"demonstration {i} has shape {a.shape}; give (N, 3) positions or "
-                            "(N, 7) poses [x, y, z, qw, qx, qy, qz] with N >= 5")
+            raise InvalidArgument(f"X: demonstration {i} has shape {a.shape}; give (N, 3) "
+                                  "positions or (N, 7) poses [x, y, z, qw, qx, qy, qz] with "
+                                  "N >= 5")
         if not np.all(np.isfinite(a)):
-            raise DsmpError(f"demonstration {i} holds NaN or infinite values")
+            raise InvalidArgument(f"X: demonstration {i} holds NaN or infinite values")
         times = (np.arange(len(a)) * check_number(dt, "dt", Interval(0.0, 1e4, open_low=True))
                  if t is None else np.asarray(t[i], float))
         if times.shape != (len(a),) or not np.all(np.diff(times) > 0):
-            raise DsmpError(f"demonstration {i}: its times must be {len(a)} increasing values")
+            raise InvalidArgument(f"t: demonstration {i}: its times must be {len(a)} increasing "
+                                  "values")
         quat = None
         if a.shape[1] == 7:
             norms = np.linalg.norm(a[:, 3:], axis=1)
             if np.any(np.abs(norms - 1.0) > 0.01):
-                raise DsmpError(f"demonstration {i}: the quaternions are not unit "
-                                f"(norms {norms.min():.3g} to {norms.max():.3g})")
+                raise InvalidArgument(f"X: demonstration {i}: the quaternions are not unit "
+                                      f"(norms {norms.min():.3g} to {norms.max():.3g})")
             quat = a[:, 3:] / norms[:, None]
         raws.append(RawDemonstration(
             source="arrays", demo_id=str(i + 1), rows=(0, len(a) - 1), t=times - times[0],

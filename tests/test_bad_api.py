@@ -24,6 +24,11 @@ def _controller() -> dsmp.Controller:
     return dsmp.Controller(dsmp.load_policy(MODEL), robot="ur5")
 
 
+@cache
+def _fitted() -> dsmp.MotionLearner:
+    return dsmp.MotionLearner(components=2, stability="global").fit(_demos(), dt=0.01)
+
+
 def _value(value: Any) -> Any:
     """A case's value: ``"nan:nq"`` and the like become arrays of the arm's sizes."""
     if isinstance(value, str) and value.split(":")[-1] in ("nq", "nv"):
@@ -46,6 +51,10 @@ def _call(call: str, kwargs: dict[str, Any]) -> Any:
         return dsmp.MotionLearner().set_params(**kwargs).fit(_demos(), dt=0.01)
     if call == "fit":
         return dsmp.MotionLearner().fit(_demos(), **kwargs)
+    if call == "fit_arrays":
+        return dsmp.MotionLearner().fit(**kwargs)
+    if call == "predict":
+        return _fitted().predict(**kwargs)
     if call in ("twist", "set_target"):
         return getattr(dsmp.load_policy(MODEL), call)(**kwargs)
     if call == "Controller":
