@@ -46,12 +46,19 @@ def _interrupt_when_working(argv: list[str], cwd: Path) -> tuple[int, str, float
             proc.communicate()
 
 
+ROLLOUTS = 1500  # links to one rollout file: evaluate's sweep over them lasts ~15 s
+
+
 @pytest.mark.parametrize("argv", [
     ["reproduce", str(MODEL), "--robot", "none", "--starts", "400", "--jobs", "2", "-o",
      "out/sweep"],
-], ids=["reproduce-sweep"])
+    ["evaluate", *(f"r{i}.h5" for i in range(ROLLOUTS)), "--dataset",
+     str(CORPUS / "good" / "dataset.h5"), "--jobs", "2", "-o", "out/metrics.json"],
+], ids=["reproduce-sweep", "evaluate-rollouts"])
 def test_sigint_stops_a_two_process_sweep(argv: list[str], tmp_path: Path) -> None:
     (tmp_path / "out").mkdir()
+    for i in range(ROLLOUTS):
+        (tmp_path / f"r{i}.h5").symlink_to(CORPUS / "good" / "rollout.h5")
     code, err, seconds, workers = _interrupt_when_working(argv, tmp_path)
     assert seconds < STOP_S, f"took {seconds:.1f} s to stop"
     assert code != 0
