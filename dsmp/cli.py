@@ -330,8 +330,7 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
         "reference_target": policy.provenance["reference_target"],
     }
     write_model(output, policy, replace=force)
-    parts = [f"{ds.name} K={ds.info.get('n_components', ds.gmr.n_components)} "
-             f"({ds.stability})" for ds in policy.systems]
+    parts = [f"{ds.name} K = {ds.components_label} ({ds.stability})" for ds in policy.systems]
     if policy.coupling is not None:
         parts.append("orientation coupled to position")
     click.echo(f"wrote {printable(output)}: {', '.join(parts)}", err=True)
@@ -360,7 +359,12 @@ def inspect(files: tuple[str, ...], fmt: str, as_json: bool) -> None:
 @cli.command()
 @click.argument("rollout_files", nargs=-1, metavar="[ROLLOUT.h5...]")
 @click.option("--dataset", "dataset_file", default=None, type=opt.Given(), metavar="DATASET.h5",
-              help="Compare the rollouts with these demonstrations (DTW, e_dot, RMSE).")
+              help="Compare the rollouts with these demonstrations: mean distance (mm, deg) "
+                   "from the nearest, time over its duration, velocity RMSE, e_dot.")
+@click.option("--held-out", "held_out_file", default=None, type=opt.Given(), metavar="DATASET.h5",
+              help="Demonstrations kept out of the fit (ingested alone): each rollout is "
+                   "also measured against the one starting nearest it, over the demo-to-demo "
+                   "floor.")
 @click.option("--model", "model_file", default=None, type=opt.Given(), metavar="MODEL.h5",
               help="Without rollouts: the model's region of applicability.")
 @click.option("--region", "factor", default=2.0, show_default=True, type=opt.positive(1000.0),
@@ -391,11 +395,11 @@ def inspect(files: tuple[str, ...], fmt: str, as_json: bool) -> None:
               callback=_dask_address,
               help="Evaluate on this Dask scheduler (the workers must see the files).")
 @force_option
-def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: str | None,
-             factor: float, starts: int, seed: int, time_budget: float | None, pos_tol: float,
-             ori_tol: float, fmt: str, output: str | None, require_success: bool,
-             robot_urdf: str | None, n_jobs: int | None, dask_address: str | None,
-             force: bool) -> None:
+def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None,
+             held_out_file: str | None, model_file: str | None, factor: float, starts: int,
+             seed: int, time_budget: float | None, pos_tol: float, ori_tol: float, fmt: str,
+             output: str | None, require_success: bool, robot_urdf: str | None,
+             n_jobs: int | None, dask_address: str | None, force: bool) -> None:
     """Metrics of rollouts, or the region of applicability of a model.
 
     \b
@@ -410,7 +414,8 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
                         "both; run dsmp evaluate once for each")
     if not rollout_files and not model_file:
         raise DsmpError("give rollout files (ROLLOUT.h5...) or --model MODEL.h5")
-    inputs = [*rollout_files, *(f for f in (dataset_file, model_file, robot_urdf) if f)]
+    inputs = [*rollout_files,
+              *(f for f in (dataset_file, held_out_file, model_file, robot_urdf) if f)]
     to_stdout = output == "-"
     if to_stdout:
         output, fmt = None, "json"
@@ -425,7 +430,7 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
         jobs = min(n_jobs or default_jobs(), len(rollout_files))
         report = evaluation.evaluate_rollouts(list(rollout_files), dataset_file, pos_tol,
                                               math.radians(ori_tol), jobs, dask_address,
-                                              robot_urdf)
+                                              robot_urdf, held_out_file)
         text = evaluation.format_json(report)
         printed = {"json": text.rstrip("\n"), "csv": evaluation.format_csv(report).rstrip("\n"),
                    "table": evaluation.format_table(printable_strings(report)).rstrip("\n")}[fmt]
@@ -456,18 +461,38 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None, model_fil
             write_bytes(tmp, text.encode("utf-8"))
     if fmt == "table" or not output:
         click.echo(printed)
+    else:  # the JSON went to the file: say so (and what it holds) in one line
+        count = report["aggregate"]["count"] if rollout_files else len(report["region"])
+        what = ("rollout", "rollouts") if rollout_files else ("region study", "region studies")
+        click.echo(f"wrote {output}: {count} {what[count != 1]}", err=True)
     if require_success and failed:
         raise DsmpError(failure)
 
 
+def _region_unit(representation: str) -> tuple[str, float]:
+    """The unit the region table shows a DS's state distances in, and its scale from SI."""
+    if representation.startswith("cartesian"):
+        return "mm", 1e3
+    if representation == "rotvec":
+        return "deg", 180.0 / math.pi
+    return "state", 1.0  # axis-angle [s; phi]: a unit axis and an angle, no one unit
+
+
 def _region_table(results: list[dict[str, Any]]) -> str:
+    """The region study, each distance in its DS's unit (mm or deg)."""
     lines = [f"{'system':<12} {'state':<10} {'stability':<9} {'region':>6} {'starts':>6} "
-             f"{'reached':>8} {'median final':>12} {'max final':>10} {'tolerance':>9}"]
+             f"{'reached':>8} {'median final':>14} {'max final':>14} {'tolerance':>14}"]
     for r in results:
         fd = r["final_distance"]
+        unit, scale = _region_unit(str(r["representation"]))
+
+        def cell(value: float, unit: str = unit, scale: float = scale) -> str:
+            return f"{value * scale:.3g} {unit}"
+
         lines.append(f"{r['system']:<12} {r['representation']:<10} {r['stability']:<9} "
                      f"{r['factor']:>5.1f}x {r['starts']:>6} {r['reached_fraction']:>8.1%} "
-                     f"{fd['median']:>12.3g} {fd['max']:>10.3g} {r['tolerance']:>9.3g}")
+                     f"{cell(fd['median']):>14} {cell(fd['max']):>14} "
+                     f"{cell(r['tolerance']):>14}")
     return "\n".join(lines)
 
 
@@ -545,6 +570,10 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
 @click.option("--position-only", is_flag=True, help="Control the position only.")
 @click.option("--starts", "n_starts", default=None, type=opt.count(1, opt.MAX_STARTS),
               help="Reproduce from N seeded starts in the --region box; -o is then a directory.")
+@click.option("--starts-from", "starts_from", default=None, type=opt.Given(),
+              metavar="DATASET.h5",
+              help="Reproduce from the first pose of each demonstration in this dataset (e.g. "
+                   "ones held out of the fit, for evaluate --held-out); -o is then a directory.")
 @click.option("--region", "factor", default=2.0, show_default=True, type=opt.positive(1000.0),
               help="With --starts: scale of the demonstrations' bounding box.")
 @click.option("--jobs", "n_jobs", default=None, type=opt.count(1, opt.MAX_JOBS),
@@ -560,8 +589,9 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
               require_success: bool, fmt: str, scenario: str | None, perturb: str | None,
               seed: int, ik: str,
               coupling: str, qp_solver: str, motor_lag: float, recovery: str,
-              position_only: bool, n_starts: int | None, factor: float, n_jobs: int | None,
-              dask_address: str | None, force: bool) -> None:
+              position_only: bool, n_starts: int | None, starts_from: str | None,
+              factor: float, n_jobs: int | None, dask_address: str | None,
+              force: bool) -> None:
     """Closed-loop reproduction on a robot arm (Table I) with optional perturbations.
 
     Example: dsmp reproduce out/katana_brick/model.h5 --robot katana -o out/katana_brick/rollout.h5
@@ -575,12 +605,17 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     from dsmp.sim import reproduce as rp
     from dsmp.sim.loop import LoopOptions, run, summary
 
-    if n_starts is None:
-        check_output_path(output, [model_file, *(f for f in (scenario, robot) if f)], force)
+    sweep = n_starts is not None or starts_from is not None
+    inputs = [model_file, *(f for f in (scenario, robot, starts_from) if f)]
+    if not sweep:
+        check_output_path(output, inputs, force)
         if n_jobs is not None or dask_address:
             raise DsmpError("--jobs and --dask parallelise a sweep; give --starts N")
     else:
         out_dir = Path(output)
+        if n_starts is not None and starts_from is not None:
+            raise DsmpError("give --starts N (region starts) or --starts-from DATASET.h5 "
+                            "(the demonstrations' starts), not both")
         if start_q or start_pose:
             raise DsmpError("give --starts or a single start (--start-q/--start-pose), not both")
         if not out_dir.parent.exists():
@@ -588,7 +623,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                             f"first (mkdir -p {out_dir.parent})", out_dir)
         if out_dir.exists() and not out_dir.is_dir():
             raise DsmpError("exists and is not a directory; --starts writes a directory", out_dir)
-        check_output_dir(out_dir, [model_file, *(f for f in (scenario, robot) if f)])
+        check_output_dir(out_dir, inputs)
         if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
             raise DsmpError(f"exists; {REPLACE_HINT}", out_dir)
     auto_duration = duration_text.strip().lower() == "auto"
@@ -615,9 +650,12 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             raise DsmpError(f"unknown --qp-solver '{qp_solver}'; give active-set, osqp or one "
                             f"of qpsolvers': {', '.join(qpsolvers.available_solvers)}")
     rp.check_control_period(policy, dt, model_file)
-    if policy.position is None or policy.position.dim != 3:
-        raise DsmpError("has no 3-D position DS; reproduce needs one (fit a 3-D dataset)",
-                        model_file)
+    if policy.position is None or policy.position.dim not in (2, 3):
+        raise DsmpError("has no position DS; reproduce needs one (fit a dataset with "
+                        "positions, x,y,z or planar x,y)", model_file)
+    planar = policy.position.dim == 2
+    if planar and policy.orientation is None:
+        position_only = True  # the plane's task has no orientation to control
     if policy.orientation is None and not position_only:
         raise DsmpError("has no orientation DS; to control the position only, pass "
                         "--position-only (or fit a dataset with orientation)", model_file)
@@ -638,8 +676,19 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     else:
         q_target = rp.check_reachable(kin, tp, tq if use_orientation else None,
                                       "the target pose", rng,
-                                      source=None if target_pose else model_file)
-    if n_starts is not None:
+                                      source=None if target_pose else model_file,
+                                      full_pose=True)
+    start_demos: list[str] = []
+    if starts_from is not None:
+        from dsmp.formats.dataset import read_dataset
+
+        shown = read_dataset(starts_from)
+        starts = rp.demonstration_start_configurations(kin, shown, tp, tq, seed,
+                                                       use_orientation, q_seed=q_target)
+        start_demos = [d.name for d in shown.demos]
+        n_starts = len(starts)
+        q0 = starts[0]
+    elif n_starts is not None:
         starts = rp.region_start_configurations(kin, policy, tp, tq, n_starts, factor, seed,
                                                 use_orientation, q_seed=q_target)
         q0 = starts[0]
@@ -650,8 +699,12 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             sp, sq = pose_given
         else:
             sp, sq = rp.to_world(tp, tq, *rp.relative_start(policy))
-        q0 = rp.check_reachable(kin, sp, sq if use_orientation else None, "the start pose", rng,
-                                q_target, source=None if start_pose else model_file)
+        fix = ("give another --start-pose or --start-q, or use another robot"
+               if target_pose == "auto" else None)
+        q0 = rp.check_reachable(kin, sp, sq if use_orientation else None, "the start pose",
+                                rp.search_rng(seed, rp.POSE_SEARCH),
+                                q_target, source=None if start_pose else model_file,
+                                **({"fix": fix} if fix else {}))
     loaded = None
     if scenario:
         from dsmp.samples import resolve_scenario
@@ -681,6 +734,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         attrs = {
             "robot": robot, "ee_frame": frame, "dt": dt, "ik": ik, "coupling": coupling,
             "qp_solver": qp_solver, "motor_lag": motor_lag, "position_only": position_only,
+            "planar": planar,
             "recovery": recovery,
             "position_tolerance": options.position_tolerance,
             "orientation_tolerance": options.orientation_tolerance,
@@ -695,10 +749,10 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         }
         # a sweep writes fresh names in its own new folder; a single rollout replaces only
         # with --force
-        write_rollout(path, arrays, attrs, provenance, replace=force or n_starts is not None)
+        write_rollout(path, arrays, attrs, provenance, replace=force or sweep)
         return result
 
-    if n_starts is not None:
+    if n_starts is not None:  # a sweep (region starts or the demonstrations')
         from dsmp.formats.files import atomic_directory
         from dsmp.sweep import run_jobs
 
@@ -712,6 +766,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
             for i, (q_start, outcome) in enumerate(zip(starts, outcomes, strict=True)):
                 name = f"rollout_{i:03d}.h5"
                 results.append({"file": name, **save(q_start, folder / name, *outcome)})
+                if start_demos:
+                    results[-1]["start_demo"] = start_demos[i]
             converged = sum(r["converged"] for r in results)
             outcomes = outcome_counts(results)
             report = {"format": "dsmp-sweep", "format_version": 1,
@@ -722,13 +778,18 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                       "joint_limit_violations": sum(r["joint_limit_violations"]
                                                     for r in results),
                       "qp_failures": sum(r["qp_failures"] for r in results),
+                      "homed": sum(1 for r in results
+                                   if any(st.get("homing") for st in r.get("stalls") or [])),
                       "rollouts": results}
+            if starts_from is not None:
+                report["starts_from"] = Path(starts_from).name
             (folder / "summary.json").write_text(dumps(report) + "\n", encoding="utf-8")
         if fmt == "json":
             click.echo(dumps(report))
         click.echo(f"wrote {printable(output)}/: {converged} of {n_starts} rollouts converged, "
                    f"{report['joint_limit_violations']} limit violations, "
-                   f"{report['qp_failures']} QP fallbacks", err=True)
+                   f"{report['qp_failures']} QP fallbacks, {report['homed']} needed a homing",
+                   err=True)
         if converged < n_starts:
             click.echo("outcomes: " + ", ".join(f"{k} {v}" for k, v in outcomes.items()),
                        err=True)
@@ -747,10 +808,11 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
         click.echo(dumps({"file": str(output), **result}))
     state = (f"converged in {result['duration_s']:.2f} s" if result["converged"] else
              f"did not converge in {result['duration_s']:.2f} s ({describe_outcome(result)})")
+    angle = ("(position only)" if position_only
+             else f"/ {result['final_orientation_error_deg']:.2f} deg")
     click.echo(
         f"wrote {printable(output)}: {state}, final error "
-        f"{result['final_position_error_m'] * 1000:.2f} mm / "
-        f"{result['final_orientation_error_deg']:.2f} deg, {result['qp_failures']} QP "
+        f"{result['final_position_error_m'] * 1000:.2f} mm {angle}, {result['qp_failures']} QP "
         f"fallbacks, {result['joint_limit_violations']} limit violations", err=True)
     if require_success and not result["converged"]:
         raise DsmpError(f"did not converge to {pos_tol * 1000:g} mm / {ori_tol:g} deg within "

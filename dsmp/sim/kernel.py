@@ -25,13 +25,13 @@ from dsmp.learn.coupling import OrientationCoupling
 from dsmp.learn.diffeo import diffeo_velocity
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.stability import StableField
-from dsmp.policy import DynamicalSystem
+from dsmp.policy import PLANAR_RATE, DynamicalSystem
 from dsmp.rotations import Array
 
 # int layout of a packed DS
 _K, _D, _E, _LOCAL, _LYAP, _L, _AXIS_ANGLE, _DIFFEO, _M = range(9)
 _HEAD = 9
-_N_INTS = _HEAD + 21  # then the 21 offsets of the 20 float blocks
+_N_INTS = _HEAD + 22  # then the 22 offsets of the 21 float blocks
 _NO_DS = (np.zeros(1), np.zeros(_N_INTS, dtype=np.int64))
 
 
@@ -78,9 +78,11 @@ def _pack(g: GaussianMixtureRegression, field: StableField,
     diffeo = field.diffeo
     if diffeo is not None:
         parts += [diffeo.centres.ravel(), diffeo.shifts.ravel(), diffeo.rhos,
-                  np.concatenate([diffeo.origin, [field.decay_rate, math.sqrt(field.v_near)]])]
+                  np.concatenate([diffeo.origin, [field.decay_rate, math.sqrt(field.v_near),
+                                                  diffeo.speed_step, diffeo.speed_cap]]),
+                  diffeo.speeds]
     else:
-        parts += [np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(d + 2)]
+        parts += [np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(d + 4), np.zeros(0)]
     offsets = np.cumsum([0] + [len(p) for p in parts])
     ints = np.zeros(_N_INTS, dtype=np.int64)
     ints[:_HEAD] = (k, d, e, local is not None, lyap is not None, n_terms, axis_angle,
@@ -144,7 +146,8 @@ def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
         m = it[_M]
         params = fl[o[19]:o[20]]
         f = diffeo_velocity(x, fl[o[16]:o[17]].reshape(m, d), fl[o[17]:o[18]].reshape(m, d),
-                            fl[o[18]:o[19]], params[:d], params[d], params[d + 1])
+                            fl[o[18]:o[19]], params[:d], params[d], params[d + 1],
+                            fl[o[20]:o[21]], params[d + 2], params[d + 3])
         return f, cov
     # --- local fix: f -= w(x) (f(x*) + D (x - x*))
     if it[_LOCAL]:
@@ -368,6 +371,20 @@ def _cross(a: Array, b: Array) -> Array:
 
 
 @njit(cache=True)
+def _position_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
+    """:func:`_ds_query` at the 3-D position ``x``; a planar DS lifted as
+    :meth:`dsmp.policy.DynamicalSystem.task_velocity_and_covariance`."""
+    if it[_D] != 2:
+        return _ds_query(x, fl, it)
+    f2, c2 = _ds_query(x[:2].copy(), fl, it)
+    f = np.array([f2[0], f2[1], -PLANAR_RATE * x[2]])
+    cov = np.zeros((3, 3))
+    cov[:2, :2] = c2
+    cov[2, 2] = 0.5 * (c2[0, 0] + c2[1, 1])
+    return f, cov
+
+
+@njit(cache=True)
 def task(p: Array, meas_p: Array, meas_q: Array, tp: Array, tq: Array, target_v: Array,
          target_w: Array,
          prev_rel_q: Array, pos_f: Array, pos_i: Array, ori_f: Array, ori_i: Array,
@@ -385,7 +402,7 @@ def task(p: Array, meas_p: Array, meas_q: Array, tp: Array, tq: Array, target_v:
         rel_q = -rel_q
     if rel_q[0] < -hysteresis:
         rel_q = -rel_q
-    x_dot, cov_x = _ds_query(x, pos_f, pos_i)
+    x_dot, cov_x = _position_query(x, pos_f, pos_i)
     p_dot = target_v + _cross(target_w, p - tp) + _mv(rot_t, x_dot)
     w_x = _weight(_mm(_mm(rot_t, cov_x), rot_t.T), floor)
     omega = np.zeros(3)
