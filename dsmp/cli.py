@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
-import json
 import math
 import os
+import signal
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -17,9 +18,19 @@ from dsmp import __version__, progress
 from dsmp import options as opt
 from dsmp.errors import DsmpError
 from dsmp.formats.demo_csv import ANGLE_UNITS, LENGTH_UNITS, TIME_UNITS
+from dsmp.jsontext import dumps
+from dsmp.validation import (
+    COUPLINGS,
+    STABILITY_MODES,
+    TRIMS,
+    check_ingest_setting,
+    check_order,
+    printable,
+    printable_strings,
+)
 
 ROBOT_URDF_OPTION = click.option(
-    "--robot-urdf", default=None, type=click.Path(dir_okay=False),
+    "--robot-urdf", default=None, type=opt.Given(),
     help="The URDF of rollouts reproduced on a URDF path (for joint margins and plots); a "
          "path recorded in a rollout file is never opened by itself.")
 
@@ -85,7 +96,7 @@ def cli() -> None:
 
 @cli.command()
 @click.argument("csv_files", nargs=-1, required=True, metavar="DEMO.csv...")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+@click.option("-o", "--output", required=True, type=opt.Output(),
               help="Dataset file to write (HDF5).")
 @click.option("--length-unit", default="m", show_default=True,
               type=click.Choice(list(LENGTH_UNITS)), help="Unit of the position columns.")
@@ -98,7 +109,7 @@ def cli() -> None:
 @click.option("--order", default=2, show_default=True, type=int,
               help="Degree of the local polynomial.")
 @click.option("--trim", default="head", show_default=True,
-              type=click.Choice(["none", "head", "tail", "both"]),
+              type=click.Choice(TRIMS),
               help="Cut the motionless head and/or tail of each demonstration (the still "
                    "tail at the target teaches the DS that the velocity vanishes there).")
 @click.option("--still-speed", default=0.01, show_default=True, type=float,
@@ -141,20 +152,11 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
     from dsmp.formats.files import check_output_path
 
     check_output_path(output, [f for f in csv_files if f != "-"], force)
-    # (option, value, accepted, what it must be, its default)
-    for name, value, ok, what, default in (
-        ("--window", window, window > 0, "a positive number of seconds", "0.15"),
-        ("--still-speed", still_speed, still_speed >= 0, "a speed >= 0 (m/s)", "0.01"),
-        ("--still-angular-speed", still_angular_speed, still_angular_speed >= 0,
-         "an angular speed >= 0 (rad/s)", "0.2"),
-        ("--axis-hold-angle", axis_hold_angle, 0 <= axis_hold_angle < 180,
-         "an angle from 0 to 180 degrees", "5"),
-    ):
-        if not (ok and math.isfinite(value)):
-            raise DsmpError(f"{name}: {value:g} is not {what}; give one such as {default} (the "
-                            "default)")
-    if not 1 <= order <= 5:
-        raise DsmpError(f"--order: {order} is not from 1 to 5; give one such as 2 (the default)")
+    for key, value in (("window", window), ("still_speed", still_speed),
+                       ("still_angular_speed", still_angular_speed),
+                       ("axis_hold_angle", axis_hold_angle)):  # the API's rules
+        check_ingest_setting(key, value, "--" + key.replace("_", "-"))
+    check_order(order, "--order")
     options = IngestOptions(
         window=window, order=order, trim=trim, still_speed=still_speed,
         still_angular_speed=still_angular_speed, axis_hold_angle=math.radians(axis_hold_angle),
@@ -203,8 +205,8 @@ def ingest(csv_files: tuple[str, ...], output: str, length_unit: str, angle_unit
                    f"{dist.max() * 1000:.1f} mm and {math.degrees(angle.max()):.1f} degrees "
                    "from their mean (the model's reference target); dsmp inspect shows each",
                    err=True)
-    click.echo(f"wrote {output}: {len(demos)} demonstrations, {dataset.n_samples} samples",
-               err=True)
+    click.echo(f"wrote {printable(output)}: {len(demos)} demonstrations, "
+               f"{dataset.n_samples} samples", err=True)
 
 
 def _components(value: str) -> int | None:
@@ -222,7 +224,7 @@ def _components(value: str) -> int | None:
 
 @cli.command()
 @click.argument("dataset_file", metavar="DATASET.h5")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+@click.option("-o", "--output", required=True, type=opt.Output(),
               help="Model file to write (HDF5).")
 @click.option("--components", default="auto", show_default=True,
               help="Number of Gaussians K, or 'auto' to choose it by --select.")
@@ -253,7 +255,7 @@ def _components(value: str) -> int | None:
               type=click.Choice(["both", "position", "orientation"]),
               help="Fit only one of the two DS.")
 @click.option("--stability", default="auto", show_default=True,
-              type=click.Choice(["auto", "diffeo", "global", "lpv", "local", "none"]),
+              type=click.Choice(STABILITY_MODES),
               help="diffeo: the demonstrations' path straightened by a learned "
                    "diffeomorphism, a straight approach pulled back (exact certificate); "
                    "global: GMR repaired to converge from everywhere (Lyapunov certificate); "
@@ -272,7 +274,7 @@ def _components(value: str) -> int | None:
 @click.option("--local-radius", default=0.1, show_default=True, type=opt.positive(100.0),
               help="Radius of the local repair, in standard deviations of the states.")
 @click.option("--orientation-coupling", default="position", show_default=True,
-              type=click.Choice(["position", "none"]),
+              type=click.Choice(COUPLINGS),
               help="position: the orientation follows the position's progress (the desired "
                    "orientation learned as a function of position, tracked); none: the "
                    "paper's independent orientation DS.")
@@ -331,7 +333,7 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
     parts = [f"{ds.name} K = {ds.components_label} ({ds.stability})" for ds in policy.systems]
     if policy.coupling is not None:
         parts.append("orientation coupled to position")
-    click.echo(f"wrote {output}: {', '.join(parts)}", err=True)
+    click.echo(f"wrote {printable(output)}: {', '.join(parts)}", err=True)
 
 
 @cli.command()
@@ -349,21 +351,21 @@ def inspect(files: tuple[str, ...], fmt: str, as_json: bool) -> None:
     summaries = [summarise(f) for f in files]  # every file read before anything is printed
     if as_json or fmt == "json":
         shown = summaries[0] if len(summaries) == 1 else summaries
-        click.echo(json.dumps(shown, indent=2, sort_keys=True))
+        click.echo(dumps(shown))
     else:
-        click.echo("\n\n".join(render_text(s) for s in summaries))
+        click.echo("\n\n".join(render_text(printable_strings(s)) for s in summaries))
 
 
 @cli.command()
 @click.argument("rollout_files", nargs=-1, metavar="[ROLLOUT.h5...]")
-@click.option("--dataset", "dataset_file", default=None, metavar="DATASET.h5",
+@click.option("--dataset", "dataset_file", default=None, type=opt.Given(), metavar="DATASET.h5",
               help="Compare the rollouts with these demonstrations: mean distance (mm, deg) "
                    "from the nearest, time over its duration, velocity RMSE, e_dot.")
-@click.option("--held-out", "held_out_file", default=None, metavar="DATASET.h5",
+@click.option("--held-out", "held_out_file", default=None, type=opt.Given(), metavar="DATASET.h5",
               help="Demonstrations kept out of the fit (ingested alone): each rollout is "
                    "also measured against the one starting nearest it, over the demo-to-demo "
                    "floor.")
-@click.option("--model", "model_file", default=None, metavar="MODEL.h5",
+@click.option("--model", "model_file", default=None, type=opt.Given(), metavar="MODEL.h5",
               help="Without rollouts: the model's region of applicability.")
 @click.option("--region", "factor", default=2.0, show_default=True, type=opt.positive(1000.0),
               help="With --model: scale of the demonstrations' bounding box the starts fill.")
@@ -380,7 +382,7 @@ def inspect(files: tuple[str, ...], fmt: str, as_json: bool) -> None:
               help="Orientation tolerance of a successful rollout (degrees).")
 @click.option("--format", "fmt", default="table", show_default=True,
               type=click.Choice(["table", "json", "csv"]), help="What to print.")
-@click.option("-o", "--output", default=None, type=click.Path(dir_okay=False, allow_dash=True),
+@click.option("-o", "--output", default=None, type=opt.Output(stream=True),
               help="Write the JSON report here (the table is still printed with "
                    "--format table); '-' prints the JSON on stdout instead.")
 @click.option("--require-success", is_flag=True,
@@ -431,7 +433,7 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None,
                                               robot_urdf, held_out_file)
         text = evaluation.format_json(report)
         printed = {"json": text.rstrip("\n"), "csv": evaluation.format_csv(report).rstrip("\n"),
-                   "table": evaluation.format_table(report).rstrip("\n")}[fmt]
+                   "table": evaluation.format_table(printable_strings(report)).rstrip("\n")}[fmt]
         failed = report["aggregate"]["count"] - report["aggregate"]["successes"]
         failure = (f"{failed} of {report['aggregate']['count']} rollouts missed "
                    f"{pos_tol * 1000:g} mm / {ori_tol:g} deg")
@@ -448,7 +450,7 @@ def evaluate(rollout_files: tuple[str, ...], dataset_file: str | None,
                        for ds in policy.systems]
         report = {"format": "dsmp-region", "format_version": 1,
                   "model": Path(model_file).name, "region": results}
-        text = json.dumps(report, indent=2, sort_keys=True) + "\n"
+        text = dumps(report) + "\n"
         printed = {"json": text.rstrip("\n"), "csv": _region_csv(results),
                    "table": _region_table(results)}[fmt]
         missed = [r["system"] for r in results if r["reached_fraction"] < 1.0]
@@ -511,21 +513,24 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
 
 @cli.command()
 @click.argument("model_file", metavar="MODEL.h5")
-@click.option("--robot", required=True, help="Robot name (see dsmp robots), 'none', or a URDF.")
-@click.option("--ee-frame", default=None, help="End-effector frame (required with a URDF).")
-@click.option("-o", "--output", required=True, type=click.Path(),
+@click.option("--robot", required=True, type=opt.Given(),
+              help="Robot name (see dsmp robots), 'none', or a URDF.")
+@click.option("--ee-frame", default=None, type=opt.Given(),
+              help="End-effector frame (required with a URDF).")
+@click.option("-o", "--output", required=True, type=opt.Output(dir_okay=True),
               help="Rollout file to write (HDF5); with --starts, a folder.")
-@click.option("--target-pose", default=None,
+@click.option("--target-pose", default=None, type=opt.Given(),
               help="Target pose x,y,z,qw,qx,qy,qz in the world frame, or 'auto': placed in "
                    "the robot's workspace so the --region box is within reach (for a robot "
                    "the task was not recorded on) [default: the demonstrations' mean target].")
-@click.option("--start-q", default=None, help="Start configuration q1,q2,... (rad).")
-@click.option("--start-pose", default=None,
+@click.option("--start-q", default=None, type=opt.Given(),
+              help="Start configuration q1,q2,... (rad).")
+@click.option("--start-pose", default=None, type=opt.Given(),
               help="Start pose x,y,z,qw,qx,qy,qz in the world frame, solved by IK [default: "
                    "the demonstrations' mean start relative to the target].")
 @click.option("--dt", default=0.002, show_default=True, type=opt.Number(1e-5, 1.0, unit="s"),
               help="Control period (s).")
-@click.option("--duration", "duration_text", default="auto", show_default=True,
+@click.option("--duration", "duration_text", default="auto", show_default=True, type=opt.Given(),
               help="Longest rollout (s), or auto: the largest of 10 s, 10 x the "
                    "demonstrations' duration and 1.5 x the model's certified arrival bound; a "
                    "rollout stops earlier once converged (see --settle).")
@@ -541,7 +546,7 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
               type=click.Choice(["table", "json"]),
               help="json: also print the rollout's summary (a sweep: its summary.json) on "
                    "stdout.")
-@click.option("--scenario", default=None,
+@click.option("--scenario", default=None, type=opt.Given(),
               help="Perturbation scenario (TOML, schemas/scenario.schema.json).")
 @click.option("--perturb", default=None, type=click.Choice(["random"]),
               help="Draw a random perturbation scenario (with --seed).")
@@ -552,7 +557,7 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
 @click.option("--coupling", default="coupled", show_default=True,
               type=click.Choice(["coupled", "sequential"]),
               help="coupled (the paper) or sequential (position first, then orientation).")
-@click.option("--qp-solver", default="active-set", show_default=True,
+@click.option("--qp-solver", default="active-set", show_default=True, type=opt.Given(),
               help="active-set (exact, compiled with the whole loop), osqp (persistent, "
                    "warm-started) or any solver qpsolvers offers.")
 @click.option("--motor-lag", default=0.0, show_default=True, type=opt.non_negative(10.0, "s"),
@@ -565,7 +570,8 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
 @click.option("--position-only", is_flag=True, help="Control the position only.")
 @click.option("--starts", "n_starts", default=None, type=opt.count(1, opt.MAX_STARTS),
               help="Reproduce from N seeded starts in the --region box; -o is then a directory.")
-@click.option("--starts-from", "starts_from", default=None, metavar="DATASET.h5",
+@click.option("--starts-from", "starts_from", default=None, type=opt.Given(),
+              metavar="DATASET.h5",
               help="Reproduce from the first pose of each demonstration in this dataset (e.g. "
                    "ones held out of the fit, for evaluate --held-out); -o is then a directory.")
 @click.option("--region", "factor", default=2.0, show_default=True, type=opt.positive(1000.0),
@@ -777,11 +783,10 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                       "rollouts": results}
             if starts_from is not None:
                 report["starts_from"] = Path(starts_from).name
-            (folder / "summary.json").write_text(json.dumps(report, indent=2, sort_keys=True)
-                                                 + "\n", encoding="utf-8")
+            (folder / "summary.json").write_text(dumps(report) + "\n", encoding="utf-8")
         if fmt == "json":
-            click.echo(json.dumps(report, indent=2, sort_keys=True))
-        click.echo(f"wrote {output}/: {converged} of {n_starts} rollouts converged, "
+            click.echo(dumps(report))
+        click.echo(f"wrote {printable(output)}/: {converged} of {n_starts} rollouts converged, "
                    f"{report['joint_limit_violations']} limit violations, "
                    f"{report['qp_failures']} QP fallbacks, {report['homed']} needed a homing",
                    err=True)
@@ -790,7 +795,7 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                        err=True)
             for r in results:
                 if not r["converged"]:
-                    click.echo(f"  {r['file']}: {describe_outcome(r)}", err=True)
+                    click.echo(printable(f"  {r['file']}: {describe_outcome(r)}"), err=True)
         if require_success and converged < n_starts:
             raise DsmpError(f"{n_starts - converged} of {n_starts} rollouts did not converge "
                             f"to {pos_tol * 1000:g} mm / {ori_tol:g} deg within {duration:g} s "
@@ -800,13 +805,13 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
     rollout = run(policy, kin, q0, tp, tq, options, loaded)
     result = save(q0, output, rollout.arrays(), rollout.events, summary(rollout, options))
     if fmt == "json":
-        click.echo(json.dumps({"file": str(output), **result}, indent=2, sort_keys=True))
+        click.echo(dumps({"file": str(output), **result}))
     state = (f"converged in {result['duration_s']:.2f} s" if result["converged"] else
              f"did not converge in {result['duration_s']:.2f} s ({describe_outcome(result)})")
     angle = ("(position only)" if position_only
              else f"/ {result['final_orientation_error_deg']:.2f} deg")
     click.echo(
-        f"wrote {output}: {state}, final error "
+        f"wrote {printable(output)}: {state}, final error "
         f"{result['final_position_error_m'] * 1000:.2f} mm {angle}, {result['qp_failures']} QP "
         f"fallbacks, {result['joint_limit_violations']} limit violations", err=True)
     if require_success and not result["converged"]:
@@ -817,11 +822,11 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
 
 @cli.command()
 @click.argument("rollout_files", nargs=-1, metavar="[ROLLOUT.h5...]")
-@click.option("--dataset", "dataset_file", default=None, metavar="DATASET.h5",
+@click.option("--dataset", "dataset_file", default=None, type=opt.Given(), metavar="DATASET.h5",
               help="Demonstrations to draw (paths, phase plots).")
-@click.option("--model", "model_file", default=None, metavar="MODEL.h5",
+@click.option("--model", "model_file", default=None, type=opt.Given(), metavar="MODEL.h5",
               help="Model to draw (phase plots with the GMM, streamlines).")
-@click.option("-o", "--output-dir", required=True, type=click.Path(file_okay=False),
+@click.option("-o", "--output-dir", required=True, type=opt.Output(file_okay=False, dir_okay=True),
               help="Folder for the PNG files (created if its parent exists).")
 @click.option("--region", "factor", default=2.0, show_default=True, type=opt.positive(1000.0),
               help="Region box drawn on the streamlines (x the demonstrations' extent).")
@@ -897,15 +902,16 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
             for name, draw in plan:
                 written.append(out / draw(stage / name).name)
                 progress.tick()
-    click.echo(f"wrote {len(written)} figures to {out}/: "
-               + ", ".join(p.name for p in written), err=True)
+    click.echo(printable(f"wrote {len(written)} figures to {out}/: "
+                         + ", ".join(p.name for p in written)), err=True)
 
 
 @cli.command()
 @click.argument("folders", nargs=-1, required=True, metavar="TASK_DIR...")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+@click.option("-o", "--output", required=True, type=opt.Output(),
               help="HTML file to write (one self-contained page).")
-@click.option("--title", default="dsmp report", show_default=True, help="Page title.")
+@click.option("--title", default="dsmp report", show_default=True, type=opt.Text(),
+              help="Page title.")
 @force_option
 def report(folders: tuple[str, ...], output: str, title: str, force: bool) -> None:
     """One static HTML page of each task folder's figures and metrics (no server, no network).
@@ -915,11 +921,14 @@ def report(folders: tuple[str, ...], output: str, title: str, force: bool) -> No
     from dsmp.formats.files import atomic_output, check_output_path, write_bytes
     from dsmp.report import build_report, report_inputs
 
+    if any(not f.strip() for f in folders):
+        raise DsmpError("an empty name is not a task folder; give the path of one (e.g. "
+                        "out/katana_brick)")
     check_output_path(output, report_inputs([Path(f) for f in folders]), force)
     page = build_report([Path(f) for f in folders], title)
     with atomic_output(output, replace=force) as tmp:
         write_bytes(tmp, page.encode("utf-8"))
-    click.echo(f"wrote {output} ({len(page) // 1024} KiB)", err=True)
+    click.echo(f"wrote {printable(output)} ({len(page) // 1024} KiB)", err=True)
 
 
 @cli.command()
@@ -942,7 +951,7 @@ def robots(robot: str | None, fmt: str, as_json: bool) -> None:
     if robot is not None:
         described = describe_robot(robot)
         if fmt == "json":
-            click.echo(json.dumps(described, indent=2, sort_keys=True))
+            click.echo(dumps(described))
         elif fmt == "csv":
             click.echo(_csv([{k: v for k, v in j.items() if not isinstance(v, (list, dict))}
                              for j in described["joints"]]), nl=False)
@@ -963,7 +972,7 @@ def robots(robot: str | None, fmt: str, as_json: bool) -> None:
                 for lo, hi in zip(robot.lower, robot.upper, strict=True)]
         entries.append(entry)
     if fmt == "json":
-        click.echo(json.dumps(entries, indent=2, sort_keys=True))
+        click.echo(dumps(entries))
         return
     if fmt == "csv":
         click.echo(_csv([{k: v for k, v in e.items() if k != "joint_ranges_deg"}
@@ -973,7 +982,8 @@ def robots(robot: str | None, fmt: str, as_json: bool) -> None:
         dof = f"{e['nv']} DOF" if e["nv"] is not None else "free end effector"
         if e["nq"] is not None and e["nq"] != e["nv"]:
             dof += f" (nq = {e['nq']})"
-        click.echo(f"{e['name']:<12} {dof:<18} ee {e['ee_frame'] or '-':<24} {e['description']}")
+        click.echo(f"{printable(e['name']):<12} {dof:<18} ee {printable(e['ee_frame'] or '-'):<24} "
+                   f"{printable(e['description'])}")
         if "joint_ranges_deg" in e:
             ranges = ", ".join("free" if lo is None else f"{lo:g}..{hi:g}"
                                for lo, hi in e["joint_ranges_deg"])
@@ -1011,10 +1021,15 @@ def compile_command() -> None:
     """Compile the control kernels now, once after installing (make setup does it), so that
     no later command waits for the compiler (about a minute here; cached on disk).
     """
+    from dsmp import numba_cache
     from dsmp.compile import compile_kernels
 
     cached = kernels_cached()
     seconds = compile_kernels()
+    if not numba_cache.cached:
+        click.echo(f"dsmp's kernels compiled ({seconds:.1f} s) but not cached: no writable "
+                   "cache folder (see the warning above)", err=True)
+        return
     state = "were already cached" if cached else "compiled and cached"
     click.echo(f"dsmp's kernels {state} ({seconds:.1f} s); later runs start without "
                "compiling", err=True)
@@ -1035,7 +1050,8 @@ def _csv(rows: list[dict[str, Any]]) -> str:
 
 def _robot_text(d: dict[str, Any]) -> str:
     """``dsmp robots ROBOT`` as text: joints (angles in degrees), links, end-effector frame."""
-    lines = [f"{d['name']}: {d['nv']} joints (nq = {d['nq']}), {d['urdf']}",
+    lines = [f"{printable(d['name'])}: {d['nv']} joints (nq = {d['nq']}), "
+             f"{printable(str(d['urdf']))}",
              f"  {'joint':<28} {'type':<10} {'lower':>9} {'upper':>9} {'max speed':>10}"]
     for j in d["joints"]:
         deg = j["type"] != "prismatic"
@@ -1043,14 +1059,16 @@ def _robot_text(d: dict[str, Any]) -> str:
         lo = "-" if j["lower"] is None else f"{unit(j['lower']):.4g}"
         hi = "-" if j["upper"] is None else f"{unit(j['upper']):.4g}"
         speed = "-" if j["velocity_limit"] is None else f"{unit(j['velocity_limit']):.4g}"
-        lines.append(f"  {j['name']:<28} {j['type']:<10} {lo:>9} {hi:>9} {speed:>10}")
+        lines.append(f"  {printable(j['name']):<28} {j['type']:<10} {lo:>9} {hi:>9} "
+                     f"{speed:>10}")
     lines.append("  (limits in degrees and deg/s; prismatic joints in m and m/s)")
-    lines.append(f"  links: {', '.join(d['links'])}")
+    lines.append(f"  links: {printable(', '.join(d['links']))}")
     if d["ee_frame"]:
-        lines.append(f"  end-effector frame: {d['ee_frame']} (default; --ee-frame to change)")
+        lines.append(f"  end-effector frame: {printable(d['ee_frame'])} (default; --ee-frame "
+                     "to change)")
     else:
         lines.append(f"  end-effector frame: give --ee-frame; the last link is "
-                     f"{d['suggested_ee_frame']}")
+                     f"{printable(str(d['suggested_ee_frame']))}")
     return "\n".join(lines)
 
 
@@ -1072,13 +1090,13 @@ def validate(files: tuple[str, ...], fmt: str) -> None:
             rows.append({"file": name, "valid": True, "kind": validate_file(name),
                          "error": None})
         except DsmpError as exc:
-            click.echo(f"error: {exc}", err=True)
+            click.echo(f"error: {printable(str(exc))}", err=True)
             rows.append({"file": name, "valid": False, "kind": None, "error": str(exc)})
             continue
         if fmt == "table":
-            click.echo(f"{name}: valid {rows[-1]['kind']}")
+            click.echo(f"{printable(name)}: valid {rows[-1]['kind']}")
     if fmt == "json":
-        click.echo(json.dumps(rows, indent=2, sort_keys=True))
+        click.echo(dumps(rows))
     elif fmt == "csv":
         click.echo(_csv(rows), nl=False)
     if any(not r["valid"] for r in rows):
@@ -1086,11 +1104,20 @@ def validate(files: tuple[str, ...], fmt: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: user mistakes become one ``error:`` line and a non-zero exit."""
+    """Entry point: user mistakes become one ``error:`` line (names in it escaped, so it stays
+    one line) and a non-zero exit."""
+    for stream in (sys.stdout, sys.stderr):  # a non-UTF-8 name is shown, never a crash
+        with contextlib.suppress(AttributeError, ValueError):
+            stream.reconfigure(errors="backslashreplace")  # type: ignore[union-attr]
+    previous = signal.signal(signal.SIGINT, _interrupted)
     try:
         cli.main(args=argv, prog_name="dsmp", standalone_mode=False)
     except DsmpError as exc:
-        click.echo(f"error: {exc}", err=True)
+        click.echo(f"error: {printable(str(exc))}", err=True)
+        sys.exit(1)
+    except MemoryError:
+        click.echo("error: out of memory: the inputs need more than this machine (or its "
+                   "limits) allow; give smaller inputs", err=True)
         sys.exit(1)
     except click.exceptions.NoArgsIsHelpError as exc:
         click.echo(exc.ctx.get_help() if exc.ctx else str(exc))
@@ -1101,7 +1128,7 @@ def main(argv: list[str] | None = None) -> None:
         if command == "dsmp":  # an option error inside a subcommand is raised at group level
             named = [a for a in args if a in cli.commands]  # type: ignore[attr-defined]
             command = f"dsmp {named[0]}" if named else command
-        message = exc.format_message().replace("\n", " ")
+        message = printable(exc.format_message().replace("\n", " "))
         click.echo(f"error: {message} (see '{command} --help')", err=True)
         sys.exit(2)
     except click.exceptions.Exit as exc:
@@ -1110,8 +1137,27 @@ def main(argv: list[str] | None = None) -> None:
         click.echo("error: aborted", err=True)
         sys.exit(130)
     except click.ClickException as exc:
-        click.echo(f"error: {exc.format_message()}", err=True)
+        click.echo(f"error: {printable(exc.format_message())}", err=True)
         sys.exit(exc.exit_code)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _interrupted(_signum: int, _frame: Any) -> None:
+    """Ctrl-C: stop a sweep's workers, remove the temporaries of the outputs being written,
+    one line, exit 130 — at once and whatever runs (an exception raised here could land where
+    Python ignores exceptions, such as a weakref callback, and be lost)."""
+    sweep = sys.modules.get("dsmp.sweep")
+    if sweep is not None:
+        sweep.stop_workers()
+    from dsmp.formats.files import remove_temporaries
+
+    remove_temporaries()
+    with contextlib.suppress(Exception):
+        sys.stderr.write("error: interrupted; no output is left half-written (each is "
+                         "written whole or not at all)\n")
+        sys.stderr.flush()
+    os._exit(130)
 
 
 if __name__ == "__main__":

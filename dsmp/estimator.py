@@ -27,8 +27,22 @@ from typing import Any
 import numpy as np
 from sklearn.base import BaseEstimator
 
-from dsmp.errors import DsmpError
 from dsmp.rotations import Array, quat_to_matrix
+from dsmp.validation import (
+    COUPLINGS,
+    MAX_COMPONENTS,
+    MAX_SAMPLES_PER_DEMO,
+    SEED_MAX,
+    STABILITY_MODES,
+    TRIMS,
+    Interval,
+    InvalidArgument,
+    check_choice,
+    check_ingest_setting,
+    check_int,
+    check_number,
+    check_order,
+)
 
 
 class MotionLearner(BaseEstimator):  # type: ignore[misc]
@@ -47,6 +61,22 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
         self.window = window
         self.order = order
         self.trim = trim
+        self._check_params()
+
+    def _check_params(self) -> None:
+        """The parameters by ``dsmp ingest``'s and ``dsmp fit``'s rules, named as here."""
+        if self.components != "auto":
+            check_int(self.components, "components", 1, MAX_COMPONENTS)
+        check_choice(self.stability, "stability", STABILITY_MODES)
+        check_choice(self.orientation_coupling, "orientation_coupling", COUPLINGS)
+        check_number(self.reg_covar, "reg_covar", Interval(0.0, 10.0, open_low=True))
+        if check_int(self.samples_per_demo, "samples_per_demo", 0,
+                     MAX_SAMPLES_PER_DEMO) == 1:
+            raise InvalidArgument("samples_per_demo: 1; give 0 (all) or at least 2")
+        check_int(self.seed, "seed", 0, SEED_MAX)
+        check_ingest_setting("window", self.window, "window")
+        check_order(self.order, "order")
+        check_choice(self.trim, "trim", TRIMS)
 
     def fit(self, X: Sequence[Array], y: None = None, t: Sequence[Array] | None = None,
             dt: float | None = None) -> MotionLearner:
@@ -57,6 +87,7 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
         from dsmp.formats.dataset import Dataset
         from dsmp.learn.fit import fit_options, fit_policy
 
+        self._check_params()  # again: set_params does not pass through __init__
         raws = _raw_demonstrations(X, t, dt)
         check_consistent(raws)
         options = IngestOptions(window=float(self.window), order=int(self.order),
@@ -89,16 +120,18 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
         x = np.atleast_2d(np.asarray(X, float))
         if self.model_.position is not None and self.model_.position.dim == 2:
             if x.ndim != 2 or x.shape[1] != 2 or not np.all(np.isfinite(x)):
-                raise ValueError("this model is planar: predict takes finite positions (M, 2)")
+                raise InvalidArgument("X: this model is planar: predict takes finite positions "
+                                      "(M, 2)")
             return np.asarray(self.model_.position.velocity_batch(x - policy.target_position[:2]))
         if x.ndim != 2 or x.shape[1] not in (3, 7) or not np.all(np.isfinite(x)):
-            raise ValueError("predict takes finite world positions (M, 3) or poses "
+            raise InvalidArgument("X: predict takes finite world positions (M, 3) or poses "
                              "[x, y, z, qw, qx, qy, qz] (M, 7)")
         if x.shape[1] == 7:
             if self.model_.orientation is None:
-                raise ValueError("this model has no orientation DS: predict positions (M, 3)")
+                raise InvalidArgument("X: this model has no orientation DS: predict positions "
+                                      "(M, 3)")
             if np.any(np.linalg.norm(x[:, 3:], axis=1) < 1e-9):
-                raise ValueError("a pose's quaternion is zero")
+                raise InvalidArgument("X: a pose's quaternion is zero")
             out = np.empty((len(x), 6))
             for i, row in enumerate(x):
                 policy.reset()  # each pose on its own: no quaternion-sign history
@@ -128,27 +161,30 @@ def _raw_demonstrations(X: Sequence[Array], t: Sequence[Array] | None,
     from dsmp.formats.demo_csv import RawDemonstration
 
     if (t is None) == (dt is None):
-        raise DsmpError("give the sample times: t (one vector per demonstration) or dt")
+        raise InvalidArgument("t, dt: give the sample times: t (one vector per demonstration) "
+                              "or dt")
     if len(X) == 0:
-        raise DsmpError("no demonstrations given")
+        raise InvalidArgument("X: no demonstrations given")
     raws = []
     for i, demo in enumerate(X):
         a = np.asarray(demo, float)
         if a.ndim != 2 or a.shape[1] not in (2, 3, 7) or len(a) < 5:
-            raise DsmpError(f"demonstration {i} has shape {a.shape}; give (N, 3) positions, "
-                            "(N, 2) planar positions or (N, 7) poses [x, y, z, qw, qx, qy, qz] "
-                            "with N >= 5")
+            raise InvalidArgument(f"X: demonstration {i} has shape {a.shape}; give (N, 3) "
+                                  "positions, (N, 2) planar positions or (N, 7) poses [x, y, "
+                                  "z, qw, qx, qy, qz] with N >= 5")
         if not np.all(np.isfinite(a)):
-            raise DsmpError(f"demonstration {i} holds NaN or infinite values")
-        times = np.arange(len(a)) * float(dt) if t is None else np.asarray(t[i], float)
+            raise InvalidArgument(f"X: demonstration {i} holds NaN or infinite values")
+        times = (np.arange(len(a)) * check_number(dt, "dt", Interval(0.0, 1e4, open_low=True))
+                 if t is None else np.asarray(t[i], float))
         if times.shape != (len(a),) or not np.all(np.diff(times) > 0):
-            raise DsmpError(f"demonstration {i}: its times must be {len(a)} increasing values")
+            raise InvalidArgument(f"t: demonstration {i}: its times must be {len(a)} increasing "
+                                  "values")
         quat = None
         if a.shape[1] == 7:
             norms = np.linalg.norm(a[:, 3:], axis=1)
             if np.any(np.abs(norms - 1.0) > 0.01):
-                raise DsmpError(f"demonstration {i}: the quaternions are not unit "
-                                f"(norms {norms.min():.3g} to {norms.max():.3g})")
+                raise InvalidArgument(f"X: demonstration {i}: the quaternions are not unit "
+                                      f"(norms {norms.min():.3g} to {norms.max():.3g})")
             quat = a[:, 3:] / norms[:, None]
         raws.append(RawDemonstration(
             source="arrays", demo_id=str(i + 1), rows=(0, len(a) - 1), t=times - times[0],

@@ -24,6 +24,7 @@ import stat
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import BinaryIO
 
 from dsmp.errors import DsmpError
 
@@ -55,6 +56,11 @@ def regular_input(path: str | Path, what: str = "a file") -> Path:
 
     ``what`` names the expected kind in the message, e.g. ``"a CSV file"``.
     """
+    if not str(path).strip():
+        raise DsmpError(f"an empty name is not {what}; give the path of one")
+    if str(path) == "-":
+        raise DsmpError(f"'-' (standard input) is read by dsmp ingest only; give the path of "
+                        f"{what}")
     p = Path(path)
     try:
         mode = os.stat(p).st_mode
@@ -77,17 +83,46 @@ def read_input_bytes(path: str | Path, what: str = "a file",
     p = regular_input(path, what)
     try:
         with open(p, "rb") as f:
-            data = f.read() if max_bytes is None else f.read(max_bytes + 1)
+            if max_bytes is None:
+                return f.read()
+            return read_stream(f, str(path), max_bytes,
+                               f"is larger than {_size(max_bytes)}, more than {what} dsmp "
+                               "reads holds; give the right file (or split it)")
     except OSError as exc:
         raise DsmpError(f"cannot read ({exc.strerror or exc})", path) from None
-    if max_bytes is not None and len(data) > max_bytes:
-        raise DsmpError(f"is larger than {_size(max_bytes)}, more than {what} dsmp reads "
-                        "holds; give the right file (or split it)", path)
-    return data
+    except MemoryError:
+        raise DsmpError("does not fit in the memory available; give a smaller file",
+                        path) from None
 
 
 STDIN_NAME = "<stdin>"  # how an input given as '-' is named in messages and provenance
-MAX_STDIN_BYTES = 4 * 2**30
+MAX_STDIN_BYTES = 1 * 2**30  # a CSV piped in; a larger one is a file's job
+STREAM_CHUNK = 1 << 20  # streams are read in bounded chunks, never the whole limit at once
+
+
+def read_stream(stream: BinaryIO, name: str, max_bytes: int, too_large: str) -> bytes:
+    """All of ``stream``, read in :data:`STREAM_CHUNK` pieces (memory grows with what
+    arrives, never with the limit); more than ``max_bytes`` is the line ``too_large``, and
+    so is running out of memory on the way."""
+    chunks: list[bytes] = []
+    size = 0
+    try:
+        while True:
+            chunk = stream.read(min(STREAM_CHUNK, max_bytes + 1 - size))
+            if not chunk:
+                return b"".join(chunks)
+            size += len(chunk)
+            if size > max_bytes:
+                break
+            chunks.append(chunk)
+    except MemoryError:
+        chunks.clear()
+        raise DsmpError(f"does not fit in the memory available ({_size(size)} read); give "
+                        "smaller data", name) from None
+    except OSError as exc:
+        raise DsmpError(f"cannot read ({exc.strerror or exc})", name) from None
+    chunks.clear()
+    raise DsmpError(too_large, name)
 
 
 def read_stdin_bytes(what: str = "a file", max_bytes: int = MAX_STDIN_BYTES) -> bytes:
@@ -98,11 +133,8 @@ def read_stdin_bytes(what: str = "a file", max_bytes: int = MAX_STDIN_BYTES) -> 
     if sys.stdin is None or sys.stdin.isatty():
         raise DsmpError(f"'-' reads {what} from standard input, which is a terminal; pipe or "
                         "redirect one in (dsmp ingest - < demo.csv)", STDIN_NAME)
-    data = sys.stdin.buffer.read(max_bytes + 1)
-    if len(data) > max_bytes:
-        raise DsmpError(f"is larger than {_size(max_bytes)}; give the data as a file",
-                        STDIN_NAME)
-    return data
+    return read_stream(sys.stdin.buffer, STDIN_NAME, max_bytes,
+                       f"is larger than {_size(max_bytes)}; give the data as a file")
 
 
 def _size(n: int) -> str:
@@ -208,6 +240,20 @@ def check_output_dir(path: str | Path, inputs: Iterable[str | Path] = (),
     return out
 
 
+_temporaries: set[Path] = set()  # of the outputs being written now, for remove_temporaries
+
+
+def remove_temporaries() -> None:
+    """Delete the temporaries of every output being written (Ctrl-C: nothing half-written
+    stays behind)."""
+    for tmp in list(_temporaries):
+        with contextlib.suppress(OSError):
+            if tmp.is_dir():
+                shutil.rmtree(tmp, ignore_errors=True)
+            else:
+                tmp.unlink()
+
+
 def _temporary_prefix(out: Path) -> str:
     return f".{out.name}."
 
@@ -290,6 +336,7 @@ def atomic_output(path: str | Path, replace: bool = True) -> Iterator[Path]:
         raise write_error(exc, out) from None
     os.close(fd)
     tmp_path = Path(tmp)
+    _temporaries.add(tmp_path)
     try:
         yield tmp_path
         os.chmod(tmp_path, 0o666 & ~_UMASK)  # mkstemp makes 0600: give the usual mode
@@ -300,6 +347,8 @@ def atomic_output(path: str | Path, replace: bool = True) -> Iterator[Path]:
         if isinstance(exc, OSError) and exc.errno in WRITE_ERRNOS:
             raise write_error(exc, out) from None
         raise
+    finally:
+        _temporaries.discard(tmp_path)
 
 
 @contextlib.contextmanager
@@ -317,6 +366,7 @@ def atomic_directory(path: str | Path, replace: bool = True) -> Iterator[Path]:
                                          suffix=".tmp", dir=out.parent or "."))
     except OSError as exc:
         raise write_error(exc, out) from None
+    _temporaries.add(tmp_path)
     try:
         yield tmp_path
         os.chmod(tmp_path, 0o777 & ~_UMASK)
@@ -335,6 +385,8 @@ def atomic_directory(path: str | Path, replace: bool = True) -> Iterator[Path]:
         shutil.rmtree(tmp_path, ignore_errors=True)
         _raise_for_folder(exc, tmp_path, out)
         raise
+    finally:
+        _temporaries.discard(tmp_path)
 
 
 def write_bytes(path: Path, data: bytes) -> None:
@@ -359,6 +411,7 @@ def staged_files(path: str | Path, replace: bool = False) -> Iterator[Path]:
                                       suffix=".tmp", dir=parent))
     except OSError as exc:
         raise write_error(exc, out) from None
+    _temporaries.add(stage)
     try:
         yield stage
         os.chmod(stage, 0o777 & ~_UMASK)
@@ -372,6 +425,8 @@ def staged_files(path: str | Path, replace: bool = False) -> Iterator[Path]:
         shutil.rmtree(stage, ignore_errors=True)
         _raise_for_folder(exc, stage, out)
         raise
+    finally:
+        _temporaries.discard(stage)
 
 
 def _raise_for_folder(exc: BaseException, tmp: Path, out: Path) -> None:
