@@ -105,6 +105,16 @@ def _style() -> Iterator[None]:
         yield
 
 
+def _plain_log_ticks(axis: Any) -> None:
+    """Log-axis tick labels as plain numbers (``0.01``, ``10``): matplotlib's default ones
+    are mathtext, which the figures do not parse (``text.parse_math`` off, so names holding
+    ``$`` are drawn as they are)."""
+    from matplotlib.ticker import FuncFormatter, NullFormatter
+
+    axis.set_major_formatter(FuncFormatter(lambda value, _pos: f"{value:g}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
 def robot_label(robot: Any) -> str:
     """A robot for a legend: its registry name, or a URDF path's file stem."""
     text = str(robot or "?")
@@ -401,8 +411,9 @@ def plot_streamlines(policy: Policy, path: str | Path, dataset: Dataset | None =
                                                           if held else ""))
         axes[0].legend(loc="upper left")
         if stream is not None:
-            fig.colorbar(stream.lines, ax=list(axes), label="projected speed (m/s)",
-                         shrink=0.8)
+            bar = fig.colorbar(stream.lines, ax=list(axes), label="projected speed (m/s)",
+                               shrink=0.8)
+            _plain_log_ticks(bar.ax.yaxis)
         fig.suptitle(f"position DS streamlines (stability {ds.stability})")
         return save_figure(fig, path)
 
@@ -580,6 +591,7 @@ def plot_timeline(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
                            label=f"converged at {float(converged):.2f} s")
             if log:
                 ax.set_yscale("log")
+                _plain_log_ticks(ax.yaxis)
             ax.set_ylabel(label)
             ax.grid(True, which="major", color="0.9", lw=0.6)
         for n, mark in enumerate(marks):
@@ -671,6 +683,8 @@ def plot_sweep_summary(rollouts: Sequence[tuple[str, Mapping[str, Any]]],
         ax.axhline(tol_r, color="k", ls=":", lw=0.9, label=f"tolerance {tol_r:g} deg")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        _plain_log_ticks(ax.xaxis)
+        _plain_log_ticks(ax.yaxis)
         ax.set_xlabel("final position error (mm)")
         ax.set_ylabel("final orientation error (deg)")
         ax.grid(True, which="major", color="0.9", lw=0.6)

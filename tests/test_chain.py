@@ -152,7 +152,7 @@ def _v_index(robot: Robot, joint: str) -> int:
 
 
 def test_written_urdf_with_every_joint_kind_agrees(tree_urdf: Path) -> None:
-    robot = load_robot(tree_urdf, ee_frame="tool")
+    robot = load_robot(tree_urdf, ee_frame="tool", lock_off_path=False)
     kinds = {robot.model.names[j]: robot.model.joints[j].shortname()
              for j in range(1, robot.model.njoints)}
     # the model really has the joint types this test is about
@@ -170,7 +170,7 @@ def test_written_urdf_with_every_joint_kind_agrees(tree_urdf: Path) -> None:
 
 
 def test_off_chain_columns_are_zero(tree_urdf: Path) -> None:
-    robot = load_robot(tree_urdf, ee_frame="tool")
+    robot = load_robot(tree_urdf, ee_frame="tool", lock_off_path=False)
     chain = pack_chain(robot)
     branch = [_v_index(robot, j) for j in BRANCH_JOINTS]
     main = [_v_index(robot, j) for j in MAIN_JOINTS]
@@ -188,7 +188,7 @@ def test_off_chain_columns_are_zero(tree_urdf: Path) -> None:
 
 
 def test_end_effector_on_the_branch(tree_urdf: Path) -> None:
-    robot = load_robot(tree_urdf, ee_frame="side2")
+    robot = load_robot(tree_urdf, ee_frame="side2", lock_off_path=False)
     chain = pack_chain(robot)
     on = [_v_index(robot, j) for j in ("j1", "j2", *BRANCH_JOINTS)]
     off = [_v_index(robot, j) for j in ("j3", "j4", "j5", "j6")]
@@ -202,7 +202,7 @@ def test_end_effector_on_the_branch(tree_urdf: Path) -> None:
 
 
 def test_frame_on_the_fixed_base(tree_urdf: Path) -> None:
-    robot = load_robot(tree_urdf, ee_frame="base")
+    robot = load_robot(tree_urdf, ee_frame="base", lock_off_path=False)
     chain = pack_chain(robot)
     q = random_configuration(robot, np.random.default_rng(0))
     p, quat, jac = chain_pose_jacobian(q, chain.floats, chain.ints)
@@ -247,3 +247,14 @@ def test_unsupported_joint_is_refused() -> None:
     robot = _make_robot("screw", model, "screw", Path("screw.urdf"))
     with pytest.raises(ValueError, match="'screw' is a JointModelHX joint"):
         pack_chain(robot)
+
+
+def test_joints_off_the_frames_path_are_locked_by_default(tree_urdf: Path) -> None:
+    """A URDF's joints that do not move the chosen frame (a gripper, another branch) are not
+    driven: locked unless asked otherwise."""
+    whole = load_robot(tree_urdf, ee_frame="tool", lock_off_path=False)
+    locked = load_robot(tree_urdf, ee_frame="tool")
+    on_path = set(whole.model.supports[whole.model.frames[whole.ee_frame_id].parentJoint])
+    moving = {whole.model.names[j] for j in range(1, whole.model.njoints) if j in on_path}
+    kept = {locked.model.names[j] for j in range(1, locked.model.njoints)}
+    assert kept == moving and locked.nv < whole.nv

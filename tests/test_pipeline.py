@@ -287,7 +287,7 @@ def test_global_reaches_the_target_from_the_2x_region(sample_files, task: str) -
     region."""
     policy = read_model(sample_files[task]["model"])
     for ds in policy.systems:
-        assert ds.stability in ("global", "lpv")
+        assert ds.stability in ("global", "lpv", "diffeo")
         result = region_of_applicability(ds, factor=2.0, n_starts=40, seed=0)
         assert result["reached_fraction"] == 1.0, result
 

@@ -258,3 +258,22 @@ def test_a_sweep_summary_tells_outcomes_apart(tmp_path) -> None:
     out = plot_sweep_summary(rollouts, tmp_path / "sweep_summary.png")
     width, height, std = png_stats(out)
     assert (width, height) == (WIDTH_PX, HEIGHT_PX) and std > 0.03
+
+
+def test_log_axes_label_their_ticks_as_plain_numbers() -> None:
+    """Mathtext is off in the figures (names holding '$' are drawn as they are), so log
+    ticks must not be matplotlib's default mathtext labels ('$\\mathdefault{10^{-1}}$')."""
+    from dsmp.plot import _plain_log_ticks, _style, new_figure
+
+    with _style():
+        fig = new_figure()
+        ax = fig.add_subplot()
+        ax.plot([1e-3, 1.0], [1e-2, 1e2])
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        _plain_log_ticks(ax.xaxis)
+        _plain_log_ticks(ax.yaxis)
+        fig.canvas.draw()
+        labels = [t.get_text() for t in ax.get_xticklabels() + ax.get_yticklabels()]
+    assert "0.01" in labels and "100" in labels
+    assert not any("$" in text for text in labels), labels

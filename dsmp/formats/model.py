@@ -82,6 +82,8 @@ REGULARISATION_TEXT = (
 # arithmetic overflow.  Lengths are in the DS's units (m, or rad for orientation states).
 MAX_MAGNITUDE = 1e6  # |entry| of the states, velocities, means, box, attractor and
 #                      certificate arrays (covariances: hdf5.read_array's bound)
+MAX_INVERSE_LENGTH = 1e12  # 1/m: diffeo_rhos, the kernels' inverse widths (a motion of a
+#                            micrometre has rho ~ 1e7; invertibility is checked exactly apart)
 MAX_DEMO_DURATION = 86_400.0  # s: demo_duration and demo_dt (a demonstration lasts seconds)
 MIN_DEMO_DT = 1e-6  # s: demo_dt (no motion tracker samples at more than 1 MHz)
 MAX_RATE_STEP = 1.0  # decay_rate x step_margin: fit writes <= 12 x 0.005 (global) or <= 1 by
@@ -251,7 +253,8 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
         if centres.size % d or shifts.size % d:
             raise _damaged(f"'{here}': diffeo_centres and diffeo_shifts must be (M, {d})", path)
         diffeo = Diffeomorphism(centres=centres.reshape(-1, d), shifts=shifts.reshape(-1, d),
-                                rhos=_array(g, "diffeo_rhos", path).ravel(),
+                                rhos=_array(g, "diffeo_rhos", path,
+                                            MAX_INVERSE_LENGTH).ravel(),
                                 origin=_array(g, "diffeo_origin", path).ravel())
         if "diffeo_speeds" in g:  # the demonstrated speed (absent: the fixed profile)
             diffeo = diffeo.with_speeds(
@@ -455,14 +458,15 @@ def _check_info(info: dict[str, Any], box: np.ndarray, where: str, path: str | P
                            "bounding_box of the demonstrations", path)
 
 
-def _array(group: h5py.Group, name: str, path: str | Path) -> np.ndarray:
-    """:func:`read_array`, refusing entries beyond :data:`MAX_MAGNITUDE`: no demonstration
-    in SI units comes near them (covariances: :func:`read_array`'s bound)."""
+def _array(group: h5py.Group, name: str, path: str | Path,
+           bound: float = MAX_MAGNITUDE) -> np.ndarray:
+    """:func:`read_array`, refusing entries beyond ``bound`` (:data:`MAX_MAGNITUDE`: no
+    demonstration in SI units comes near it; covariances: :func:`read_array`'s bound)."""
     value = read_array(group, name, path)
     top = float(np.abs(value).max(initial=0.0))
-    if top > MAX_MAGNITUDE:
+    if top > bound:
         raise _damaged(f"dataset '{group.name.rstrip('/')}/{name}' holds {top:.3g}, beyond "
-                       f"+-{MAX_MAGNITUDE:g}: not a value dsmp fit writes", path)
+                       f"+-{bound:g}: not a value dsmp fit writes", path)
     return value
 
 

@@ -202,12 +202,14 @@ def _looks_like_path(name_or_path: str) -> bool:
             or "/" in name_or_path or Path(name_or_path).is_file())
 
 
-def load_robot(name_or_path: str | os.PathLike[str], ee_frame: str | None = None) -> Robot:
+def load_robot(name_or_path: str | os.PathLike[str], ee_frame: str | None = None,
+               lock_off_path: bool = True) -> Robot:
     """Load a named robot (see ``list_robots``) or a URDF file.
 
     ``ee_frame`` overrides the default end-effector frame of a named robot; for a URDF file it is
-    required.  ``"none"`` raises ``ValueError`` (it has no model).  User mistakes raise
-    ``DsmpError``.
+    required, and (``lock_off_path``) the joints that do not move it are locked at 0 (a
+    gripper's fingers, another branch).  ``"none"`` raises ``ValueError`` (it has no model).
+    User mistakes raise ``DsmpError``.
     """
     raw = os.fspath(name_or_path)
     key = _normalise(raw)
@@ -226,7 +228,9 @@ def load_robot(name_or_path: str | os.PathLike[str], ee_frame: str | None = None
         raise DsmpError("a URDF robot needs an end-effector frame (--ee-frame FRAME); "
                         f"links in the model: {', '.join(_link_names(model))}", path)
     model = _build_from_urdf(path)
-    _make_robot(path.stem, model, ee_frame, path)  # the frame checked before the locking
+    robot = _make_robot(path.stem, model, ee_frame, path)  # the frame checked first
+    if not lock_off_path:
+        return robot
     return _make_robot(path.stem, _lock_beyond_frame(model, ee_frame, path), ee_frame, path)
 
 
