@@ -33,12 +33,14 @@ from typing import Any
 
 import numpy as np
 
+from dsmp.errors import DsmpError
 from dsmp.rotations import Array
 from dsmp.validation import (
     MAX_POSITION,
     MAX_SPEED,
     MAX_STATE,
     Interval,
+    InvalidArgument,
     check_number,
     check_quaternion,
     check_vector,
@@ -122,14 +124,27 @@ def load_policy(path: str | Path, target_position: Array | None = None,
     return Policy(read_model(path), target_position, target_quaternion, use_orientation)
 
 
+# the CLI's words for the arguments of this module's classes, in a robot loader's messages
+_API_WORDS = (("--ee-frame FRAME", "ee_frame='FRAME'"), ("--ee-frame", "ee_frame"),
+              ("--robot", "robot"), ("dsmp robots", "dsmp.robots.list_robots()"))
+
+
+def _api_words(message: str) -> str:
+    """``message`` with the CLI's option names replaced by this API's argument names."""
+    for flag, argument in _API_WORDS:
+        message = message.replace(flag, argument)
+    return message
+
+
 class Controller:
     """The Eq. 9-10 step on an arm: ``step(q) -> q_dot`` (``nv``), within the joint limits over
-    the control period ``dt`` and the velocity limits.  ``robot``: a name of ``dsmp robots``
-    or a URDF path (with ``ee_frame``).  ``motor_lag``: the joints' first-order lag (s), so
-    the command keeps the lagged joints within their limits; pass the measured joint velocity
-    to :meth:`step` then.  A failed QP gives zero velocity (``last_ok`` is False)."""
+    the control period ``dt`` and the velocity limits.  ``robot`` (required: no arm is
+    assumed): a name of ``dsmp robots`` or a URDF path (with ``ee_frame``).  ``motor_lag``:
+    the joints' first-order lag (s), so the command keeps the lagged joints within their
+    limits; pass the measured joint velocity to :meth:`step` then.  A failed QP gives zero
+    velocity (``last_ok`` is False)."""
 
-    def __init__(self, policy: Policy | str | Path, robot: str = "ur5",
+    def __init__(self, policy: Policy | str | Path, robot: str,
                  ee_frame: str | None = None, dt: float = 0.002, ik: str = "qp",
                  qp_solver: str = "active-set", motor_lag: float = 0.0) -> None:
         from dsmp.control.ik import ACTIVE_SET, make_ik
@@ -140,7 +155,12 @@ class Controller:
         dt = check_number(dt, "dt", _PERIOD)
         motor_lag = check_number(motor_lag, "motor_lag", Interval(0.0, 10.0, unit="s"))
         check_control_period(self.policy.model, dt, "the model")
-        kin, _ = load_kinematics(robot, ee_frame)
+        try:
+            kin, _ = load_kinematics(robot, ee_frame)
+        except DsmpError as exc:  # the loader words its fixes as the CLI's flags
+            argument = "ee_frame" if "frame" in exc.message.split(";")[0] else "robot"
+            where = f"{exc.path}: " if exc.path else ""
+            raise InvalidArgument(f"{argument}: {where}{_api_words(exc.message)}") from None
         if not isinstance(kin, ArmKinematics):
             raise ValueError("the Controller drives an arm; for the ideal end effector use "
                              "Policy.twist")

@@ -115,6 +115,16 @@ def _plain_log_ticks(axis: Any) -> None:
     axis.set_minor_formatter(NullFormatter())
 
 
+def rollout_label(index: int, attrs: Mapping[str, Any]) -> str:
+    """A rollout for a legend: what was done to it and where, ``reproduction 2: push, katana``
+    (``unperturbed``; the ideal end effector by that name)."""
+    scenario = attrs.get("scenario")
+    name = scenario.get("name") if isinstance(scenario, Mapping) else None
+    robot = robot_label(attrs.get("robot"))
+    where = "ideal end effector" if robot == "none" else robot
+    return f"reproduction {index + 1}: {name or 'unperturbed'}, {where}"
+
+
 def robot_label(robot: Any) -> str:
     """A robot for a legend: its registry name, or a URDF path's file stem."""
     text = str(robot or "?")
@@ -247,7 +257,7 @@ def plot_paths_3d(dataset: Dataset, rollouts: Sequence[RolloutData], path: str |
             summary = attrs.get("summary") if isinstance(attrs.get("summary"), Mapping) else {}
             failed = summary.get("converged") is False
             ax.plot(p[:, 0], p[:, 1], p[:, 2], color=colour, lw=1.6, ls="--" if failed else "-",
-                    label=f"reproduction {i + 1} ({robot_label(attrs.get('robot'))})"
+                    label=rollout_label(i, attrs)
                           + (f": {summary.get('outcome', 'did not converge')}" if failed
                              else ""))
             _collect_triads(segments, p, rot, length)

@@ -59,6 +59,8 @@ def _call(call: str, kwargs: dict[str, Any]) -> Any:
         return getattr(dsmp.load_policy(MODEL), call)(**kwargs)
     if call == "Controller":
         return dsmp.Controller(dsmp.load_policy(MODEL), robot="ur5", **kwargs)
+    if call == "Controller_arm":
+        return dsmp.Controller(dsmp.load_policy(MODEL), **kwargs)
     return getattr(_controller(), call)(**kwargs)
 
 
@@ -99,3 +101,11 @@ def test_good_arguments_still_work() -> None:
     assert np.all(np.isfinite(controller.step(q)))
     assert np.all(np.isfinite(controller.pose(q)[0]))
     assert np.all(np.isfinite(controller.integrate(q, np.ones(controller.nv))))
+
+
+def test_a_urdf_without_its_frame_is_named_in_api_words() -> None:
+    with pytest.raises(ValueError) as caught:
+        dsmp.Controller(dsmp.load_policy(MODEL), robot=str(CORPUS / "good" / "arm.urdf"))
+    message = str(caught.value)
+    assert message.startswith("ee_frame: ") and "ee_frame='FRAME'" in message, message
+    assert "--" not in message

@@ -240,6 +240,11 @@ def test_figures_explain_themselves() -> None:
     assert event_size({"type": "target_motion", "velocity": [0.02, 0, 0]}) == "20 mm/s"
     assert event_size({"type": "push"}) == ""
     assert robot_label("/some/where/xarm7.urdf") == "xarm7" and robot_label("ur5") == "ur5"
+    from dsmp.plot import rollout_label
+
+    assert rollout_label(0, {"robot": "none"}) == "reproduction 1: unperturbed, ideal end effector"
+    assert rollout_label(2, {"robot": "katana", "scenario": {"name": "push"}}) == \
+        "reproduction 3: push, katana"
     assert STATE_UNITS["cartesian"] == ["m"] * 3 and STATE_UNITS["rotvec"] == ["rad"] * 3
 
 
