@@ -44,6 +44,7 @@ from dsmp.validation import (
     check_number,
     check_quaternion,
     check_vector,
+    in_api_words,
 )
 
 _IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
@@ -124,18 +125,6 @@ def load_policy(path: str | Path, target_position: Array | None = None,
     return Policy(read_model(path), target_position, target_quaternion, use_orientation)
 
 
-# the CLI's words for the arguments of this module's classes, in a robot loader's messages
-_API_WORDS = (("--ee-frame FRAME", "ee_frame='FRAME'"), ("--ee-frame", "ee_frame"),
-              ("--robot", "robot"), ("dsmp robots", "dsmp.robots.list_robots()"))
-
-
-def _api_words(message: str) -> str:
-    """``message`` with the CLI's option names replaced by this API's argument names."""
-    for flag, argument in _API_WORDS:
-        message = message.replace(flag, argument)
-    return message
-
-
 class Controller:
     """The Eq. 9-10 step on an arm: ``step(q) -> q_dot`` (``nv``), within the joint limits over
     the control period ``dt`` and the velocity limits.  ``robot`` (required: no arm is
@@ -160,7 +149,7 @@ class Controller:
         except DsmpError as exc:  # the loader words its fixes as the CLI's flags
             argument = "ee_frame" if "frame" in exc.message.split(";")[0] else "robot"
             where = f"{exc.path}: " if exc.path else ""
-            raise InvalidArgument(f"{argument}: {where}{_api_words(exc.message)}") from None
+            raise InvalidArgument(f"{argument}: {where}{in_api_words(exc.message)}") from None
         if not isinstance(kin, ArmKinematics):
             raise ValueError("the Controller drives an arm; for the ideal end effector use "
                              "Policy.twist")

@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 from sklearn.base import BaseEstimator
 
+from dsmp.errors import DsmpError
+from dsmp.formats.demo_csv import LENGTH_UNITS
 from dsmp.rotations import Array, quat_to_matrix
 from dsmp.validation import (
     COUPLINGS,
@@ -42,16 +44,23 @@ from dsmp.validation import (
     check_int,
     check_number,
     check_order,
+    in_api_words,
 )
 
 
 class MotionLearner(BaseEstimator):  # type: ignore[misc]
-    """Learn the position (and orientation) DS of a task from demonstration arrays."""
+    """Learn the position (and orientation) DS of a task from demonstration arrays.
+
+    ``length_unit``: the unit of the arrays' positions (``m``, ``cm``, ``mm``), converted to
+    metres.  Data no arm's end effector can produce (a motion tens of metres long, speeds of
+    km/s: typically millimetres read as metres) are refused, naming the fix, as ``dsmp
+    ingest`` does, unless ``allow_implausible``."""
 
     def __init__(self, components: int | str = "auto", stability: str = "auto",
                  orientation_coupling: str = "position", reg_covar: float = 1e-3,
                  samples_per_demo: int = 200, seed: int = 0, window: float = 0.15,
-                 order: int = 2, trim: str = "head") -> None:
+                 order: int = 2, trim: str = "head", length_unit: str = "m",
+                 allow_implausible: bool = False) -> None:
         self.components = components
         self.stability = stability
         self.orientation_coupling = orientation_coupling
@@ -61,6 +70,8 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
         self.window = window
         self.order = order
         self.trim = trim
+        self.length_unit = length_unit
+        self.allow_implausible = allow_implausible
         self._check_params()
 
     def _check_params(self) -> None:
@@ -77,18 +88,34 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
         check_ingest_setting("window", self.window, "window")
         check_order(self.order, "order")
         check_choice(self.trim, "trim", TRIMS)
+        check_choice(self.length_unit, "length_unit", tuple(LENGTH_UNITS))
+        if not isinstance(self.allow_implausible, bool):
+            raise InvalidArgument(f"allow_implausible: {self.allow_implausible!r}; give True "
+                                  "or False")
 
     def fit(self, X: Sequence[Array], y: None = None, t: Sequence[Array] | None = None,
             dt: float | None = None) -> MotionLearner:
         """Fit on demonstrations ``X`` sampled at times ``t`` (one vector per demo) or every
         ``dt`` seconds; sets ``model_`` (the fitted model), ``policy_`` and ``dataset_``."""
         from dsmp.api import Policy
-        from dsmp.demonstrations import IngestOptions, check_consistent, process_demonstrations
+        from dsmp.demonstrations import (
+            IngestOptions,
+            check_consistent,
+            check_plausible,
+            process_demonstrations,
+        )
         from dsmp.formats.dataset import Dataset
         from dsmp.learn.fit import fit_options, fit_policy
 
         self._check_params()  # again: set_params does not pass through __init__
         raws = _raw_demonstrations(X, t, dt)
+        for raw in raws:
+            raw.position *= LENGTH_UNITS[self.length_unit]
+        if not self.allow_implausible:
+            try:
+                check_plausible(raws, self.length_unit)
+            except DsmpError as exc:  # worded with ingest's flags: say it in arguments
+                raise InvalidArgument(f"X: {in_api_words(exc.message)}") from None
         check_consistent(raws)
         options = IngestOptions(window=float(self.window), order=int(self.order),
                                 trim=str(self.trim))

@@ -36,6 +36,21 @@ class InvalidArgument(DsmpError, ValueError):
     """A bad argument: an ``error:`` line in the CLI, a :class:`ValueError` in Python."""
 
 
+# the command line's words for what the Python API calls arguments, in messages that the
+# library's loaders and checks word for the CLI (longest first)
+CLI_TO_API = (("--ee-frame FRAME", "ee_frame='FRAME'"), ("--ee-frame", "ee_frame"),
+              ("--robot", "robot"), ("dsmp robots", "dsmp.robots.list_robots()"),
+              ("--length-unit ", "length_unit="), ("--allow-implausible", "allow_implausible=True"),
+              ("--time-unit ms", "t in milliseconds"), ("--time-unit s", "t in seconds"))
+
+
+def in_api_words(message: str) -> str:
+    """``message`` with the CLI's option names replaced by the Python API's argument names."""
+    for flag, argument in CLI_TO_API:
+        message = message.replace(flag, argument)
+    return message
+
+
 @dataclass(frozen=True)
 class Interval:
     """Finite numbers in ``[low, high]`` (an end excluded when ``open_low``/``open_high``)."""

@@ -109,3 +109,20 @@ def test_a_urdf_without_its_frame_is_named_in_api_words() -> None:
     message = str(caught.value)
     assert message.startswith("ee_frame: ") and "ee_frame='FRAME'" in message, message
     assert "--" not in message
+
+
+def test_millimetres_read_as_metres_are_refused_naming_length_unit() -> None:
+    """As ``dsmp ingest`` refuses them (a 47 m LASA motion): the message names the argument
+    that fixes it; with it the same arrays fit, in metres."""
+    s = np.linspace(0.0, 1.0, 60)[:, None]
+    demos = [np.hstack([300 * (1 - s), 200 * (1 - s) ** 2, 100 + 10 * i + 0 * s])
+             for i in range(3)]
+    with pytest.raises(ValueError) as caught:
+        dsmp.MotionLearner(components=2, stability="global").fit(demos, dt=0.02)
+    message = str(caught.value)
+    assert message.startswith("X: ") and "length_unit=mm" in message and "--" not in message
+    learner = dsmp.MotionLearner(components=2, stability="global", length_unit="mm")
+    learner.fit(demos, dt=0.02)
+    assert np.abs(learner.dataset_.demos[0].position).max() < 0.5  # metres now
+    with pytest.raises(ValueError, match=r"^length_unit: "):
+        dsmp.MotionLearner(length_unit="furlong")
