@@ -321,3 +321,20 @@ def test_robots_command_lists_every_robot(capsys: pytest.CaptureFixture[str]) ->
     assert {"katana", "hoap3-arm", "ur5", "panda", "kinova", "none"} <= set(listed)
     assert len(listed["panda"]["joint_ranges_deg"]) == 7
     assert listed["none"]["nv"] is None
+
+
+@pytest.mark.parametrize(("urdf", "expected"), [
+    ("tiago_description/robots/tiago.urdf", "arm_tool_link"),  # last link: rgbd_laser_link
+    ("baxter_description/urdf/baxter.urdf", "left_hand_link"),  # last link: sonar_ring
+    ("kinova_description/robots/kinova.urdf", "j2s6s200_end_effector"),  # a finger tip last
+    ("so_arm_description/urdf/so101.urdf", "gripper_frame_link"),
+    ("panda_description/urdf/panda.urdf", "panda_hand_tcp"),
+])
+def test_the_suggested_ee_frame_is_a_tool_not_a_sensor(urdf: str, expected: str) -> None:
+    from dsmp.robots import example_robot_data_robots_dir
+    from dsmp.robots.registry import describe_robot
+
+    path = example_robot_data_robots_dir() / urdf
+    if not path.is_file():
+        pytest.skip(f"{urdf} is not in this example-robot-data")
+    assert describe_robot(path)["suggested_ee_frame"] == expected

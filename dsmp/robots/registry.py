@@ -236,7 +236,8 @@ def load_robot(name_or_path: str | os.PathLike[str], ee_frame: str | None = None
 
 def describe_robot(name_or_path: str | os.PathLike[str]) -> dict[str, Any]:
     """A named robot's or a URDF's joints (type, limits, velocity limit), links and
-    end-effector frame (the registry's default, or for a URDF the last link, a suggestion):
+    end-effector frame (the registry's default, or for a URDF a suggestion,
+    :func:`suggest_ee_frame`):
     what ``--ee-frame`` and ``--start-q`` need.  Limits in the joint's units (rad or m)."""
     raw = os.fspath(name_or_path)
     entry = _ENTRIES.get(_normalise(raw))
@@ -268,7 +269,48 @@ def describe_robot(name_or_path: str | os.PathLike[str]) -> dict[str, Any]:
     links = _link_names(model)
     return {"name": robot.name, "urdf": robot.urdf, "nq": robot.nq, "nv": robot.nv,
             "joints": joints, "links": links, "ee_frame": default,
-            "suggested_ee_frame": default or links[-1]}
+            "suggested_ee_frame": default or suggest_ee_frame(model)}
+
+
+# words in a link's name that mark a tool frame, most specific first (a URDF's last link is
+# often a sensor); the strong ones are picked wherever they are on an arm
+STRONG_TOOL_WORDS = ("tcp", "tool", "end_effector", "eef", "flange", "gripper_frame")
+WEAK_TOOL_WORDS = ("ee", "grasp", "hand", "gripper", "wrist_3", "link7", "link_7")
+
+
+def _tool_rank(name: str, words: tuple[str, ...]) -> int | None:
+    """The position in ``words`` of the first word ``name`` holds (a part between
+    underscores, or a substring for words over three letters), else None."""
+    parts = name.lower().replace("-", "_").split("_")
+    for rank, word in enumerate(words):
+        if word in parts or (len(word) > 3 and word in name.lower()):
+            return rank
+    return None
+
+
+def suggest_ee_frame(model: pinocchio.Model) -> str:
+    """The link of a URDF most likely to be its end effector: a link named as a tool
+    (:data:`STRONG_TOOL_WORDS`: ``tool0``, ``panda_hand_tcp``, ``link_eef``) behind at least
+    three revolute joints, the most specific word and then the most joints first; else, on the
+    longest chain of revolute joints, a link with a weaker tool word, else its deepest link."""
+    pin = _pinocchio()
+    revolute = [0] * model.njoints
+    for j in range(1, model.njoints):
+        turns = not model.joints[j].shortname().startswith("JointModelP")
+        revolute[j] = revolute[model.parents[j]] + int(turns)
+    frames = [f for f in model.frames if f.type == pin.FrameType.BODY]
+    if not frames:
+        return _link_names(model)[-1]
+    count = [revolute[f.parentJoint] for f in frames]
+    strong = [(rank, -count[i], i) for i in range(len(frames))
+              if count[i] >= 3 and (rank := _tool_rank(frames[i].name, STRONG_TOOL_WORDS))
+              is not None]
+    if strong:
+        return str(frames[min(strong)[2]].name)
+    longest = [i for i in range(len(frames)) if count[i] == max(count)]
+    weak = [(rank, i) for i in longest
+            if (rank := _tool_rank(frames[i].name, WEAK_TOOL_WORDS)) is not None]
+    return str(frames[min(weak)[1] if weak else longest[-1]].name)
 
 
 def _load_entry(entry: _Entry, ee_frame: str | None) -> Robot:
