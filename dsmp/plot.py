@@ -235,6 +235,8 @@ def plot_paths_3d(dataset: Dataset, rollouts: Sequence[RolloutData], path: str |
     """
     if not dataset.position_dim:
         raise ValueError("the dataset has no positions to draw (position_dim 0)")
+    if dataset.position_dim == 2:
+        return _plot_paths_planar(dataset, rollouts, path)
     demo_paths = [_pad3(np.asarray(d.position, float)) for d in dataset.demos]
     demo_rot = [None if d.quaternion is None else quat_to_matrix(d.quaternion)
                 for d in dataset.demos]
@@ -278,6 +280,41 @@ def plot_paths_3d(dataset: Dataset, rollouts: Sequence[RolloutData], path: str |
         ax.set_title(f"{len(demo_paths)} demonstrations, {len(roll_paths)} reproductions "
                      "(target frame; triads: end-effector x y z = R G B)")
         ax.legend(loc="upper left")
+        return save_figure(fig, path)
+
+
+def _plot_paths_planar(dataset: Dataset, rollouts: Sequence[RolloutData],
+                       path: str | Path) -> Path:
+    """:func:`plot_paths_3d` of a planar task: its plane, x against y (a rollout of a planar
+    model ran on the target frame's x-y plane; its z is left out)."""
+    with _style():
+        fig = new_figure()
+        ax = fig.add_subplot()
+        for i, d in enumerate(dataset.demos):
+            p = np.asarray(d.position, float)
+            ax.plot(p[:, 0], p[:, 1], color=DEMO_COLOUR, lw=0.8,
+                    label="demonstrations" if i == 0 else None)
+        starts = [np.asarray(d.position, float)[0] for d in dataset.demos]
+        for i, (arrays, attrs) in enumerate(rollouts):
+            p = np.asarray(arrays["rel_position"], float)
+            summary = attrs.get("summary") if isinstance(attrs.get("summary"), Mapping) else {}
+            failed = summary.get("converged") is False
+            ax.plot(p[:, 0], p[:, 1], color=PATH_COLOURS[i % len(PATH_COLOURS)], lw=1.6,
+                    ls="--" if failed else "-",
+                    label=rollout_label(i, attrs)
+                          + (f": {summary.get('outcome', 'did not converge')}" if failed
+                             else ""))
+            starts.append(p[0, :2])
+        xy = np.array(starts)
+        ax.scatter(xy[:, 0], xy[:, 1], s=40, facecolors="gold", edgecolors="k",
+                   label="starts", zorder=5)
+        ax.scatter([0.0], [0.0], marker="*", s=160, color="k", label="target", zorder=6)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(f"{len(dataset.demos)} demonstrations, {len(rollouts)} reproductions "
+                     "(planar task, target frame)")
+        ax.legend(loc="best")
         return save_figure(fig, path)
 
 
