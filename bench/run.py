@@ -273,12 +273,22 @@ def bench_control_step(workdir: Path) -> list[dict]:
             row[f"{label}_step_us"] = float(np.median(per_step) * 1e6)
             if label == "loop_numpy":  # pose to command in the NumPy loop, every step
                 row["numpy_p50_us"] = float(np.median(control) * 1e6)
+        twist_policy = Policy(policy, tp, tq)  # the DS alone, as a custom loop calls it
+        for _ in range(50):
+            twist_policy.twist(p, quat)
+        twist_times = []
+        for _ in range(2000):
+            started = time.perf_counter()
+            twist_policy.twist(p, quat)
+            twist_times.append(time.perf_counter() - started)
+        row["twist_p50_us"] = float(np.median(twist_times) * 1e6)
         row["qpsolvers_ratio"] = row["qpsolvers_osqp_p50_us"] / row["compiled_p50_us"]
         row["osqp_ratio"] = row["osqp_p50_us"] / row["compiled_p50_us"]
         row["numpy_ratio"] = row["numpy_p50_us"] / row["compiled_p50_us"]
         row["loop_ratio"] = row["loop_osqp_step_us"] / row["loop_compiled_step_us"]
         rows.append(row)
-        print(f"  control step {robot}: compiled {row['compiled_p50_us']:.1f} us "
+        print(f"  control step {robot}: Policy.twist {row['twist_p50_us']:.1f} us, "
+              f"compiled {row['compiled_p50_us']:.1f} us "
               f"(p99 {row['compiled_p99_us']:.0f}), parts + OSQP {row['osqp_p50_us']:.0f} us, "
               f"qpsolvers {row['qpsolvers_osqp_p50_us']:.0f} us, NumPy {row['numpy_p50_us']:.0f}"
               f" us; loop step {row['loop_compiled_step_us']:.1f} us against "

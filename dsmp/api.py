@@ -52,14 +52,25 @@ _IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 @dataclass(frozen=True)
 class Twist:
-    """The velocity command at one pose, world frame."""
+    """The velocity command at one pose, world frame.  The covariances are the weights'
+    inverses, computed when read (a control loop that only uses the weights pays nothing)."""
 
     linear: Array  # (3,) m/s
     angular: Array  # (3,) rad/s
     linear_weight: Array  # (3, 3) W_x of Eq. 9: the inverse of linear_covariance
     angular_weight: Array  # (3, 3) W_omega (zeros without an orientation DS)
-    linear_covariance: Array  # (3, 3) the GMR's conditional covariance, world frame, floored
-    angular_covariance: Array  # (3, 3) (inf on the diagonal without an orientation DS)
+
+    @property
+    def linear_covariance(self) -> Array:
+        """(3, 3) the GMR's conditional covariance, world frame, floored: ``W_x^-1``."""
+        return np.linalg.inv(self.linear_weight)
+
+    @property
+    def angular_covariance(self) -> Array:
+        """(3, 3) ``W_omega^-1`` (inf on the diagonal without an orientation DS)."""
+        if not self.angular_weight.any():
+            return np.diag([np.inf] * 3)
+        return np.linalg.inv(self.angular_weight)
 
 
 class Policy:
@@ -105,10 +116,9 @@ class Policy:
             p, p, quat, self.target_position, self.target_quaternion, tv, tw, self._prev,
             True, False, 0.0)
         self._prev = rel_q
-        if not math.isfinite(float(np.sum(linear) + np.sum(angular))):
+        if not (math.isfinite(linear.sum()) and math.isfinite(angular.sum())):
             raise FloatingPointError("the DS gave a non-finite velocity (a damaged model?)")
-        angular_cov = (np.linalg.inv(w_w) if np.any(w_w) else np.diag([np.inf] * 3))
-        return Twist(linear, angular, w_x, w_w, np.linalg.inv(w_x), angular_cov)
+        return Twist(linear, angular, w_x, w_w)
 
     def reset(self) -> None:
         """Forget the quaternion-sign history (before a new, unrelated motion)."""

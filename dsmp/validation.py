@@ -130,11 +130,12 @@ def check_vector(value: Any, name: str, size: int, limit: float | None = None,
         raise InvalidArgument(f"{name}: not an array of {size} {what}") from None
     if array.shape != (size,):
         raise InvalidArgument(f"{name}: has shape {array.shape}; give {size} {what}")
-    if not np.all(np.isfinite(array)):
+    entries = array.tolist()  # a few floats: Python's math is faster than numpy's calls
+    if not all(map(math.isfinite, entries)):
         raise InvalidArgument(f"{name}: holds NaN or infinite values; give {size} finite "
                               f"{what}")
     if limit is not None:
-        norm = math.hypot(*(float(v) for v in array))  # no overflow for 1e300
+        norm = math.hypot(*entries)  # no overflow for 1e300
         if norm > limit:
             raise InvalidArgument(f"{name}: its norm is {norm:g}, more than {limit:g} (a unit "
                                   "mistake?)")
@@ -144,7 +145,7 @@ def check_vector(value: Any, name: str, size: int, limit: float | None = None,
 def check_quaternion(value: Any, name: str) -> np.ndarray:
     """A finite, non-zero quaternion ``[w, x, y, z]``, normalised."""
     q = check_vector(value, name, 4, what="numbers [w, x, y, z]")
-    norm = math.hypot(*(float(v) for v in q))
+    norm = math.hypot(*q.tolist())
     if norm < 1e-9:
         raise InvalidArgument(f"{name}: the quaternion is zero; give a unit quaternion "
                               "[w, x, y, z], e.g. [1, 0, 0, 0]")
