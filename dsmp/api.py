@@ -194,8 +194,6 @@ class Controller:
         """The joint velocity command at configuration ``q`` (``nq``; continuous joints as
         (cos, sin)).  ``joint_velocity``: the joints' present velocity (``nv``), used with a
         motor lag."""
-        from dsmp.control.ik import IkTask, lagged_limit_theta
-
         q = check_vector(q, "q", self.nq)
         applied = (np.zeros(self.nv) if joint_velocity is None
                    else check_vector(joint_velocity, "joint_velocity", self.nv))
@@ -207,6 +205,8 @@ class Controller:
             velocity, self.last_ok = self._fast.command()
             policy._prev = self._fast.relative_quaternion()
             return velocity
+        from dsmp.control.ik import IkTask, lagged_limit_theta
+
         p, quat, jac = self.kinematics.pose_and_jacobian(q)
         twist = self.policy.twist(p, quat, tv, tw)
         theta = self.kinematics.theta(q)

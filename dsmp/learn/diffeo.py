@@ -241,6 +241,9 @@ def speed_scale(starts: Array, attractor: Array, duration: float, alpha: float,
     return (w0 - tolerance) / room if room > 0 else math.inf
 
 
+FAR = 60.0  # r^2 |y - c|^2 beyond which the compiled field skips a kernel (exp(-60) = 9e-27)
+
+
 @njit(cache=True)
 def diffeo_velocity(x: Array, centres: Array, shifts: Array, rhos: Array, origin: Array,
                     alpha: float, r_near: float, speeds: Array, step: float,
@@ -249,14 +252,16 @@ def diffeo_velocity(x: Array, centres: Array, shifts: Array, rhos: Array, origin
     d = x.shape[0]
     y = x.copy()
     jac = np.eye(d)
+    g = np.empty(d)  # one buffer: an allocation per kernel cost more than its arithmetic
     for j in range(rhos.shape[0]):
         r2 = rhos[j] * rhos[j]
         s = 0.0
         for a in range(d):
             s += (y[a] - centres[j, a]) ** 2
+        if r2 * s > FAR:  # k < 1e-26: the kernel moves y and J by less than their rounding
+            continue
         k = math.exp(-r2 * s)
         # J <- (I - 2 r^2 k v (y - c)^T) J: a rank-one update, row by row
-        g = np.empty(d)
         for b in range(d):
             acc = 0.0
             for a in range(d):

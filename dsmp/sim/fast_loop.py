@@ -516,6 +516,10 @@ class FastLoop:
             self.ints = with_sequential(self.ints, True)
         self.layout = StateLayout(self.nq, self.nv)
         self.state = np.zeros(self.layout.size)
+        lay = self.layout  # the slices load() writes, computed once (it runs every step)
+        self._load_slices = (lay.q, lay.applied, lay.tp, lay.tq, lay.prev_rel_q, lay.target_v,
+                             lay.target_w, lay.noise_p, lay.noise_r, lay.holding,
+                             lay.orientation_on, lay.skip_qp, lay.converged_time)
         self.result = np.zeros(_result_size(self.nv))
         self.monitor = monitor
         self._res = result_layout(self.nv)
@@ -552,14 +556,15 @@ class FastLoop:
              converged_time: float | None, noise_p: Array | None = None,
              noise_r: Array | None = None, skip_qp: bool = False) -> None:
         """Python's state of the loop into the state array (the QP's warm start stays)."""
-        s, lay = self.state, self.layout
-        s[lay.q], s[lay.applied], s[lay.tp], s[lay.tq] = q, applied, tp, tq
-        s[lay.prev_rel_q], s[lay.target_v], s[lay.target_w] = prev_rel_q, target_v, target_w
-        s[lay.noise_p] = 0.0 if noise_p is None else noise_p
-        s[lay.noise_r] = 0.0 if noise_r is None else noise_r
-        s[lay.holding], s[lay.orientation_on] = float(holding), float(orientation_on)
-        s[lay.skip_qp] = float(skip_qp)
-        s[lay.converged_time] = -1.0 if converged_time is None else converged_time
+        s = self.state
+        (i_q, i_applied, i_tp, i_tq, i_prev, i_tv, i_tw, i_np, i_nr, i_hold, i_on, i_skip,
+         i_conv) = self._load_slices
+        s[i_q], s[i_applied], s[i_tp], s[i_tq] = q, applied, tp, tq
+        s[i_prev], s[i_tv], s[i_tw] = prev_rel_q, target_v, target_w
+        s[i_np] = 0.0 if noise_p is None else noise_p
+        s[i_nr] = 0.0 if noise_r is None else noise_r
+        s[i_hold], s[i_on], s[i_skip] = float(holding), float(orientation_on), float(skip_qp)
+        s[i_conv] = -1.0 if converged_time is None else converged_time
 
     def unload(self) -> tuple[Array, Array, Array, Array, Array, bool, float | None]:
         """``(q, applied, tp, tq, prev_rel_q, orientation_on, converged_time)``."""
