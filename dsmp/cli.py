@@ -69,10 +69,10 @@ def kernels_cached(places: list[Path] | None = None) -> bool:
 
 def note_first_compile() -> None:
     """On a terminal, say so when the kernels are not cached yet: the first run after an
-    install compiles them, once, for about a minute (quiet in pipes and logs, like the progress
+    install compiles them, once, for 1-2 minutes (quiet in pipes and logs, like the progress
     bars)."""
     if sys.stderr.isatty() and not kernels_cached():
-        click.echo("first run: compiling dsmp's control kernels (about a minute, once; the result "
+        click.echo("first run: compiling dsmp's control kernels (1-2 minutes, once; the result "
                    "is cached for the next runs; 'dsmp compile' does it ahead)", err=True)
 
 
@@ -1019,7 +1019,7 @@ def samples(name: str | None) -> None:
 @cli.command(name="compile")
 def compile_command() -> None:
     """Compile the control kernels now, once after installing (make setup does it), so that
-    no later command waits for the compiler (about a minute here; cached on disk).
+    no later command waits for the compiler (1-2 minutes here; cached on disk).
     """
     from dsmp import numba_cache
     from dsmp.compile import compile_kernels

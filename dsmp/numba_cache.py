@@ -20,7 +20,7 @@ KERNEL_FOLDERS = ("sim", "control", "learn", "robots")  # the folders of cache=T
 cached = True  # False once configure found no writable folder (the kernels compile each run)
 WARNED = "DSMP_NUMBA_CACHE_WARNED"  # set once warned, so worker processes stay quiet
 WARNING = ("warning: no writable folder for numba's cache (NUMBA_CACHE_DIR, the dsmp package, "
-           "{user}): the kernels are compiled in every run (about a minute); set "
+           "{user}): the kernels are compiled in every run (1-2 minutes); set "
            "NUMBA_CACHE_DIR to a writable folder")
 
 
