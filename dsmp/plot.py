@@ -286,21 +286,28 @@ def plot_paths_3d(dataset: Dataset, rollouts: Sequence[RolloutData], path: str |
 def _plot_paths_planar(dataset: Dataset, rollouts: Sequence[RolloutData],
                        path: str | Path) -> Path:
     """:func:`plot_paths_3d` of a planar task: its plane, x against y (a rollout of a planar
-    model ran on the target frame's x-y plane; its z is left out)."""
+    model ran on the target frame's x-y plane; its z is left out), the demonstrations'
+    samples coloured by time."""
     with _style():
         fig = new_figure()
         ax = fig.add_subplot()
+        dots = None
         for i, d in enumerate(dataset.demos):
             p = np.asarray(d.position, float)
             ax.plot(p[:, 0], p[:, 1], color=DEMO_COLOUR, lw=0.8,
                     label="demonstrations" if i == 0 else None)
+            # the samples coloured by time: where the demonstration is slow or fast
+            dots = ax.scatter(p[:, 0], p[:, 1], c=np.asarray(d.t, float), cmap="viridis",
+                              s=6, zorder=3)
+        if dots is not None:
+            fig.colorbar(dots, ax=ax, label="demonstration time (s)", shrink=0.8)
         starts = [np.asarray(d.position, float)[0] for d in dataset.demos]
         for i, (arrays, attrs) in enumerate(rollouts):
             p = np.asarray(arrays["rel_position"], float)
             summary = attrs.get("summary") if isinstance(attrs.get("summary"), Mapping) else {}
             failed = summary.get("converged") is False
             ax.plot(p[:, 0], p[:, 1], color=PATH_COLOURS[i % len(PATH_COLOURS)], lw=1.6,
-                    ls="--" if failed else "-",
+                    ls="--" if failed else "-", zorder=4,
                     label=rollout_label(i, attrs)
                           + (f": {summary.get('outcome', 'did not converge')}" if failed
                              else ""))
