@@ -115,14 +115,20 @@ def _plain_log_ticks(axis: Any) -> None:
     axis.set_minor_formatter(NullFormatter())
 
 
-def rollout_label(index: int, attrs: Mapping[str, Any]) -> str:
-    """A rollout for a legend: what was done to it and where, ``reproduction 2: push, katana``
-    (``unperturbed``; the ideal end effector by that name)."""
+def rollout_label(index: int, attrs: Mapping[str, Any]) -> tuple[str, bool]:
+    """A rollout for a legend, and whether it failed: what was done to it and where,
+    ``reproduction 2: push, katana`` (``unperturbed``; the ideal end effector by that name),
+    a failed one's outcome after it (``...: joint_stop``)."""
     scenario = attrs.get("scenario")
     name = scenario.get("name") if isinstance(scenario, Mapping) else None
     robot = robot_label(attrs.get("robot"))
     where = "ideal end effector" if robot == "none" else robot
-    return f"reproduction {index + 1}: {name or 'unperturbed'}, {where}"
+    label = f"reproduction {index + 1}: {name or 'unperturbed'}, {where}"
+    summary = attrs.get("summary") if isinstance(attrs.get("summary"), Mapping) else {}
+    failed = summary.get("converged") is False
+    if failed:
+        label += f": {summary.get('outcome', 'did not converge')}"
+    return label, failed
 
 
 def robot_label(robot: Any) -> str:
@@ -256,12 +262,9 @@ def plot_paths_3d(dataset: Dataset, rollouts: Sequence[RolloutData], path: str |
         for i, ((_, attrs), p, rot) in enumerate(zip(rollouts, roll_paths, roll_rot,
                                                      strict=True)):
             colour = PATH_COLOURS[i % len(PATH_COLOURS)]
-            summary = attrs.get("summary") if isinstance(attrs.get("summary"), Mapping) else {}
-            failed = summary.get("converged") is False
+            label, failed = rollout_label(i, attrs)
             ax.plot(p[:, 0], p[:, 1], p[:, 2], color=colour, lw=1.6, ls="--" if failed else "-",
-                    label=rollout_label(i, attrs)
-                          + (f": {summary.get('outcome', 'did not converge')}" if failed
-                             else ""))
+                    label=label)
             _collect_triads(segments, p, rot, length)
         starts = np.array([p[0] for p in [*demo_paths, *roll_paths]])
         ax.scatter(starts[:, 0], starts[:, 1], starts[:, 2], s=40, facecolors="gold",
@@ -304,13 +307,9 @@ def _plot_paths_planar(dataset: Dataset, rollouts: Sequence[RolloutData],
         starts = [np.asarray(d.position, float)[0] for d in dataset.demos]
         for i, (arrays, attrs) in enumerate(rollouts):
             p = np.asarray(arrays["rel_position"], float)
-            summary = attrs.get("summary") if isinstance(attrs.get("summary"), Mapping) else {}
-            failed = summary.get("converged") is False
+            label, failed = rollout_label(i, attrs)
             ax.plot(p[:, 0], p[:, 1], color=PATH_COLOURS[i % len(PATH_COLOURS)], lw=1.6,
-                    ls="--" if failed else "-", zorder=4,
-                    label=rollout_label(i, attrs)
-                          + (f": {summary.get('outcome', 'did not converge')}" if failed
-                             else ""))
+                    ls="--" if failed else "-", zorder=4, label=label)
             starts.append(p[0, :2])
         xy = np.array(starts)
         ax.scatter(xy[:, 0], xy[:, 1], s=40, facecolors="gold", edgecolors="k",

@@ -242,9 +242,10 @@ def test_figures_explain_themselves() -> None:
     assert robot_label("/some/where/xarm7.urdf") == "xarm7" and robot_label("ur5") == "ur5"
     from dsmp.plot import rollout_label
 
-    assert rollout_label(0, {"robot": "none"}) == "reproduction 1: unperturbed, ideal end effector"
+    assert rollout_label(0, {"robot": "none"}) == ("reproduction 1: unperturbed, ideal end "
+                                                    "effector", False)
     assert rollout_label(2, {"robot": "katana", "scenario": {"name": "push"}}) == \
-        "reproduction 3: push, katana"
+        ("reproduction 3: push, katana", False)
     assert STATE_UNITS["cartesian"] == ["m"] * 3 and STATE_UNITS["rotvec"] == ["rad"] * 3
 
 
