@@ -470,11 +470,15 @@ def _ratio(value: float | None, floor: float | None, unit: str) -> float | None:
     return value / floor
 
 
+FloorCache = dict[tuple[str, bool], tuple[float, float | None]]
+
+
 def _held_out_block(start: np.ndarray, time: np.ndarray, rel: np.ndarray,
                     quat: np.ndarray | None, arrival: float | None, held_out: Dataset,
-                    training: list[Demonstration]) -> dict[str, Any]:
+                    training: list[Demonstration], floors: FloorCache) -> dict[str, Any]:
     """The rollout against the held-out demonstration that starts nearest to it, and that
-    demonstration against its nearest training demonstration (the floor)."""
+    demonstration against its nearest training demonstration (the floor; computed once per
+    held-out demonstration into ``floors``, shared by the rollouts of one report)."""
     where = held_out.path or None
     tests = [d for d in held_out.demos if d.position is not None and len(d.position)]
     if not tests:
@@ -485,13 +489,15 @@ def _held_out_block(start: np.ndarray, time: np.ndarray, rel: np.ndarray,
                         "the same task", where)
     test = tests[int(np.argmin([np.linalg.norm(d.position[0] - start) for d in tests]))]
     own = _compare_with(time, rel, quat, test)
-    q_test = test.quaternion if quat is not None else None
-    floors = [imitation_distance(test.t, test.position, d.t, d.position, q_test,
-                                 d.quaternion if q_test is not None else None)
-              for d in training]
-    floor_p = min(f.path_distance for f in floors)
-    angles = [f.orientation_distance for f in floors if f.orientation_distance is not None]
-    floor_r = min(angles) if angles else None
+    key = (test.name, quat is not None)
+    if key not in floors:
+        q_test = test.quaternion if quat is not None else None
+        pairs = [imitation_distance(test.t, test.position, d.t, d.position, q_test,
+                                    d.quaternion if q_test is not None else None)
+                 for d in training]
+        angles = [f.orientation_distance for f in pairs if f.orientation_distance is not None]
+        floors[key] = (min(f.path_distance for f in pairs), min(angles) if angles else None)
+    floor_p, floor_r = floors[key]
     own_r = own.orientation_distance
     return {
         "demo": test.name,
@@ -509,7 +515,8 @@ def _held_out_block(start: np.ndarray, time: np.ndarray, rel: np.ndarray,
 
 def _dataset_block(time: np.ndarray, rel: np.ndarray, rel_rotvec: np.ndarray | None,
                    keep: np.ndarray, arrival: float | None, dataset: Dataset,
-                   held_out: Dataset | None = None) -> dict[str, Any]:
+                   held_out: Dataset | None = None,
+                   floors: FloorCache | None = None) -> dict[str, Any]:
     from scipy.spatial import cKDTree
 
     from dsmp.rotations import rotvec_to_quat
@@ -573,7 +580,7 @@ def _dataset_block(time: np.ndarray, rel: np.ndarray, rel_rotvec: np.ndarray | N
         out["swept_area_m2"] = swept_area(path[:, :2], demos[best].position[:, :2])
     if held_out is not None:
         out["held_out"] = _held_out_block(rel[0], time[:end], rel[:end], quat, arrival,
-                                          held_out, demos)
+                                          held_out, demos, {} if floors is None else floors)
     return out
 
 
@@ -582,7 +589,8 @@ def rollout_metrics(arrays: dict[str, np.ndarray], attrs: dict[str, Any],
                     pos_tol: float = DEFAULT_POSITION_TOLERANCE,
                     ori_tol: float = DEFAULT_ORIENTATION_TOLERANCE,
                     joints_note: str | None = None,
-                    held_out: Dataset | None = None) -> dict[str, Any]:
+                    held_out: Dataset | None = None,
+                    floors: FloorCache | None = None) -> dict[str, Any]:
     """Metrics of one rollout (definitions in the module docstring), JSON-ready.
 
     ``arrays``, ``attrs``: as :func:`dsmp.formats.rollout.read_rollout` returns them (only
@@ -591,7 +599,8 @@ def rollout_metrics(arrays: dict[str, np.ndarray], attrs: dict[str, Any],
     the task's demonstrations (adds the ``dataset`` block); ``held_out``: demonstrations kept
     out of the fit (adds ``dataset.held_out``, the ratios to the demo-to-demo floor; needs
     ``dataset``); ``joints``: the robot's kinematics for joint-limit margins (``None``:
-    skipped, ``joints_note`` says why).  Tolerances in m and rad.
+    skipped, ``joints_note`` says why); ``floors``: a dict the held-out floors are kept in
+    between calls with the same datasets (each is computed once).  Tolerances in m and rad.
     """
     time = np.asarray(arrays["time"], dtype=float)
     if len(time) == 0:
@@ -665,7 +674,7 @@ def rollout_metrics(arrays: dict[str, np.ndarray], attrs: dict[str, Any],
         planar = bool(attrs.get("planar", False)) and rel.shape[1] == 3
         out["dataset"] = _dataset_block(time, rel[:, :2] if planar else rel, rotvec,
                                         _jump_mask(time, events, RELATIVE_JUMPS),
-                                        out["converge_time_s"], dataset, held_out)
+                                        out["converge_time_s"], dataset, held_out, floors)
     return json_ready(out)
 
 
@@ -818,6 +827,7 @@ def _metrics_of_files(job: tuple[list[str], Any, float, float, str | None, Any]
                       ) -> list[dict[str, Any]]:
     """The metrics of a chunk of rollout files (one sweep job)."""
     paths, dataset, pos_tol, ori_tol, urdf, held_out = job
+    floors: FloorCache = {}  # the held-out floors, once for the chunk's rollouts
     out = []
     for path in paths:
         arrays, attrs = _read(path)
@@ -825,7 +835,7 @@ def _metrics_of_files(job: tuple[list[str], Any, float, float, str | None, Any]
         kin, note = rollout_kinematics(str(attrs.get("robot", "")), attrs.get("ee_frame"),
                                        q.shape[1] if q.ndim == 2 else 0, _JOINTS_CACHE, urdf)
         metrics = rollout_metrics(arrays, attrs, dataset, kin, pos_tol, ori_tol, note,
-                                  held_out)
+                                  held_out, floors)
         out.append({"file": str(path), **metrics})
     return out
 
