@@ -335,16 +335,9 @@ def region_start_configurations(
     for i in range(count):
         if len(starts) == n:
             break
-        rel_q = np.array([1.0, 0.0, 0.0, 0.0])
-        if orientations is not None:
-            rel_q = _state_to_quat(policy, orientations[i])
-        position, quat = to_world(target_p, target_q, positions[i], rel_q)
-        if isinstance(kin, IdealEndEffector):
-            starts.append(np.concatenate([position, quat]))
-            continue
-        q = _centred_solution(kin, position, quat if orientations is not None else None,
-                              kin.robot.q_middle if q_seed is None else q_seed,
-                              search_rng(seed, START_SEARCH, i))
+        rel_q = None if orientations is None else _state_to_quat(policy, orientations[i])
+        q = _start_configuration(kin, target_p, target_q, positions[i], rel_q, q_seed,
+                                 search_rng(seed, START_SEARCH, i))
         if q is not None:
             starts.append(q)
     if len(starts) < n:
@@ -353,6 +346,21 @@ def region_start_configurations(
             f"reach of {kin.name}; lower --region or --starts, or move the target"
         )
     return starts
+
+
+def _start_configuration(kin: ArmKinematics | IdealEndEffector, target_p: Array,
+                         target_q: Array, rel_p: Array, rel_q: Array | None,
+                         q_seed: Array | None, rng: np.random.Generator) -> Array | None:
+    """The configuration of a start given relative to the target (``rel_q`` None: the
+    orientation is free, the target's used): the pose itself on the ideal end effector, else
+    :func:`_centred_solution` from ``q_seed`` (default the middle of the ranges), or None out
+    of reach."""
+    position, quat = to_world(target_p, target_q, rel_p,
+                              np.array([1.0, 0.0, 0.0, 0.0]) if rel_q is None else rel_q)
+    if isinstance(kin, IdealEndEffector):
+        return np.concatenate([position, quat])
+    return _centred_solution(kin, position, None if rel_q is None else quat,
+                             kin.robot.q_middle if q_seed is None else q_seed, rng)
 
 
 def demonstration_start_configurations(
@@ -370,17 +378,10 @@ def demonstration_start_configurations(
         if demo.position is None or not len(demo.position):
             raise DsmpError(f"demonstration '{demo.name}' has no positions to start from", where)
         rel_p = lift_planar(np.asarray(demo.position[:1], float))[0]
-        rel_q = np.array([1.0, 0.0, 0.0, 0.0])
-        if use_orientation and demo.quaternion is not None:
-            rel_q = np.asarray(demo.quaternion[0], float)
-        position, quat = to_world(target_p, target_q, rel_p, rel_q)
-        if isinstance(kin, IdealEndEffector):
-            starts.append(np.concatenate([position, quat]))
-            continue
-        with_orientation = use_orientation and demo.quaternion is not None
-        q = _centred_solution(kin, position, quat if with_orientation else None,
-                              kin.robot.q_middle if q_seed is None else q_seed,
-                              search_rng(seed, START_SEARCH, i))
+        rel_q = (np.asarray(demo.quaternion[0], float)
+                 if use_orientation and demo.quaternion is not None else None)
+        q = _start_configuration(kin, target_p, target_q, rel_p, rel_q, q_seed,
+                                 search_rng(seed, START_SEARCH, i))
         if q is None:
             raise DsmpError(f"the start of demonstration '{demo.name}' is out of reach of "
                             f"{kin.name} at this target; move the target (--target-pose)",
