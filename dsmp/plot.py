@@ -33,11 +33,11 @@ from matplotlib.style import context as style_context
 from matplotlib.transforms import blended_transform_factory
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
+from dsmp.boxes import scaled_box
 from dsmp.control.ik import JointSpace
 from dsmp.formats.dataset import Dataset
 from dsmp.formats.files import atomic_output
 from dsmp.policy import VARIABLES, DynamicalSystem, Policy
-from dsmp.region import scaled_box
 from dsmp.rotations import Array, quat_to_matrix, rotvec_to_quat
 from dsmp.sim.loop import LoopOptions
 

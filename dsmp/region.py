@@ -14,30 +14,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dsmp import progress
+from dsmp.boxes import DEFAULT_TOLERANCE as DEFAULT_TOLERANCE
+from dsmp.boxes import scaled_box as scaled_box
+from dsmp.boxes import scaled_box_samples
 from dsmp.rotations import Array
 
-if TYPE_CHECKING:  # the stability certificate check uses this module: no import cycle
+if TYPE_CHECKING:
     from dsmp.policy import DynamicalSystem
 
-DEFAULT_TOLERANCE = {"cartesian": 1e-3, "rotvec": math.radians(1.0),
-                     "axis-angle": math.radians(1.0)}
 MAX_STEP = 0.002  # s: the rollout step is at most the control period of a 500 Hz loop
 MAX_STEPS = 20_000  # per rollout: bounds the time of a region study of a very slow motion
-
-
-def scaled_box(box: Array, factor: float) -> Array:
-    """The box ``(2, d)`` (min and max) scaled by ``factor`` about its centre:
-    ``centre +- factor x half-extent`` (a degenerate extent taken as ``1e-9``)."""
-    box = np.asarray(box, float)
-    centre = 0.5 * (box[0] + box[1])
-    half = 0.5 * factor * np.maximum(box[1] - box[0], 1e-9)
-    return np.stack([centre - half, centre + half])
-
-
-def scaled_box_samples(box: Array, factor: float, n: int, rng: np.random.Generator) -> Array:
-    """``n`` uniform samples of ``box`` scaled by ``factor`` (:func:`scaled_box`)."""
-    lo, hi = scaled_box(box, factor)
-    return lo + rng.uniform(size=(n, len(lo))) * (hi - lo)
 
 
 def region_starts(ds: DynamicalSystem, factor: float, n: int, seed: int) -> Array:

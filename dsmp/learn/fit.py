@@ -31,6 +31,7 @@ import numpy as np
 from threadpoolctl import ThreadpoolController
 
 from dsmp import progress
+from dsmp.boxes import DEFAULT_TOLERANCE, scaled_box_samples
 from dsmp.errors import DsmpError
 from dsmp.formats.dataset import Dataset
 from dsmp.learn.coupling import KINDS as COUPLINGS
@@ -50,7 +51,6 @@ from dsmp.learn.lyapunov import KINDS, Lyapunov, fit_lyapunov
 from dsmp.learn.selection import folds, rollout_score, tally
 from dsmp.learn.stability import MODES, StableField, check_field, make_local_fix
 from dsmp.policy import VARIABLES, DynamicalSystem, Policy, lift_planar
-from dsmp.region import DEFAULT_TOLERANCE, scaled_box_samples
 from dsmp.rotations import mean_quaternion
 
 ORIENTATIONS = ("rotvec", "axis-angle")

@@ -42,11 +42,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dsmp.boxes import scaled_box, scaled_box_samples
 from dsmp.learn.diffeo import Diffeomorphism, diffeo_velocity_batch
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.lpv import LpvCertificate, check_lpv
 from dsmp.learn.lyapunov import Lyapunov, check_certificate
-from dsmp.region import scaled_box, scaled_box_samples
 from dsmp.rotations import Array
 
 MODES = ("none", "local", "global", "lpv", "diffeo")

@@ -21,7 +21,7 @@ smallest singular value is below ``SINGULAR_RATIO`` of its largest (angular rows
 
 **Recovery** (``home``): a straight line in joint space, inside the joint box so inside the
 limits, towards a configuration that reaches the current target with the joints as far from
-their stops as the IK finds (:func:`dsmp.sim.reproduce._centred_solution`), at most
+their stops as the IK finds (:func:`dsmp.sim.postures.centred_solution`), at most
 ``HOMING_SPEED`` of each joint's velocity limit.  The first homing of a rollout hands back to
 the DS half way there (the rest of the motion is the learned one, from a posture on the
 target's IK branch); a later one goes all the way.  Recovery is for the arm only; the ideal
@@ -44,6 +44,7 @@ import numpy as np
 from dsmp.rotations import Array
 from dsmp.sim import fast_loop
 from dsmp.sim.kinematics import ArmKinematics
+from dsmp.sim.postures import UNREACHABLE_POSITION, centred_solution
 
 OUTCOMES = ("converged", "timeout", "joint_stop", "singular", "stalled", "unreachable")
 RECOVERY_MODES = ("home", "none")
@@ -152,8 +153,6 @@ def goal_configuration(kin: ArmKinematics, tp: Array, tq: Array | None, q_seed: 
     stops as 8 IK attempts find; else the first that reaches it), and whether the target is
     reachable: ``(q, reachable, position miss m, angle miss rad)``.  Unreachable: the closest
     configuration the IK finds."""
-    from dsmp.sim.reproduce import UNREACHABLE_POSITION, _centred_solution
-
     pos_tol = max(position_tolerance, UNREACHABLE_POSITION)
     quat = tq if math.isfinite(orientation_tolerance) else None
     angle_tol = max(orientation_tolerance, math.radians(1.0)) if quat is not None else None
@@ -161,7 +160,7 @@ def goal_configuration(kin: ArmKinematics, tp: Array, tq: Array | None, q_seed: 
         q, err_p, err_r = kin.solve_pose(tp, quat, q_seed, rng, restarts=0, iterations=150)
         if err_p <= pos_tol and (angle_tol is None or err_r <= angle_tol):
             return q, True, err_p, err_r
-    q = _centred_solution(kin, tp, quat, q_seed, rng, attempts=8, angle_tolerance=angle_tol)
+    q = centred_solution(kin, tp, quat, q_seed, rng, attempts=8, angle_tolerance=angle_tol)
     if q is not None:
         return q, True, 0.0, 0.0
     q, err_p, err_r = kin.solve_pose(tp, quat, q_seed, rng, restarts=8, iterations=200)

@@ -19,12 +19,8 @@ from dsmp.rotations import (
     quat_to_matrix,
     rotvec_to_quat,
 )
-from dsmp.sim.kinematics import (
-    FRACTION_SCORE_STEP,
-    ArmKinematics,
-    IdealEndEffector,
-    rounded_score,
-)
+from dsmp.sim.kinematics import ArmKinematics, IdealEndEffector
+from dsmp.sim.postures import UNREACHABLE_ANGLE, UNREACHABLE_POSITION, centred_solution
 
 IDEAL_NAMES = ("none",)
 # streams of the seeded searches: each candidate, draw and posture search has its own
@@ -37,8 +33,6 @@ def search_rng(seed: int, search: int, *index: int) -> np.random.Generator:
     """The generator of candidate ``index`` (one or more integers) of search ``search``."""
     return np.random.default_rng([seed, search, *index])
 
-UNREACHABLE_POSITION = 2e-3  # m
-UNREACHABLE_ANGLE = math.radians(2.0)
 
 
 @dataclass
@@ -245,7 +239,7 @@ def check_reachable(kin: ArmKinematics | IdealEndEffector, position: Array, quat
     if full_pose is None:
         full_pose = kin.task_dof >= FULL_POSE_DOF
     closest = not full_pose and quat is not None
-    centred = _centred_solution(kin, position, quat, start, rng, attempts=12,
+    centred = centred_solution(kin, position, quat, start, rng, attempts=12,
                                 angle_tolerance=None if closest else UNREACHABLE_ANGLE)
     if centred is not None:
         return centred
@@ -266,7 +260,7 @@ def start_solution(kin: ArmKinematics, position: Array, quat: Array | None, q_se
     the full pose on an arm of 6 or more joints, else the position and the closest
     orientation."""
     full = quat is not None and kin.task_dof >= FULL_POSE_DOF
-    return _centred_solution(kin, position, quat, q_seed, rng, attempts=attempts,
+    return centred_solution(kin, position, quat, q_seed, rng, attempts=attempts,
                              angle_tolerance=UNREACHABLE_ANGLE if full else None)
 
 
@@ -353,13 +347,13 @@ def _start_configuration(kin: ArmKinematics | IdealEndEffector, target_p: Array,
                          q_seed: Array | None, rng: np.random.Generator) -> Array | None:
     """The configuration of a start given relative to the target (``rel_q`` None: the
     orientation is free, the target's used): the pose itself on the ideal end effector, else
-    :func:`_centred_solution` from ``q_seed`` (default the middle of the ranges), or None out
+    :func:`centred_solution` from ``q_seed`` (default the middle of the ranges), or None out
     of reach."""
     position, quat = to_world(target_p, target_q, rel_p,
                               np.array([1.0, 0.0, 0.0, 0.0]) if rel_q is None else rel_q)
     if isinstance(kin, IdealEndEffector):
         return np.concatenate([position, quat])
-    return _centred_solution(kin, position, None if rel_q is None else quat,
+    return centred_solution(kin, position, None if rel_q is None else quat,
                              kin.robot.q_middle if q_seed is None else q_seed, rng)
 
 
@@ -459,42 +453,6 @@ def _state_to_quat(policy: Policy, state: Array) -> Array:
     if policy.orientation is not None and policy.orientation.representation == "axis-angle":
         return axis_angle_to_quat(state[:3], state[3])
     return rotvec_to_quat(state)
-
-
-CENTRED_ENOUGH = 0.7  # |zeta| (0 middle, 1 limit) below which a start posture is taken at once
-
-
-def _centred_solution(kin: ArmKinematics, position: Array, quat: Array | None, q_seed: Array,
-                      rng: np.random.Generator, attempts: int = 6,
-                      angle_tolerance: float | None = None) -> Array | None:
-    """A configuration reaching ``position`` (and ``quat``: within ``angle_tolerance``, or
-    without one as closely as the arm allows), its joints as far from their limits as the
-    attempts find: IK from ``q_seed`` first, then from seeded random postures; the reaching
-    solution with the smallest ``max |zeta|`` is kept (a person places the arm in a
-    comfortable posture, not against its stops).  ``max |zeta|`` is ranked rounded to
-    :data:`FRACTION_SCORE_STEP`, the earliest attempt winning a tie, so a 1e-12 change of the
-    inputs keeps the choice."""
-    from dsmp.robots import random_configuration
-
-    best: tuple[float, Array] | None = None
-    for attempt in range(attempts):
-        start = q_seed if attempt == 0 else random_configuration(kin.robot, rng, 0.2)
-        q, err_p, err_r = kin.solve_pose(position, quat, start, rng, restarts=0,
-                                         iterations=150)
-        if angle_tolerance is not None:
-            if err_p > UNREACHABLE_POSITION or err_r > angle_tolerance:
-                continue
-        elif err_p > UNREACHABLE_POSITION and quat is not None:
-            q, err_p, _ = kin.solve_pose(position, None, q, rng, restarts=0, iterations=150)
-        if err_p > UNREACHABLE_POSITION:
-            continue
-        worst = rounded_score(float(np.max(np.abs(kin.joint_position_fraction(q)),
-                                           initial=0.0)), FRACTION_SCORE_STEP)
-        if best is None or worst < best[0]:
-            best = (worst, q)
-        if worst <= CENTRED_ENOUGH / FRACTION_SCORE_STEP:
-            break
-    return None if best is None else best[1]
 
 
 @dataclass(frozen=True)
