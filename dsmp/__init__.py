@@ -13,12 +13,19 @@ from dsmp import numba_cache as _numba_cache
 _numba_cache.configure()  # before any compiled kernel is declared (numba reads it then)
 
 __version__ = "0.1.0"
-__all__ = ["Controller", "MotionLearner", "Policy", "Twist", "load_policy"]
+# (not "plot", "report", "region": the names of modules of this package)
+_PIPELINE = ("Dataset", "Metrics", "Model", "Region", "Rollout", "Sweep", "draw_figures",
+             "evaluate", "fit", "ingest", "load", "report_page", "reproduce")
+__all__ = ["Controller", "MotionLearner", "Policy", "Twist", "load_policy", *_PIPELINE]
 
 
 def __getattr__(name: str) -> Any:
-    """The Python API (:mod:`dsmp.api`), imported on first use so ``import dsmp`` stays
-    light."""
+    """The Python API (:mod:`dsmp.pipeline`, :mod:`dsmp.api`), imported on first use so
+    ``import dsmp`` stays light."""
+    if name in _PIPELINE:
+        from dsmp import pipeline
+
+        return getattr(pipeline, name)
     if name == "MotionLearner":
         from dsmp.estimator import MotionLearner
 

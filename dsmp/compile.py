@@ -9,7 +9,9 @@ applicability: every kernel a command uses.
 
 from __future__ import annotations
 
+import os
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -94,3 +96,20 @@ def compile_kernels(robot: str = "katana", parallel: bool = True) -> float:
         _control_part(robot)
         _fit_part()
     return time.perf_counter() - started
+
+
+KERNELS = ("kernel.task-", "qp_kernel.qp_data-", "fast_loop.run_steps-")  # cache file prefixes
+
+
+def kernels_cached(places: list[Path] | None = None) -> bool:
+    """Whether numba's disk cache holds the control kernels (``kernel.task``,
+    ``qp_kernel.qp_data`` and the compiled loop's ``fast_loop.run_steps``) in ``places``
+    (default: the package's ``__pycache__`` folders and ``NUMBA_CACHE_DIR``)."""
+    if places is None:
+        package = Path(__file__).resolve().parent
+        places = [package / "sim" / "__pycache__", package / "control" / "__pycache__"]
+        if os.environ.get("NUMBA_CACHE_DIR"):
+            places.append(Path(os.environ["NUMBA_CACHE_DIR"]))
+    found = {name for place in places if place.is_dir()
+             for name in KERNELS if any(place.rglob(f"{name}*.nbi"))}
+    return len(found) == len(KERNELS)

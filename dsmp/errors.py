@@ -17,3 +17,8 @@ class DsmpError(Exception):
         self.message = message
         super().__init__(f"{self.path}: {message}" if self.path else message)
 
+
+
+class DsmpWarning(UserWarning):
+    """Something a user should know about a result that is still written (the CLI prints it
+    as one ``warning:`` line)."""

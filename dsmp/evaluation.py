@@ -829,8 +829,11 @@ def _metrics_of_files(job: tuple[list[str], Any, float, float, str | None, Any]
     paths, dataset, pos_tol, ori_tol, urdf, held_out = job
     floors: FloorCache = {}  # the held-out floors, once for the chunk's rollouts
     out = []
-    for path in paths:
-        arrays, attrs = _read(path)
+    for path in paths:  # a file, or (name, arrays, attrs) of a rollout in memory
+        if isinstance(path, tuple):
+            path, arrays, attrs = path
+        else:
+            arrays, attrs = _read(path)
         q = np.asarray(arrays["q"])
         kin, note = rollout_kinematics(str(attrs.get("robot", "")), attrs.get("ee_frame"),
                                        q.shape[1] if q.ndim == 2 else 0, _JOINTS_CACHE, urdf)
@@ -840,13 +843,15 @@ def _metrics_of_files(job: tuple[list[str], Any, float, float, str | None, Any]
     return out
 
 
-def evaluate_rollouts(paths: Sequence[str | Path], dataset_path: str | Path | None = None,
+def evaluate_rollouts(paths: Sequence[str | Path | tuple[str, dict[str, Any], dict[str, Any]]],
+                      dataset_path: Any = None,
                       pos_tol: float = DEFAULT_POSITION_TOLERANCE,
                       ori_tol: float = DEFAULT_ORIENTATION_TOLERANCE, n_jobs: int = 1,
                       dask_address: str | None = None, robot_urdf: str | None = None,
-                      held_out_path: str | Path | None = None) -> dict[str, Any]:
+                      held_out_path: Any = None) -> dict[str, Any]:
     """Load rollout files (and optionally the task's dataset, and demonstrations held out of
-    the fit) and build the metrics report.
+    the fit) and build the metrics report.  A rollout may be given in memory as ``(name,
+    arrays, attrs)``, a dataset as a :class:`~dsmp.formats.dataset.Dataset`.
 
     ``{"format": "dsmp-metrics", "format_version": 1, "tolerances": {...}, "dataset": file or
     None, "rollouts": [{"file": path as given, ...}], "aggregate": {...}}``, in the order the
@@ -862,14 +867,18 @@ def evaluate_rollouts(paths: Sequence[str | Path], dataset_path: str | Path | No
     if held_out_path is not None and dataset_path is None:
         raise DsmpError("held-out demonstrations are measured against the training ones (the "
                         "floor): give --dataset too", held_out_path)
-    dataset = held_out = None
-    if dataset_path is not None:
-        from dsmp.formats.dataset import read_dataset
+    from dsmp.formats.dataset import Dataset, read_dataset
 
-        dataset = read_dataset(dataset_path)
-        if held_out_path is not None:
-            held_out = read_dataset(held_out_path)
-    names = [str(p) for p in paths]
+    def loaded(given: Any) -> Any:
+        return given if given is None or isinstance(given, Dataset) else read_dataset(given)
+
+    def shown(given: Any) -> str | None:
+        return given.path or "<in memory>" if isinstance(given, Dataset) else (
+            None if given is None else str(given))
+
+    dataset = loaded(dataset_path)
+    held_out = None if dataset is None else loaded(held_out_path)
+    names = [p if isinstance(p, tuple) else str(p) for p in paths]
     if n_jobs == 1 and not dask_address:
         rollouts = _metrics_of_files((names, dataset, pos_tol, ori_tol, robot_urdf, held_out))
     else:
@@ -884,8 +893,8 @@ def evaluate_rollouts(paths: Sequence[str | Path], dataset_path: str | Path | No
         "format": FORMAT, "format_version": FORMAT_VERSION,
         "tolerances": {"position_m": pos_tol, "orientation_rad": ori_tol,
                        "orientation_deg": math.degrees(ori_tol)},
-        "dataset": None if dataset_path is None else str(dataset_path),
-        "held_out": None if held_out_path is None else str(held_out_path),
+        "dataset": shown(dataset_path),
+        "held_out": shown(held_out_path),
         "rollouts": rollouts,
         "aggregate": aggregate(rollouts),
     })

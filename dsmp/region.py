@@ -80,3 +80,41 @@ def region_of_applicability(
         "final_distance": {"min": float(q[0]), "median": float(q[1]), "p90": float(q[2]),
                            "max": float(q[3])},
     }
+
+
+def region_unit(representation: str) -> tuple[str, float]:
+    """The unit the region table shows a DS's state distances in, and its scale from SI."""
+    if representation.startswith("cartesian"):
+        return "mm", 1e3
+    if representation == "rotvec":
+        return "deg", 180.0 / math.pi
+    return "state", 1.0  # axis-angle [s; phi]: a unit axis and an angle, no one unit
+
+
+def format_table(results: list[dict[str, Any]]) -> str:
+    """The region study, each distance in its DS's unit (mm or deg)."""
+    lines = [f"{'system':<12} {'state':<10} {'stability':<9} {'region':>6} {'starts':>6} "
+             f"{'reached':>8} {'median final':>14} {'max final':>14} {'tolerance':>14}"]
+    for r in results:
+        fd = r["final_distance"]
+        unit, scale = region_unit(str(r["representation"]))
+
+        def cell(value: float, unit: str = unit, scale: float = scale) -> str:
+            return f"{value * scale:.3g} {unit}"
+
+        lines.append(f"{r['system']:<12} {r['representation']:<10} {r['stability']:<9} "
+                     f"{r['factor']:>5.1f}x {r['starts']:>6} {r['reached_fraction']:>8.1%} "
+                     f"{cell(fd['median']):>14} {cell(fd['max']):>14} "
+                     f"{cell(r['tolerance']):>14}")
+    return "\n".join(lines)
+
+
+def format_csv(results: list[dict[str, Any]]) -> str:
+    lines = ["system,representation,stability,factor,starts,reached_fraction,"
+             "final_distance_median,final_distance_max,tolerance"]
+    for r in results:
+        fd = r["final_distance"]
+        lines.append(",".join(str(v) for v in (
+            r["system"], r["representation"], r["stability"], r["factor"], r["starts"],
+            r["reached_fraction"], fd["median"], fd["max"], r["tolerance"])))
+    return "\n".join(lines)

@@ -9,11 +9,16 @@ click option types of :mod:`dsmp.options` call the same helpers, so the rules ar
 
 from __future__ import annotations
 
+import functools
 import math
 import os
+import re
 import unicodedata
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -44,11 +49,58 @@ CLI_TO_API = (("--ee-frame FRAME", "ee_frame='FRAME'"), ("--ee-frame", "ee_frame
               ("--time-unit ms", "t in milliseconds"), ("--time-unit s", "t in seconds"))
 
 
+# while the command line speaks (:func:`cli_words`): its spelling of each argument
+_FLAGS: ContextVar[Mapping[str, str] | None] = ContextVar("dsmp_cli_flags", default=None)
+
+
+def arg(name: str) -> str:
+    """How the caller spells argument ``name``: ``min_components`` from Python,
+    ``--min-components`` while the command line runs (:func:`cli_words`)."""
+    flags = _FLAGS.get()
+    if flags is None:
+        return name
+    return flags.get(name, "--" + name.replace("_", "-"))
+
+
+@contextmanager
+def cli_words(flags: Mapping[str, str]) -> Iterator[None]:
+    """Messages name arguments by their command-line ``flags`` (argument name -> flag;
+    unlisted names are spelt ``--name-with-dashes``) within the block."""
+    token = _FLAGS.set(flags)
+    try:
+        yield
+    finally:
+        _FLAGS.reset(token)
+
+
 def in_api_words(message: str) -> str:
     """``message`` with the CLI's option names replaced by the Python API's argument names."""
     for flag, argument in CLI_TO_API:
         message = message.replace(flag, argument)
     return message
+
+
+_FLAG = re.compile(r"(?<![\w-])--([a-z][a-z0-9]*(?:-[a-z0-9]+)*)")
+_RENAMED = {"select": "selection"}  # flags whose argument is named otherwise
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def python_words(fn: F) -> F:
+    """``fn`` with the messages of its errors in the Python API's words when called from
+    Python (``--min-components`` -> ``min_components``); the command line's own, in its."""
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except DsmpError as exc:
+            if _FLAGS.get() is not None:
+                raise
+            words = _FLAG.sub(lambda m: _RENAMED.get(m[1], m[1].replace("-", "_")),
+                              in_api_words(exc.message))
+            if words == exc.message:
+                raise
+            raise type(exc)(words, exc.path) from None
+    return wrapper  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)

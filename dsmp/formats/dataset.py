@@ -69,11 +69,26 @@ class Dataset:
     position_dim: int
     has_orientation: bool
     provenance: dict[str, Any]
-    path: str = ""
+    path: str = ""  # the file it was read from or last saved to ("" in memory only)
+    derivative_order: int = 2  # the local polynomial's degree and window (s) of ingest
+    derivative_window: float = 0.15
 
     @property
     def n_samples(self) -> int:
         return sum(d.n_samples for d in self.demos)
+
+    def save(self, path: str | Path, force: bool = False) -> None:
+        """Write the file ``dsmp ingest`` writes (an existing one only with ``force``)."""
+        write_dataset(path, self, self.derivative_order, self.derivative_window,
+                      replace=force)
+        self.path = str(path)
+
+    def __repr__(self) -> str:
+        kind = (f"{self.position_dim}-D position" if self.position_dim else "no position") + (
+            " and orientation" if self.has_orientation else "")
+        where = f", {Path(self.path).name!r}" if self.path else ""
+        return (f"Dataset({len(self.demos)} demonstrations, {self.n_samples} samples, "
+                f"{kind}{where})")
 
     def stacked(self, state: str, velocity: str) -> np.ndarray:
         """``[state; velocity]`` rows of all demonstrations, shape ``(M, 2 d)``."""
@@ -164,4 +179,6 @@ def read_dataset(path: str | Path) -> Dataset:
             has_orientation=has_orientation,
             provenance=provenance_of(f),
             path=str(path),
+            derivative_order=int(f.attrs.get("derivative_order", 2)),
+            derivative_window=float(f.attrs.get("derivative_window", 0.15)),
         )

@@ -34,6 +34,11 @@ from dsmp import progress
 from dsmp.boxes import DEFAULT_TOLERANCE, scaled_box_samples
 from dsmp.errors import DsmpError
 from dsmp.formats.dataset import Dataset
+from dsmp.learn.choices import CLI_DEFAULTS as CLI_DEFAULTS
+from dsmp.learn.choices import COUPLING_GAIN, REG_COVAR
+from dsmp.learn.choices import ORIENTATIONS as ORIENTATIONS
+from dsmp.learn.choices import SELECTIONS as SELECTIONS
+from dsmp.learn.choices import WHICH as WHICH
 from dsmp.learn.coupling import KINDS as COUPLINGS
 from dsmp.learn.coupling import OrientationCoupling, make_coupling
 from dsmp.learn.diffeo import fit_diffeomorphism, mean_path, speed_profile, speed_scale
@@ -53,10 +58,6 @@ from dsmp.learn.stability import MODES, StableField, check_field, make_local_fix
 from dsmp.policy import VARIABLES, DynamicalSystem, Policy, lift_planar
 from dsmp.rotations import mean_quaternion
 
-ORIENTATIONS = ("rotvec", "axis-angle")
-SELECTIONS = ("rollout", "bic")
-WHICH = ("both", "position", "orientation")
-
 
 @dataclass(frozen=True)
 class FitOptions:
@@ -67,7 +68,7 @@ class FitOptions:
     max_components: int = 10
     init: str = "mesh"
     seed: int = 0
-    reg_covar: float = 1e-3
+    reg_covar: float = REG_COVAR
     orientation: str = "rotvec"
     which: str = "both"
     max_iter: int = 500
@@ -88,16 +89,9 @@ class FitOptions:
     auto_modes: tuple[str, ...] = ("global", "lpv")  # the constructions --stability auto tries
     samples_per_demo: int = 0  # at most this many samples of each demo, evenly spaced (0: all)
     orientation_coupling: str = "none"  # none | position (dsmp.learn.coupling)
-    coupling_gain: float = 10.0  # k x median duration: e-folds of the tracking error
+    coupling_gain: float = COUPLING_GAIN  # k x median duration: e-folds of the tracking error
 
 
-# dsmp fit's defaults where they differ from FitOptions' (the library's are the paper's plain
-# fit; the command's are what measures best, see the README's benchmark section)
-CLI_DEFAULTS: dict[str, Any] = {
-    "stability": "auto", "lyapunov": "quadratic", "selection": "rollout",
-    "samples_per_demo": 200, "orientation_coupling": "position", "background": 1e-3,
-    "tol": 1e-4, "auto_modes": ("global", "lpv", "diffeo"),
-}
 
 
 def fit_options(**overrides: Any) -> FitOptions:

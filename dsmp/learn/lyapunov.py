@@ -27,9 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
+from dsmp.learn.choices import LYAPUNOV_KINDS
 from dsmp.rotations import Array
 
-KINDS = ("identity", "quadratic", "wsaqf")
+KINDS = LYAPUNOV_KINDS
 _EPS_P0 = 0.05  # floor on P_0's eigenvalues, relative to their mean: condition number <~ 1/0.05
 _MAX_POINTS = 600  # demonstration points used to learn V (evenly spaced subsample)
 
