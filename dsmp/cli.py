@@ -115,7 +115,6 @@ def ingest(csv_files: tuple[str, ...], output: str, force: bool, **options: Any)
     if source is click.core.ParameterSource.DEFAULT:  # the default window is clipped
         options["window"] = None
     dataset = ingest_csv(list(csv_files), **options)
-    dataset.provenance["output"] = Path(output).name
     dataset.save(output, force)
     say(f"wrote {output}: {len(dataset.demos)} demonstrations, {dataset.n_samples} samples")
 

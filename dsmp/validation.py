@@ -99,7 +99,8 @@ def python_words(fn: F) -> F:
                               in_api_words(exc.message))
             if words == exc.message:
                 raise
-            raise type(exc)(words, exc.path) from None
+            kind = InvalidArgument if type(exc) is DsmpError else type(exc)  # names an argument
+            raise kind(words, exc.path) from None
     return wrapper  # type: ignore[return-value]
 
 

@@ -78,7 +78,10 @@ class Dataset:
         return sum(d.n_samples for d in self.demos)
 
     def save(self, path: str | Path, force: bool = False) -> None:
-        """Write the file ``dsmp ingest`` writes (an existing one only with ``force``)."""
+        """Write the file ``dsmp ingest`` writes (an existing one only with ``force``); an
+        ingest's provenance records the file's name."""
+        if "output" in self.provenance:
+            self.provenance["output"] = Path(path).name
         write_dataset(path, self, self.derivative_order, self.derivative_window,
                       replace=force)
         self.path = str(path)

@@ -10,6 +10,7 @@ refuses too, with the same words (the argument's name as the caller spells it,
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -96,7 +97,7 @@ class Name:
     """A non-empty string: a name, a path, or text the step parses (a pose, a duration)."""
 
     def check(self, value: Any, name: str) -> str:
-        return check_text(value, name)
+        return check_text(os.fspath(value) if isinstance(value, os.PathLike) else value, name)
 
 
 @dataclass(frozen=True)
