@@ -11,6 +11,10 @@ import sys
 from pathlib import Path
 
 import dsmp
+from dsmp.pipeline.parameters import EVALUATE, FIT, INGEST, PLOT, REPRODUCE, Spec
+
+DECLARED = {"ingest": INGEST, "fit": FIT, "reproduce": REPRODUCE, "evaluate": EVALUATE,
+            "draw_figures": PLOT}
 
 OUT = Path(__file__).resolve().parent / "api.md"
 
@@ -29,22 +33,36 @@ def _signature(name: str, obj: object) -> str:
     for p in sig.parameters.values():
         if p.name == "self":
             continue
-        text = p.name if p.annotation is p.empty else f"{p.name}: {p.annotation}"
+        star = {p.VAR_POSITIONAL: "*", p.VAR_KEYWORD: "**"}.get(p.kind, "")
+        text = star + (p.name if p.annotation is p.empty else f"{p.name}: {p.annotation}")
         params.append(text if p.default is p.empty else f"{text} = {p.default!r}")
     returns = "" if sig.return_annotation is sig.empty else f" -> {sig.return_annotation}"
     return f"{name}({', '.join(params)}){returns}"
+
+
+def _arguments(spec: Spec) -> list[str]:
+    """The declared arguments of a pipeline step as a Markdown table."""
+    rows = ["| argument | default | flag | what |", "|---|---|---|---|"]
+    for p in spec.params:
+        text = p.help.replace("|", "\\|")
+        rows.append(f"| `{p.name}` | `{p.default!r}` | `{p.option}` | {text} |")
+    return [*rows, ""]
 
 
 def render() -> str:
     """The whole reference as Markdown."""
     parts = ["# dsmp Python API", "",
              "Generated from the docstrings by `docs/generate_api.py` (`make docs`); the module "
-             "overviews are in `dsmp/api.py` and `dsmp/estimator.py`. Units: metres, radians, "
-             "seconds; quaternions scalar first `[w, x, y, z]`.", ""]
+             "overviews are in `dsmp/pipeline/__init__.py`, `dsmp/api.py` and "
+             "`dsmp/estimator.py`. Units: metres, radians, seconds; quaternions scalar first "
+             "`[w, x, y, z]`.", ""]
     for name in sorted(dsmp.__all__):
         obj = getattr(dsmp, name)
         kind = "class" if inspect.isclass(obj) else "function"
         parts += [f"## `dsmp.{_signature(name, obj)}`", "", f"*{kind}* — {_doc(obj)}", ""]
+        if name in DECLARED:
+            parts += ["The arguments after the first, their defaults and their flags:", "",
+                      *_arguments(DECLARED[name])]
         if not inspect.isclass(obj):
             continue
         for member, value in sorted(vars(obj).items()):

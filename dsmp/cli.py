@@ -80,7 +80,9 @@ def note_first_compile() -> None:
 
 
 def say(text: str) -> None:
-    click.echo(printable(text), err=True)
+    """Lines for the user on stderr, each kept one line (names in them escaped)."""
+    for line in text.splitlines():
+        click.echo(printable(line), err=True)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -181,50 +183,35 @@ def evaluate(rollout_files: tuple[str, ...], fmt: str, output: str | None,
       dsmp evaluate --model out/katana_brick/model.h5 --region 2.0
     """
     from dsmp.formats.files import check_output_path, regular_input
-    from dsmp.pipeline import assessment
+    from dsmp.pipeline.assessment import evaluate as measure
 
-    model_file = options.pop("model")
-    if rollout_files and model_file:
+    if rollout_files and options["model"]:
         raise DsmpError("give rollout files or --model (its region of applicability), not "
                         "both; run dsmp evaluate once for each")
-    if not rollout_files and not model_file:
+    if not rollout_files and not options["model"]:
         raise DsmpError("give rollout files (ROLLOUT.h5...) or --model MODEL.h5")
-    given = (options[k] for k in ("dataset", "held_out", "robot_urdf"))
-    inputs = [*rollout_files, *(f for f in given if f), *([model_file] if model_file else [])]
+    given = [options[k] for k in ("dataset", "held_out", "robot_urdf", "model") if options[k]]
     if output == "-":
         output, fmt = None, "json"
     if output:
-        check_output_path(output, inputs, force)
+        check_output_path(output, [*rollout_files, *given], force)
     if options["robot_urdf"]:
         regular_input(options["robot_urdf"], "a URDF file")
-    report: assessment.Report
     if rollout_files:
-        report = assessment.evaluate(list(rollout_files), **options)
-        a = report["aggregate"]
-        failure = (f"{report.failed} of {a['count']} rollouts missed "
-                   f"{options['pos_tol'] * 1000:g} mm / {options['ori_tol']:g} deg")
-        count, what = a["count"], ("rollout", "rollouts")
+        report = measure(list(rollout_files), **options)
     else:
-        from dsmp.formats.model import read_model
-        from dsmp.pipeline.learning import Model
-
-        model = Model(read_model(model_file), model_file)
         note_first_compile()
-        with progress.activity("region of applicability", unit=" steps"):
-            report = assessment.region(model, **{k: options[k] for k in (
-                "region", "starts", "seed", "time_budget")})
-        missed = [r["system"] for r in report["region"] if r["reached_fraction"] < 1.0]
-        failure = f"not every start reaches the attractor ({', '.join(missed)})"
-        count, what = len(report["region"]), ("region study", "region studies")
+        report = measure(model=options["model"], **{k: options[k] for k in (
+            "region", "starts", "seed", "time_budget")})
     if output:
         report.save(output, force)
     if fmt == "table" or not output:
         click.echo({"json": report.json().rstrip("\n"), "csv": report.csv(),
                     "table": report.table()}[fmt])
     else:  # the JSON went to the file: say so (and what it holds) in one line
-        click.echo(f"wrote {output}: {count} {what[count != 1]}", err=True)
-    if require_success and report.failed:
-        raise DsmpError(failure)
+        click.echo(f"wrote {output}: {report.count()}", err=True)
+    if require_success and report.failure():
+        raise DsmpError(str(report.failure()))
 
 
 @cli.command()
@@ -243,66 +230,30 @@ def reproduce(model_file: str, output: str, require_success: bool, fmt: str, for
 
     Example: dsmp reproduce out/katana_brick/model.h5 --robot katana -o out/katana_brick/rollout.h5
     """
-    from dsmp.evaluation import describe_outcome
-    from dsmp.formats.files import REPLACE_HINT, check_output_dir, check_output_path
-    from dsmp.formats.model import read_model
-    from dsmp.pipeline.learning import Model
+    from dsmp.formats.files import check_output_path, check_sweep_dir
+    from dsmp.pipeline.learning import as_model
     from dsmp.pipeline.reproduction import Sweep
     from dsmp.pipeline.reproduction import reproduce as run
 
     sweep = options["starts"] is not None or options["starts_from"] is not None
     inputs = [model_file, *(options[k] for k in ("scenario", "robot", "starts_from")
                             if options[k])]
-    out = Path(output)
-    if not sweep:
-        check_output_path(output, inputs, force)
+    if sweep:
+        check_sweep_dir(output, inputs, force)
     else:
-        if not out.parent.exists():
-            raise DsmpError(f"output directory '{out.parent}' does not exist; create it "
-                            f"first (mkdir -p {out.parent})", out)
-        if out.exists() and not out.is_dir():
-            raise DsmpError("exists and is not a directory; --starts writes a directory", out)
-        check_output_dir(out, inputs)
-        if out.is_dir() and any(out.iterdir()) and not force:
-            raise DsmpError(f"exists; {REPLACE_HINT}", out)
-    model = Model(read_model(model_file), model_file)
+        check_output_path(output, inputs, force)
+    model = as_model(model_file)
     note_first_compile()
     result = run(model, options.pop("robot"), **options)
     for note in result.notes:
         say(note)
     result.save(output, force)
-    tols = f"{options['pos_tol'] * 1000:g} mm / {options['ori_tol']:g} deg"
-    if isinstance(result, Sweep):
-        r, n = result.report, len(result)
-        if fmt == "json":
-            click.echo(dumps(r))
-        say(f"wrote {output}/: {r['converged']} of {n} rollouts converged, "
-            f"{r['joint_limit_violations']} limit violations, {r['qp_failures']} QP "
-            f"fallbacks, {r['homed']} needed a homing")
-        if r["converged"] < n:
-            say("outcomes: " + ", ".join(f"{k} {v}" for k, v in r["outcomes"].items()))
-            for entry in r["rollouts"]:
-                if not entry["converged"]:
-                    say(f"  {entry['file']}: {describe_outcome(entry)}")
-        if require_success and r["converged"] < n:
-            raise DsmpError(f"{n - r['converged']} of {n} rollouts did not converge to "
-                            f"{tols} within {result[0].provenance['options']['duration']:g} s "
-                            "(the files are written; the outcomes above say why)")
-        return
-    s = result.summary
     if fmt == "json":
-        click.echo(dumps({"file": str(output), **s}))
-    state = (f"converged in {s['duration_s']:.2f} s" if s["converged"] else
-             f"did not converge in {s['duration_s']:.2f} s ({describe_outcome(s)})")
-    angle = ("(position only)" if result.attrs["position_only"]
-             else f"/ {s['final_orientation_error_deg']:.2f} deg")
-    say(f"wrote {output}: {state}, final error {s['final_position_error_m'] * 1000:.2f} mm "
-        f"{angle}, {s['qp_failures']} QP fallbacks, {s['joint_limit_violations']} limit "
-        "violations")
-    if require_success and not s["converged"]:
-        raise DsmpError(f"did not converge to {tols} within "
-                        f"{result.provenance['options']['duration']:g} s: "
-                        f"{describe_outcome(s)} (the file is written)", output)
+        click.echo(dumps(result.report if isinstance(result, Sweep)
+                         else {"file": str(output), **result.summary}))
+    say(f"wrote {output}{'/' if sweep else ''}: {result.describe()}")
+    if require_success and result.failure():
+        raise DsmpError(str(result.failure()), None if sweep else output)
 
 
 @cli.command()

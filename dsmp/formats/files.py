@@ -240,6 +240,21 @@ def check_output_dir(path: str | Path, inputs: Iterable[str | Path] = (),
     return out
 
 
+def check_sweep_dir(path: str | Path, inputs: Iterable[str | Path], replace: bool) -> Path:
+    """An output folder a sweep fills whole: its parent exists, it is a folder (or absent)
+    and writable, no input is inside it, and it is empty unless ``replace``."""
+    out = Path(path)
+    if not out.parent.exists():
+        raise DsmpError(f"output directory '{out.parent}' does not exist; create it first "
+                        f"(mkdir -p {out.parent})", out)
+    if out.exists() and not out.is_dir():
+        raise DsmpError("exists and is not a directory; --starts writes a directory", out)
+    check_output_dir(out, inputs)
+    if out.is_dir() and any(out.iterdir()) and not replace:
+        raise DsmpError(f"exists; {REPLACE_HINT}", out)
+    return out
+
+
 _temporaries: set[Path] = set()  # of the outputs being written now, for remove_temporaries
 
 

@@ -22,16 +22,34 @@ once for both), checked the same way: a value the command refuses raises
 same inputs and seeds give the same results as the commands, to the bit.
 """
 
+import inspect
+from collections.abc import Callable
+from typing import Any
+
 from dsmp.formats.dataset import Dataset
 from dsmp.pipeline import assessment, learning, loading, reproduction
+from dsmp.pipeline.parameters import EVALUATE, FIT, INGEST, PLOT, REPRODUCE, Spec
 from dsmp.validation import python_words
 
-ingest = python_words(learning.ingest)
-fit = python_words(learning.fit)
-reproduce = python_words(reproduction.reproduce)
-evaluate = python_words(assessment.evaluate)
+
+def declared(fn: Callable[..., Any], spec: Spec, *taken: str) -> Callable[..., Any]:
+    """``fn`` in the Python API's words, its ``**options`` shown as the declared arguments
+    (so ``help()`` and a notebook's completion list them with their defaults)."""
+    wrapped = python_words(fn)
+    sig = inspect.signature(fn)
+    fixed = [p for p in sig.parameters.values() if p.kind is not p.VAR_KEYWORD]
+    keywords = [inspect.Parameter(p.name, inspect.Parameter.KEYWORD_ONLY, default=p.default)
+                for p in spec.params if p.name not in taken]
+    wrapped.__signature__ = sig.replace(parameters=[*fixed, *keywords])  # type: ignore[attr-defined]
+    return wrapped
+
+
+ingest = declared(learning.ingest, INGEST)
+fit = declared(learning.fit, FIT)
+reproduce = declared(reproduction.reproduce, REPRODUCE, "robot")
+evaluate = declared(assessment.evaluate, EVALUATE)
 region = python_words(assessment.region)
-draw_figures = python_words(assessment.draw_figures)
+draw_figures = declared(assessment.draw_figures, PLOT)
 report_page = python_words(assessment.report_page)
 load = python_words(loading.load)
 Model = learning.Model

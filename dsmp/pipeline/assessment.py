@@ -56,6 +56,14 @@ class Report:
     def csv(self) -> str:
         raise NotImplementedError
 
+    def failure(self) -> str | None:
+        """What missed, in one line, or None when everything passed."""
+        raise NotImplementedError
+
+    def count(self) -> str:
+        """What the report holds, e.g. ``3 rollouts``."""
+        raise NotImplementedError
+
 
 class Metrics(Report):
     """``dsmp evaluate``'s report of rollouts (schemas/metrics.schema.json)."""
@@ -74,6 +82,16 @@ class Metrics(Report):
         from dsmp.evaluation import format_csv
 
         return format_csv(self.data).rstrip("\n")
+
+    def failure(self) -> str | None:
+        tol = self.data["tolerances"]
+        return None if not self.failed else (
+            f"{self.failed} of {self.data['aggregate']['count']} rollouts missed "
+            f"{tol['position_m'] * 1000:g} mm / {tol['orientation_deg']:g} deg")
+
+    def count(self) -> str:
+        n = self.data["aggregate"]["count"]
+        return f"{n} rollout{'s' if n != 1 else ''}"
 
     def __repr__(self) -> str:
         a = self.data["aggregate"]
@@ -96,6 +114,15 @@ class Region(Report):
         from dsmp.region import format_csv
 
         return format_csv(self.data["region"])
+
+    def failure(self) -> str | None:
+        missed = [r["system"] for r in self.data["region"] if r["reached_fraction"] < 1.0]
+        return None if not missed else (
+            f"not every start reaches the attractor ({', '.join(missed)})")
+
+    def count(self) -> str:
+        n = len(self.data["region"])
+        return f"{n} region stud{'ies' if n != 1 else 'y'}"
 
     def __repr__(self) -> str:
         parts = [f"{r['system']} {r['reached_fraction']:.1%}" for r in self.data["region"]]
@@ -173,10 +200,13 @@ def region(model: Model | Policy | str | Path, *, region: float = 2.0, starts: i
 
     o = EVALUATE.check({"region": region, "starts": starts, "seed": seed,
                         "time_budget": time_budget})
+    from dsmp import progress
+
     m = as_model(model)
-    results = [region_of_applicability(ds, o["region"], o["starts"], o["seed"],
-                                       time_budget=o["time_budget"])
-               for ds in m.policy.systems]
+    with progress.activity("region of applicability", unit=" steps"):
+        results = [region_of_applicability(ds, o["region"], o["starts"], o["seed"],
+                                           time_budget=o["time_budget"])
+                   for ds in m.policy.systems]
     return Region({"format": "dsmp-region", "format_version": 1,
                    "model": Path(m.path).name if m.path else None, "region": results})
 

@@ -36,17 +36,14 @@ def file_reference(path: str) -> dict[str, Any]:
     return {"file": Path(path).name, "sha256": sha256(path)}
 
 
-def ingest(paths: Sequence[str | Path] | str | Path, *, length_unit: str = "m",
-           angle_unit: str = "rad", time_unit: str = "s", window: float | None = None,
-           order: int = 2, trim: str = "head", still_speed: float = 0.01,
-           still_angular_speed: float = 0.2, axis_hold_angle: float = 5.0,
-           position_frame: str = "mean", allow_implausible: bool = False) -> Dataset:
+def ingest(paths: Sequence[str | Path] | str | Path, **options: Any) -> Dataset:
     """Read demonstration CSVs (``-``: standard input) into one dataset, poses in the
     target's frame, velocities by local polynomials of degree ``order`` over ``window``
     seconds (``None``: 0.15 s, shortened where a demonstration is too short; a window given
     must fit every demonstration).  ``axis_hold_angle`` is in degrees.  Data an arm's end
     effector cannot have produced (a unit mistake, as a rule) are refused unless
-    ``allow_implausible``.  The arguments are those of ``dsmp ingest`` (see its ``--help``).
+    ``allow_implausible``.  The options and defaults are ``dsmp ingest``'s
+    (:data:`dsmp.pipeline.parameters.INGEST`; its ``--help``).
     """
     from dsmp.demonstrations import (
         TARGET_SPREAD_WARNING,
@@ -62,12 +59,13 @@ def ingest(paths: Sequence[str | Path] | str | Path, *, length_unit: str = "m",
     files_given = [paths] if isinstance(paths, str | Path) else list(paths)
     if not files_given:
         raise InvalidArgument(f"{arg('paths')}: no CSV files given")
-    given = INGEST.check({
-        "length_unit": length_unit, "angle_unit": angle_unit, "time_unit": time_unit,
-        "window": window, "order": order, "trim": trim, "still_speed": still_speed,
-        "still_angular_speed": still_angular_speed, "axis_hold_angle": axis_hold_angle,
-        "position_frame": position_frame, "allow_implausible": allow_implausible},
-        skip=("window",) if window is None else ())
+    window = options.get("window")
+    given = {**INGEST.defaults(), "window": None,
+             **INGEST.check(options, skip=("window",) if window is None else ())}
+    length_unit, angle_unit, time_unit = (given[k] for k in ("length_unit", "angle_unit",
+                                                             "time_unit"))
+    trim, position_frame = given["trim"], given["position_frame"]
+    allow_implausible = given["allow_implausible"]
     window_s = INGEST["window"].default if given["window"] is None else given["window"]
     options = IngestOptions(
         window=window_s, order=given["order"], trim=trim, still_speed=given["still_speed"],

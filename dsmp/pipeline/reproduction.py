@@ -49,6 +49,30 @@ class Rollout:
         write_rollout(path, self.arrays, self.attrs, self.provenance, replace=force)
         self.path = str(path)
 
+    def describe(self) -> str:
+        """The outcome in one line: converged or why not, the final errors, the counts."""
+        from dsmp.evaluation import describe_outcome
+
+        s = self.summary
+        state = (f"converged in {s['duration_s']:.2f} s" if s["converged"] else
+                 f"did not converge in {s['duration_s']:.2f} s ({describe_outcome(s)})")
+        angle = ("(position only)" if self.attrs["position_only"]
+                 else f"/ {s['final_orientation_error_deg']:.2f} deg")
+        return (f"{state}, final error {s['final_position_error_m'] * 1000:.2f} mm {angle}, "
+                f"{s['qp_failures']} QP fallbacks, {s['joint_limit_violations']} limit "
+                "violations")
+
+    def failure(self) -> str | None:
+        """Why the rollout missed its tolerances, or None when it converged."""
+        from dsmp.evaluation import describe_outcome
+
+        if self.converged:
+            return None
+        return (f"did not converge to {self.attrs['position_tolerance'] * 1000:g} mm / "
+                f"{math.degrees(self.attrs['orientation_tolerance']):g} deg within "
+                f"{self.provenance['options']['duration']:g} s: "
+                f"{describe_outcome(self.summary)} (the file is written)")
+
     def __repr__(self) -> str:
         s = self.summary
         state = "converged" if s["converged"] else "did not converge"
@@ -84,6 +108,31 @@ class Sweep:
         for rollout, entry in zip(self.rollouts, self.report["rollouts"], strict=True):
             rollout.path = str(Path(folder) / entry["file"])
         self.path = str(folder)
+
+    def describe(self) -> str:
+        """The outcome: the counts in one line, then each miss and why."""
+        from dsmp.evaluation import describe_outcome
+
+        r, n = self.report, len(self.rollouts)
+        lines = [f"{r['converged']} of {n} rollouts converged, {r['joint_limit_violations']} "
+                 f"limit violations, {r['qp_failures']} QP fallbacks, {r['homed']} needed a "
+                 "homing"]
+        if r["converged"] < n:
+            lines.append("outcomes: " + ", ".join(f"{k} {v}" for k, v in r["outcomes"].items()))
+            lines += [f"  {e['file']}: {describe_outcome(e)}" for e in r["rollouts"]
+                      if not e["converged"]]
+        return "\n".join(lines)
+
+    def failure(self) -> str | None:
+        """How many rollouts missed their tolerances, or None when all converged."""
+        n, first = len(self.rollouts), self.rollouts[0]
+        if self.converged == n:
+            return None
+        return (f"{n - self.converged} of {n} rollouts did not converge to "
+                f"{first.attrs['position_tolerance'] * 1000:g} mm / "
+                f"{math.degrees(first.attrs['orientation_tolerance']):g} deg within "
+                f"{first.provenance['options']['duration']:g} s (the files are written; the "
+                "outcomes above say why)")
 
     def __len__(self) -> int:
         return len(self.rollouts)
