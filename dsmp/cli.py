@@ -79,9 +79,9 @@ def note_first_compile() -> None:
                    "is cached for the next runs; 'dsmp compile' does it ahead)", err=True)
 
 
-def say(text: str) -> None:
+def say(*lines: str) -> None:
     """Lines for the user on stderr, each kept one line (names in them escaped)."""
-    for line in text.splitlines():
+    for line in lines:
         click.echo(printable(line), err=True)
 
 
@@ -251,7 +251,8 @@ def reproduce(model_file: str, output: str, require_success: bool, fmt: str, for
     if fmt == "json":
         click.echo(dumps(result.report if isinstance(result, Sweep)
                          else {"file": str(output), **result.summary}))
-    say(f"wrote {output}{'/' if sweep else ''}: {result.describe()}")
+    first, *more = result.describe().split("\n")
+    say(f"wrote {output}{'/' if sweep else ''}: {first}", *more)
     if require_success and result.failure():
         raise DsmpError(str(result.failure()), None if sweep else output)
 
