@@ -245,3 +245,53 @@ def test_load_names_what_it_cannot_read(tmp_path: Path) -> None:
         dsmp.load(tmp_path / "y.h5")
     with pytest.raises(InvalidArgument, match="model"):
         dsmp.reproduce(42, "none")  # type: ignore[arg-type]
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """Module -> the dsmp modules it imports (anywhere in it: at the top, in a function, for
+    type checking only)."""
+    import ast
+
+    root = Path(__file__).resolve().parent.parent / "dsmp"
+    modules = {}
+    for path in root.rglob("*.py"):
+        name = ".".join(path.relative_to(root.parent).with_suffix("").parts)
+        modules[name.removesuffix(".__init__")] = path
+    graph: dict[str, set[str]] = {m: set() for m in modules}
+    for name, path in modules.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    parts = package.split(".")[: len(package.split(".")) - node.level + 1]
+                    base = ".".join([*parts, *([node.module] if node.module else [])])
+                for alias in node.names:
+                    target = f"{base}.{alias.name}"
+                    graph[name].add(target if target in modules else base)
+            elif isinstance(node, ast.Import):
+                graph[name].update(a.name for a in node.names)
+    return {m: {d for d in deps if d in modules and d not in (m, "dsmp")}
+            for m, deps in graph.items()}
+
+
+def test_no_module_imports_itself_through_others() -> None:
+    """0 import circles between dsmp's files (the package face, dsmp/__init__.py, hands
+    names on lazily and is left out)."""
+    graph = _import_graph()
+    seen: dict[str, int] = {}  # 1: on the current path, 2: done
+    circles = []
+
+    def visit(module: str, path: list[str]) -> None:
+        seen[module] = 1
+        for dep in sorted(graph[module]):
+            if seen.get(dep) == 1:
+                circles.append([*path[path.index(dep):], dep])
+            elif dep not in seen:
+                visit(dep, [*path, dep])
+        seen[module] = 2
+
+    for module in sorted(graph):
+        if module not in seen:
+            visit(module, [module])
+    assert circles == [], circles
