@@ -213,15 +213,109 @@ class CompiledTask:
                           *self.coup, self.coupled)
 
 
+@dataclass
+class _State:
+    """What the steps read and change: the arm, the target, and the loop's memory (the sign
+    of the relative quaternion, whether the sequential baseline's orientation is on)."""
+
+    q: Array
+    v_applied: Array
+    tp: Array
+    tq: Array
+    prev_rel_q: Array
+    orientation_on: bool
+
+
+@dataclass
+class _Inputs:
+    """What the scenario sets at one step: the target's motion, a hold, sensor noise, and
+    whether an event fired now."""
+
+    target_v: Array
+    target_w: Array
+    holding: bool = False
+    fired_now: bool = False
+    noise_p: float = 0.0
+    noise_r: float = 0.0
+
+
+@dataclass
+class _Loop:
+    """The pieces of one rollout's loop, built once by :func:`run`."""
+
+    kin: ArmKinematics | IdealEndEffector
+    options: LoopOptions
+    pos_ds: DynamicalSystem | None
+    ori_ds: DynamicalSystem | None
+    coupling: OrientationCoupling | None
+    ik: Any  # dsmp.control.ik solver, None on the ideal end effector
+    compiled_task: CompiledTask | None
+    recovery: Any  # dsmp.sim.recovery.Recovery, None on the ideal end effector
+    fast: Any  # dsmp.sim.fast_loop.FastLoop, None where the step is not compiled whole
+    clock: Any  # dsmp.sim.scenario.EventClock, None without a scenario
+    rng: np.random.Generator
+    last_event_end: float
+    relative: Any  # (p, quat, tp, tq) -> the end effector in the target's frame
+    fired: set[int] = field(default_factory=set)
+
+
 def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         target_position: Array, target_quaternion: Array, options: LoopOptions,
         scenario: Any = None) -> Rollout:
     """Reproduce the task from ``q0`` towards the target, applying ``scenario``'s events.
 
-    On an arm with the QP and the active-set solver (the defaults), and on the ideal end
-    effector, the steps run compiled (:mod:`dsmp.sim.fast_loop`): stretches without events,
-    noise or homing in one call, the other steps one compiled call each; elsewhere step by
-    step as below."""
+    Each step is taken one of three ways, the same step: on an arm with the QP and the
+    active-set solver (the defaults), and on the ideal end effector, a stretch of steps
+    without events, noise or homing in one compiled call (:func:`_compiled_stretch`), any
+    other step in one compiled call (:func:`_compiled_step`); elsewhere the NumPy/OSQP step
+    (:func:`_reference_step`).  :func:`_advance` applies the command and records the step."""
+    loop = _loop(policy, kin, options, scenario)
+    state = _State(np.array(q0, float), np.zeros(kin.nv), np.array(target_position, float),
+                   quat_normalize(target_quaternion), _IDENTITY.copy(),
+                   options.coupling == "coupled")
+    out = Rollout()
+    steps = round(options.duration / options.dt)
+    step = 0
+    started_run = time.perf_counter()  # the steps only (the kernels are loaded by now)
+    while step <= steps:
+        started = time.perf_counter()
+        t = step * options.dt
+        inputs = _scenario_inputs(loop, state, t, out)
+        if loop.fast is not None and options.stretches and not (
+                inputs.fired_now or inputs.noise_p or inputs.noise_r) and (
+                loop.recovery is None or loop.recovery.homing is None):
+            change = loop.clock.next_change() if loop.clock is not None else math.inf
+            n = loop.fast.stretch(step, steps, change)
+            if n >= 2:  # a stretch with the events fixed: one compiled call
+                done, finished = _compiled_stretch(loop, state, inputs, step, n, steps, out)
+                step += done
+                if finished:
+                    break
+                continue
+        noise = None
+        if inputs.noise_p or inputs.noise_r:
+            noise = (inputs.noise_p * loop.rng.normal(size=3),
+                     inputs.noise_r * loop.rng.normal(size=3))
+        homing = None if loop.recovery is None else loop.recovery.command(state.q)
+        take = _compiled_step if loop.fast is not None else _reference_step
+        taken = take(loop, state, inputs, noise, homing, out.converged_time)
+        if _advance(loop, state, inputs, taken, t, step < steps, started, out):
+            break
+        step += 1
+    out.wall_time = time.perf_counter() - started_run
+    converged = out.converged_time is not None
+    if loop.recovery is not None:
+        out.outcome, out.outcome_detail = loop.recovery.outcome(converged, out.q[-1],
+                                                                (state.tp, state.tq))
+        out.stalls = loop.recovery.events
+    else:
+        out.outcome = "converged" if converged else "timeout"
+    return out
+
+
+def _loop(policy: Policy, kin: ArmKinematics | IdealEndEffector, options: LoopOptions,
+          scenario: Any) -> _Loop:
+    """The IK, the compiled task and loop, the stall monitor and the event clock of a run."""
     pos_ds = policy.position
     ori_ds = policy.orientation if options.use_orientation else None
     # orientation in step with position; the sequential baseline keeps the paper's DS
@@ -231,18 +325,7 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
     ik = None if ideal else make_ik(options.ik, kin.joints, options.dt, options.qp_solver,
                                     options.centering_weight, options.centering,
                                     options.compiled)
-    zero3 = np.zeros(3)
-    rng = np.random.default_rng(options.seed)
-    q = np.array(q0, float)
-    v_applied = np.zeros(kin.nv)
-    tp, tq = np.array(target_position, float), quat_normalize(target_quaternion)
-    prev_rel_q = _IDENTITY.copy()
-    compiled = options.compiled
-    sequential = options.coupling == "sequential"
-    if compiled:
-        from dsmp.sim import kernel
-
-        compiled_task = CompiledTask(pos_ds, ori_ds, coupling)
+    compiled_task = CompiledTask(pos_ds, ori_ds, coupling) if options.compiled else None
     recovery = None
     if not ideal:  # stalls are watched on every arm; homing is the QP's (baselines stay pure)
         from dsmp.sim.recovery import Recovery
@@ -250,171 +333,195 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
         recovery = Recovery(kin, options.dt, options.position_tolerance,
                             options.orientation_tolerance, ori_ds is not None,
                             options.recovery if options.ik == "qp" else "none", options.seed)
-    lag = options.motor_lag
-    out = Rollout()
-    steps = round(options.duration / options.dt)
-    last_event_end = 0.0
-    clock = None
+    last_event_end, clock = 0.0, None
     if scenario is not None:
         from dsmp.sim.scenario import EventClock
 
         last_event_end = scenario.end_time
         clock = EventClock(scenario)  # the events starting at each step, and those active
     fast = None
-    if compiled and (ideal or (options.ik == "qp" and options.qp_solver == ACTIVE_SET)):
+    if options.compiled and (ideal or (options.ik == "qp" and options.qp_solver == ACTIVE_SET)):
         from dsmp.sim.fast_loop import FastLoop
 
         fast = FastLoop(kin, compiled_task, ik, options, _BRANCH_HYSTERESIS, COVARIANCE_FLOOR,
                         last_event_end, None if recovery is None else recovery.monitor,
-                        sequential)
-    fired: set[int] = set()
-    orientation_on = options.coupling == "coupled"
-    step = 0
-    started_run = time.perf_counter()  # the steps only (the kernels are loaded by now)
-    while step <= steps:
-        started = time.perf_counter()
-        t = step * options.dt
-        target_v, target_w = zero3, zero3
-        holding = fired_now = False
-        noise_p, noise_r = 0.0, 0.0
-        if clock is not None:
-            starting, active = clock.advance(t)
-            for event in starting:
-                if id(event) in fired:  # each event fires once
-                    continue
-                fired.add(id(event))
-                fired_now = True
-                q, tp, tq = _apply_event(event, kin, q, tp, tq, rng)
-                if type(event).__name__ in ("Push", "JointPush"):
-                    v_applied = np.zeros(kin.nv)  # displaced, and released at rest
-                out.events.append({"applied_at": t, **event.to_dict()})
-            for event in active:  # overlapping ones: velocities and variances add
-                kind = type(event).__name__
-                if kind == "TargetMotion":
-                    target_v = target_v + np.asarray(event.velocity, float)
-                    target_w = target_w + np.asarray(getattr(event, "angular_velocity", zero3),
-                                                     float)
-                elif kind == "Hold":
-                    holding = True
-                elif kind == "SensorNoise":
-                    noise_p = float(np.hypot(noise_p, event.position_std))
-                    noise_r = float(np.hypot(noise_r, event.angle_std))
-        if fast is not None and options.stretches and not (fired_now or noise_p or noise_r) \
-                and (recovery is None or recovery.homing is None):
-            change = clock.next_change() if clock is not None else math.inf
-            n = fast.stretch(step, steps, change)
-            if n >= 2:  # a stretch with the events fixed: one compiled call
-                fast.load(q, v_applied, tp, tq, prev_rel_q, target_v, target_w, holding,
-                          orientation_on, out.converged_time)
-                done, reason, last = fast.run(step, n, steps, out)
-                q, v_applied, tp, tq, prev_rel_q, orientation_on, out.converged_time = \
-                    fast.unload()
-                step += done
-                if reason == "finished":
-                    break
-                if reason == "stalled":  # the stall's cause and the homing are Python's
-                    recovery.stall_found(last["t"], q, (tp, tq), last["x"], last["r"])
-                    if step - 1 < steps:
-                        q = kin.integrate(q, v_applied, options.dt)
-                        if target_v.any() or target_w.any():
-                            tp, tq = fast.moved_target(tp, tq, target_v, target_w)
-                continue
-        p_meas_noise = r_meas_noise = None
-        if noise_p or noise_r:
-            p_meas_noise = noise_p * rng.normal(size=3)
-            r_meas_noise = noise_r * rng.normal(size=3)
-        homing = None if recovery is None else recovery.command(q)
-        if fast is not None:  # one compiled call from the configuration to the command
-            fast.load(q, v_applied, tp, tq, prev_rel_q, target_v, target_w, holding,
-                      orientation_on, out.converged_time, p_meas_noise, r_meas_noise,
-                      homing is not None)
-            v_cmd, ok, p, quat, command, theta = fast.step()
-            prev_rel_q, orientation_on = fast.relative_quaternion(), fast.orientation_on()
-            solve_time = 0.0
-            if homing is not None and ok:  # a straight joint-space line inside the limits
-                limit_theta = lagged_limit_theta(theta, v_applied, lag, options.dt)
-                v_cmd = clip_to_limits(homing, limit_theta, kin.joints, options.dt)
-        else:
-            p, quat, jac = kin.pose_and_jacobian(q)
-            meas_p, meas_q = p, quat
-            if p_meas_noise is not None:
-                meas_p = p + p_meas_noise
-                meas_q = quat_normalize(quat_multiply(rotvec_to_quat(r_meas_noise), quat))
-            if compiled:
-                p_dot, omega, w_x, w_w, rel_q, orientation_on = compiled_task(
-                    p, meas_p, meas_q, tp, tq, target_v, target_w, prev_rel_q, orientation_on,
-                    sequential, options.sequential_switch)
-            else:
-                p_dot, omega, w_x, w_w, rel_q, orientation_on = task_reference(
-                    pos_ds, ori_ds, p, meas_p, meas_q, tp, tq, target_v, target_w, prev_rel_q,
-                    orientation_on, sequential, options.sequential_switch, coupling)
-            prev_rel_q = rel_q
-            theta = kin.theta(q)
-            command = np.concatenate([p_dot, omega])
-            ds_failed = not math.isfinite(float(command.sum()))
-            if ds_failed:  # a diverged DS: stop (counted as a failure), record zeros, not inf
-                command = np.zeros(6)
-                p_dot, omega = command[:3], command[3:]
-            limit_theta = lagged_limit_theta(theta, v_applied, lag, options.dt)
-            if ik is None:
-                v_cmd, ok, solve_time = command, True, 0.0
-            elif homing is not None:  # a straight joint-space line inside the limits
-                v_cmd, ok, solve_time = clip_to_limits(homing, limit_theta, kin.joints,
-                                                       options.dt), True, 0.0
-            else:
-                result = ik.solve(IkTask(jac, p_dot, omega, w_x, w_w, limit_theta), theta)
-                v_cmd, ok, solve_time = result.velocity, result.ok, result.solve_time
-            if ds_failed or not ok or not math.isfinite(float(v_cmd.sum())):  # NaN or inf
-                v_cmd, ok = np.zeros(kin.nv), False
-        if lag > 0:
-            v_applied = v_applied + min(1.0, options.dt / lag) * (v_cmd - v_applied)
-        else:
-            v_applied = v_cmd
-        if holding:
-            v_applied = np.zeros(kin.nv)
-        out.step_time.append(time.perf_counter() - started)
-        out.time.append(t)
-        out.q.append(q.copy())
-        out.v.append(v_applied.copy())
-        out.ee_position.append(p)
-        out.ee_quaternion.append(quat)
-        out.target_position.append(tp.copy())
-        out.target_quaternion.append(tq.copy())
-        true_x, true_r = (kernel.relative_pose(p, quat, tp, tq) if compiled
-                          else relative_pose(p, quat, tp, tq))
-        out.rel_position.append(true_x)
-        out.rel_rotvec.append(true_r)
-        out.command.append(command)
-        out.qp_ok.append(ok)
-        out.qp_time.append(solve_time)
-        out.violations.append(kin.joints.violations(theta))
-        reached = (math.sqrt(float(true_x @ true_x)) <= options.position_tolerance
-                   and (ori_ds is None or math.sqrt(float(true_r @ true_r))
-                        <= options.orientation_tolerance))
-        if reached and t >= last_event_end and out.converged_time is None:
-            out.converged_time = t
-        if out.converged_time is not None and t >= out.converged_time + options.settle - 1e-12:
-            break
-        if recovery is not None:
-            recovery.observe(t, q, (tp, tq), true_x, true_r, command, holding or fired_now)
-        if step < steps:
-            q = kin.integrate(q, v_applied, options.dt)
-            if target_v.any() or target_w.any():
-                if fast is not None:
-                    tp, tq = fast.moved_target(tp, tq, target_v, target_w)
-                else:
-                    tp = tp + target_v * options.dt
-                    tq = quat_normalize(quat_multiply(rotvec_to_quat(target_w * options.dt),
-                                                      tq))
-        step += 1
-    out.wall_time = time.perf_counter() - started_run
-    converged = out.converged_time is not None
-    if recovery is not None:
-        out.outcome, out.outcome_detail = recovery.outcome(converged, out.q[-1], (tp, tq))
-        out.stalls = recovery.events
+                        options.coupling == "sequential")
+    relative = relative_pose
+    if options.compiled:
+        from dsmp.sim import kernel
+
+        relative = kernel.relative_pose
+    return _Loop(kin, options, pos_ds, ori_ds, coupling, ik, compiled_task, recovery, fast,
+                 clock, np.random.default_rng(options.seed), last_event_end, relative)
+
+
+def _scenario_inputs(loop: _Loop, state: _State, t: float, out: Rollout) -> _Inputs:
+    """Fire the events starting at ``t`` (each once: pushes move the joints, shifts the
+    target) and sum the active ones (overlapping velocities and variances add)."""
+    zero3 = np.zeros(3)
+    inputs = _Inputs(zero3, zero3)
+    if loop.clock is None:
+        return inputs
+    starting, active = loop.clock.advance(t)
+    for event in starting:
+        if id(event) in loop.fired:  # each event fires once
+            continue
+        loop.fired.add(id(event))
+        inputs.fired_now = True
+        state.q, state.tp, state.tq = _apply_event(event, loop.kin, state.q, state.tp,
+                                                   state.tq, loop.rng)
+        if type(event).__name__ in ("Push", "JointPush"):
+            state.v_applied = np.zeros(loop.kin.nv)  # displaced, and released at rest
+        out.events.append({"applied_at": t, **event.to_dict()})
+    for event in active:
+        kind = type(event).__name__
+        if kind == "TargetMotion":
+            inputs.target_v = inputs.target_v + np.asarray(event.velocity, float)
+            inputs.target_w = inputs.target_w + np.asarray(
+                getattr(event, "angular_velocity", zero3), float)
+        elif kind == "Hold":
+            inputs.holding = True
+        elif kind == "SensorNoise":
+            inputs.noise_p = float(np.hypot(inputs.noise_p, event.position_std))
+            inputs.noise_r = float(np.hypot(inputs.noise_r, event.angle_std))
+    return inputs
+
+
+def _compiled_stretch(loop: _Loop, state: _State, inputs: _Inputs, step: int, n: int,
+                      steps: int, out: Rollout) -> tuple[int, bool]:
+    """Up to ``n`` steps with the events fixed in one compiled call, recorded into ``out``:
+    the steps done and whether the rollout is finished.  A stall found in it is handed to
+    the recovery (its cause and the homing are Python's)."""
+    fast, kin = loop.fast, loop.kin
+    fast.load(state.q, state.v_applied, state.tp, state.tq, state.prev_rel_q, inputs.target_v,
+              inputs.target_w, inputs.holding, state.orientation_on, out.converged_time)
+    done, reason, last = fast.run(step, n, steps, out)
+    (state.q, state.v_applied, state.tp, state.tq, state.prev_rel_q, state.orientation_on,
+     out.converged_time) = fast.unload()
+    if reason == "stalled":
+        loop.recovery.stall_found(last["t"], state.q, (state.tp, state.tq), last["x"],
+                                  last["r"])
+        if step + done - 1 < steps:
+            state.q = kin.integrate(state.q, state.v_applied, loop.options.dt)
+            if inputs.target_v.any() or inputs.target_w.any():
+                state.tp, state.tq = fast.moved_target(state.tp, state.tq, inputs.target_v,
+                                                       inputs.target_w)
+    return done, reason == "finished"
+
+
+Step = tuple[Array, bool, Array, Array, Array, Array, float]  # v_cmd, ok, p, quat, command,
+#                                                              theta, solve time
+
+
+def _compiled_step(loop: _Loop, state: _State, inputs: _Inputs,
+                   noise: tuple[Array, Array] | None, homing: Array | None,
+                   converged_time: float | None) -> Step:
+    """One step in one compiled call, from the configuration to the command (a homing's
+    joint-space line clipped to the limits in Python)."""
+    fast, options = loop.fast, loop.options
+    fast.load(state.q, state.v_applied, state.tp, state.tq, state.prev_rel_q, inputs.target_v,
+              inputs.target_w, inputs.holding, state.orientation_on, converged_time,
+              None if noise is None else noise[0], None if noise is None else noise[1],
+              homing is not None)
+    v_cmd, ok, p, quat, command, theta = fast.step()
+    state.prev_rel_q, state.orientation_on = fast.relative_quaternion(), fast.orientation_on()
+    if homing is not None and ok:  # a straight joint-space line inside the limits
+        limit_theta = lagged_limit_theta(theta, state.v_applied, options.motor_lag, options.dt)
+        v_cmd = clip_to_limits(homing, limit_theta, loop.kin.joints, options.dt)
+    return v_cmd, ok, p, quat, command, theta, 0.0
+
+
+def _reference_step(loop: _Loop, state: _State, inputs: _Inputs,
+                    noise: tuple[Array, Array] | None, homing: Array | None,
+                    converged_time: float | None) -> Step:
+    """One step of Table I in NumPy (the DS compiled or not) with any IK: steps 2-5."""
+    kin, options = loop.kin, loop.options
+    sequential = options.coupling == "sequential"
+    p, quat, jac = kin.pose_and_jacobian(state.q)
+    meas_p, meas_q = p, quat
+    if noise is not None:
+        meas_p = p + noise[0]
+        meas_q = quat_normalize(quat_multiply(rotvec_to_quat(noise[1]), quat))
+    if loop.compiled_task is not None:
+        p_dot, omega, w_x, w_w, rel_q, state.orientation_on = loop.compiled_task(
+            p, meas_p, meas_q, state.tp, state.tq, inputs.target_v, inputs.target_w,
+            state.prev_rel_q, state.orientation_on, sequential, options.sequential_switch)
     else:
-        out.outcome = "converged" if converged else "timeout"
-    return out
+        p_dot, omega, w_x, w_w, rel_q, state.orientation_on = task_reference(
+            loop.pos_ds, loop.ori_ds, p, meas_p, meas_q, state.tp, state.tq, inputs.target_v,
+            inputs.target_w, state.prev_rel_q, state.orientation_on, sequential,
+            options.sequential_switch, loop.coupling)
+    state.prev_rel_q = rel_q
+    theta = kin.theta(state.q)
+    command = np.concatenate([p_dot, omega])
+    ds_failed = not math.isfinite(float(command.sum()))
+    if ds_failed:  # a diverged DS: stop (counted as a failure), record zeros, not inf
+        command = np.zeros(6)
+        p_dot, omega = command[:3], command[3:]
+    limit_theta = lagged_limit_theta(theta, state.v_applied, options.motor_lag, options.dt)
+    if loop.ik is None:
+        v_cmd, ok, solve_time = command, True, 0.0
+    elif homing is not None:  # a straight joint-space line inside the limits
+        v_cmd, ok, solve_time = clip_to_limits(homing, limit_theta, kin.joints,
+                                               options.dt), True, 0.0
+    else:
+        result = loop.ik.solve(IkTask(jac, p_dot, omega, w_x, w_w, limit_theta), theta)
+        v_cmd, ok, solve_time = result.velocity, result.ok, result.solve_time
+    if ds_failed or not ok or not math.isfinite(float(v_cmd.sum())):  # NaN or inf
+        v_cmd, ok = np.zeros(kin.nv), False
+    return v_cmd, ok, p, quat, command, theta, solve_time
+
+
+def _advance(loop: _Loop, state: _State, inputs: _Inputs, taken: Step, t: float,
+             integrate: bool, started: float, out: Rollout) -> bool:
+    """Step 6: the command through the motor lag (or a hold), recorded; the convergence
+    check; the stall monitor; the joints and a moving target integrated over ``dt``.
+    Whether the rollout is finished."""
+    v_cmd, ok, p, quat, command, theta, solve_time = taken
+    kin, options = loop.kin, loop.options
+    lag = options.motor_lag
+    if lag > 0:
+        state.v_applied = state.v_applied + min(1.0, options.dt / lag) * (v_cmd - state.v_applied)
+    else:
+        state.v_applied = v_cmd
+    if inputs.holding:
+        state.v_applied = np.zeros(kin.nv)
+    out.step_time.append(time.perf_counter() - started)
+    out.time.append(t)
+    out.q.append(state.q.copy())
+    out.v.append(state.v_applied.copy())
+    out.ee_position.append(p)
+    out.ee_quaternion.append(quat)
+    out.target_position.append(state.tp.copy())
+    out.target_quaternion.append(state.tq.copy())
+    true_x, true_r = loop.relative(p, quat, state.tp, state.tq)
+    out.rel_position.append(true_x)
+    out.rel_rotvec.append(true_r)
+    out.command.append(command)
+    out.qp_ok.append(ok)
+    out.qp_time.append(solve_time)
+    out.violations.append(kin.joints.violations(theta))
+    reached = (math.sqrt(float(true_x @ true_x)) <= options.position_tolerance
+               and (loop.ori_ds is None or math.sqrt(float(true_r @ true_r))
+                    <= options.orientation_tolerance))
+    if reached and t >= loop.last_event_end and out.converged_time is None:
+        out.converged_time = t
+    if out.converged_time is not None and t >= out.converged_time + options.settle - 1e-12:
+        return True
+    if loop.recovery is not None:
+        loop.recovery.observe(t, state.q, (state.tp, state.tq), true_x, true_r, command,
+                              inputs.holding or inputs.fired_now)
+    if integrate:
+        state.q = kin.integrate(state.q, state.v_applied, options.dt)
+        if inputs.target_v.any() or inputs.target_w.any():
+            if loop.fast is not None:
+                state.tp, state.tq = loop.fast.moved_target(state.tp, state.tq,
+                                                            inputs.target_v, inputs.target_w)
+            else:
+                state.tp = state.tp + inputs.target_v * options.dt
+                state.tq = quat_normalize(quat_multiply(
+                    rotvec_to_quat(inputs.target_w * options.dt), state.tq))
+    return False
 
 
 def relative_pose(p: Array, quat: Array, tp: Array, tq: Array) -> tuple[Array, Array]:
