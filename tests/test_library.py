@@ -91,6 +91,10 @@ def test_saved_objects_are_the_commands_files(both: dict[str, Any], tmp_path: Pa
     with pytest.raises(DsmpError, match="exists"):
         both["model"].save(tmp_path / "model.h5")  # no silent replacement
     both["model"].save(tmp_path / "model.h5", force=True)
+    for bad in ("-", str(tmp_path / ("x" * 300)), str(tmp_path / "missing" / "m.h5"), 5):
+        with pytest.raises(DsmpError):  # as the command's -o refuses them, nothing written
+            both["model"].save(bad)  # type: ignore[arg-type]
+    assert not (tmp_path / "missing").exists() and not Path("-").exists()
     assert dsmp.load(tmp_path / "model.h5").describe() == both["model"].describe()
     both["sweep"].save(tmp_path / "sweep")
     assert sorted(p.name for p in (tmp_path / "sweep").iterdir()) == \

@@ -32,7 +32,7 @@ import numpy as np
 from dsmp.demonstrations import Demonstration
 from dsmp.derivatives import METHOD_NAME
 from dsmp.errors import DsmpError
-from dsmp.formats.files import atomic_output
+from dsmp.formats.files import atomic_output, check_save_path
 from dsmp.formats.hdf5 import (
     create_hdf5,
     open_dsmp,
@@ -80,6 +80,7 @@ class Dataset:
     def save(self, path: str | Path, force: bool = False) -> None:
         """Write the file ``dsmp ingest`` writes (an existing one only with ``force``); an
         ingest's provenance records the file's name."""
+        check_save_path(path, force)
         if "output" in self.provenance:
             self.provenance["output"] = Path(path).name
         write_dataset(path, self, self.derivative_order, self.derivative_window,

@@ -215,6 +215,20 @@ def check_output_path(path: str | Path, inputs: Iterable[str | Path] | None = No
     return out
 
 
+def check_save_path(path: str | Path, force: bool = False) -> Path:
+    """The checks of a ``save(path)`` from Python, as the command line's ``-o``: a name the
+    file system can hold, not standard output, then :func:`check_output_path`."""
+    from dsmp.validation import InvalidArgument, check_file_name
+
+    if not isinstance(path, str | os.PathLike):
+        raise InvalidArgument(f"path: {type(path).__name__}; give a file path")
+    if os.fspath(path) == "-":
+        raise InvalidArgument("path: '-' (standard output) is not a place for a file; give a "
+                              "path")
+    check_file_name(os.fspath(path), "path")
+    return check_output_path(path, [], force)
+
+
 def check_output_dir(path: str | Path, inputs: Iterable[str | Path] = (),
                      names: Iterable[str] | None = None) -> Path:
     """The same checks for an output folder: its parent exists, it is a folder if it exists,

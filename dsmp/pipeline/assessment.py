@@ -39,8 +39,9 @@ class Report:
     def save(self, path: str | Path, force: bool = False) -> None:
         """Write the JSON file the command writes with ``-o`` (an existing one only with
         ``force``)."""
-        from dsmp.formats.files import atomic_output, write_bytes
+        from dsmp.formats.files import atomic_output, check_save_path, write_bytes
 
+        check_save_path(path, force)
         with atomic_output(path, replace=force) as tmp:
             write_bytes(tmp, self.json().encode("utf-8"))
         self.path = str(path)

@@ -123,8 +123,10 @@ class Model:
 
     def save(self, path: str | Path, force: bool = False) -> None:
         """Write the file ``dsmp fit`` writes (an existing one only with ``force``)."""
+        from dsmp.formats.files import check_save_path
         from dsmp.formats.model import write_model
 
+        check_save_path(path, force)
         write_model(path, self.policy, replace=force)
         self.path = str(path)
 

@@ -44,8 +44,10 @@ class Rollout:
 
     def save(self, path: str | Path, force: bool = False) -> None:
         """Write the file ``dsmp reproduce`` writes (an existing one only with ``force``)."""
+        from dsmp.formats.files import check_save_path
         from dsmp.formats.rollout import write_rollout
 
+        check_save_path(path, force)
         write_rollout(path, self.arrays, self.attrs, self.provenance, replace=force)
         self.path = str(path)
 
@@ -99,8 +101,9 @@ class Sweep:
     def save(self, folder: str | Path, force: bool = False) -> None:
         """Write the folder ``dsmp reproduce --starts`` writes: every rollout and
         ``summary.json``, or nothing (an existing folder is replaced only with ``force``)."""
-        from dsmp.formats.files import atomic_directory
+        from dsmp.formats.files import atomic_directory, check_sweep_dir
 
+        check_sweep_dir(folder, [], force)
         with atomic_directory(Path(folder), replace=force) as out:
             for rollout, entry in zip(self.rollouts, self.report["rollouts"], strict=True):
                 rollout.save(out / entry["file"], force=True)
