@@ -31,19 +31,9 @@ from dsmp.errors import DsmpError
 from dsmp.formats.demo_csv import LENGTH_UNITS
 from dsmp.rotations import Array, quat_to_matrix
 from dsmp.validation import (
-    COUPLINGS,
-    MAX_COMPONENTS,
-    MAX_SAMPLES_PER_DEMO,
-    SEED_MAX,
-    STABILITY_MODES,
-    TRIMS,
     Interval,
     InvalidArgument,
-    check_choice,
-    check_ingest_setting,
-    check_int,
     check_number,
-    check_order,
     in_api_words,
 )
 
@@ -75,23 +65,17 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
         self._check_params()
 
     def _check_params(self) -> None:
-        """The parameters by ``dsmp ingest``'s and ``dsmp fit``'s rules, named as here."""
-        if self.components != "auto":
-            check_int(self.components, "components", 1, MAX_COMPONENTS)
-        check_choice(self.stability, "stability", STABILITY_MODES)
-        check_choice(self.orientation_coupling, "orientation_coupling", COUPLINGS)
-        check_number(self.reg_covar, "reg_covar", Interval(0.0, 10.0, open_low=True))
-        if check_int(self.samples_per_demo, "samples_per_demo", 0,
-                     MAX_SAMPLES_PER_DEMO) == 1:
+        """The parameters by ``dsmp ingest``'s and ``dsmp fit``'s rules (their declarations,
+        :mod:`dsmp.pipeline.parameters`), named as here."""
+        from dsmp.pipeline.parameters import FIT, INGEST
+
+        FIT.check({k: getattr(self, k) for k in ("components", "stability",
+                                                 "orientation_coupling", "reg_covar",
+                                                 "samples_per_demo", "seed")})
+        if self.samples_per_demo == 1:
             raise InvalidArgument("samples_per_demo: 1; give 0 (all) or at least 2")
-        check_int(self.seed, "seed", 0, SEED_MAX)
-        check_ingest_setting("window", self.window, "window")
-        check_order(self.order, "order")
-        check_choice(self.trim, "trim", TRIMS)
-        check_choice(self.length_unit, "length_unit", tuple(LENGTH_UNITS))
-        if not isinstance(self.allow_implausible, bool):
-            raise InvalidArgument(f"allow_implausible: {self.allow_implausible!r}; give True "
-                                  "or False")
+        INGEST.check({k: getattr(self, k) for k in ("window", "order", "trim", "length_unit",
+                                                    "allow_implausible")})
 
     def fit(self, X: Sequence[Array], y: None = None, t: Sequence[Array] | None = None,
             dt: float | None = None) -> MotionLearner:

@@ -120,20 +120,23 @@ class Degree:
 
 @dataclass(frozen=True)
 class Components:
-    """A number of Gaussians, or ``'auto'`` (chosen by the selection): ``None`` for auto."""
+    """A number of Gaussians, or ``'auto'`` (chosen by the selection): ``None`` for auto.
+    From Python at most :data:`MAX_COMPONENTS`; the command line leaves the bound to the
+    data (an error naming how many the samples support)."""
 
     def check(self, value: Any, name: str) -> int | None:
         if value == "auto" or value is None:
             return None
-        if isinstance(value, str):
-            try:
-                value = int(value)
-            except ValueError:
-                raise InvalidArgument(f"{name} must be a positive integer or 'auto', got "
-                                      f"'{value}'") from None
-        if not isinstance(value, bool) and isinstance(value, int) and value < 1:
-            raise InvalidArgument(f"{name} must be at least 1, got {value}")
-        return check_int(value, name, 1, 2**62)  # the data bound K further (a clear error)
+        if not name.startswith("--"):
+            return check_int(value, name, 1, MAX_COMPONENTS)
+        try:
+            k = int(value)
+        except ValueError:
+            raise InvalidArgument(f"{name} must be a positive integer or 'auto', got "
+                                  f"'{value}'") from None
+        if k < 1:
+            raise InvalidArgument(f"{name} must be at least 1, got {k}")
+        return k
 
 
 Rule = Real | Whole | OneOf | Flag | Name | Setting | Degree | Components
