@@ -28,6 +28,7 @@ import re
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -246,6 +247,16 @@ def read_demo_csv(
     del data
     if table.values.shape[0] == 0:
         raise DsmpError("header only, no samples; add one row per sample below it", path)
+    columns = _poses(table, layout, length_unit, angle_unit, time_unit, path)
+    demos = _demonstrations(table, columns, tuple(header), path)
+    return CsvFile(path=path, sha256=sha256, columns=tuple(header), demonstrations=demos)
+
+
+def _poses(table: _Table, layout: dict[str, tuple[str, ...] | None], length_unit: str,
+           angle_unit: str, time_unit: str, path: str) -> dict[str, Any]:
+    """The table's columns in SI units: ``t``, ``position``, ``quaternion`` (from the
+    quaternion or the axis-angle columns, ``phi`` kept), the target's, and which
+    orientation columns the file has."""
     values, line_numbers = table.values, table.line_numbers
     index = {name: j for j, name in enumerate(table.numeric)}
 
@@ -254,21 +265,20 @@ def read_demo_csv(
             return None
         return values[:, [index[n] for n in names]]  # a copy (fancy indexing)
 
-    t = values[:, index[TIME]] * TIME_UNITS[time_unit]
-    position = cols(layout["position"])
-    if position is not None:
-        position *= LENGTH_UNITS[length_unit]
-    target_position = cols(layout["target_position"])
-    if target_position is not None:
-        target_position *= LENGTH_UNITS[length_unit]
-    orientation_kind = None
-    quaternion = None
-    phi = None
+    out: dict[str, Any] = {"t": values[:, index[TIME]] * TIME_UNITS[time_unit],
+                           "position": cols(layout["position"]),
+                           "target_position": cols(layout["target_position"]),
+                           "orientation_kind": None, "quaternion": None, "phi": None,
+                           "target_quaternion": None}
+    for key in ("position", "target_position"):
+        if out[key] is not None:
+            out[key] *= LENGTH_UNITS[length_unit]
     if layout["orientation"] == QUATERNION:
-        orientation_kind = "quaternion"
-        quaternion = _unit_quaternions(cols(QUATERNION), line_numbers, "qw,qx,qy,qz", path)
+        out["orientation_kind"] = "quaternion"
+        out["quaternion"] = _unit_quaternions(cols(QUATERNION), line_numbers, "qw,qx,qy,qz",
+                                              path)
     elif layout["orientation"] == AXIS_ANGLE:
-        orientation_kind = "axis-angle"
+        out["orientation_kind"] = "axis-angle"
         aa = cols(AXIS_ANGLE)
         assert aa is not None
         with np.errstate(over="ignore"):
@@ -280,15 +290,20 @@ def read_demo_csv(
                 "give any unit axis when phi = 0",
                 path,
             )
-        phi = aa[:, 3] * ANGLE_UNITS[angle_unit]
-        quaternion = axis_angle_to_quat(aa[:, :3], phi)
-    target_quaternion = None
+        out["phi"] = aa[:, 3] * ANGLE_UNITS[angle_unit]
+        out["quaternion"] = axis_angle_to_quat(aa[:, :3], out["phi"])
     if layout["target_quaternion"] is not None:
-        target_quaternion = _unit_quaternions(
+        out["target_quaternion"] = _unit_quaternions(
             cols(TARGET_QUATERNION), line_numbers, "target_qw,...,target_qz", path
         )
+    return out
 
-    # split into demonstrations (contiguous runs of one id)
+
+def _demonstrations(table: _Table, columns: dict[str, Any], header: tuple[str, ...],
+                    path: str) -> list[RawDemonstration]:
+    """The table split into demonstrations (contiguous runs of one id), each with strictly
+    increasing times and at least :data:`MIN_SAMPLES` samples."""
+    line_numbers, t = table.line_numbers, columns["t"]
     seen: set[str] = set()
     for start, demo_id in table.runs:
         if demo_id in seen:
@@ -318,8 +333,8 @@ def read_demo_csv(
                 path,
             )
 
-        def take(a: Array | None, ix: slice = ix) -> Array | None:
-            return None if a is None else a[ix]
+        def take(key: str, ix: slice = ix) -> Array | None:
+            return None if columns[key] is None else columns[key][ix]
 
         demos.append(
             RawDemonstration(
@@ -327,17 +342,17 @@ def read_demo_csv(
                 demo_id=demo_id,
                 rows=(int(line_numbers[start]), int(line_numbers[stop - 1])),
                 t=tt,
-                position=take(position),
-                quaternion=take(quaternion),
-                target_position=take(target_position),
-                target_quaternion=take(target_quaternion),
-                orientation_columns=orientation_kind,
-                columns=tuple(header),
-                phi=take(phi),
-                line_numbers=take(line_numbers),
+                position=take("position"),
+                quaternion=take("quaternion"),
+                target_position=take("target_position"),
+                target_quaternion=take("target_quaternion"),
+                orientation_columns=columns["orientation_kind"],
+                columns=header,
+                phi=take("phi"),
+                line_numbers=line_numbers[ix],
             )
         )
-    return CsvFile(path=path, sha256=sha256, columns=tuple(header), demonstrations=demos)
+    return demos
 
 
 # ---- reading the body ------------------------------------------------------------------------
