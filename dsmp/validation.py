@@ -97,9 +97,10 @@ def python_words(fn: F) -> F:
                 raise
             words = _FLAG.sub(lambda m: _RENAMED.get(m[1], m[1].replace("-", "_")),
                               in_api_words(exc.message))
-            if words == exc.message:
+            if words == exc.message and isinstance(exc, ValueError):
                 raise
-            kind = InvalidArgument if type(exc) is DsmpError else type(exc)  # names an argument
+            # a ValueError too, as Python callers expect of bad input (still a DsmpError)
+            kind = type(exc) if isinstance(exc, ValueError) else InvalidArgument
             raise kind(words, exc.path) from None
     return wrapper  # type: ignore[return-value]
 
@@ -240,6 +241,15 @@ def check_text(value: Any, name: str) -> str:
         raise InvalidArgument(f"{name}: {'is empty' if isinstance(value, str) else 'not text'}"
                               "; give a value")
     return value
+
+
+def check_paths(value: Any, name: str) -> list[str]:
+    """One path or a sequence of paths, as strings."""
+    if isinstance(value, str | os.PathLike):
+        return [os.fspath(value)]
+    if isinstance(value, list | tuple) and all(isinstance(v, str | os.PathLike) for v in value):
+        return [os.fspath(v) for v in value]
+    raise InvalidArgument(f"{name}: {type(value).__name__}; give a path or a list of paths")
 
 
 def check_file_name(path: str, name: str) -> str:

@@ -299,3 +299,17 @@ def test_no_module_imports_itself_through_others() -> None:
         if module not in seen:
             visit(module, [module])
     assert circles == [], circles
+
+
+@pytest.mark.parametrize("call", [
+    lambda: dsmp.ingest(5), lambda: dsmp.ingest([]), lambda: dsmp.evaluate(5),
+    lambda: dsmp.evaluate([]), lambda: dsmp.load(5), lambda: dsmp.report_page(5),
+    lambda: dsmp.draw_figures(5, dataset="x.h5"), lambda: dsmp.fit(5),
+    lambda: dsmp.fit("no-such-dataset.h5"), lambda: dsmp.reproduce("no-such-model.h5", "none"),
+], ids=["ingest-int", "ingest-empty", "evaluate-int", "evaluate-empty", "load-int",
+        "report-int", "figures-int", "fit-int", "fit-missing", "reproduce-missing"])
+def test_wrong_kinds_of_input_are_value_or_type_errors(call: Any) -> None:
+    """Never a bare TypeError from deep inside: a ValueError (also a DsmpError) that says
+    what to give."""
+    with pytest.raises(ValueError, match="give|no such|not found|does not exist"):
+        call()

@@ -17,7 +17,7 @@ from dsmp.pipeline.learning import Model, as_dataset, as_model
 from dsmp.pipeline.parameters import EVALUATE, PLOT
 from dsmp.pipeline.reproduction import Rollout, Sweep
 from dsmp.policy import Policy
-from dsmp.validation import InvalidArgument, arg
+from dsmp.validation import InvalidArgument, arg, check_paths
 
 Rollouts = Sweep | Rollout | str | Path | Sequence[Rollout | str | Path]
 
@@ -138,6 +138,9 @@ def _listed(rollouts: Rollouts | None) -> list[Any]:
         return list(rollouts.rollouts)
     if isinstance(rollouts, Rollout | str | Path):
         return [rollouts]
+    if not isinstance(rollouts, list | tuple):
+        raise InvalidArgument(f"{arg('rollouts')}: {type(rollouts).__name__}; give dsmp.Rollout "
+                              "objects, a dsmp.Sweep or rollout file paths")
     return list(rollouts)
 
 
@@ -292,8 +295,8 @@ def draw_figures(output_dir: str | Path, rollouts: Rollouts | None = None, *, fo
     from dsmp import progress
     from dsmp.formats.files import REPLACE_HINT, check_output_dir, staged_files
 
+    out = Path(check_paths(output_dir, arg("output_dir"))[0])
     items, dataset, model, o = figure_inputs(rollouts, **options)
-    out = Path(output_dir)
     plan = plan_figures(items, dataset, model, o["region"], o["robot_urdf"])
     inputs = [str(v) for v in (*(i for i in _listed(rollouts) if isinstance(i, str | Path)),
                                options.get("dataset"), options.get("model"), o["robot_urdf"])
@@ -315,8 +318,7 @@ def report_page(folders: Sequence[str | Path], title: str = "dsmp report") -> st
     """One self-contained HTML page of each task folder's figures and metrics."""
     from dsmp.report import build_report
 
-    if isinstance(folders, str | Path):
-        folders = [folders]
+    folders = check_paths(folders, arg("folders"))
     if any(not str(f).strip() for f in folders):
         raise InvalidArgument("an empty name is not a task folder; give the path of one (e.g. "
                               "out/katana_brick)")

@@ -16,7 +16,7 @@ from dsmp.errors import DsmpError, DsmpWarning
 from dsmp.formats.dataset import Dataset
 from dsmp.pipeline.parameters import FIT, INGEST
 from dsmp.policy import Policy
-from dsmp.validation import InvalidArgument, arg
+from dsmp.validation import InvalidArgument, arg, check_paths
 
 
 def sha256(path: str | Path) -> str:
@@ -56,7 +56,7 @@ def ingest(paths: Sequence[str | Path] | str | Path, **options: Any) -> Dataset:
     )
     from dsmp.formats.demo_csv import read_demo_csv
 
-    files_given = [paths] if isinstance(paths, str | Path) else list(paths)
+    files_given = check_paths(paths, arg("paths"))
     if not files_given:
         raise InvalidArgument(f"{arg('paths')}: no CSV files given")
     window = options.get("window")

@@ -11,6 +11,7 @@ from dsmp.formats.dataset import Dataset
 from dsmp.pipeline.assessment import Metrics, Region
 from dsmp.pipeline.learning import Model
 from dsmp.pipeline.reproduction import Rollout, Sweep
+from dsmp.validation import check_paths
 
 STAMP = ("format", "format_version", "dsmp_version", "provenance")  # written by every save
 
@@ -28,7 +29,7 @@ def load_rollout(path: str | Path) -> Rollout:
 def load(path: str | Path) -> Dataset | Model | Rollout | Sweep | Metrics | Region:
     """The dataset, model or rollout of an HDF5 file, the sweep of a folder (with its
     ``summary.json``), or the metrics or region report of a JSON file, by its ``format``."""
-    p = Path(path)
+    p = Path(check_paths(path, "path")[0])
     if p.is_dir():
         summary = p / "summary.json"
         if not summary.is_file():
