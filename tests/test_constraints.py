@@ -1,5 +1,6 @@
-"""The pinned installs: ``constraints.txt`` pins every package ``pip install -e '.[dev]'`` and
-``'.[bench]'`` pull in, each within pyproject.toml's (loose) bounds, and make setup uses it."""
+"""The pinned installs: ``constraints.txt`` pins every package ``pip install -e '.[dev]'``,
+``'.[sim]'`` and ``'.[bench]'`` pull in, each within pyproject.toml's (loose) bounds, and make
+setup uses it."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from packaging.requirements import Requirement
 from packaging.utils import canonicalize_name
 
 ROOT = Path(__file__).resolve().parents[1]
-EXTRAS = ("dev", "bench")
+EXTRAS = ("dev", "sim", "bench")
 
 
 def pins() -> dict[str, str]:
