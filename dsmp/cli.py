@@ -90,7 +90,8 @@ def cli() -> None:
     """Learn robot motions from demonstrations as dynamical systems (GMM/GMR).
 
     Pipeline: ingest (CSV -> dataset.h5), fit (-> model.h5), reproduce (-> rollout.h5),
-    evaluate (-> metrics.json), plot (-> PNG), report (-> HTML); inspect, validate.
+    evaluate (-> metrics.json), plot (-> PNG), replay (-> 3-D HTML), report (-> HTML);
+    inspect, validate.
     """
 
 
@@ -929,6 +930,51 @@ def report(folders: tuple[str, ...], output: str, title: str, force: bool) -> No
     with atomic_output(output, replace=force) as tmp:
         write_bytes(tmp, page.encode("utf-8"))
     click.echo(f"wrote {printable(output)} ({len(page) // 1024} KiB)", err=True)
+
+
+@cli.command()
+@click.argument("rollouts", nargs=-1, required=True, metavar="ROLLOUT.h5|SWEEP_DIR...")
+@click.option("-o", "--output", required=True, type=opt.Output(),
+              help="HTML file to write (one self-contained page; it opens offline).")
+@click.option("--dataset", "dataset_file", default=None, type=opt.Given(), metavar="DATASET.h5",
+              help="Draw the task's demonstrations (in the target frame).")
+@click.option("--layout", default="side", show_default=True, type=click.Choice(["side",
+              "overlay"]), help="Several rollouts side by side, or overlaid in one place.")
+@click.option("--fps", default=30.0, show_default=True,
+              type=opt.Number(1.0, 120.0, unit="frames/s"),
+              help="Frames per second the animation is decimated to.")
+@click.option("--title", default="dsmp replay", show_default=True, type=opt.Text(),
+              help="Page title.")
+@ROBOT_URDF_OPTION
+@force_option
+def replay(rollouts: tuple[str, ...], output: str, dataset_file: str | None, layout: str,
+           fps: float, title: str, robot_urdf: str | None, force: bool) -> None:
+    """An animated 3-D page of rollouts: the arm, target, paths and perturbations.
+
+    Needs the sim extra (pip install 'dsmp[sim]').  A folder is a sweep (its *.h5 files).
+
+    Example: dsmp replay out/katana_brick/rollout.h5 --dataset out/katana_brick/dataset.h5
+    -o out/katana_brick/replay.html
+    """
+    from dsmp import replay as scene
+    from dsmp.formats.files import atomic_output, check_output_path, regular_input, write_bytes
+
+    scene.meshcat_modules()  # the extra, before any work
+    files = scene.rollout_files(rollouts)
+    check_output_path(output, [*files, *(f for f in (dataset_file, robot_urdf) if f)], force)
+    if robot_urdf:
+        regular_input(robot_urdf, "a URDF file")
+    dataset = None
+    if dataset_file:
+        from dsmp.formats.dataset import read_dataset
+
+        dataset = read_dataset(dataset_file)
+    loaded = scene.load_replay(files, robot_urdf)
+    page = scene.replay_html(loaded, dataset, fps, layout, title)
+    with atomic_output(output, replace=force) as tmp:
+        write_bytes(tmp, page.encode("utf-8"))
+    click.echo(f"wrote {printable(output)} ({len(page.encode('utf-8')) // 1024} KiB, "
+               f"{len(loaded)} rollout{'s' * (len(loaded) != 1)})", err=True)
 
 
 @cli.command()

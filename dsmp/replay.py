@@ -927,3 +927,63 @@ def rollout_robot(attrs: Mapping[str, Any], nq: int, path: str | Path,
         raise DsmpError(f"its q has {nq} columns but robot {robot!r} has nq = {arm.nq}; give "
                         "--robot-urdf with the arm it was reproduced on", path)
     return arm
+
+
+def rollout_files(paths: Sequence[str | Path]) -> list[Path]:
+    """The rollout files ``paths`` name: files as given, a folder (a sweep written by
+    ``dsmp reproduce --starts``) as its ``*.h5`` files in name order."""
+    from dsmp.formats.files import regular_input
+
+    out: list[Path] = []
+    for p in paths:
+        path = Path(p)
+        if path.is_dir():
+            found = sorted(f for f in path.glob("*.h5") if f.is_file())
+            if not found:
+                raise DsmpError("is a folder without rollout files (*.h5); give rollout files "
+                                "or the folder dsmp reproduce --starts wrote", path)
+            out += found
+        else:
+            out.append(regular_input(path, "a rollout file"))
+    return out
+
+
+def read_replay_rollout(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """``read_rollout`` with a message naming the fix for a file that is not a rollout."""
+    from dsmp.formats.hdf5 import open_hdf5, reader
+    from dsmp.formats.rollout import FORMAT, read_rollout
+
+    def checked(p: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        with open_hdf5(p) as f:
+            fmt = f.attrs.get("format")
+        if isinstance(fmt, bytes):
+            fmt = fmt.decode(errors="replace")
+        if fmt != FORMAT:
+            what = (f"a {fmt} file" if isinstance(fmt, str) and fmt.startswith("dsmp-")
+                    else "an HDF5 file but not a dsmp file (no dsmp 'format' attribute)")
+            raise DsmpError(f"is {what}, not a rollout; give a file written by dsmp reproduce",
+                            p)
+        return read_rollout(p)
+
+    return reader(checked)(path)
+
+
+def load_replay(paths: Sequence[str | Path], robot_urdf: str | None = None
+                ) -> list[ReplayRollout]:
+    """The rollouts of ``paths`` (files or sweep folders) with their arms, each labelled by
+    its file name (with its folder when two names are the same)."""
+    files = rollout_files(paths)
+    names = [f.name for f in files]
+    arms: dict[tuple[str, Any], Robot | None] = {}
+    out = []
+    for f in files:
+        arrays, attrs = read_replay_rollout(f)
+        key = (str(attrs.get("robot", "")), attrs.get("ee_frame"))
+        nq = int(np.asarray(arrays["q"]).shape[1])
+        if key not in arms:
+            arms[key] = rollout_robot(attrs, nq, f, robot_urdf)
+        elif arms[key] is not None and arms[key].nq != nq:  # type: ignore[union-attr]
+            rollout_robot(attrs, nq, f, robot_urdf)  # raises the mismatch for this file
+        label = f.name if names.count(f.name) == 1 else f"{f.parent.name}/{f.name}"
+        out.append(ReplayRollout(label, arrays, attrs, arms[key]))
+    return out
