@@ -825,13 +825,24 @@ PAGE_SCRIPT = """
     position: function (path) {
       var node = viewer.scene_tree.find(path.split("/").filter(Boolean));
       node.object.updateMatrixWorld(true);
-      var e = node.object.matrixWorld.elements;
-      return [e[12], e[13], e[14]];
+      var e = node.object.matrixWorld.elements;  // three.js is y-up: back to z-up
+      return [e[12], -e[14], e[13]];
     }};
+  // #t=SECONDS opens paused there; #probe=MS writes the state after MS ms into a pre
+  // element, id dsmp-probe (JSON: time, playing, each rollout's tool position) for checks
   var hash = new URLSearchParams(location.hash.slice(1));
   seek(hash.has("t") ? parseFloat(hash.get("t")) : 0);
-  if (!hash.has("t") && !hash.has("paused")) play();
+  if (!hash.has("t")) play();
   requestAnimationFrame(tick);
+  if (hash.has("probe")) {
+    setTimeout(function () {
+      var out = {t: state.t, playing: state.playing, tools: meta.rollouts.map(function (r) {
+        return window.dsmpReplay.position(r.path + "/tool"); })};
+      var pre = document.createElement("pre");
+      pre.id = "dsmp-probe"; pre.textContent = JSON.stringify(out);
+      document.body.appendChild(pre);
+    }, parseFloat(hash.get("probe")) || 1000);
+  }
 })();
 """
 
