@@ -38,9 +38,10 @@ setup: $(STAMP)
 
 # ---- the demo pipeline: ingest -> fit -> evaluate/reproduce -> inspect, one rule per file --
 TASKS := katana_brick hoap3_grasp
-demo: $(foreach t,$(TASKS),$(OUT)/$(t)/summary.txt) $(OUT)/report.html
+demo: $(foreach t,$(TASKS),$(OUT)/$(t)/summary.txt $(OUT)/$(t)/replay.html) $(OUT)/report.html
 	@for t in $(TASKS); do echo; cat $(OUT)/$$t/summary.txt; done
 	@echo; echo "report: $(OUT)/report.html"
+	@echo "3-D replays: $(foreach t,$(TASKS),$(OUT)/$(t)/replay.html)"
 
 # per-task options: the HOAP-3 recordings are in millimetres (and their CSV uses the paper's
 # axis-angle columns; the DS state is the rotation vector, see README)
@@ -75,6 +76,10 @@ $(OUT)/%/figures.stamp: $(OUT)/%/rollout.h5 $(OUT)/%/dataset.h5 $(OUT)/%/model.h
 	$(DSMP) plot $< --dataset $(OUT)/$*/dataset.h5 --model $(OUT)/$*/model.h5 --force -o $(@D)
 	touch $@
 
+# the 3-D replay of the rollout: one self-contained page (dsmp[sim], installed by make setup)
+$(OUT)/%/replay.html: $(OUT)/%/rollout.h5 $(OUT)/%/dataset.h5
+	$(DSMP) replay $< --dataset $(OUT)/$*/dataset.h5 --force -o $@
+
 $(OUT)/%/summary.txt: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json $(OUT)/%/rollout.h5 $(OUT)/%/metrics.json
 	$(DSMP) inspect $(OUT)/$*/dataset.h5 > $@.tmp
 	$(DSMP) inspect $(OUT)/$*/model.h5 >> $@.tmp
@@ -84,7 +89,8 @@ $(OUT)/%/summary.txt: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json
 	$(DSMP) validate $(OUT)/$*/dataset.h5 $(OUT)/$*/model.h5 $(OUT)/$*/rollout.h5 $(OUT)/$*/metrics.json $(OUT)/$*/region.json $(SCENARIO_$*) >> $@.tmp
 	mv $@.tmp $@
 
-$(OUT)/report.html: $(foreach t,$(TASKS),$(OUT)/$(t)/summary.txt $(OUT)/$(t)/figures.stamp)
+$(OUT)/report.html: $(foreach t,$(TASKS),$(OUT)/$(t)/summary.txt $(OUT)/$(t)/figures.stamp \
+	$(OUT)/$(t)/replay.html)
 	$(DSMP) report $(foreach t,$(TASKS),$(OUT)/$(t)) --title "dsmp demo: sample tasks" --force -o $@
 
 # the CSVs of a task are inputs of its dataset
@@ -92,7 +98,7 @@ $(OUT)/katana_brick/dataset.h5: $(wildcard sample_data/katana_brick/*.csv)
 $(OUT)/hoap3_grasp/dataset.h5: $(wildcard sample_data/hoap3_grasp/*.csv)
 
 .PRECIOUS: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json $(OUT)/%/rollout.h5 \
-	$(OUT)/%/metrics.json $(OUT)/%/figures.stamp
+	$(OUT)/%/metrics.json $(OUT)/%/figures.stamp $(OUT)/%/replay.html
 
 sample-data: $(STAMP)
 	$(BIN)/python sample_data/generate.py

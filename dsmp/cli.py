@@ -915,7 +915,8 @@ def plot(rollout_files: tuple[str, ...], dataset_file: str | None, model_file: s
               help="Page title.")
 @force_option
 def report(folders: tuple[str, ...], output: str, title: str, force: bool) -> None:
-    """One static HTML page of each task folder's figures and metrics (no server, no network).
+    """One static HTML page of each task folder's figures and metrics (no server, no network);
+    a folder's replay.html (dsmp replay) is linked.
 
     Example: dsmp report out/katana_brick out/hoap3_grasp -o out/report.html
     """
@@ -926,7 +927,7 @@ def report(folders: tuple[str, ...], output: str, title: str, force: bool) -> No
         raise DsmpError("an empty name is not a task folder; give the path of one (e.g. "
                         "out/katana_brick)")
     check_output_path(output, report_inputs([Path(f) for f in folders]), force)
-    page = build_report([Path(f) for f in folders], title)
+    page = build_report([Path(f) for f in folders], title, Path(output))
     with atomic_output(output, replace=force) as tmp:
         write_bytes(tmp, page.encode("utf-8"))
     click.echo(f"wrote {printable(output)} ({len(page) // 1024} KiB)", err=True)

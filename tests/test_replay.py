@@ -366,3 +366,28 @@ def test_without_meshcat_one_line_names_the_extra(rollouts, tmp_path, capsys,
     line = assert_user_error([rollouts["katana"]], tmp_path / "replay.html", capsys,
                              "meshcat", "pip install 'dsmp[sim]'")
     assert "Traceback" not in line
+
+
+# --------------------------------------------------------------------------------------------
+# dsmp report links each task's replay
+# --------------------------------------------------------------------------------------------
+
+def test_report_links_the_replay_of_each_task_folder(rollouts, tmp_path, capsys) -> None:
+    task = tmp_path / "tasks" / "katana_brick"
+    task.mkdir(parents=True)
+    page_of([rollouts["katana"]], task / "replay.html", capsys)
+    (tmp_path / "site").mkdir()
+    for report, href in ((tmp_path / "tasks" / "report.html", "katana_brick/replay.html"),
+                         (tmp_path / "site" / "report.html",
+                          "../tasks/katana_brick/replay.html")):
+        assert run_cli(["report", task, "-o", report]) == 0
+        text = report.read_text(encoding="utf-8")
+        assert f'<a href="{href}">replay.html</a>' in text
+        assert "1 rollout on katana" in text
+        assert "<script" not in text  # the report itself stays script-free
+        assert (report.parent / href).resolve() == (task / "replay.html").resolve()
+    # a folder without one: no link
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    assert run_cli(["report", bare, "-o", tmp_path / "bare.html"]) == 0
+    assert "3-D replay" not in (tmp_path / "bare.html").read_text(encoding="utf-8")
