@@ -580,14 +580,14 @@ def build_scene(rollouts: Sequence[ReplayRollout], dataset: Dataset | None = Non
                  offsets[i][None, :]]
         scale = _scale(r)
         b.set_object(f"{root}/path", b.line(ee[_strided(len(ee))], _hex(colour)))
-        b.set_object(f"{root}/tool", b.g.triad(0.6 * scale))
+        b.set_object(f"{root}/tool", b.g.triad(0.8 * scale))
         b.animate(f"{root}/tool", key_t, ee[idx],
                   _continuous(_wxyz_to_xyzw(np.asarray(r.arrays["ee_quaternion"])[idx])))
-        b.set_object(f"{root}/target", b.g.triad(scale))
+        b.set_object(f"{root}/target", b.g.triad(1.5 * scale))
         target_p = np.asarray(r.arrays["target_position"], dtype=float)
         b.animate(f"{root}/target", key_t, target_p[idx],
                   _continuous(_wxyz_to_xyzw(np.asarray(r.arrays["target_quaternion"])[idx])))
-        b.set_object(f"{root}/target/centre", b.g.Mesh(b.g.Sphere(0.12 * scale),
+        b.set_object(f"{root}/target/centre", b.g.Mesh(b.g.Sphere(0.1 * scale),
                                                          b.material(0x222222)))
         demos = 0
         if dataset is not None and (layout == "side" or i == 0):
@@ -628,9 +628,9 @@ def _translation(p: Sequence[float] | Array) -> Array:
 
 
 def _scale(r: ReplayRollout) -> float:
-    """A length for triads and markers: 6 % of the path's extent, within 2-8 cm."""
+    """A length for triads and markers: 10 % of the path's extent, within 3-10 cm."""
     ee = np.asarray(r.arrays["ee_position"], dtype=float)
-    return float(np.clip(0.06 * float(np.max(np.ptp(ee, axis=0))), 0.02, 0.08))
+    return float(np.clip(0.1 * float(np.max(np.ptp(ee, axis=0))), 0.03, 0.1))
 
 
 def _draw_arm(b: _Builder, base: str, r: ReplayRollout, parts: list[Part], idx: Array,
@@ -706,7 +706,7 @@ def _draw_events(b: _Builder, base: str, r: ReplayRollout, events: list[dict[str
             before, after = ee[max(i - 1, 0)], ee[min(i + 1, n - 1)]
             if e["type"] == "target_shift":
                 before, after = target[max(i - 1, 0)], target[min(i + 1, n - 1)]
-            b.set_object(f"{path}/mark", b.g.Mesh(b.g.Sphere(0.18 * scale),
+            b.set_object(f"{path}/mark", b.g.Mesh(b.g.Sphere(0.12 * scale),
                                                    b.material(colour)))
             b.set_transform(f"{path}/mark", _translation(before))
             if np.linalg.norm(after - before) > 1e-4:
@@ -718,12 +718,12 @@ def _draw_events(b: _Builder, base: str, r: ReplayRollout, events: list[dict[str
             if len(stretch) >= 2:
                 b.set_object(f"{path}/stretch", b.line(stretch[_strided(len(stretch))],
                                                        colour))
-            b.set_object(f"{path}/mark", b.g.Mesh(b.g.Sphere(0.18 * scale),
+            b.set_object(f"{path}/mark", b.g.Mesh(b.g.Sphere(0.12 * scale),
                                                    b.material(colour)))
             b.set_transform(f"{path}/mark", _translation(ee[i]))
             end = e["end"]
         # the sphere on the hand, shown (scale 1) while the event acts, else scale ~0
-        b.set_object(f"{path}/active", b.g.Mesh(b.g.Sphere(0.35 * scale),
+        b.set_object(f"{path}/active", b.g.Mesh(b.g.Sphere(0.4 * scale),
                                                 b.material(colour, 0.5)))
         s0, s1 = e["start"] - t0, max(end, e["start"] + 1e-3) - t0
         times = np.array([0.0, max(s0 - 1e-3, 0.0), s0, s1, s1 + 1e-3, max(key_t[-1], s1 + 2e-3)])
@@ -982,9 +982,8 @@ def read_replay_rollout(path: str | Path) -> tuple[dict[str, np.ndarray], dict[s
 def load_replay(paths: Sequence[str | Path], robot_urdf: str | None = None
                 ) -> list[ReplayRollout]:
     """The rollouts of ``paths`` (files or sweep folders) with their arms, each labelled by
-    its file name (with its folder when two names are the same)."""
+    its folder and file name (``katana_brick/rollout.h5``)."""
     files = rollout_files(paths)
-    names = [f.name for f in files]
     arms: dict[tuple[str, Any], Robot | None] = {}
     out = []
     for f in files:
@@ -995,6 +994,6 @@ def load_replay(paths: Sequence[str | Path], robot_urdf: str | None = None
             arms[key] = rollout_robot(attrs, nq, f, robot_urdf)
         elif arms[key] is not None and arms[key].nq != nq:  # type: ignore[union-attr]
             rollout_robot(attrs, nq, f, robot_urdf)  # raises the mismatch for this file
-        label = f.name if names.count(f.name) == 1 else f"{f.parent.name}/{f.name}"
+        label = f"{f.parent.name}/{f.name}" if f.parent.name else f.name
         out.append(ReplayRollout(label, arrays, attrs, arms[key]))
     return out

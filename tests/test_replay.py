@@ -226,7 +226,8 @@ def test_several_rollouts_overlaid_or_from_a_sweep_folder(rollouts, sample_files
     page = page_of([sweep, "--layout", "overlay", "--fps", "10", "--dataset",
                     sample_files["katana_brick"]["dataset"]], tmp_path / "replay.html", capsys)
     meta = script_json(page, "dsmp-replay")
-    assert [r["label"] for r in meta["rollouts"]] == ["rollout_hoap3.h5", "rollout_katana.h5"]
+    assert [r["label"] for r in meta["rollouts"]] == ["sweep/rollout_hoap3.h5",
+                                                        "sweep/rollout_katana.h5"]
     assert all(r["offset"] == [0.0, 0.0, 0.0] for r in meta["rollouts"])
     assert meta["fps"] == 10 and meta["layout"] == "overlay"
     # the demonstrations once (overlaid), each in the target frame
