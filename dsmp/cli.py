@@ -946,7 +946,9 @@ def report(folders: tuple[str, ...], output: str, title: str, force: bool) -> No
               help="Frames per second the animation is decimated to.")
 @click.option("--title", default="dsmp replay", show_default=True, type=opt.Text(),
               help="Page title.")
-@ROBOT_URDF_OPTION
+@click.option("--robot-urdf", default=None, type=opt.Given(),
+              help="The URDF of rollouts reproduced on a URDF path (to draw the arm); a path "
+                   "recorded in a rollout file is never opened by itself.")
 @force_option
 def replay(rollouts: tuple[str, ...], output: str, dataset_file: str | None, layout: str,
            fps: float, title: str, robot_urdf: str | None, force: bool) -> None:

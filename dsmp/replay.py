@@ -412,6 +412,7 @@ class _Builder:
         self.g, self.c, self.umsgpack = meshcat_modules()
         self.commands: list[dict[str, Any]] = []
         self.clips: list[dict[str, Any]] = []
+        self.simplified: dict[tuple[int, int], tuple[Array, Array]] = {}
         self._uuids: dict[str, str] = {}
 
     def _stable(self, value: Any) -> Any:
@@ -524,7 +525,7 @@ def _layout_offsets(rollouts: Sequence[ReplayRollout], layout: str) -> tuple[lis
     for r in rollouts:
         points = np.vstack([np.asarray(r.arrays["ee_position"], float),
                             np.asarray(r.arrays["target_position"], float), np.zeros((1, 3))])
-        extents.append(float(np.max(np.ptp(points, axis=0))) + 2.0 * float(
+        extents.append(float(np.max(np.ptp(points, axis=0))) + 1.4 * float(
             np.max(np.linalg.norm(points, axis=1))))
     spacing = 1.15 * max([*extents, 0.2])
     if layout == "overlay" or len(rollouts) == 1:
@@ -558,6 +559,10 @@ def build_scene(rollouts: Sequence[ReplayRollout], dataset: Dataset | None = Non
         colour = PATH_COLOURS[i % len(PATH_COLOURS)]
         root = f"/dsmp/rollout{i}"
         b.set_transform(root, _translation(offsets[i]))
+        if layout == "side" and len(rollouts) > 1:  # a disc in the rollout's colour at its base
+            disc = b.g.Mesh(b.g.Cylinder(0.004, 0.12), b.material(_hex(colour)))
+            b.set_object(f"{root}/base", disc)
+            b.set_transform(f"{root}/base", _Z_TO_Y)
         t = np.asarray(r.arrays["time"], dtype=float)
         t0 = float(t[0])
         events = event_times(r.attrs, float(t[-1]))
@@ -646,7 +651,10 @@ def _draw_arm(b: _Builder, base: str, r: ReplayRollout, parts: list[Part], idx: 
         colour = _hex(tint) if tint else _rgb(part.colour)
         if part.faces is not None and part.vertices is not None:
             share = max(200, int(triangle_budget * len(part.faces) / max(mesh_triangles, 1)))
-            v, f = simplify_mesh(part.vertices, part.faces, share)
+            key = (id(part), share)
+            if key not in b.simplified:  # once for all the rollouts of one arm
+                b.simplified[key] = simplify_mesh(part.vertices, part.faces, share)
+            v, f = b.simplified[key]
             obj = b.mesh(v, f, colour, opacity * part.colour[3])
         else:
             obj = _primitive(b, part, colour, opacity * part.colour[3])
