@@ -863,7 +863,9 @@ def _panel(meta: Mapping[str, Any], title: str) -> str:
                    f'<span class="fail">{html.escape(str(r.get("outcome") or "not converged"))}'
                    "</span>")
         error = r.get("final_position_error_m")
-        error_text = f", final {1e3 * error:.2g} mm" if isinstance(error, int | float) else ""
+        error_text = (f", final {1e3 * error:.3g} mm" if isinstance(error, int | float) and
+                      1e3 * error < 1000 else f", final {error:.3g} m" if isinstance(
+                          error, int | float) else "")
         rows.append(f'<div class="roll"><span class="sw" style="background:{r["colour"]}">'
                     f"</span><b>{html.escape(r['label'])}</b><br>"
                     f"{html.escape(r['robot'])} ({html.escape(r['drawn'])}), "

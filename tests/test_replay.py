@@ -392,3 +392,53 @@ def test_report_links_the_replay_of_each_task_folder(rollouts, tmp_path, capsys)
     bare.mkdir()
     assert run_cli(["report", bare, "-o", tmp_path / "bare.html"]) == 0
     assert "3-D replay" not in (tmp_path / "bare.html").read_text(encoding="utf-8")
+
+
+# --------------------------------------------------------------------------------------------
+# every arm replays
+# --------------------------------------------------------------------------------------------
+
+def _still_rollout(arm: Any) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """A rollout's arrays of ``arm`` moving from its middle configuration by 0.2 rad."""
+    from dsmp.robots import ee_pose, integrate
+
+    times = np.linspace(0.0, 1.0, 51)
+    qs = np.array([integrate(arm, arm.q_middle, np.full(arm.nv, 0.2 * s)) for s in times])
+    poses = [ee_pose(arm, q) for q in qs]
+    p = np.array([pose[0] for pose in poses])
+    quat = np.array([pose[1] for pose in poses])
+    arrays = {"time": times, "q": qs, "ee_position": p, "ee_quaternion": quat,
+              "target_position": np.repeat(p[-1:], len(times), axis=0),
+              "target_quaternion": np.repeat(quat[-1:], len(times), axis=0)}
+    attrs = {"robot": arm.name, "ee_frame": arm.ee_frame, "events": [],
+             "summary": {"converged": True, "final_position_error_m": 0.0}}
+    return arrays, attrs
+
+
+def test_every_registry_arm_replays() -> None:
+    from dsmp.replay import ReplayRollout, build_scene
+    from dsmp.robots import list_robots, load_robot
+
+    arms = [load_robot(info.name) for info in list_robots() if info.has_model]
+    assert {"katana", "hoap3-arm", "ur5", "panda", "kinova", "z1", "xarm7"} <= {
+        a.name for a in arms}
+    items = []
+    for arm in arms:
+        arrays, attrs = _still_rollout(arm)
+        items.append(ReplayRollout(arm.name, arrays, attrs, arm))
+    scene = build_scene(items)
+    drawn = {r["robot"]: r["drawn"] for r in scene.meta["rollouts"]}
+    assert drawn["katana"] == drawn["hoap3-arm"] == "links"
+    assert drawn["ur5"] == drawn["panda"] == "collision meshes"
+    animation = next(c for c in scene.commands if c["type"] == "set_animation")
+    for i, item in enumerate(items):
+        arm = item.robot
+        placements = _fk(arm.name, item.arrays["q"][-1])
+        paths = [a for a in animation["animations"]
+                 if a["path"].startswith(f"/dsmp/rollout{i}/arm/j")]
+        assert paths, arm.name
+        for a in paths:
+            j = int(a["path"].rsplit("/j", 1)[1])
+            track = next(t for t in a["clip"]["tracks"] if t["name"] == ".position")
+            last = np.frombuffer(track["values"].data, np.float32).reshape(-1, 3)[-1]
+            np.testing.assert_allclose(last, placements[j][:3, 3], atol=F32, err_msg=arm.name)
