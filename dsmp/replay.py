@@ -60,8 +60,9 @@ MAX_FPS = 120.0
 # triangles of all the arms' meshes on one page together (each arm at least MIN_ARM_TRIANGLES):
 # about 12 bytes a triangle once simplified, before base64
 TRIANGLE_BUDGET = 20_000
-MIN_ARM_TRIANGLES = 3_000
-MAX_PATH_POINTS = 5_000  # points of a drawn path (a longer one is strided)
+MIN_ARM_TRIANGLES = 500
+MAX_ROLLOUTS = 200  # on one page (a 100-start sweep of the UR5 is about 6 MB)
+MAX_PATH_POINTS = 1_000  # points of a drawn path (a longer one is strided; 4 ms over 4 s)
 LAYOUTS = ("side", "overlay")
 
 EVENT_COLOURS = {
@@ -359,6 +360,18 @@ def frame_indices(time: Array, fps: float, instants: Sequence[float] = ()) -> Ar
     return np.unique(np.concatenate([nearest, [0, n - 1], np.array(extra, dtype=int)]))
 
 
+def path_indices(time: Array, instants: Sequence[float] = ()) -> Array:
+    """The samples a drawn path goes through: every step up to :data:`MAX_PATH_POINTS`, else
+    evenly strided, always with the first, the last and the samples either side of each
+    instant event (a push stays a jump)."""
+    n = len(time)
+    extra = []
+    for s in instants:
+        i = int(np.clip(np.searchsorted(time, s), 0, n - 1))
+        extra += [max(i - 1, 0), i]
+    return np.unique(np.concatenate([_strided(n), np.array(extra, dtype=int)]))
+
+
 def _strided(n: int, limit: int = MAX_PATH_POINTS) -> Array:
     """Indices of at most ``limit`` of ``n`` points, evenly strided, the last included."""
     if n <= limit:
@@ -541,6 +554,9 @@ def build_scene(rollouts: Sequence[ReplayRollout], dataset: Dataset | None = Non
     """The meshcat commands and the page's metadata for ``rollouts``."""
     if not rollouts:
         raise DsmpError("no rollouts to replay")
+    if len(rollouts) > MAX_ROLLOUTS:
+        raise DsmpError(f"{len(rollouts)} rollouts: one page replays at most {MAX_ROLLOUTS}; "
+                        "give a subset of the files (e.g. sweep/rollout_00*.h5)")
     if not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
         raise DsmpError(f"the frame rate must be in (0, {MAX_FPS:g}] frames per second, got "
                         f"{fps!r}")
@@ -584,7 +600,7 @@ def build_scene(rollouts: Sequence[ReplayRollout], dataset: Dataset | None = Non
         seen += [offsets[i] + ee, offsets[i] + np.asarray(r.arrays["target_position"], float),
                  offsets[i][None, :]]
         scale = _scale(r)
-        b.set_object(f"{root}/path", b.line(ee[_strided(len(ee))], _hex(colour)))
+        b.set_object(f"{root}/path", b.line(ee[path_indices(t, instants)], _hex(colour)))
         b.set_object(f"{root}/tool", b.g.triad(0.8 * scale))
         b.animate(f"{root}/tool", key_t, ee[idx],
                   _continuous(_wxyz_to_xyzw(np.asarray(r.arrays["ee_quaternion"])[idx])))

@@ -28,7 +28,9 @@ import umsgpack
 from dsmp.formats.rollout import read_rollout
 from dsmp.replay import (
     DEFAULT_FPS,
+    MAX_PATH_POINTS,
     frame_indices,
+    path_indices,
     simplify_mesh,
 )
 
@@ -160,10 +162,13 @@ def test_the_scene_is_the_rollout(rollouts, tmp_path, capsys, name) -> None:
     assert len(idx) >= round((t[-1] - t[0]) * DEFAULT_FPS) + 1
     assert len(idx) <= round((t[-1] - t[0]) * DEFAULT_FPS) + 1 + 2 * len(instants)
     assert meta["duration"] == pytest.approx(t[-1] - t[0])
-    # the end-effector path drawn is the rollout's, every step
+    # the end-effector path drawn is the rollout's (every step, or strided for a long one)
     path = objects(page)["/dsmp/rollout0/path"]
     drawn = path["geometries"][0]["data"]["attributes"]["position"]["array"].reshape(-1, 3)
-    np.testing.assert_allclose(drawn, arrays["ee_position"], atol=F32)
+    steps = path_indices(t, instants)
+    assert steps[0] == 0 and steps[-1] == len(t) - 1
+    assert min(len(t), MAX_PATH_POINTS // 2) <= len(steps) <= MAX_PATH_POINTS + 4
+    np.testing.assert_allclose(drawn, arrays["ee_position"][steps], atol=F32)
     # the tool's keys: the rollout's hand at the frame times
     times, positions = animation["/dsmp/rollout0/tool"]["position"]
     np.testing.assert_allclose(times, t[idx] - t[0], atol=F32)
