@@ -272,7 +272,7 @@ def _segment(start: Array, end: Array) -> Array | None:
 def link_geometry(robot: Robot) -> list[Part]:
     """An arm drawn from its kinematics: a cylinder from each joint to its children (and the
     end-effector frame), a drum along each joint axis; sizes from the arm's length."""
-    from dsmp.robots.chain import PRISMATIC, pack_chain
+    from dsmp.robots.registry import _pinocchio
 
     model = robot.model
     offsets = [np.asarray(model.jointPlacements[j].translation, dtype=float)
@@ -293,15 +293,16 @@ def link_geometry(robot: Robot) -> list[Part]:
             parts.append(Part(parent, m, link_colour,
                               primitive=("cylinder", (float(np.linalg.norm(end)),
                                                       0.55 * radius))))
-    chain = pack_chain(robot)
+    q0 = np.asarray(_pinocchio().neutral(model), dtype=float)  # the axes are constant
     for j in range(1, model.njoints):
-        k = 5 + 4 * (j - 1)
-        kind = int(chain.ints[k + 1])
-        axis = chain.floats[15 * (j - 1) + 12:15 * (j - 1) + 15]
-        if kind == PRISMATIC:
-            m = np.eye(4)
-            parts.append(Part(j, m, joint_colour, primitive=("box", (1.6 * radius,) * 3)))
+        joint = model.joints[j]
+        jdata = joint.createData()
+        joint.calc(jdata, q0)
+        motion = np.asarray(jdata.S, dtype=float).ravel()  # [linear; angular]
+        if joint.shortname().startswith("JointModelP"):  # prismatic: a block on the slide
+            parts.append(Part(j, np.eye(4), joint_colour, primitive=("box", (1.6 * radius,) * 3)))
             continue
+        axis = motion[3:] / max(float(np.linalg.norm(motion[3:])), 1e-12)
         m = _segment(-1.1 * radius * axis, 1.1 * radius * axis)
         parts.append(Part(j, m if m is not None else np.eye(4), joint_colour,
                           primitive=("cylinder", (2.2 * radius, radius))))
