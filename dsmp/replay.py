@@ -619,7 +619,7 @@ def build_scene(rollouts: Sequence[ReplayRollout], dataset: Dataset | None = Non
         meta_rollouts.append({
             "label": r.label, "colour": colour, "path": root, "offset": offsets[i].tolist(),
             "robot": str(r.attrs.get("robot", "")), "drawn": drawn,
-            "frames": len(idx), "samples": len(t), "duration": float(key_t[-1]),
+            "frames": len(idx), "samples": len(t), "duration": float(key_t[-1]), "t0": t0,
             "converged": summary.get("converged"), "outcome": summary.get("outcome"),
             "final_position_error_m": summary.get("final_position_error_m"),
             "events": [{**e, "colour": EVENT_COLOURS.get(e["type"], "#000000")}
@@ -779,7 +779,8 @@ html, body { margin: 0; height: 100%; overflow: hidden; font: 13px system-ui, sa
 #dsmp-panel { position: absolute; left: 8px; top: 8px; max-width: 360px; max-height: 70%;
   overflow: auto; background: rgba(255,255,255,.9); border: 1px solid #ccc; border-radius: 4px;
   padding: 6px 10px; }
-#dsmp-panel h1 { font-size: 14px; margin: 2px 0 4px; }
+#dsmp-panel h1 { font-size: 14px; margin: 2px 0 4px; cursor: pointer; }
+#dsmp-panel.folded > :not(h1) { display: none; }
 #dsmp-panel .roll { margin: 6px 0 2px; } #dsmp-panel .sw { display: inline-block; width: 12px;
   height: 12px; border-radius: 2px; vertical-align: -2px; margin-right: 4px; }
 #dsmp-panel .ev { cursor: pointer; margin-left: 16px; } #dsmp-panel .ev:hover { text-decoration:
@@ -832,6 +833,9 @@ PAGE_SCRIPT = """
   button.onclick = function () { state.playing ? pause() : play(); };
   slider.oninput = function () { pause(); seek(parseFloat(slider.value)); };
   function tick(now) {
+    if (!state.playing && animator.playing) {  // meshcat's own controls (at the right) play
+      state.t = animator.time; show();
+    }
     if (state.playing) {
       if (state.last !== null) {
         var t = state.t + (now - state.last) / 1000 * parseFloat(speed.value);
@@ -842,6 +846,14 @@ PAGE_SCRIPT = """
     }
     requestAnimationFrame(tick);
   }
+  document.addEventListener("keydown", function (e) {  // space: play / pause
+    if (e.code === "Space" && e.target.tagName !== "INPUT" && e.target.tagName !== "SELECT") {
+      e.preventDefault(); state.playing ? pause() : play();
+    }
+  });
+  document.querySelector("#dsmp-panel h1").onclick = function () {  // fold the panel
+    document.getElementById("dsmp-panel").classList.toggle("folded");
+  };
   document.querySelectorAll("#dsmp-panel .ev").forEach(function (el) {
     el.onclick = function () { pause(); seek(parseFloat(el.dataset.t)); };
   });
@@ -891,14 +903,15 @@ def _panel(meta: Mapping[str, Any], title: str) -> str:
         for e in r["events"]:
             when = (f"{e['start']:.2f} s" if e["end"] is None
                     else f"{e['start']:.2f}-{e['end']:.2f} s")
-            rows.append(f'<div class="ev" data-t="{e["start"]:.6f}"><span class="sw" '
+            rows.append(f'<div class="ev" data-t="{e["start"] - r["t0"]:.6f}"><span class="sw" '
                         f'style="background:{e["colour"]}"></span>{html.escape(e["type"])} '
                         f"{html.escape(e['size'])} at {when}</div>")
     demos = (f"; grey: the {meta['dataset']} demonstrations (in the target frame)"
              if meta.get("dataset") else "")
-    note = ("Drag to orbit, scroll to zoom, right-drag to pan. Large triad: the target; small:"
-            f" the end effector; coloured line: the reproduced path{demos}. Click an event to "
-            "go there; the controls at the right hide parts of the scene.")
+    note = ("Drag to orbit, scroll to zoom, right-drag to pan; space plays and pauses. Large "
+            f"triad: the target; small: the end effector; coloured line: the reproduced path"
+            f"{demos}. Click an event to go there, the title to fold this panel; the controls "
+            "at the right hide parts of the scene.")
     return (f"<h1>{html.escape(title)}</h1>{''.join(rows)}"
             f'<div class="note">{html.escape(note)}</div>')
 

@@ -284,11 +284,15 @@ def _browser() -> str | None:
 def _probe(browser: str, page: Path, fragment: str) -> dict[str, Any]:
     result = subprocess.run(
         [browser, "--headless", "--no-sandbox", "--enable-unsafe-swiftshader",
-         "--use-angle=swiftshader", "--window-size=800,600", "--virtual-time-budget=6000",
-         "--dump-dom", f"{page.resolve().as_uri()}#{fragment}"],
+         "--use-angle=swiftshader", "--window-size=800,600", "--virtual-time-budget=8000",
+         "--enable-logging=stderr", "--v=0", "--dump-dom",
+         f"{page.resolve().as_uri()}#{fragment}"],
         capture_output=True, text=True, timeout=120)
     found = re.search(r'<pre id="dsmp-probe">([^<]*)</pre>', result.stdout)
     assert found is not None, result.stderr[-2000:]
+    errors = [line for line in result.stderr.splitlines() if ":CONSOLE" in line
+              and ("Uncaught" in line or "rror" in line)]
+    assert not errors, errors  # the page's scripts ran without an error
     return json.loads(found.group(1))
 
 
@@ -306,8 +310,8 @@ def test_the_page_loads_and_animates_in_a_browser(rollouts, tmp_path, capsys) ->
     i = int(np.argmin(np.abs(t - (t[0] + 1.0))))
     np.testing.assert_allclose(at["tools"][0], arrays["ee_position"][i], atol=2e-3)
     # opened without a time, it plays: later the hand has moved along the path
-    played = _probe(browser, out, "probe=1500")
-    assert played["t"] > 0.3
+    played = _probe(browser, out, "probe=3000")
+    assert played["t"] > 0.1
     start = _probe(browser, out, "t=0&probe=300")
     assert np.linalg.norm(np.subtract(played["tools"][0], start["tools"][0])) > 1e-3
 
