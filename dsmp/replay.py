@@ -259,8 +259,8 @@ def _segment(start: Array, end: Array) -> Array | None:
     if length < 1e-9:
         return None
     y = d / length
-    helper = np.array([1.0, 0, 0]) if abs(y[0]) < 0.9 else np.array([0, 0, 1.0])
-    x = np.cross(y, helper)
+    other = np.array([1.0, 0, 0]) if abs(y[0]) < 0.9 else np.array([0, 0, 1.0])
+    x = np.cross(y, other)
     x /= np.linalg.norm(x)
     z = np.cross(x, y)
     m = np.eye(4)
@@ -475,7 +475,7 @@ class _Builder:
         self.clips.append({"path": path, "clip": {"fps": 1, "name": "default",
                                                   "tracks": tracks}})
 
-    # geometry helpers
+    # geometry
     def mesh(self, vertices: Array, faces: Array, colour: int, opacity: float = 1.0) -> Any:
         g = self.g.TriangularMeshGeometry(np.asarray(vertices, np.float32),
                                           np.asarray(faces, np.uint32))
