@@ -734,8 +734,16 @@ def _draw_events(b: _Builder, base: str, r: ReplayRollout, events: list[dict[str
             b.set_object(f"{path}/mark", b.g.Mesh(b.g.Sphere(0.12 * scale),
                                                    b.material(colour)))
             b.set_transform(f"{path}/mark", _translation(before))
-            if np.linalg.norm(after - before) > 1e-4:
+            span = float(np.linalg.norm(after - before))
+            if span > 1e-4:
                 b.set_object(f"{path}/arrow", b.line(np.vstack([before, after]), colour))
+                head = min(0.3 * scale, 0.5 * span)  # a cone at the hand after the event
+                tip = _segment(after - head * (after - before) / span, after)
+                if tip is not None:
+                    b.set_object(f"{path}/head", b.g.Mesh(
+                        b.g.Cylinder(head, radiusTop=0.0, radiusBottom=0.35 * head),
+                        b.material(colour)))
+                    b.set_transform(f"{path}/head", tip)
             end = e["start"] + FLASH_SECONDS
         else:
             j = int(np.clip(np.searchsorted(t, e["end"]), i, n - 1))
