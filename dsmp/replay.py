@@ -1002,6 +1002,9 @@ def rollout_files(paths: Sequence[str | Path]) -> list[Path]:
                 raise DsmpError("is a folder without rollout files (*.h5); give rollout files "
                                 "or the folder dsmp reproduce --starts wrote", path)
             out += found
+        elif not path.exists() and not path.is_symlink():
+            raise DsmpError("no such file; give a rollout file written by dsmp reproduce, or "
+                            "the folder of a sweep", path)
         else:
             out.append(regular_input(path, "a rollout file"))
     return out

@@ -343,7 +343,7 @@ def test_a_file_that_is_not_a_rollout(sample_files, tmp_path, capsys) -> None:
 
 def test_a_missing_file_or_empty_folder(tmp_path, capsys) -> None:
     assert_user_error([tmp_path / "nothere.h5"], tmp_path / "replay.html", capsys,
-                      "nothere.h5", "no such file")
+                      "nothere.h5", "no such file", "dsmp reproduce")
     empty = tmp_path / "empty"
     empty.mkdir()
     assert_user_error([empty], tmp_path / "replay.html", capsys, "empty", "dsmp reproduce")
