@@ -10,9 +10,10 @@ overlaid):
 
 * ``arm/j<k>``: one node per joint of the arm, animated along the rollout's ``q`` (the joint
   placements ``oMi`` of Pinocchio's forward kinematics at each frame), the joint's link
-  geometry under it: the URDF's visual meshes (simplified, :func:`simplify_mesh`), or for an
-  arm without meshes (the hand-written paper arms) cylinders between the joint frames and a
-  drum along each joint axis (:func:`link_geometry`);
+  geometry under it (:func:`arm_parts`): the URDF's collision meshes, else its visual meshes
+  simplified to a budget (:func:`simplify_mesh`), else, for an arm without meshes (the
+  hand-written paper arms), cylinders between the joint frames and a drum along each joint
+  axis (:func:`link_geometry`);
 * ``path``: the reproduced end-effector path (every step, up to :data:`MAX_PATH_POINTS`);
   ``tool``: the end-effector frame, animated;
 * ``target``: the target frame, animated (a target shift or motion moves it); the
