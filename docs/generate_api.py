@@ -11,10 +11,10 @@ import sys
 from pathlib import Path
 
 import dsmp
-from dsmp.pipeline.parameters import EVALUATE, FIT, INGEST, PLOT, REPRODUCE, Spec
+from dsmp.pipeline.parameters import EVALUATE, FIT, INGEST, PLOT, REPLAY, REPRODUCE, Spec
 
 DECLARED = {"ingest": INGEST, "fit": FIT, "reproduce": REPRODUCE, "evaluate": EVALUATE,
-            "draw_figures": PLOT}
+            "draw_figures": PLOT, "replay_page": REPLAY}
 
 OUT = Path(__file__).resolve().parent / "api.md"
 

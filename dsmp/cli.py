@@ -9,7 +9,6 @@ import os
 import signal
 import sys
 import warnings
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -24,37 +23,8 @@ from dsmp.pipeline import parameters as spec
 from dsmp.validation import cli_words, printable, printable_strings
 
 FLAGS = {p.name: p.option for s in (spec.INGEST, spec.FIT, spec.REPRODUCE, spec.EVALUATE,
-                                    spec.PLOT) for p in s.params}
+                                    spec.PLOT, spec.REPLAY) for p in s.params}
 FORMATS = {"table": ["table", "json"], "csv": ["table", "json", "csv"]}
-
-
-def _click_type(rule: spec.Rule) -> Any:
-    """The click type of a declared rule (the same check, so the same refusals)."""
-    if isinstance(rule, spec.Real):
-        i = rule.interval
-        return opt.Number(i.low, i.high, i.open_low, i.open_high, i.unit)
-    if isinstance(rule, spec.Whole):
-        return click.IntRange(rule.low, rule.high)
-    if isinstance(rule, spec.OneOf):
-        return click.Choice(list(rule.choices))
-    # the library checks these itself (its message, not click's, for a bad value)
-    return {spec.Setting: float, spec.Degree: int, spec.Components: str}.get(
-        type(rule), opt.Given())
-
-
-def declared(s: spec.Spec, *skip: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    """The options of a declared step (all but ``skip``), in order."""
-    def decorate(fn: Callable[..., Any]) -> Callable[..., Any]:
-        for p in reversed([p for p in s.params if p.name not in skip]):
-            help_text = p.help
-            if isinstance(p.rule, spec.Flag):
-                fn = click.option(p.option, p.name, is_flag=True, help=help_text)(fn)
-                continue
-            fn = click.option(p.option, p.name, default=p.default, type=_click_type(p.rule),
-                              show_default=p.show_default and p.default is not None,
-                              required=p.required, metavar=p.metavar, help=help_text)(fn)
-        return fn
-    return decorate
 
 
 def fmt_option(kinds: str, text: str = "What to print.") -> Any:
@@ -91,7 +61,8 @@ def cli() -> None:
     """Learn robot motions from demonstrations as dynamical systems (GMM/GMR).
 
     Pipeline: ingest (CSV -> dataset.h5), fit (-> model.h5), reproduce (-> rollout.h5),
-    evaluate (-> metrics.json), plot (-> PNG), report (-> HTML); inspect, validate.
+    evaluate (-> metrics.json), plot (-> PNG), replay (-> 3-D HTML), report (-> HTML);
+    inspect, validate.
     """
 
 
@@ -99,7 +70,7 @@ def cli() -> None:
 @click.argument("csv_files", nargs=-1, required=True, metavar="DEMO.csv...")
 @click.option("-o", "--output", required=True, type=opt.Output(),
               help="Dataset file to write (HDF5).")
-@declared(spec.INGEST)
+@opt.declared(spec.INGEST)
 @force_option
 def ingest(csv_files: tuple[str, ...], output: str, force: bool, **options: Any) -> None:
     """Read demonstration CSVs into one dataset (poses in the target's frame).
@@ -125,7 +96,7 @@ def ingest(csv_files: tuple[str, ...], output: str, force: bool, **options: Any)
 @click.argument("dataset_file", metavar="DATASET.h5")
 @click.option("-o", "--output", required=True, type=opt.Output(),
               help="Model file to write (HDF5).")
-@declared(spec.FIT)
+@opt.declared(spec.FIT)
 @force_option
 def fit(dataset_file: str, output: str, force: bool, **options: Any) -> None:
     """Learn the position and orientation DS (GMM + GMR) of a dataset.
@@ -164,7 +135,7 @@ def inspect(files: tuple[str, ...], fmt: str, as_json: bool) -> None:
 
 @cli.command()
 @click.argument("rollout_files", nargs=-1, metavar="[ROLLOUT.h5...]")
-@declared(spec.EVALUATE)
+@opt.declared(spec.EVALUATE)
 @fmt_option("csv")
 @click.option("-o", "--output", default=None, type=opt.Output(stream=True),
               help="Write the JSON report here (the table is still printed with --format "
@@ -218,7 +189,7 @@ def evaluate(rollout_files: tuple[str, ...], fmt: str, output: str | None,
 @click.argument("model_file", metavar="MODEL.h5")
 @click.option("-o", "--output", required=True, type=opt.Output(dir_okay=True),
               help="Rollout file to write (HDF5); with --starts, a folder.")
-@declared(spec.REPRODUCE)
+@opt.declared(spec.REPRODUCE)
 @click.option("--require-success", is_flag=True,
               help="Exit non-zero (the files still written) when a rollout did not converge.")
 @fmt_option("table", "json: also print the rollout's summary (a sweep: its summary.json) "
@@ -261,7 +232,7 @@ def reproduce(model_file: str, output: str, require_success: bool, fmt: str, for
 @click.argument("rollout_files", nargs=-1, metavar="[ROLLOUT.h5...]")
 @click.option("-o", "--output-dir", required=True, type=opt.Output(file_okay=False, dir_okay=True),
               help="Folder for the PNG files (created if its parent exists).")
-@declared(spec.PLOT)
+@opt.declared(spec.PLOT)
 @force_option
 def plot(rollout_files: tuple[str, ...], output_dir: str, force: bool, **options: Any) -> None:
     """Figures (PNG) of the paper: paths in 3-D, phase plots, streamlines, joints, timelines.
@@ -299,7 +270,8 @@ def plot(rollout_files: tuple[str, ...], output_dir: str, force: bool, **options
               help="Page title.")
 @force_option
 def report(folders: tuple[str, ...], output: str, title: str, force: bool) -> None:
-    """One static HTML page of each task folder's figures and metrics (no server, no network).
+    """One static HTML page of each task folder's figures and metrics (no server, no network);
+    a folder's replay.html (dsmp replay) is linked.
 
     Example: dsmp report out/katana_brick out/hoap3_grasp -o out/report.html
     """
@@ -311,10 +283,42 @@ def report(folders: tuple[str, ...], output: str, title: str, force: bool) -> No
         raise DsmpError("an empty name is not a task folder; give the path of one (e.g. "
                         "out/katana_brick)")
     check_output_path(output, report_inputs([Path(f) for f in folders]), force)
-    page = report_page(list(folders), title)
+    page = report_page(list(folders), title, output)
     with atomic_output(output, replace=force) as tmp:
         write_bytes(tmp, page.encode("utf-8"))
     say(f"wrote {output} ({len(page) // 1024} KiB)")
+
+
+@cli.command()
+@click.argument("rollouts", nargs=-1, required=True, metavar="ROLLOUT.h5|SWEEP_DIR...")
+@click.option("-o", "--output", required=True, type=opt.Output(),
+              help="HTML file to write (one self-contained page; it opens offline).")
+@opt.declared(spec.REPLAY)
+@click.option("--title", default="dsmp replay", show_default=True, type=opt.Text(),
+              help="Page title.")
+@force_option
+def replay(rollouts: tuple[str, ...], output: str, title: str, force: bool,
+           **options: Any) -> None:
+    """An animated 3-D page of rollouts: the arm, target, paths and perturbations.
+
+    Needs the sim extra (pip install 'dsmp[sim]').  A folder is a sweep (its *.h5 files).
+
+    Example: dsmp replay out/katana_brick/rollout.h5 --dataset out/katana_brick/dataset.h5
+    -o out/katana_brick/replay.html
+    """
+    from dsmp import replay as scene
+    from dsmp.formats.files import atomic_output, check_output_path, write_bytes
+    from dsmp.pipeline.assessment import replay_page
+
+    scene.meshcat_modules()  # the extra, before any work
+    files = scene.rollout_files(rollouts)
+    check_output_path(output, [*files, *(options[k] for k in ("dataset", "robot_urdf")
+                                         if options[k])], force)
+    page = replay_page(list(rollouts), title=title, **options)
+    with atomic_output(output, replace=force) as tmp:
+        write_bytes(tmp, page.encode("utf-8"))
+    say(f"wrote {output} ({len(page.encode('utf-8')) // 1024} KiB, {len(files)} "
+        f"rollout{'s' * (len(files) != 1)})")
 
 
 @cli.command()

@@ -7,10 +7,12 @@ that no option can make dsmp allocate without bound, loop forever or compute wit
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import click
 
+from dsmp.pipeline import parameters as spec
 from dsmp.validation import MAX_COMPONENTS as MAX_COMPONENTS
 from dsmp.validation import MAX_SAMPLES_PER_DEMO as MAX_SAMPLES_PER_DEMO
 from dsmp.validation import SEED_MAX as SEED_MAX
@@ -110,3 +112,32 @@ def count(low: int, high: int) -> click.IntRange:
 
 
 SEED = count(0, SEED_MAX)
+
+
+def click_type(rule: spec.Rule) -> Any:
+    """The click type of a declared rule (the same check, so the same refusals)."""
+    if isinstance(rule, spec.Real):
+        i = rule.interval
+        return Number(i.low, i.high, i.open_low, i.open_high, i.unit)
+    if isinstance(rule, spec.Whole):
+        return click.IntRange(rule.low, rule.high)
+    if isinstance(rule, spec.OneOf):
+        return click.Choice(list(rule.choices))
+    # the library checks these itself (its message, not click's, for a bad value)
+    return {spec.Setting: float, spec.Degree: int, spec.Components: str}.get(
+        type(rule), Given())
+
+
+def declared(s: spec.Spec, *skip: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """The options of a declared step (all but ``skip``), in order."""
+    def decorate(fn: Callable[..., Any]) -> Callable[..., Any]:
+        for p in reversed([p for p in s.params if p.name not in skip]):
+            help_text = p.help
+            if isinstance(p.rule, spec.Flag):
+                fn = click.option(p.option, p.name, is_flag=True, help=help_text)(fn)
+                continue
+            fn = click.option(p.option, p.name, default=p.default, type=click_type(p.rule),
+                              show_default=p.show_default and p.default is not None,
+                              required=p.required, metavar=p.metavar, help=help_text)(fn)
+        return fn
+    return decorate

@@ -311,5 +311,5 @@ def test_no_module_imports_itself_through_others() -> None:
 def test_wrong_kinds_of_input_are_value_or_type_errors(call: Any) -> None:
     """Never a bare TypeError from deep inside: a ValueError (also a DsmpError) that says
     what to give."""
-    with pytest.raises(ValueError, match="give|no such|not found|does not exist"):
+    with pytest.raises(ValueError, match=r"give|no such|not found|does not exist"):
         call()

@@ -27,15 +27,34 @@ from collections.abc import Callable
 from typing import Any
 
 from dsmp.formats.dataset import Dataset
-from dsmp.pipeline import assessment, learning, loading, reproduction
-from dsmp.pipeline.parameters import EVALUATE, FIT, INGEST, PLOT, REPRODUCE, Spec
-from dsmp.validation import python_words
+
+# name -> (module, attribute, the declared arguments of its options): imported on first use,
+# so the command line reads the declarations (dsmp.pipeline.parameters) without the library
+_FUNCTIONS = {
+    "ingest": ("learning", "ingest", "INGEST"), "fit": ("learning", "fit", "FIT"),
+    "reproduce": ("reproduction", "reproduce", "REPRODUCE"),
+    "evaluate": ("assessment", "evaluate", "EVALUATE"),
+    "region": ("assessment", "region", None),
+    "draw_figures": ("assessment", "draw_figures", "PLOT"),
+    "report_page": ("assessment", "report_page", None),
+    "replay_page": ("assessment", "replay_page", "REPLAY"),
+    "load": ("loading", "load", None),
+}
+_CLASSES = {"Model": "learning", "Rollout": "reproduction", "Sweep": "reproduction",
+            "Metrics": "assessment", "Region": "assessment"}
+_TAKEN = {"reproduce": ("robot",)}  # declared arguments the function takes by position
+
+__all__ = ["Dataset", *sorted(_CLASSES), *sorted(_FUNCTIONS)]
 
 
-def declared(fn: Callable[..., Any], spec: Spec, *taken: str) -> Callable[..., Any]:
+def declared(fn: Callable[..., Any], spec: Any, *taken: str) -> Callable[..., Any]:
     """``fn`` in the Python API's words, its ``**options`` shown as the declared arguments
     (so ``help()`` and a notebook's completion list them with their defaults)."""
+    from dsmp.validation import python_words
+
     wrapped = python_words(fn)
+    if spec is None:
+        return wrapped
     sig = inspect.signature(fn)
     fixed = [p for p in sig.parameters.values() if p.kind is not p.VAR_KEYWORD]
     keywords = [inspect.Parameter(p.name, inspect.Parameter.KEYWORD_ONLY, default=p.default)
@@ -44,19 +63,19 @@ def declared(fn: Callable[..., Any], spec: Spec, *taken: str) -> Callable[..., A
     return wrapped
 
 
-ingest = declared(learning.ingest, INGEST)
-fit = declared(learning.fit, FIT)
-reproduce = declared(reproduction.reproduce, REPRODUCE, "robot")
-evaluate = declared(assessment.evaluate, EVALUATE)
-region = python_words(assessment.region)
-draw_figures = declared(assessment.draw_figures, PLOT)
-report_page = python_words(assessment.report_page)
-load = python_words(loading.load)
-Model = learning.Model
-Rollout = reproduction.Rollout
-Sweep = reproduction.Sweep
-Metrics = assessment.Metrics
-Region = assessment.Region
+def __getattr__(name: str) -> Any:
+    """The pipeline's functions and result classes, imported on first use."""
+    import importlib
 
-__all__ = ["Dataset", "Metrics", "Model", "Region", "Rollout", "Sweep", "draw_figures",
-           "evaluate", "fit", "ingest", "load", "region", "report_page", "reproduce"]
+    if name in _CLASSES:
+        return getattr(importlib.import_module(f"dsmp.pipeline.{_CLASSES[name]}"), name)
+    if name not in _FUNCTIONS:
+        raise AttributeError(f"module 'dsmp.pipeline' has no attribute {name!r}")
+    module, attribute, spec_name = _FUNCTIONS[name]
+    from dsmp.pipeline import parameters
+
+    fn = getattr(importlib.import_module(f"dsmp.pipeline.{module}"), attribute)
+    value = declared(fn, getattr(parameters, spec_name) if spec_name else None,
+                     *_TAKEN.get(name, ()))
+    globals()[name] = value  # once
+    return value

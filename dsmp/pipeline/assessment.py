@@ -14,7 +14,7 @@ from dsmp.errors import DsmpError
 from dsmp.formats.dataset import Dataset
 from dsmp.jsontext import dumps
 from dsmp.pipeline.learning import Model, as_dataset, as_model
-from dsmp.pipeline.parameters import EVALUATE, PLOT
+from dsmp.pipeline.parameters import EVALUATE, PLOT, REPLAY
 from dsmp.pipeline.reproduction import Rollout, Sweep
 from dsmp.policy import Policy
 from dsmp.validation import InvalidArgument, arg, check_paths
@@ -314,8 +314,11 @@ def draw_figures(output_dir: str | Path, rollouts: Rollouts | None = None, *, fo
     return written
 
 
-def report_page(folders: Sequence[str | Path], title: str = "dsmp report") -> str:
-    """One self-contained HTML page of each task folder's figures and metrics."""
+def report_page(folders: Sequence[str | Path], title: str = "dsmp report",
+                output: str | Path | None = None) -> str:
+    """One self-contained HTML page of each task folder's figures and metrics (``output``:
+    where the page will be written, so a folder's ``replay.html`` is linked relative to
+    it)."""
     from dsmp.report import build_report
 
     folders = check_paths(folders, arg("folders"))
@@ -324,4 +327,34 @@ def report_page(folders: Sequence[str | Path], title: str = "dsmp report") -> st
                               "out/katana_brick)")
     if not isinstance(title, str):
         raise InvalidArgument(f"{arg('title')}: {type(title).__name__}; give text")
-    return build_report([Path(f) for f in folders], title)
+    return build_report([Path(f) for f in folders], title,
+                        None if output is None else Path(output))
+
+
+def replay_page(rollouts: Sequence[str | Path | Rollout] | str | Path | Rollout | Sweep, *,
+                title: str = "dsmp replay", **options: Any) -> str:
+    """One self-contained, offline HTML page animating rollouts (files, sweep folders, or
+    rollouts saved to a file) on their arms, with the target, the paths, the demonstrations
+    of ``dataset`` and the perturbations (needs ``pip install 'dsmp[sim]'``).  The options
+    are ``dsmp replay``'s (:data:`dsmp.pipeline.parameters.REPLAY`)."""
+    from dsmp import replay as scene
+
+    o = {**REPLAY.defaults(), **REPLAY.check({k: v for k, v in options.items()
+                                              if not isinstance(v, Dataset)})}
+    shown = options.get("dataset")
+    if not isinstance(title, str):
+        raise InvalidArgument(f"{arg('title')}: {type(title).__name__}; give text")
+    paths = []
+    for r in _listed(rollouts):
+        if isinstance(r, Rollout) and not r.path:
+            raise InvalidArgument(f"{arg('rollouts')}: a rollout in memory; save it first "
+                                  "(rollout.save(path)) and replay the file")
+        paths.append(r.path if isinstance(r, Rollout) else r)
+    scene.meshcat_modules()  # the extra, before any work
+    if o["robot_urdf"]:
+        from dsmp.formats.files import regular_input
+
+        regular_input(o["robot_urdf"], "a URDF file")
+    dataset = None if shown is None else as_dataset(shown)
+    loaded = scene.load_replay(paths, o["robot_urdf"])
+    return scene.replay_html(loaded, dataset, o["fps"], o["layout"], title)

@@ -386,3 +386,15 @@ PLOT = Spec((
           "Region box drawn on the streamlines (x the demonstrations' extent)."),
     ROBOT_URDF,
 ))
+
+REPLAY = Spec((
+    Param("dataset", None, Name(), "Draw the task's demonstrations (in the target frame).",
+          metavar="DATASET.h5", show_default=False),
+    Param("layout", "side", OneOf(("side", "overlay")),
+          "Several rollouts side by side, or overlaid in one place."),
+    Param("fps", 30.0, Real(Interval(1.0, 120.0, unit="frames/s")),
+          "Frames per second the animation is decimated to."),
+    Param("robot_urdf", None, Name(), "The URDF of rollouts reproduced on a URDF path (to draw "
+          "the arm); a path recorded in a rollout file is never opened by itself.",
+          show_default=False),
+))
