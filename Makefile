@@ -62,8 +62,9 @@ $(OUT)/%/dataset.h5: $(STAMP) $(SOURCES)
 $(OUT)/%/model.h5: $(OUT)/%/dataset.h5
 	$(DSMP) fit $< $(FIT_$*) --seed $(SEED) --force -o $@
 
+# the region study once: its JSON, and its table for the summary
 $(OUT)/%/region.json: $(OUT)/%/model.h5
-	$(DSMP) evaluate --model $< --region 2.0 --starts 100 --format json --force -o $@
+	$(DSMP) evaluate --model $< --region 2.0 --starts 100 --force -o $@ > $(@D)/region.txt
 
 $(OUT)/%/rollout.h5: $(OUT)/%/model.h5 sample_data/scenarios/push.toml sample_data/scenarios/hold.toml
 	$(DSMP) reproduce $< --robot $(ROBOT_$*) --scenario $(SCENARIO_$*) --force -o $@
@@ -84,7 +85,7 @@ $(OUT)/%/summary.txt: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json
 	$(DSMP) inspect $(OUT)/$*/dataset.h5 > $@.tmp
 	$(DSMP) inspect $(OUT)/$*/model.h5 >> $@.tmp
 	$(DSMP) inspect $(OUT)/$*/rollout.h5 >> $@.tmp
-	$(DSMP) evaluate --model $(OUT)/$*/model.h5 --region 2.0 --starts 100 >> $@.tmp
+	cat $(OUT)/$*/region.txt >> $@.tmp
 	$(DSMP) evaluate $(OUT)/$*/rollout.h5 --dataset $(OUT)/$*/dataset.h5 >> $@.tmp
 	$(DSMP) validate $(OUT)/$*/dataset.h5 $(OUT)/$*/model.h5 $(OUT)/$*/rollout.h5 $(OUT)/$*/metrics.json $(OUT)/$*/region.json $(SCENARIO_$*) >> $@.tmp
 	mv $@.tmp $@
