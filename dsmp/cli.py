@@ -173,7 +173,7 @@ def evaluate(rollout_files: tuple[str, ...], fmt: str, output: str | None,
     else:
         note_first_compile()
         report = measure(model=options["model"], **{k: options[k] for k in (
-            "region", "starts", "seed", "time_budget")})
+            "region", "starts", "seed", "time_budget", "jobs")})
     if output:
         report.save(output, force)
     if fmt == "table" or not output:

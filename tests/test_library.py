@@ -313,3 +313,10 @@ def test_wrong_kinds_of_input_are_value_or_type_errors(call: Any) -> None:
     what to give."""
     with pytest.raises(ValueError, match=r"give|no such|not found|does not exist"):
         call()
+
+
+def test_the_region_study_is_the_same_on_one_or_two_processes(both: dict[str, Any]) -> None:
+    one = dsmp.evaluate(both["model"], starts=20, time_budget=2.0, jobs=1)
+    two = dsmp.evaluate(both["model"], starts=20, time_budget=2.0, jobs=2)
+    assert one.json() == two.json()
+    assert [r["system"] for r in one["region"]] == ["position", "orientation"]

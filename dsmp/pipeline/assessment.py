@@ -196,23 +196,36 @@ def evaluate(rollouts: Rollouts | Model | Policy | None = None, **options: Any
 
 
 def region(model: Model | Policy | str | Path, *, region: float = 2.0, starts: int = 200,
-           seed: int = 0, time_budget: float | None = None) -> Region:
+           seed: int = 0, time_budget: float | None = None, jobs: int | None = None) -> Region:
     """The region of applicability (paper §IV-B): each DS rolled out from ``starts`` seeded
     starts filling the demonstrations' box scaled by ``region``, for ``time_budget``
-    seconds each (default 10 x the median demonstration duration)."""
-    from dsmp.region import region_of_applicability
+    seconds each (default 10 x the median demonstration duration); the DS side by side in
+    ``jobs`` processes (default: one per DS, as the cores allow; the same results)."""
+    from dsmp import progress
+    from dsmp.sweep import default_jobs, run_jobs
 
     o = EVALUATE.check({"region": region, "starts": starts, "seed": seed,
-                        "time_budget": time_budget})
-    from dsmp import progress
-
+                        "time_budget": time_budget, "jobs": jobs})
     m = as_model(model)
+    studies = [(ds, o["region"], o["starts"], o["seed"], o["time_budget"])
+               for ds in m.policy.systems]
+    workers = min(o["jobs"] or default_jobs(), len(studies))
     with progress.activity("region of applicability", unit=" steps"):
-        results = [region_of_applicability(ds, o["region"], o["starts"], o["seed"],
-                                           time_budget=o["time_budget"])
-                   for ds in m.policy.systems]
+        if workers <= 1:
+            results = [_region_study(s) for s in studies]
+        else:
+            results = run_jobs(_region_study, studies, workers, progress=False,
+                               label="region studies")
     return Region({"format": "dsmp-region", "format_version": 1,
                    "model": Path(m.path).name if m.path else None, "region": results})
+
+
+def _region_study(study: tuple[Any, float, int, int, float | None]) -> dict[str, Any]:
+    """One DS's region study (a job of :func:`region`)."""
+    from dsmp.region import region_of_applicability
+
+    ds, factor, starts, seed, budget = study
+    return region_of_applicability(ds, factor, starts, seed, time_budget=budget)
 
 
 Figure = tuple[str, Callable[[Path], Any]]
