@@ -79,6 +79,10 @@ class LoopOptions:
     # compiled loop (arm, QP, active-set): stretches without events in one call; False: one
     # compiled call per step (the same rollout, slower: for tests and timing)
     stretches: bool = True
+    # kinematic: the joints integrate the command (this module); mujoco: a simulated arm
+    # tracks it (dsmp.sim.mujoco_sim, its settings in physics: a PhysicsSettings or None)
+    simulator: str = "kinematic"
+    physics: Any = None
 
 
 @dataclass
@@ -106,6 +110,10 @@ class Rollout:
     outcome: str = "timeout"  # dsmp.sim.recovery.OUTCOMES
     outcome_detail: dict[str, Any] = field(default_factory=dict)
     stalls: list[dict[str, Any]] = field(default_factory=list)  # each stall, its cause, homing
+    # a simulated arm's own arrays (dsmp.sim.mujoco_sim: the reference, torques, forces) and
+    # its description; empty and None for the kinematic loop
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+    simulator: dict[str, Any] | None = None
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {}
@@ -114,6 +122,7 @@ class Rollout:
             out[name] = np.asarray(getattr(self, name), dtype=float)
         out["qp_ok"] = np.asarray(self.qp_ok, dtype=np.int8)
         out["violations"] = np.asarray(self.violations, dtype=np.int32)
+        out.update(self.extra)
         return out
 
 
@@ -221,7 +230,15 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
     On an arm with the QP and the active-set solver (the defaults), and on the ideal end
     effector, the steps run compiled (:mod:`dsmp.sim.fast_loop`): stretches without events,
     noise or homing in one call, the other steps one compiled call each; elsewhere step by
-    step as below."""
+    step as below.  ``options.simulator == "mujoco"``: the arm is simulated
+    (:func:`dsmp.sim.mujoco_sim.run_mujoco`)."""
+    if options.simulator == "mujoco":
+        from dsmp.sim.mujoco_sim import run_mujoco
+
+        return run_mujoco(policy, kin, q0, target_position, target_quaternion, options,
+                          scenario)
+    if options.simulator != "kinematic":
+        raise ValueError(f"unknown simulator {options.simulator!r}")
     pos_ds = policy.position
     ori_ds = policy.orientation if options.use_orientation else None
     # orientation in step with position; the sequential baseline keeps the paper's DS
@@ -451,7 +468,7 @@ def summary(rollout: Rollout, options: LoopOptions) -> dict[str, Any]:
     final_p = float(np.linalg.norm(a["rel_position"][-1]))
     final_r = float(np.linalg.norm(a["rel_rotvec"][-1]))
     times = a["qp_time"][a["qp_time"] > 0]
-    return {
+    out = {
         "steps": len(a["time"]),
         "duration_s": float(a["time"][-1]),
         "converged": rollout.converged_time is not None,
@@ -472,3 +489,8 @@ def summary(rollout: Rollout, options: LoopOptions) -> dict[str, Any]:
         # rel_rotvec is taken from the w >= 0 quaternion: its norm is the angle, in [0, pi]
         "orientation_angle_deg_start": math.degrees(float(np.linalg.norm(a["rel_rotvec"][0]))),
     }
+    if rollout.simulator is not None:  # a simulated arm: its torques, forces, description
+        from dsmp.sim.mujoco_sim import physics_summary
+
+        out.update(physics_summary(a, rollout.simulator))
+    return out
