@@ -30,7 +30,7 @@ help:
 $(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e '.[dev,sim]'
 	$(BIN)/dsmp compile
 	touch $@
 
@@ -109,7 +109,7 @@ test: $(STAMP) lint
 
 BENCH_STAMP := $(VENV)/.bench-stamp
 $(BENCH_STAMP): $(STAMP)
-	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e '.[dev,bench]'
+	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e '.[dev,sim,bench]'
 	touch $@
 
 bench: $(BENCH_STAMP) $(OUT)/katana_brick/model.h5 $(OUT)/hoap3_grasp/model.h5
@@ -139,7 +139,7 @@ constraints:
 	tmp=$$(mktemp -d) && trap 'rm -rf "$$tmp"' EXIT && \
 	$(PYTHON) -m venv "$$tmp/venv" && \
 	"$$tmp/venv/bin/python" -m pip install --quiet --upgrade pip && \
-	"$$tmp/venv/bin/python" -m pip install --quiet -e '.[dev,bench]' && \
+	"$$tmp/venv/bin/python" -m pip install --quiet -e '.[dev,sim,bench]' && \
 	{ printf '# The exact versions dsmp is tested with (make setup installs with them: pip install -c).\n# pyproject.toml keeps loose lower bounds for users; refresh this file with make constraints.\n'; \
 	  "$$tmp/venv/bin/python" -m pip freeze --all --exclude-editable | grep -v '^pip=='; } \
 	  > "$$tmp/constraints.txt" && \

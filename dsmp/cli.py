@@ -568,6 +568,11 @@ MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arra
                    "towards an IK solution of the target, then the DS again; none: the plain "
                    "Eq. 9-10 step throughout (the paper's comparisons).")
 @click.option("--position-only", is_flag=True, help="Control the position only.")
+@click.option("--simulator", default="kinematic", show_default=True,
+              type=click.Choice(["kinematic", "mujoco"]),
+              help="kinematic: the joints integrate the command; mujoco: a simulated arm "
+                   "(masses, gravity, torque limits) tracks it, pushes are impulses "
+                   "(pip install 'dsmp[sim]').")
 @click.option("--starts", "n_starts", default=None, type=opt.count(1, opt.MAX_STARTS),
               help="Reproduce from N seeded starts in the --region box; -o is then a directory.")
 @click.option("--starts-from", "starts_from", default=None, type=opt.Given(),
@@ -589,7 +594,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
               require_success: bool, fmt: str, scenario: str | None, perturb: str | None,
               seed: int, ik: str,
               coupling: str, qp_solver: str, motor_lag: float, recovery: str,
-              position_only: bool, n_starts: int | None, starts_from: str | None,
+              position_only: bool, simulator: str, n_starts: int | None,
+              starts_from: str | None,
               factor: float, n_jobs: int | None, dask_address: str | None,
               force: bool) -> None:
     """Closed-loop reproduction on a robot arm (Table I) with optional perturbations.
@@ -725,7 +731,8 @@ def reproduce(model_file: str, robot: str, ee_frame: str | None, output: str,
                           qp_solver=qp_solver, motor_lag=motor_lag, seed=seed,
                           use_orientation=use_orientation, recovery=recovery,
                           position_tolerance=pos_tol,
-                          orientation_tolerance=math.radians(ori_tol), settle=settle)
+                          orientation_tolerance=math.radians(ori_tol), settle=settle,
+                          simulator=simulator)
     model_ref = {"file": Path(model_file).name, "sha256": _sha256(model_file),
                  "provenance": policy.provenance}
 

@@ -12,7 +12,7 @@ from packaging.requirements import Requirement
 from packaging.utils import canonicalize_name
 
 ROOT = Path(__file__).resolve().parents[1]
-EXTRAS = ("dev", "bench")
+EXTRAS = ("dev", "sim", "bench")
 
 
 def pins() -> dict[str, str]:

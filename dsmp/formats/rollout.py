@@ -20,6 +20,18 @@ Layout::
     qp_ok              (T,)      1 if the IK solved, 0 if the safe fallback was sent
     qp_time            (T,)      s, solver time of the step
     violations         (T,)      joints outside their limits at the step
+
+A rollout of a simulated arm (``dsmp reproduce --simulator mujoco``, :mod:`dsmp.sim.mujoco_sim`)
+has ``q`` and ``v`` measured on the simulated arm, and besides::
+
+    /            attrs: simulator ("mujoco"; absent: the kinematic loop), simulator_settings
+                        (JSON: version, physics step, servo gains, the defaults the URDF
+                        lacked, the pushes as impulses)
+    q_command          (T, nq)   the joint reference: the integrated Eq. 9-10 command
+    v_command          (T, nv)   the Eq. 9-10 joint velocity of the step
+    torque             (T, nv)   N m (N): the joint servo's torque over the step
+    contact_force      (T,)      N: the sum of the contacts' normal forces
+    external_force     (T, 6)    the perturbation's wrench on the end effector [F (N); M (N m)]
 """
 
 from __future__ import annotations
@@ -47,6 +59,10 @@ from dsmp.formats.hdf5 import (
 FORMAT = "dsmp-rollout"
 FORMAT_VERSION = 1
 INT_ARRAYS = ("qp_ok", "violations")
+SIMULATORS = ("kinematic", "mujoco")
+# a simulated arm's arrays: name -> width (None: a vector; 0: nq or nv)
+PHYSICS_COLUMNS: dict[str, int | None] = {"q_command": 0, "v_command": 0, "torque": 0,
+                                          "contact_force": None, "external_force": 6}
 
 
 def write_rollout(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict[str, Any],
@@ -65,6 +81,7 @@ def write_rollout(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict[s
                 np.isfinite(times[row]) else ""
             raise DsmpError(f"the simulation produced non-finite values in '{name}'{when} (a "
                             "damaged model, URDF or start); nothing was written", path)
+    attrs = _simulator_attrs(attrs)
     with atomic_output(path, replace) as tmp, create_hdf5(tmp) as f:
         stamp_root(f, FORMAT, FORMAT_VERSION, provenance)
         for key, value in attrs.items():
@@ -79,13 +96,25 @@ def write_rollout(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict[s
                 write_array(f, name, value)
 
 
+def _simulator_attrs(attrs: dict[str, Any]) -> dict[str, Any]:
+    """A simulated arm's description moved from the summary (where the loop reports it) to
+    the root: ``simulator`` (its name) and ``simulator_settings``; the summary keeps the
+    name.  A kinematic rollout's attributes come back unchanged."""
+    summary = attrs.get("summary")
+    if not (isinstance(summary, dict) and isinstance(summary.get("simulator"), dict)):
+        return attrs
+    described = summary["simulator"]
+    return {**attrs, "simulator": described["name"], "simulator_settings": described,
+            "summary": {**summary, "simulator": described["name"]}}
+
+
 # Arrays every rollout holds: name -> width of each row (None: a vector; 0: any width).
 COLUMNS: dict[str, int | None] = {
     "time": None, "q": 0, "v": 0, "ee_position": 3, "ee_quaternion": 4, "target_position": 3,
     "target_quaternion": 4, "rel_position": 3, "rel_rotvec": 3, "command": 6, "qp_ok": None,
     "qp_time": None, "violations": None,
 }
-JSON_ATTRS = ("scenario", "events", "summary")
+JSON_ATTRS = ("scenario", "events", "summary", "simulator_settings")
 
 
 @reader
@@ -97,6 +126,8 @@ def read_rollout(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any
     """
     with open_dsmp(path, FORMAT, FORMAT_VERSION) as f:
         arrays = {name: read_array(f, name, path) for name in COLUMNS}
+        arrays.update({name: read_array(f, name, path) for name in PHYSICS_COLUMNS
+                       if name in f})
         arrays.update({name: np.asarray(f[name][()]) for name in f
                        if name not in COLUMNS and isinstance(f[name], h5py.Dataset)})
         for name in INT_ARRAYS:
@@ -133,6 +164,11 @@ def _check_attrs(attrs: dict[str, Any], path: str | Path) -> None:
     for key in ("robot", "ee_frame", "qp_solver"):
         if key in attrs and not isinstance(attrs[key], str):
             raise damaged(f"'{key}' is not text")
+    if attrs.get("simulator", "kinematic") not in SIMULATORS:
+        raise damaged(f"'simulator' is {attrs.get('simulator')!r}, not one of "
+                      f"{', '.join(SIMULATORS)}")
+    if "simulator_settings" in attrs and not isinstance(attrs["simulator_settings"], dict):
+        raise damaged("'simulator_settings' is not a table")
     if not finite_number(attrs.get("dt"), 0.0) or attrs["dt"] <= 0:
         raise damaged("'dt' is not a positive number")
     if not finite_number(attrs.get("motor_lag", 0.0), 0.0):
@@ -184,3 +220,12 @@ def _check_shapes(arrays: dict[str, np.ndarray], path: str | Path) -> None:
             want = f"({len(t)},)" if width is None else f"({len(t)}, {width or 'n'})"
             raise DsmpError(f"'/{name}' has shape {shape}, expected {want} like '/time'; "
                             "the file is damaged", path)
+    for name, width in PHYSICS_COLUMNS.items():  # a simulated arm's, when present
+        if name not in arrays:
+            continue
+        a = arrays[name]
+        ok = (a.shape == (len(t),) if width is None else
+              a.ndim == 2 and a.shape[0] == len(t) and (width == 0 or a.shape[1] == width))
+        if not ok:
+            raise DsmpError(f"'/{name}' has shape {a.shape}; expected one row per step like "
+                            "'/time'; the file is damaged", path)

@@ -84,6 +84,13 @@ class LoopOptions:
     simulator: str = "kinematic"
     physics: Any = None
 
+    def __post_init__(self) -> None:
+        """A simulated arm needs mujoco, and has its own dynamics instead of a motor lag."""
+        if self.simulator == "mujoco":
+            from dsmp.sim.mujoco_sim import check_options
+
+            check_options(self)
+
 
 @dataclass
 class Rollout:

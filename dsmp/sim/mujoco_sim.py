@@ -564,6 +564,15 @@ def _event_wrench(event: Any, physics: ArmPhysics, kin: Any, q: Array,
                           "pulse_s": settings.pulse}
 
 
+def check_options(options: Any) -> None:
+    """Refuse what the simulated arm cannot run: no mujoco installed, a motor lag."""
+    require_mujoco()
+    if options.motor_lag > 0:
+        raise DsmpError("--motor-lag is the kinematic simulator's model of the joints; "
+                        "with --simulator mujoco the arm's own dynamics lag the command: "
+                        "leave --motor-lag out")
+
+
 def run_mujoco(policy: Any, kin: Any, q0: Array, target_position: Array,
                target_quaternion: Array, options: Any, scenario: Any = None) -> Any:
     """The loop of :func:`dsmp.sim.loop.run` on the simulated arm (module doc): measure,
@@ -585,10 +594,7 @@ def run_mujoco(policy: Any, kin: Any, q0: Array, target_position: Array,
     if not isinstance(kin, ArmKinematics):
         raise DsmpError("--simulator mujoco simulates an arm; robot 'none' (the ideal end "
                         "effector) has no body: use --simulator kinematic")
-    if options.motor_lag > 0:
-        raise DsmpError("--motor-lag is the kinematic simulator's model of the joints; "
-                        "with --simulator mujoco the arm's own dynamics lag the command: "
-                        "leave --motor-lag out")
+    check_options(options)
     settings = options.physics if options.physics is not None else PhysicsSettings()
     physics = physics_for(kin.robot, settings)
     dt = options.dt
