@@ -16,7 +16,8 @@ positive, else :data:`DEFAULT_EFFORT`.  Every default used is recorded
 velocity-resolved planner): every control period ``dt`` the loop of :mod:`dsmp.sim.loop`
 computes the Eq. 9-10 joint velocity ``v_c`` from the *measured* configuration; the joint
 reference integrates it, ``q_r <- q_r + v_c dt`` (the QP keeps ``q_r`` inside the URDF limits:
-its box constraint is checked at ``q_r``), and is held within :data:`TRACKING_BOUND` rad of
+its box constraint is checked at ``q_r``, on the limits moved :data:`LIMIT_MARGIN` inwards, room
+for the servo's tracking error), and is held within :data:`TRACKING_BOUND` rad of
 the measured joints (anti-windup when the arm is held or pushed).  At every physics step
 (``timestep``, default 0.5 ms) a position servo with velocity feed-forward and gravity and
 Coriolis compensation applies
@@ -66,6 +67,7 @@ TRACKING_BOUND = 0.1  # rad (m): |q_r - q| at most this (anti-windup)
 PUSH_TIME = 0.1  # s: a push of d gives the hand the speed d / PUSH_TIME
 PULSE = 0.02  # s: an impulse is a constant force over this long
 TIMESTEP = 0.0005  # s: the physics step
+LIMIT_MARGIN = 0.02  # rad: the reference keeps this far inside the URDF limits (m: / 10)
 READABLE_MESHES = (".stl", ".obj", ".msh")
 
 
@@ -96,6 +98,7 @@ class PhysicsSettings:
     default_effort: float = DEFAULT_EFFORT
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
     collision_gap: int = 2  # links at most this many joints apart never collide
+    limit_margin: float = LIMIT_MARGIN  # rad (m / 10 for a prismatic joint)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -564,6 +567,17 @@ def _event_wrench(event: Any, physics: ArmPhysics, kin: Any, q: Array,
                           "pulse_s": settings.pulse}
 
 
+def inner_limits(kin: Any, margin: float) -> Any:
+    """The arm's joint space with every bounded joint's limits moved ``margin`` inwards
+    (``margin / 10`` m for a prismatic joint; at most a quarter of the range)."""
+    from dataclasses import replace
+
+    j = kin.joints
+    scale = np.array([0.1 if unit == "m" else 1.0 for unit in kin.units])
+    inset = np.where(j.bounded, np.minimum(margin * scale, 0.25 * (j.upper - j.lower)), 0.0)
+    return replace(j, lower=j.lower + inset, upper=j.upper - inset)
+
+
 def check_options(options: Any) -> None:
     """Refuse what the simulated arm cannot run: no mujoco installed, a motor lag."""
     require_mujoco()
@@ -602,7 +616,8 @@ def run_mujoco(policy: Any, kin: Any, q0: Array, target_position: Array,
     ori_ds = policy.orientation if options.use_orientation else None
     coupling = (policy.coupling if ori_ds is not None and pos_ds is not None
                 and options.coupling != "sequential" else None)
-    ik = make_ik(options.ik, kin.joints, dt, options.qp_solver, options.centering_weight,
+    joints = inner_limits(kin, settings.limit_margin)
+    ik = make_ik(options.ik, joints, dt, options.qp_solver, options.centering_weight,
                  options.centering, options.compiled)
     task = CompiledTask(pos_ds, ori_ds, coupling)
     sequential = options.coupling == "sequential"
@@ -696,7 +711,7 @@ def run_mujoco(policy: Any, kin: Any, q0: Array, target_position: Array,
             p_dot, omega = command[:3], command[3:]
         homing = recovery.command(q_ref)
         if homing is not None:
-            v_cmd, ok, solve_time = clip_to_limits(homing, theta_ref, kin.joints, dt), True, 0.0
+            v_cmd, ok, solve_time = clip_to_limits(homing, theta_ref, joints, dt), True, 0.0
         else:
             result = ik.solve(IkTask(jac, p_dot, omega, w_x, w_w, theta_ref), theta)
             v_cmd, ok, solve_time = result.velocity, result.ok, result.solve_time

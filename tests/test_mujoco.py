@@ -1,0 +1,219 @@
+"""``dsmp reproduce --simulator mujoco``: the simulated arm converges under pushes, keeps its
+joints within the URDF limits, records torques and forces; the kinematic loop is untouched."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ROOT, run_cli
+
+from dsmp.formats.rollout import read_rollout
+from dsmp.robots import load_robot
+from dsmp.sim.kinematics import ArmKinematics
+
+pytest.importorskip("mujoco")
+
+SCENARIOS = ROOT / "sample_data" / "scenarios"
+
+
+@pytest.fixture(scope="module")
+def pushed(sample_files, tmp_path_factory) -> dict[str, Path]:
+    """The sample task from its demonstrations' start on the UR5 and the Panda, pushed."""
+    out = {}
+    base = tmp_path_factory.mktemp("mujoco")
+    for robot in ("ur5", "panda"):
+        path = base / f"{robot}.h5"
+        assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", robot,
+                        "--target-pose", "auto", "--scenario", SCENARIOS / "push.toml",
+                        "--simulator", "mujoco", "-o", path]) == 0
+        out[robot] = path
+    return out
+
+
+@pytest.mark.parametrize("robot", ["ur5", "panda"])
+def test_the_pushed_arm_converges_within_its_limits(pushed, robot: str) -> None:
+    arrays, attrs = read_rollout(pushed[robot])
+    summary = attrs["summary"]
+    assert summary["converged"] and summary["outcome"] == "converged", summary
+    assert summary["final_position_error_m"] <= 2e-3
+    assert summary["final_orientation_error_deg"] <= 1.0
+    assert summary["joint_limit_violations"] == 0 and summary["qp_failures"] == 0
+    assert {e["type"] for e in attrs["events"]} == {"push"}
+    # both pushes were physical: an impulse on the hand, in the record and in the arrays
+    pushes = attrs["simulator_settings"]["perturbations"]
+    assert [p["type"] for p in pushes] == ["push", "push"]
+    assert all(np.linalg.norm(p["impulse_Ns"]) > 0.1 for p in pushes)
+    assert np.count_nonzero(np.abs(arrays["external_force"]).sum(axis=1)) > 0
+    # the commanded motion and the measured one within the URDF limits, everything finite
+    kin = ArmKinematics(load_robot(robot))
+    j = kin.joints
+    for key in ("q_command", "q"):
+        theta = np.array([kin.theta(q) for q in arrays[key]])
+        b = j.bounded
+        assert np.all(theta[:, b] >= j.lower[b]) and np.all(theta[:, b] <= j.upper[b]), key
+    for key, value in arrays.items():
+        assert np.all(np.isfinite(value)), key
+
+
+@pytest.mark.parametrize("robot", ["ur5", "panda"])
+def test_torques_and_the_simulator_are_recorded(pushed, robot: str) -> None:
+    import mujoco
+
+    arrays, attrs = read_rollout(pushed[robot])
+    n, nv = len(arrays["time"]), load_robot(robot).nv
+    assert arrays["torque"].shape == (n, nv) and arrays["v_command"].shape == (n, nv)
+    assert arrays["contact_force"].shape == (n,) and arrays["external_force"].shape == (n, 6)
+    assert attrs["simulator"] == "mujoco"
+    described = attrs["simulator_settings"]
+    assert described["version"] == mujoco.__version__
+    assert described["settings"]["timestep"] < attrs["dt"]  # physics at its own, finer step
+    limits = np.array([joint["effort_limit"] for joint in described["joints"]])
+    assert np.all(np.abs(arrays["torque"]) <= limits * (1 + 1e-9))
+    assert np.max(np.abs(arrays["torque"])) > 1.0  # gravity alone needs torque
+    summary = attrs["summary"]
+    assert summary["simulator"] == "mujoco"
+    np.testing.assert_allclose(summary["torque_peak_nm"], np.abs(arrays["torque"]).max(axis=0))
+    assert 0 < summary["torque_peak_fraction"] <= 1.0 + 1e-9
+    from dsmp.validate import validate_file
+
+    assert validate_file(pushed[robot]) == "dsmp-rollout"
+
+
+def test_evaluate_plot_and_report_read_a_simulated_rollout(pushed, sample_files, tmp_path,
+                                                           capsys) -> None:
+    metrics = tmp_path / "metrics.json"
+    assert run_cli(["evaluate", pushed["ur5"], "--dataset", sample_files["katana_brick"][
+        "dataset"], "--format", "json", "-o", metrics]) == 0
+    import json
+
+    report = json.loads(metrics.read_text())
+    text = json.dumps(report)
+    assert "min_margin_rad" in text
+    # the margin reported is the one the measured joints reached
+    arrays, _ = read_rollout(pushed["ur5"])
+    kin = ArmKinematics(load_robot("ur5"))
+    theta = np.array([kin.theta(q) for q in arrays["q"]])
+    reached = float(np.min(np.minimum(theta - kin.joints.lower, kin.joints.upper - theta)))
+
+    def margins(node):
+        if isinstance(node, dict):
+            for k, v in node.items():
+                if k == "min_margin_rad" and v is not None:
+                    yield v
+                yield from margins(v)
+        elif isinstance(node, list):
+            for v in node:
+                yield from margins(v)
+
+    assert any(abs(m - reached) < 1e-9 for m in margins(report)), (reached, report)
+    figures = tmp_path / "figures"
+    assert run_cli(["plot", pushed["ur5"], "--dataset", sample_files["katana_brick"]["dataset"],
+                    "-o", figures]) == 0
+    assert list(figures.glob("*_joints.png"))
+    task = tmp_path / "task"
+    task.mkdir()
+    (task / "rollout.h5").write_bytes(pushed["ur5"].read_bytes())
+    (task / "metrics.json").write_bytes(metrics.read_bytes())
+    for f in figures.glob("*.png"):
+        (task / f.name).write_bytes(f.read_bytes())
+    assert run_cli(["report", task, "-o", tmp_path / "report.html"]) == 0
+
+
+def test_a_hold_is_a_constraint_and_a_joint_push_a_torque(sample_files, tmp_path) -> None:
+    scenario = tmp_path / "hold.toml"
+    scenario.write_text('[[event]]\ntype = "hold"\ntime = 0.5\nduration = 0.4\n\n'
+                        '[[event]]\ntype = "joint_push"\ntime = 1.5\njoint = 1\ndelta = 0.1\n')
+    out = tmp_path / "r.h5"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "ur5",
+                    "--target-pose", "auto", "--scenario", scenario, "--simulator", "mujoco",
+                    "-o", out]) == 0
+    arrays, attrs = read_rollout(out)
+    t = arrays["time"]
+    held = (t >= 0.55) & (t < 0.9)  # the hold, once the joints have stopped
+    moved = np.abs(np.diff(arrays["q"][held], axis=0)).max()
+    assert moved < 1e-4, moved
+    free = (t >= 0.2) & (t < 0.45)
+    assert np.abs(np.diff(arrays["q"][free], axis=0)).max() > 10 * moved
+    pushes = attrs["simulator_settings"]["perturbations"]
+    assert pushes[0]["type"] == "joint_push" and pushes[0]["impulse_Nms"] > 0
+    assert attrs["summary"]["converged"] and attrs["summary"]["joint_limit_violations"] == 0
+
+
+def test_a_simulated_rollout_is_deterministic(pushed, sample_files, tmp_path) -> None:
+    again = tmp_path / "again.h5"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "ur5",
+                    "--target-pose", "auto", "--scenario", SCENARIOS / "push.toml",
+                    "--simulator", "mujoco", "-o", again]) == 0
+    first, _ = read_rollout(pushed["ur5"])
+    second, _ = read_rollout(again)
+    for key in first:
+        if key != "qp_time":
+            np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+
+
+def test_a_sweep_runs_on_the_simulated_arm(sample_files, tmp_path) -> None:
+    out = tmp_path / "sweep"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "panda",
+                    "--target-pose", "auto", "--starts", "2", "--jobs", "1", "--simulator",
+                    "mujoco", "-o", out]) == 0
+    import json
+
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["converged"] == 2 and summary["joint_limit_violations"] == 0
+    _, attrs = read_rollout(out / "rollout_000.h5")
+    assert attrs["simulator"] == "mujoco"
+
+
+def test_the_kinematic_rollout_is_what_it_was(sample_files, tmp_path) -> None:
+    """The default is the kinematic loop, and naming it changes nothing (the arrays of the
+    same run equal, no simulator attributes or arrays added)."""
+    paths = []
+    for extra in ([], ["--simulator", "kinematic"]):
+        path = tmp_path / f"k{len(extra)}.h5"
+        assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "ur5",
+                        "--target-pose", "auto", "--scenario", SCENARIOS / "push.toml",
+                        *extra, "-o", path]) == 0
+        paths.append(path)
+    (a, attrs_a), (b, attrs_b) = read_rollout(paths[0]), read_rollout(paths[1])
+    assert set(a) == set(b) and "torque" not in a and "simulator" not in attrs_a
+    assert "simulator" not in attrs_a["summary"]
+    for key in a:
+        if key != "qp_time":
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+@pytest.mark.parametrize(
+    ("extra", "phrases"),
+    [
+        (["--robot", "none"], ["--simulator mujoco", "ideal end effector"]),
+        (["--robot", "katana", "--motor-lag", "0.05"], ["--motor-lag", "leave"]),
+        (["--robot", "katana", "--simulator", "bullet"], ["--simulator", "kinematic", "mujoco"]),
+    ],
+)
+def test_bad_input_on_the_simulated_arm(sample_files, tmp_path, capsys, extra, phrases) -> None:
+    out = tmp_path / "rollout.h5"
+    if "--simulator" not in extra:
+        extra = [*extra, "--simulator", "mujoco"]
+    code = run_cli(["reproduce", sample_files["katana_brick"]["model"], *extra, "-o", out])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0 and len(err) == 1 and err[0].startswith("error:"), err
+    for phrase in phrases:
+        assert phrase in err[0], err[0]
+    assert not out.exists() and not list(tmp_path.glob(".rollout.h5.*"))
+
+
+@pytest.mark.parametrize("sweep", [False, True])
+def test_without_mujoco_the_error_names_the_extra(sample_files, tmp_path, capsys, monkeypatch,
+                                                  sweep: bool) -> None:
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco raises ImportError
+    out = tmp_path / ("sweep" if sweep else "rollout.h5")
+    more = ["--starts", "2", "--jobs", "1"] if sweep else []
+    code = run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "ur5",
+                    "--target-pose", "auto", "--simulator", "mujoco", *more, "-o", out])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0 and err[-1].startswith("error:") and "dsmp[sim]" in err[-1], err
+    assert len([e for e in err if e.startswith("error:")]) == 1
+    assert not out.exists()
