@@ -20,7 +20,8 @@ help:
 	@echo "make test    set up, then lint and run the test suite"
 	@echo "make bench   set up, then run the benchmarks (bench/results.json)"
 	@echo "make bench-lasa  the LASA handwriting benchmark (bench/results/lasa/)"
-	@echo "make bench-reproduce  20 region starts x 6 arms x perturbation types and motor lag (~1 min)"
+	@echo "make bench-reproduce  20 region starts x 6 arms x perturbation types and motor lag (~1 min),"
+	@echo "                      then UR5, Panda, xArm7 pushed on the MuJoCo arm against the kinematic loop"
 	@echo "make bench-robottasks  imitation of real demonstrations (RoboTasks9; ROBOTTASKS=folder)"
 	@echo "make soak    400 random-perturbation rollouts on each of 6 arms, must all be clean (~6 min)"
 	@echo "make constraints  re-resolve the pinned versions ($(CONSTRAINTS)) in a fresh venv"
@@ -38,8 +39,10 @@ setup: $(STAMP)
 
 # ---- the demo pipeline: ingest -> fit -> evaluate/reproduce -> inspect, one rule per file --
 TASKS := katana_brick hoap3_grasp
-demo: $(foreach t,$(TASKS),$(OUT)/$(t)/summary.txt) $(OUT)/report.html
+MUJOCO_DEMO := $(OUT)/ur5_mujoco
+demo: $(foreach t,$(TASKS),$(OUT)/$(t)/summary.txt) $(MUJOCO_DEMO)/metrics.json $(OUT)/report.html
 	@for t in $(TASKS); do echo; cat $(OUT)/$$t/summary.txt; done
+	@echo; $(DSMP) inspect $(MUJOCO_DEMO)/rollout.h5
 	@echo; echo "report: $(OUT)/report.html"
 
 # per-task options: the HOAP-3 recordings are in millimetres (and their CSV uses the paper's
@@ -84,8 +87,24 @@ $(OUT)/%/summary.txt: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json
 	$(DSMP) validate $(OUT)/$*/dataset.h5 $(OUT)/$*/model.h5 $(OUT)/$*/rollout.h5 $(OUT)/$*/metrics.json $(OUT)/$*/region.json $(SCENARIO_$*) >> $@.tmp
 	mv $@.tmp $@
 
-$(OUT)/report.html: $(foreach t,$(TASKS),$(OUT)/$(t)/summary.txt $(OUT)/$(t)/figures.stamp)
-	$(DSMP) report $(foreach t,$(TASKS),$(OUT)/$(t)) --title "dsmp demo: sample tasks" --force -o $@
+# one reproduction on a simulated arm (MuJoCo, the sim extra): the KATANA task on a UR5, its
+# target placed in the UR5's workspace, pushed; each push is an impulse on the hand
+# (dsmp/sim/mujoco_sim.py), the rollout records the joint torques and the contact forces
+$(MUJOCO_DEMO)/rollout.h5: $(OUT)/katana_brick/model.h5 sample_data/scenarios/push.toml
+	@mkdir -p $(@D)
+	$(DSMP) reproduce $< --robot ur5 --target-pose auto --scenario sample_data/scenarios/push.toml \
+		--simulator mujoco --force -o $@
+
+$(MUJOCO_DEMO)/metrics.json: $(MUJOCO_DEMO)/rollout.h5 $(OUT)/katana_brick/dataset.h5
+	$(DSMP) evaluate $< --dataset $(OUT)/katana_brick/dataset.h5 --require-success --force -o $@
+
+$(MUJOCO_DEMO)/figures.stamp: $(MUJOCO_DEMO)/rollout.h5 $(OUT)/katana_brick/dataset.h5
+	$(DSMP) plot $< --dataset $(OUT)/katana_brick/dataset.h5 --force -o $(@D)
+	touch $@
+
+$(OUT)/report.html: $(foreach t,$(TASKS),$(OUT)/$(t)/summary.txt $(OUT)/$(t)/figures.stamp) \
+		$(MUJOCO_DEMO)/metrics.json $(MUJOCO_DEMO)/figures.stamp
+	$(DSMP) report $(foreach t,$(TASKS),$(OUT)/$(t)) $(MUJOCO_DEMO) --title "dsmp demo: sample tasks" --force -o $@
 
 # the CSVs of a task are inputs of its dataset
 $(OUT)/katana_brick/dataset.h5: $(wildcard sample_data/katana_brick/*.csv)
@@ -129,6 +148,8 @@ bench-robottasks: $(BENCH_STAMP)
 # the reproduction study: 20 seeded region starts x 6 arms x 7 perturbation cases + motor lag
 bench-reproduce: $(STAMP) $(OUT)/katana_brick/model.h5 $(OUT)/hoap3_grasp/model.h5
 	$(BIN)/python bench/reproduce_study.py --starts 20 --output bench/reproduce_study.json
+	$(BIN)/python bench/reproduce_study.py --simulator mujoco --starts 20 \
+		--output bench/reproduce_study_mujoco.json
 
 soak: $(STAMP)
 	$(BIN)/python bench/soak.py --rollouts 400 --duration 3 --output bench/soak.json

@@ -19,6 +19,14 @@ workspace by :func:`dsmp.sim.reproduce.place_target` (``--target-pose auto``).
 
 Writes ``bench/reproduce_study.json`` (per-rollout records and the table) and prints a Markdown
 table.  Needs the demo models (``make demo``).
+
+``--simulator mujoco`` (:mod:`dsmp.sim.mujoco_sim`, needs ``dsmp[sim]``): the simulated arm
+against the kinematic loop on the same starts, on ``ur5``, ``panda`` and ``xarm7`` (the URDF
+path) by default: per start, the seeded push of column ``push`` above on the kinematic loop
+and on the simulated arm (the push an impulse on the hand), and the simulated arm without a
+perturbation; success rate, time to target (median and worst over the successes), the peak
+joint torque as a fraction of its limit, the peak tracking error ``|q_r - q|`` and the peak
+contact force.  Writes ``bench/reproduce_study_mujoco.json``.
 """
 
 from __future__ import annotations
@@ -87,15 +95,21 @@ def robot_spec(robot: str) -> tuple[str, str | None]:
     return robot, None
 
 
-def one(job: tuple[str, Any, np.ndarray, tuple[np.ndarray, np.ndarray], int, str, str]
-        ) -> dict[str, Any]:
+MUJOCO_ROBOTS = ("ur5", "panda", "xarm7")
+# (simulator, perturbation) of each start in the --simulator mujoco study
+MUJOCO_CASES = (("kinematic", "push"), ("mujoco", "none"), ("mujoco", "push"))
+
+
+def one(job: tuple[Any, ...]) -> dict[str, Any]:
     """One rollout (:func:`dsmp.sim.reproduce.run_rollout_job`): its success and the numbers
-    the table needs.  ``q0`` is the start pose ``[p; quat]`` for the ideal end effector."""
+    the table needs.  ``q0`` is the start pose ``[p; quat]`` for the ideal end effector; an
+    eighth entry names the simulator (default kinematic)."""
     from dsmp.sim import reproduce as rp
     from dsmp.sim.loop import LoopOptions
     from dsmp.sim.scenario import random_scenario
 
-    robot, policy, q0, target, index, kind, recovery = job
+    robot, policy, q0, target, index, kind, recovery = job[:7]
+    simulator = job[7] if len(job) > 7 else "kinematic"
     _, pos_tol, check_orientation = ROBOTS[robot]
     scenario = None
     if kind in PERTURBATIONS and kind != "none":
@@ -104,7 +118,8 @@ def one(job: tuple[str, Any, np.ndarray, tuple[np.ndarray, np.ndarray], int, str
     options = LoopOptions(duration=DURATION, position_tolerance=pos_tol,
                           orientation_tolerance=math.radians(1.0) if check_orientation
                           else math.inf, seed=index, recovery=recovery,
-                          motor_lag=MOTOR_LAG if kind == "motor_lag" else 0.0)
+                          motor_lag=MOTOR_LAG if kind == "motor_lag" else 0.0,
+                          simulator=simulator)
     start = time.perf_counter()
     name, frame = ("none", None) if kind == "ideal" else robot_spec(robot)
     arrays, _, result = rp.run_rollout_job(rp.RolloutJob(
@@ -124,7 +139,11 @@ def one(job: tuple[str, Any, np.ndarray, tuple[np.ndarray, np.ndarray], int, str
             "start_position_error_mm": float(np.linalg.norm(arrays["rel_position"][0])) * 1000,
             "joint_limit_violations": result["joint_limit_violations"],
             "qp_failures": result["qp_failures"], "steps": result["steps"],
-            "wall_s": wall}
+            "wall_s": wall, "simulator": simulator,
+            "torque_peak_fraction": result.get("torque_peak_fraction"),
+            "torque_peak_nm": result.get("torque_peak_nm"),
+            "tracking_error_max": result.get("tracking_error_max"),
+            "contact_force_peak_n": result.get("contact_force_peak_n")}
 
 
 def _cell(group: list[dict[str, Any]]) -> str:
@@ -171,18 +190,89 @@ def outcome_summary(failed: list[dict[str, Any]]) -> str:
     return ", ".join(parts)
 
 
+def mujoco_table(records: list[dict[str, Any]]) -> str:
+    """Per robot and (simulator, perturbation): successes, time to target, torque peaks."""
+    lines = ["| robot | simulator | perturbation | success | time to target s (median / "
+             "max) | peak torque / limit (median / max) | tracking error max rad | contact "
+             "force max N | limit violations |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|"]
+    for robot in dict.fromkeys(r["robot"] for r in records):
+        for simulator, kind in MUJOCO_CASES:
+            group = [r for r in records if r["robot"] == robot and r["simulator"] == simulator
+                     and r["perturbation"] == kind]
+            if not group:
+                continue
+            ok = [r for r in group if r["success"]]
+            times = [r["converged_time_s"] for r in ok]
+            timing = (f"{np.median(times):.2f} / {max(times):.2f}" if times else "-")
+            torque = [r["torque_peak_fraction"] for r in group
+                      if r["torque_peak_fraction"] is not None]
+            peaks = (f"{np.median(torque):.2f} / {max(torque):.2f}" if torque else "-")
+            track = [r["tracking_error_max"] for r in group if r["tracking_error_max"] is not None]
+            contact = [r["contact_force_peak_n"] for r in group
+                       if r["contact_force_peak_n"] is not None]
+            causes = outcome_summary([r for r in group if not r["success"]])
+            rate = f"{len(ok)}/{len(group)} ({100 * len(ok) / len(group):.0f} %)"
+            if causes:
+                rate += f" ({causes})"
+            tracking = f"{max(track):.3f}" if track else "-"
+            force = f"{max(contact):.0f}" if contact else "-"
+            violations = sum(r["joint_limit_violations"] for r in group)
+            lines.append(f"| {robot} | {simulator} | {kind} | {rate} | {timing} | {peaks} | "
+                         f"{tracking} | {force} | {violations} |")
+    return "\n".join(lines)
+
+
+def mujoco_study(args: argparse.Namespace) -> None:
+    """The simulated arm against the kinematic loop on the same starts (module doc)."""
+    jobs = []
+    robots = args.robots.split(",") if args.robots else list(MUJOCO_ROBOTS)
+    for robot in robots:
+        s = setup(robot, args.starts, args.seed)
+        print(f"{robot}: target and {len(s['starts'])} starts ready", file=sys.stderr)
+        for index, q0 in enumerate(s["starts"]):
+            for simulator, kind in MUJOCO_CASES:
+                jobs.append((robot, s["policy"], q0, s["target"], index, kind, args.recovery,
+                             simulator))
+    start = time.perf_counter()
+    records = run_jobs(one, jobs, args.jobs, label="rollouts")
+    wall = time.perf_counter() - start
+    text = mujoco_table(records)
+    from importlib.metadata import version
+
+    report = {"command": "make bench-reproduce (python bench/reproduce_study.py --simulator "
+                         f"mujoco --starts {args.starts})",
+              "starts": args.starts, "seed": args.seed, "recovery": args.recovery,
+              "mujoco": version("mujoco"), "duration_s": DURATION,
+              "event_window_s": EVENT_WINDOW, "wall_s": wall, "table": text,
+              "records": records}
+    out = Path(args.output or ROOT / "bench" / "reproduce_study_mujoco.json")
+    tmp = out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    tmp.replace(out)
+    print(text)
+    print(f"\n{len(records)} rollouts ({wall:.0f} s wall, {args.jobs} jobs)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--starts", type=int, default=20)
-    parser.add_argument("--robots", default=",".join(ROBOTS))
+    parser.add_argument("--robots", default=None,
+                        help=f"default: {','.join(ROBOTS)} ({','.join(MUJOCO_ROBOTS)} with "
+                             "--simulator mujoco)")
+    parser.add_argument("--simulator", default="kinematic", choices=("kinematic", "mujoco"))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--recovery", default="home", choices=("home", "none"))
-    parser.add_argument("--output", default=str(ROOT / "bench" / "reproduce_study.json"))
+    parser.add_argument("--output", default=None)
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    if args.simulator == "mujoco":
+        mujoco_study(args)
+        return
+    args.output = args.output or str(ROOT / "bench" / "reproduce_study.json")
     jobs = []
-    for robot in args.robots.split(","):
+    for robot in (args.robots or ",".join(ROBOTS)).split(","):
         s = setup(robot, args.starts, args.seed)
         print(f"{robot}: target and {len(s['starts'])} starts ready", file=sys.stderr)
         for index, q0 in enumerate(s["starts"]):

@@ -178,6 +178,7 @@ def test_the_kinematic_rollout_is_what_it_was(sample_files, tmp_path) -> None:
                         *extra, "-o", path]) == 0
         paths.append(path)
     (a, attrs_a), (b, attrs_b) = read_rollout(paths[0]), read_rollout(paths[1])
+    assert attrs_a["summary"]["converged_time_s"] == attrs_b["summary"]["converged_time_s"]
     assert set(a) == set(b) and "torque" not in a and "simulator" not in attrs_a
     assert "simulator" not in attrs_a["summary"]
     for key in a:

@@ -9,7 +9,9 @@ inertias are the URDF's; a link moved by a joint with no valid ``<inertial>`` (n
 radius :data:`DEFAULT_LINK_RADIUS`.  Joint damping is the URDF's ``<dynamics damping>`` when
 positive, else :data:`DEFAULT_DAMPING`; armature (the motor's reflected inertia, which a URDF
 never states) is :data:`DEFAULT_ARMATURE`; the torque limit is the URDF's ``effort`` when
-positive, else :data:`DEFAULT_EFFORT`.  Every default used is recorded
+positive, else :data:`DEFAULT_EFFORT`; a limit that cannot hold the arm up against gravity
+somewhere in its ranges (the bundled KATANA and HOAP-3 URDFs say ``effort="1.0"``, a
+placeholder) is raised to twice the largest gravity torque.  Every default used is recorded
 (:meth:`ArmPhysics.describe`).  Gravity is ``-9.81 m/s^2`` along ``z``.
 
 **Control** (a joint impedance controller, what a torque-controlled arm runs under a
@@ -31,10 +33,12 @@ diagonal at the middle of the ranges, armature included; ``omega`` = :data:`SERV
 
 **Perturbations become physical.**  A ``push`` of displacement ``d`` and rotation ``r`` is the
 impulse ``[J; J_r] = Lambda(q) [d; r] / T`` (``Lambda = (J M^-1 J^T)^-1`` the hand's
-operational-space inertia, ``T`` = :data:`PUSH_TIME`: the impulse that starts the hand moving
-at the speed covering the push in ``T``), delivered on the end-effector body at its origin as
-a constant force over :data:`PULSE` s; a ``joint_push`` of ``delta`` is the torque impulse
-``m_jj delta / T`` on that joint over the same pulse; a ``hold`` activates one equality
+operational-space inertia, ``T`` = :data:`PUSH_TIME` ``= 1 / (e omega)``: the impulse that
+starts the hand at the speed ``d / T`` from which the critically damped servo's response
+``x(t) = v_0 t exp(-omega t)`` peaks at ``d``, so the hand is pushed about as far as the
+kinematic push moves it), delivered on the end-effector body at its origin as a constant force
+over :data:`PULSE` s; a ``joint_push`` of ``delta`` is the torque impulse ``m_jj delta / T`` on
+that joint over the same pulse; a ``hold`` activates one equality
 constraint per joint (a contact-free constraint holding every joint where it was) for its
 duration.  Target events and sensor noise act as in the kinematic loop.
 """
@@ -64,11 +68,15 @@ DEFAULT_EFFORT = 50.0  # N m (N): torque limit where the URDF has no positive ef
 SERVO_OMEGA = 20.0  # rad/s: the joint servo's natural frequency
 SERVO_ZETA = 1.0  # its damping ratio
 TRACKING_BOUND = 0.1  # rad (m): |q_r - q| at most this (anti-windup)
-PUSH_TIME = 0.1  # s: a push of d gives the hand the speed d / PUSH_TIME
+# s: a push of d gives the hand the speed d / PUSH_TIME = d e omega, from which the
+# critically damped servo's response peaks at d (x(t) = v0 t exp(-omega t), at t = 1/omega)
+PUSH_TIME = 1.0 / (math.e * SERVO_OMEGA)
 PULSE = 0.02  # s: an impulse is a constant force over this long
 TIMESTEP = 0.0005  # s: the physics step
 LIMIT_MARGIN = 0.02  # rad: the reference keeps this far inside the URDF limits (m: / 10)
 READABLE_MESHES = (".stl", ".obj", ".msh")
+GRAVITY_SAMPLES = 32  # configurations over which a torque limit must hold the arm up
+GRAVITY_FACTOR = 2.0  # a limit that cannot is raised to this times the gravity torque
 
 
 def require_mujoco() -> Any:
@@ -338,6 +346,9 @@ class ArmPhysics:
             for name in names:
                 js = joint_specs[name]
                 js.armature = settings.default_armature
+                # the torque limit is the servo's (MuJoCo's URDF reader clamps the joint at
+                # the effort besides, which would hide a raised limit)
+                js.actfrclimited = mujoco.mjtLimited.mjLIMITED_FALSE
                 el = urdf_joints[name]
                 dyn = el.find("dynamics")
                 damping = float(dyn.get("damping", "0") or 0) if dyn is not None else 0.0
@@ -395,7 +406,30 @@ class ArmPhysics:
             body = int(m.jnt_bodyid[mujoco.mj_name2id(m, obj.mjOBJ_JOINT,
                                                        robot.model.names[parent])])
         self.ee_body = body
+        self.effort_from = {n: "default" if n in self.notes.default_effort else "urdf"
+                            for n in names}
+        self._hold_gravity()
         self._set_gains()
+
+    def _hold_gravity(self) -> None:
+        """A torque limit below the gravity torque the joint needs somewhere in its ranges
+        (the largest over :data:`GRAVITY_SAMPLES` seeded configurations) cannot be the arm's
+        (a placeholder such as ``effort="1.0"``): it is raised to :data:`GRAVITY_FACTOR` times
+        that torque, and recorded."""
+        from dsmp.robots import random_configuration
+
+        rng = np.random.default_rng(0)
+        peak = np.zeros(self.robot.nv)
+        for k in range(GRAVITY_SAMPLES):
+            q = self.robot.q_middle if k == 0 else random_configuration(self.robot, rng)
+            self.set_configuration(q)
+            peak = np.maximum(peak, np.abs(self.data.qfrc_bias[self.map.dof]))
+        for i, name in enumerate(self.map.names):
+            if self.efforts[name] < peak[i]:
+                self.efforts[name] = GRAVITY_FACTOR * float(peak[i])
+                self.effort_from[name] = "gravity"
+                a = self.map.actuator[i]
+                self.model.actuator_forcerange[a] = (-self.efforts[name], self.efforts[name])
 
     # -- state ------------------------------------------------------------------------------
     def set_configuration(self, q: Array) -> None:
@@ -504,8 +538,7 @@ class ArmPhysics:
         for i, name in enumerate(self.map.names):
             dof = int(self.map.dof[i])
             joints.append({"name": name, "effort_limit": self.efforts[name],
-                           "effort_from": "default" if name in self.notes.default_effort
-                           else "urdf",
+                           "effort_from": self.effort_from[name],
                            "damping": float(self.model.dof_damping[dof]),
                            "damping_from": "default" if name in self.notes.default_damping
                            else "urdf",
