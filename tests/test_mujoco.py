@@ -218,3 +218,36 @@ def test_without_mujoco_the_error_names_the_extra(sample_files, tmp_path, capsys
     assert code != 0 and err[-1].startswith("error:") and "dsmp[sim]" in err[-1], err
     assert len([e for e in err if e.startswith("error:")]) == 1
     assert not out.exists()
+
+
+def test_a_diverged_simulation_is_an_error_not_a_reset() -> None:
+    """MuJoCo resets a state that stops being finite and only counts a warning: dsmp stops
+    with an error instead of carrying on from the reset arm."""
+    from dsmp.errors import DsmpError
+    from dsmp.sim.mujoco_sim import ArmPhysics, PhysicsSettings
+
+    robot = load_robot("ur5")
+    physics = ArmPhysics(robot, PhysicsSettings())
+    physics.set_configuration(robot.q_middle)
+    physics.data.qvel[0] = np.nan
+    with pytest.raises(DsmpError, match="diverged"):
+        physics.step(np.zeros(robot.nv), np.zeros(robot.nv), 0.002, None, None)
+
+
+def test_the_urdf_becomes_a_mujoco_arm_with_its_defaults_recorded() -> None:
+    """The Panda's fingers fixed open, its inertias and torque limits the URDF's; the
+    hand-written KATANA's placeholder torque limits raised to hold it up; the Kinova's
+    COLLADA collision meshes left out; every default named."""
+    from dsmp.sim.mujoco_sim import ArmPhysics, PhysicsSettings
+
+    panda = ArmPhysics(load_robot("panda"), PhysicsSettings()).describe()
+    assert panda["locked_joints"] == {"panda_finger_joint1": 0.04, "panda_finger_joint2": 0.04}
+    assert [j["effort_limit"] for j in panda["joints"]] == [87.0] * 4 + [12.0] * 3
+    assert {j["effort_from"] for j in panda["joints"]} == {"urdf"}
+    assert all(j["armature"] > 0 and j["damping"] > 0 for j in panda["joints"])
+    assert 15 < panda["total_mass_kg"] < 25
+    katana = ArmPhysics(load_robot("katana"), PhysicsSettings()).describe()
+    raised = [j for j in katana["joints"] if j["effort_from"] == "gravity"]
+    assert raised and all(j["effort_limit"] > 1.0 for j in raised)
+    kinova = ArmPhysics(load_robot("kinova"), PhysicsSettings()).describe()
+    assert kinova["dropped_collision_meshes"]

@@ -74,6 +74,8 @@ PUSH_TIME = 1.0 / (math.e * SERVO_OMEGA)
 PULSE = 0.02  # s: an impulse is a constant force over this long
 TIMESTEP = 0.0005  # s: the physics step
 LIMIT_MARGIN = 0.02  # rad: the reference keeps this far inside the URDF limits (m: / 10)
+STOP_TIME = 0.004  # s: time constant of the joint stops (8 physics steps, critically damped)
+STOP_MARGIN = 0.01  # rad: the stops push back from this far inside the URDF limits
 READABLE_MESHES = (".stl", ".obj", ".msh")
 GRAVITY_SAMPLES = 32  # configurations over which a torque limit must hold the arm up
 GRAVITY_FACTOR = 2.0  # a limit that cannot is raised to this times the gravity torque
@@ -107,6 +109,8 @@ class PhysicsSettings:
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
     collision_gap: int = 2  # links at most this many joints apart never collide
     limit_margin: float = LIMIT_MARGIN  # rad (m / 10 for a prismatic joint)
+    stop_time: float = STOP_TIME  # s: the joint stops' time constant (MuJoCo solref)
+    stop_margin: float = STOP_MARGIN  # rad: the stops act from this far inside the limits
 
 
 # ---------------------------------------------------------------------------------------------
@@ -349,6 +353,10 @@ class ArmPhysics:
                 # the torque limit is the servo's (MuJoCo's URDF reader clamps the joint at
                 # the effort besides, which would hide a raised limit)
                 js.actfrclimited = mujoco.mjtLimited.mjLIMITED_FALSE
+                # the URDF limits are hard stops: stiff, and acting from stop_margin inside
+                # them, so the stop's give (a soft constraint) stays inside the URDF limit
+                js.solref_limit = [settings.stop_time, 1.0]
+                js.margin = settings.stop_margin
                 el = urdf_joints[name]
                 dyn = el.find("dynamics")
                 damping = float(dyn.get("damping", "0") or 0) if dyn is not None else 0.0
@@ -507,6 +515,20 @@ class ArmPhysics:
             d.qfrc_applied[mp.dof] = joint_torque
         n = max(1, round(duration / m.opt.timestep))
         self.mujoco.mj_step(m, d, nstep=n)
+        self.check_finite()
+
+    def check_finite(self) -> None:
+        """Refuse a diverged simulation: MuJoCo resets the state when an acceleration, a
+        position or a velocity stops being finite (and says so only in a warning counter);
+        a rollout must never carry on silently from the reset state."""
+        warning, kinds = self.data.warning, self.mujoco.mjtWarning
+        for kind in ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADCTRL"):
+            if warning[int(getattr(kinds, kind))].number:
+                what = kind.removeprefix("mjWARN_BAD").lower()
+                raise DsmpError(f"the MuJoCo simulation diverged at t = {self.data.time:.3f} s "
+                                f"(a non-finite {what}: MuJoCo reset the arm); nothing was "
+                                "written: lower the physics step or check the URDF's inertias",
+                                self.robot.urdf)
 
     def hold(self, on: bool) -> None:
         """Hold every joint where it is (equality constraints), or release it."""
