@@ -251,3 +251,35 @@ def test_the_urdf_becomes_a_mujoco_arm_with_its_defaults_recorded() -> None:
     assert raised and all(j["effort_limit"] > 1.0 for j in raised)
     kinova = ArmPhysics(load_robot("kinova"), PhysicsSettings()).describe()
     assert kinova["dropped_collision_meshes"]
+
+
+def test_an_obstacle_is_a_box_the_arm_touches(sample_files) -> None:
+    """A box appears on the hand's path (where the kinematic loop's hand is 1.5 s in): the
+    simulated arm runs into it, the contact forces are recorded, and it still arrives; the
+    kinematic loop's rollout is the same with the box or without."""
+    from dsmp.formats.model import read_model
+    from dsmp.sim import reproduce as rp
+    from dsmp.sim.loop import LoopOptions, run, summary
+    from dsmp.sim.scenario import Obstacle, Scenario
+
+    policy = read_model(sample_files["katana_brick"]["model"])
+    kin, _ = rp.load_kinematics("ur5", None)
+    tp, tq, q_target = rp.place_target(kin, policy, 0)
+    start = rp.to_world(tp, tq, *rp.relative_start(policy))
+    q0 = rp.check_reachable(kin, *start, "the start", rp.search_rng(0, rp.POSE_SEARCH),
+                            q_target)
+    plain = run(policy, kin, q0, tp, tq, LoopOptions(duration=6.0), None)
+    centre = tuple(float(v) for v in plain.arrays()["ee_position"][750])
+    box = Scenario("box", events=(Obstacle(0.5, centre, (0.06, 0.06, 0.06)),))
+    boxed = run(policy, kin, q0, tp, tq, LoopOptions(duration=6.0), box)
+    for key, value in plain.arrays().items():
+        if key != "qp_time":
+            np.testing.assert_array_equal(value, boxed.arrays()[key], err_msg=key)
+    options = LoopOptions(duration=10.0, simulator="mujoco")
+    rollout = run(policy, kin, q0, tp, tq, options, box)
+    result, arrays = summary(rollout, options), rollout.arrays()
+    t = arrays["time"]
+    assert result["contact_force_peak_n"] > 10.0
+    assert not arrays["contact_force"][t < 0.5].any()  # no box before its time
+    assert rollout.simulator["obstacles"] == [{"position": list(centre), "size": [0.06] * 3}]
+    assert result["converged"] and result["joint_limit_violations"] == 0, result

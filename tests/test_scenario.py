@@ -27,6 +27,7 @@ from dsmp.sim.scenario import (
     RANDOM_KINDS,
     Hold,
     JointPush,
+    Obstacle,
     Push,
     Scenario,
     SensorNoise,
@@ -288,6 +289,9 @@ def test_random_scenario_is_realistic_and_valid(seed: int, tmp_path: Path) -> No
             assert 0.2 <= e.duration <= 0.6
         elif isinstance(e, SensorNoise):
             assert 0.0005 <= e.position_std <= 0.0015 and 0.005 <= e.angle_std <= 0.015
+        elif isinstance(e, Obstacle):  # a box on the floor, out of a table-top arm's reach
+            assert 1.5 <= math.hypot(*e.position[:2]) <= 2.0001
+            assert all(0.05 <= v <= 0.15 for v in e.size) and e.position[2] > 0
         else:
             assert e.joint in (0, 1, 2) and 0.05 <= abs(e.delta) <= 0.2
     VALIDATOR.validate(document(s))
@@ -402,6 +406,12 @@ BAD = [
                                         "did you mean 'name'", "name, description, event"],
      True),
     ("name-not-string", "name = 3\n", ["'name' must be a string"], True),
+    ("obstacle-flat", '[[event]]\ntype = "obstacle"\ntime = 0\nposition = [0.5, 0, 0]\n'
+                      'size = [1, 1, 0]\n', ["event 1 (obstacle)", "edge lengths > 0"], True),
+    ("obstacle-no-size", '[[event]]\ntype = "obstacle"\ntime = 0\nposition = [0.5, 0, 0]\n',
+     ["missing required field 'size' (m)"], True),
+    ("obstacle-in-mm", '[[event]]\ntype = "obstacle"\ntime = 0\nposition = [0.5, 0, 0]\n'
+                       'size = [100, 100, 20]\n', ["'size'", "give metres"], True),
     ("description-not-string", "description = [1]\n", ["'description' must be a string"], True),
 ]
 

@@ -40,7 +40,8 @@ kinematic push moves it), delivered on the end-effector body at its origin as a 
 over :data:`PULSE` s; a ``joint_push`` of ``delta`` is the torque impulse ``m_jj delta / T`` on
 that joint over the same pulse; a ``hold`` activates one equality
 constraint per joint (a contact-free constraint holding every joint where it was) for its
-duration.  Target events and sensor noise act as in the kinematic loop.
+duration; an ``obstacle`` is a box the arm collides with from its time on (its contact
+forces recorded).  Target events and sensor noise act as in the kinematic loop.
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ from dsmp.errors import DsmpError
 from dsmp.rotations import Array
 
 SIMULATORS = ("kinematic", "mujoco")
+Vector = tuple[float, float, float]
 EXTRA = "sim"  # the optional dependency group holding mujoco
 
 DEFAULT_LINK_MASS = 0.5  # kg: a moving link whose URDF has no valid <inertial>
@@ -297,7 +299,7 @@ def _near_pairs(model: Any, gap: int) -> list[tuple[str, str]]:
         return out
 
     pairs = []
-    bodies = sorted(has_geom)
+    bodies = sorted(has_geom - {0})  # the world's geoms (obstacles) collide with every link
     for i, a in enumerate(bodies):
         up_a = chain(a)
         for b in bodies[i + 1:]:
@@ -326,8 +328,10 @@ class JointMap:
 class ArmPhysics:
     """A MuJoCo model and data of one arm, driven by the joint servo of the module doc."""
 
-    def __init__(self, robot: Any, settings: PhysicsSettings) -> None:
+    def __init__(self, robot: Any, settings: PhysicsSettings,
+                 obstacles: tuple[tuple[Vector, Vector], ...] = ()) -> None:
         mujoco = require_mujoco()
+        self.obstacles = obstacles
         self.mujoco = mujoco
         self.settings = settings
         self.robot = robot
@@ -379,6 +383,12 @@ class ArmPhysics:
                 eq.type = mujoco.mjtEq.mjEQ_JOINT
                 eq.name1 = name
                 eq.active = False
+            for i, (centre, size) in enumerate(obstacles):  # boxes, shown when they appear
+                geom = spec.worldbody.add_geom()
+                geom.name = f"obstacle_{i}"
+                geom.type = mujoco.mjtGeom.mjGEOM_BOX
+                geom.size = [0.5 * v for v in size]
+                geom.pos = list(centre)
             first = spec.compile()
             self.excluded = _near_pairs(first, settings.collision_gap)
             for a, b in self.excluded:
@@ -414,6 +424,8 @@ class ArmPhysics:
             body = int(m.jnt_bodyid[mujoco.mj_name2id(m, obj.mjOBJ_JOINT,
                                                        robot.model.names[parent])])
         self.ee_body = body
+        self.obstacle_geoms = [mujoco.mj_name2id(m, obj.mjOBJ_GEOM, f"obstacle_{i}")
+                               for i in range(len(obstacles))]
         self.effort_from = {n: "default" if n in self.notes.default_effort else "urdf"
                             for n in names}
         self._hold_gravity()
@@ -447,7 +459,14 @@ class ArmPhysics:
         d.qpos[mp.qpos] = self._angles(q)
         d.qvel[:] = 0.0
         d.eq_active[:] = 0
+        for g in self.obstacle_geoms:  # no box until its event
+            self.model.geom_contype[g] = self.model.geom_conaffinity[g] = 0
         self.mujoco.mj_forward(self.model, d)
+
+    def show_obstacle(self, index: int) -> None:
+        """Box ``index`` appears: the arm collides with it from now on."""
+        g = self.obstacle_geoms[index]
+        self.model.geom_contype[g] = self.model.geom_conaffinity[g] = 1
 
     def _angles(self, q: Array) -> Array:
         mp = self.map
@@ -574,19 +593,25 @@ class ArmPhysics:
                 "locked_joints": dict(self.notes.locked),
                 "dropped_collision_meshes": list(self.notes.dropped_meshes),
                 "collision_excluded_pairs": [list(p) for p in self.excluded],
+                "obstacles": [{"position": list(c), "size": list(z)}
+                              for c, z in self.obstacles],
                 "total_mass_kg": float(np.sum(self.model.body_mass)),
                 "control": "joint impedance: gravity and Coriolis compensation + PD on the "
                            "integrated Eq. 9-10 command, torque-limited"}
 
 
-_PHYSICS: dict[tuple[str, str, PhysicsSettings], ArmPhysics] = {}
+_PHYSICS: dict[tuple[Any, ...], ArmPhysics] = {}
+MAX_CACHED = 8  # arms (with their obstacles) kept built in one process
 
 
-def physics_for(robot: Any, settings: PhysicsSettings) -> ArmPhysics:
-    """One :class:`ArmPhysics` per robot and settings in a process (built once)."""
-    key = (robot.urdf, robot.ee_frame, settings)
+def physics_for(robot: Any, settings: PhysicsSettings,
+                obstacles: tuple[tuple[Vector, Vector], ...] = ()) -> ArmPhysics:
+    """One :class:`ArmPhysics` per robot, settings and obstacles in a process (built once)."""
+    key = (robot.urdf, robot.ee_frame, settings, obstacles)
     if key not in _PHYSICS:
-        _PHYSICS[key] = ArmPhysics(robot, settings)
+        if len(_PHYSICS) >= MAX_CACHED:
+            _PHYSICS.pop(next(iter(_PHYSICS)))
+        _PHYSICS[key] = ArmPhysics(robot, settings, obstacles)
     return _PHYSICS[key]
 
 
@@ -665,7 +690,11 @@ def run_mujoco(policy: Any, kin: Any, q0: Array, target_position: Array,
                         "effector) has no body: use --simulator kinematic")
     check_options(options)
     settings = options.physics if options.physics is not None else PhysicsSettings()
-    physics = physics_for(kin.robot, settings)
+    boxes = [e for e in (scenario.events if scenario is not None else ())
+             if type(e).__name__ == "Obstacle"]
+    physics = physics_for(kin.robot, settings,
+                          tuple((tuple(e.position), tuple(e.size)) for e in boxes))
+    box_index = {id(e): i for i, e in enumerate(boxes)}
     dt = options.dt
     pos_ds = policy.position
     ori_ds = policy.orientation if options.use_orientation else None
@@ -723,6 +752,8 @@ def run_mujoco(policy: Any, kin: Any, q0: Array, target_position: Array,
                     wrench, torque, record = _event_wrench(event, physics, kin, q, settings)
                     pulses_on.append((t + settings.pulse - 1e-12, wrench, torque))
                     realised.append({"applied_at": t, **record})
+                elif kind == "Obstacle":
+                    physics.show_obstacle(box_index[id(event)])
                 else:
                     _, tp, tq = _apply_event(event, kin, q, tp, tq, rng)
                 out.events.append({"applied_at": t, **event.to_dict()})

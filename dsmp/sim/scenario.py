@@ -27,6 +27,10 @@ is listed; of a pair joined by "and/or" at least one must be given, the other de
 ``hold``           ``duration`` (s); the joints are frozen (the temporal perturbation)
 ``sensor_noise``   ``duration`` (s); Gaussian noise of ``position_std`` (m) and/or
                    ``angle_std`` (rad) on the end-effector pose fed to the DS
+``obstacle``       a box appears and stays: ``position`` (m, its centre) and ``size`` (m,
+                   its full edge lengths along x, y, z, each > 0; a table is a wide, thin
+                   box); the simulated arm (``--simulator mujoco``) collides with it, the
+                   kinematic loop, which has nothing to collide, records it only
 =================  =====================================================================
 
 Conventions:
@@ -86,6 +90,8 @@ MAX_SPEED = 2.0  # m/s
 MAX_ANGULAR_SPEED = 2.0 * math.pi  # rad/s
 MAX_POSITION_STD = 0.1  # m: 10 cm of tracker noise
 MAX_ANGLE_STD = 0.5  # rad: about 29 degrees of tracker noise
+MAX_OBSTACLE_POSITION = 10.0  # m: an obstacle's centre from the origin
+MAX_OBSTACLE_SIZE = 10.0  # m: the norm of its edge lengths (a 4 m x 4 m table is 5.7 m)
 MAX_TIME = 1e6  # s: 'time' and 'duration' (11.6 days; no rollout dsmp records is longer)
 
 # Limits on the document itself: a scenario is a short list of events, and its name,
@@ -199,11 +205,23 @@ class SensorNoise(_IntervalMixin):
     angle_std: float = 0.0  # rad, per axis of the rotation vector
 
 
-Event = Push | JointPush | TargetShift | TargetMotion | Hold | SensorNoise
+@dataclass(frozen=True)
+class Obstacle(_EventMixin):
+    """A box appears at ``time`` and stays: centre ``position`` (m, world), edge lengths
+    ``size`` (m, along the world axes).  Only a simulated arm can touch it."""
+
+    type: ClassVar[str] = "obstacle"
+    time: float
+    position: Vector3 = ZERO3  # m
+    size: Vector3 = ZERO3  # m, full edge lengths
+
+
+Event = Push | JointPush | TargetShift | TargetMotion | Hold | SensorNoise | Obstacle
 IntervalEvent = TargetMotion | Hold | SensorNoise
 
 EVENT_TYPES: dict[str, type[Event]] = {
-    cls.type: cls for cls in (Push, JointPush, TargetShift, TargetMotion, Hold, SensorNoise)
+    cls.type: cls for cls in (Push, JointPush, TargetShift, TargetMotion, Hold, SensorNoise,
+                              Obstacle)
 }
 
 
@@ -394,6 +412,11 @@ _SPECS: dict[str, tuple[dict[str, _Field], tuple[str, ...]]] = {
                       "position_std": _Field("std", "m", limit=MAX_POSITION_STD, hint=_LENGTH),
                       "angle_std": _Field("std", "rad", limit=MAX_ANGLE_STD, hint=_ANGLE)},
                      ("position_std", "angle_std")),
+    "obstacle": ({"time": _TIME,
+                  "position": _Field("vector", "m", required=True,
+                                     limit=MAX_OBSTACLE_POSITION, hint=_LENGTH),
+                  "size": _Field("extent", "m", required=True, limit=MAX_OBSTACLE_SIZE,
+                                 hint=_LENGTH)}, ()),
 }
 
 TOP_LEVEL_KEYS = ("name", "description", "event")
@@ -538,7 +561,7 @@ def _value(value: Any, key: str, spec: _Field, label: str, fail: Any) -> Any:
         if isinstance(value, str) and not value.strip():
             raise fail(f"{label}: 'joint' is an empty name; give an index (from 0) or a name")
         return value
-    if spec.kind == "vector":
+    if spec.kind in ("vector", "extent"):
         if not isinstance(value, list):
             raise fail(f"{label}: '{key}' must be a list of 3 numbers [x, y, z] in "
                        f"{spec.unit}, got {_describe(value)}")
@@ -547,6 +570,9 @@ def _value(value: Any, key: str, spec: _Field, label: str, fail: Any) -> Any:
                        f"{spec.unit}")
         vec = tuple(_number(v, f"{key}[{j}]", spec.unit, label, fail)
                     for j, v in enumerate(value))
+        if spec.kind == "extent" and not all(v > 0 for v in vec):
+            raise fail(f"{label}: '{key}' must be 3 edge lengths > 0 in {spec.unit}, got "
+                       f"{list(vec)}")
         magnitude = math.hypot(*vec)
     else:
         vec = None
@@ -619,7 +645,8 @@ def _did_you_mean(word: str, options: Sequence[str]) -> str:
 RANDOM_KINDS: tuple[str, ...] = ("push", "target_shift", "target_motion", "hold", "sensor_noise")
 """The default kinds of :func:`random_scenario`: ``joint_push`` is left out because a joint
 index means nothing without a robot (and the ideal end effector has none); ask for it with
-``kinds`` (it then pushes one of joints 0-2)."""
+``kinds`` (it then pushes one of joints 0-2); ``obstacle`` too (asked for, it is a 5-15 cm
+box on the floor 1.5-2 m from the origin: where nothing it would block can be drawn)."""
 
 RANDOM_WINDOW = 0.6  # events start within the first 60 % of the rollout
 
@@ -715,6 +742,10 @@ def _random_event(kind: str, t: float, remaining: float, rng: np.random.Generato
         return TargetMotion(t, dur, vec(v), vec(w))
     if kind == "hold":
         return Hold(t, span(0.2, 0.6))
+    if kind == "obstacle":
+        edge = float(rng.uniform(0.05, 0.15))
+        centre = horizontal() * rng.uniform(1.5, 2.0) + np.array([0.0, 0.0, 0.5 * edge])
+        return Obstacle(t, vec(centre), vec(np.full(3, edge)))
     dur = span(0.5, 1.5)
     return SensorNoise(t, dur, round(float(rng.uniform(0.0005, 0.0015)), 5),
                        round(float(rng.uniform(0.005, 0.015)), 4))
