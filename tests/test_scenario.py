@@ -68,7 +68,8 @@ def test_examples_exist() -> None:
     names = {p.name for p in EXAMPLES}
     assert {"push.toml", "target_shift.toml", "hold.toml", "mixed.toml"} <= names
     mixed = load_scenario(ROOT / "sample_data" / "scenarios" / "mixed.toml")
-    assert {e.type for e in mixed.events} == set(EVENT_TYPES)
+    # every perturbation; an obstacle's place depends on the arm (tests/test_mujoco.py)
+    assert {e.type for e in mixed.events} == set(EVENT_TYPES) - {"obstacle"}
 
 
 def test_schema_is_valid_draft_2020_12() -> None:
