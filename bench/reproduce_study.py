@@ -22,10 +22,10 @@ table.  Needs the demo models (``make demo``).
 
 ``--simulator mujoco`` (:mod:`dsmp.sim.mujoco_sim`, needs ``dsmp[sim]``): the simulated arm
 against the kinematic loop on the same starts, on ``ur5``, ``panda`` and ``xarm7`` (the URDF
-path) by default: per start, the seeded push of column ``push`` above on the kinematic loop
-and on the simulated arm (the push an impulse on the hand), and the simulated arm without a
-perturbation; success rate, time to target (median and worst over the successes), the peak
-joint torque as a fraction of its limit, the peak tracking error ``|q_r - q|`` and the peak
+path) by default: per start, no perturbation and the seeded push of column ``push`` above,
+each on the kinematic loop and on the simulated arm (the push an impulse on the hand); success
+rate, time to target (median and worst over the successes), the peak joint torque as a
+fraction of its limit, the peak tracking error ``|q_r - q|`` and the peak
 contact force.  Writes ``bench/reproduce_study_mujoco.json``.
 """
 
@@ -97,7 +97,8 @@ def robot_spec(robot: str) -> tuple[str, str | None]:
 
 MUJOCO_ROBOTS = ("ur5", "panda", "xarm7")
 # (simulator, perturbation) of each start in the --simulator mujoco study
-MUJOCO_CASES = (("kinematic", "push"), ("mujoco", "none"), ("mujoco", "push"))
+MUJOCO_CASES = (("kinematic", "none"), ("kinematic", "push"), ("mujoco", "none"),
+                ("mujoco", "push"))
 
 
 def one(job: tuple[Any, ...]) -> dict[str, Any]:
@@ -194,8 +195,8 @@ def mujoco_table(records: list[dict[str, Any]]) -> str:
     """Per robot and (simulator, perturbation): successes, time to target, torque peaks."""
     lines = ["| robot | simulator | perturbation | success | time to target s (median / "
              "max) | peak torque / limit (median / max) | tracking error max rad | contact "
-             "force max N | limit violations |",
-             "|---|---|---|---:|---:|---:|---:|---:|---:|"]
+             "force max N | limit violations | wall s per rollout (median) |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for robot in dict.fromkeys(r["robot"] for r in records):
         for simulator, kind in MUJOCO_CASES:
             group = [r for r in records if r["robot"] == robot and r["simulator"] == simulator
@@ -218,8 +219,9 @@ def mujoco_table(records: list[dict[str, Any]]) -> str:
             tracking = f"{max(track):.3f}" if track else "-"
             force = f"{max(contact):.0f}" if contact else "-"
             violations = sum(r["joint_limit_violations"] for r in group)
+            wall = float(np.median([r["wall_s"] for r in group]))
             lines.append(f"| {robot} | {simulator} | {kind} | {rate} | {timing} | {peaks} | "
-                         f"{tracking} | {force} | {violations} |")
+                         f"{tracking} | {force} | {violations} | {wall:.2f} |")
     return "\n".join(lines)
 
 
