@@ -283,3 +283,29 @@ def test_an_obstacle_is_a_box_the_arm_touches(sample_files) -> None:
     assert not arrays["contact_force"][t < 0.5].any()  # no box before its time
     assert rollout.simulator["obstacles"] == [{"position": list(centre), "size": [0.06] * 3}]
     assert result["converged"] and result["joint_limit_violations"] == 0, result
+
+
+@pytest.mark.parametrize("damage", ["shape", "nan", "simulator"])
+def test_a_damaged_simulated_rollout_is_one_error(pushed, tmp_path, capsys,
+                                                   damage: str) -> None:
+    import h5py
+
+    path = tmp_path / "damaged.h5"
+    path.write_bytes(pushed["ur5"].read_bytes())
+    with h5py.File(path, "r+") as f:
+        if damage == "shape":
+            torque = f["torque"][()]
+            del f["torque"]
+            f["torque"] = torque[:-1]
+        elif damage == "nan":
+            torque = f["torque"][()]
+            torque[3, 1] = np.nan
+            f["torque"][...] = torque
+        else:
+            f.attrs["simulator"] = "bullet"
+    out = tmp_path / "metrics.json"
+    code = run_cli(["evaluate", path, "-o", out])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0 and len(err) == 1 and err[0].startswith("error:"), err
+    assert "damaged.h5" in err[0] and "damaged" in err[0].split(":", 2)[-1], err[0]
+    assert not out.exists()
