@@ -1,6 +1,6 @@
 r"""``dsmp reproduce --simulator mujoco``: the reproduction loop on a physically simulated arm.
 
-The arm is built from its URDF (:func:`build_physics`): the COLLADA visual meshes are
+The arm is built from its URDF (:class:`ArmPhysics`): the COLLADA visual meshes are
 dropped, ``package://`` paths resolved in ``example-robot-data``, collision meshes MuJoCo
 cannot read (COLLADA) dropped; the joints the kinematic model locks (a Panda's fingers, the
 joints off a URDF's end-effector path) become fixed at their locked value.  Masses and
@@ -11,8 +11,10 @@ positive, else :data:`DEFAULT_DAMPING`; armature (the motor's reflected inertia,
 never states) is :data:`DEFAULT_ARMATURE`; the torque limit is the URDF's ``effort`` when
 positive, else :data:`DEFAULT_EFFORT`; a limit that cannot hold the arm up against gravity
 somewhere in its ranges (the bundled KATANA and HOAP-3 URDFs say ``effort="1.0"``, a
-placeholder) is raised to twice the largest gravity torque.  Every default used is recorded
-(:meth:`ArmPhysics.describe`).  Gravity is ``-9.81 m/s^2`` along ``z``.
+placeholder) is raised to twice the largest gravity torque.  The URDF limits are hard stops,
+stiff (:data:`STOP_TIME`) and acting from :data:`STOP_MARGIN` inside them.  Links at most
+two joints apart do not collide (their meshes overlap around the joint).  Every default used
+is recorded (:meth:`ArmPhysics.describe`).  Gravity is ``-9.81 m/s^2`` along ``z``.
 
 **Control** (a joint impedance controller, what a torque-controlled arm runs under a
 velocity-resolved planner): every control period ``dt`` the loop of :mod:`dsmp.sim.loop`
