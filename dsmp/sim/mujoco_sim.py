@@ -26,12 +26,13 @@ the measured joints (anti-windup when the arm is held or pushed).  At every phys
 (``timestep``, default 0.5 ms) a position servo with velocity feed-forward and gravity and
 Coriolis compensation applies
 
-.. math::  \tau = \mathrm{clip}\big(g(q) + C(q,\dot q)\dot q + K_p (q_r - q)
+.. math::  \tau = \mathrm{clip}\big(g(q) + C(q,\dot q)\dot q + D v_c + K_p (q_r - q)
            + K_d (v_c - \dot q),\ \pm\tau_{max}\big)
 
 with ``K_p = m_i \omega^2``, ``K_d = 2 \zeta \omega m_i`` (``m_i`` the joint-space inertia
 diagonal at the middle of the ranges, armature included; ``omega`` = :data:`SERVO_OMEGA`,
-``zeta`` = 1); the compensation term is evaluated at the control rate.
+``zeta`` = 1; ``D`` the joints' viscous damping, compensated at the commanded speed); the
+compensation terms are evaluated at the control rate.
 
 **Perturbations become physical.**  A ``push`` of displacement ``d`` and rotation ``r`` is the
 impulse ``[J; J_r] = Lambda(q) [d; r] / T`` (``Lambda = (J M^-1 J^T)^-1`` the hand's
@@ -523,7 +524,9 @@ class ArmPhysics:
         ``g + C q_dot`` of now, an applied end-effector ``wrench`` ``[F; tau]`` (world, at
         the end-effector body's origin) and joint torques."""
         m, d, mp = self.model, self.data, self.map
-        bias = d.qfrc_bias[mp.dof]
+        # the model's torques at the commanded speed: gravity, Coriolis and the joints'
+        # viscous friction (the servo then only corrects the error)
+        bias = d.qfrc_bias[mp.dof] + m.dof_damping[mp.dof] * v_ref
         d.ctrl[mp.actuator] = (d.qpos[mp.qpos] + error
                                + (self.kd * v_ref + bias) / self.kp)
         d.xfrc_applied[:] = 0.0
