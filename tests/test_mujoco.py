@@ -309,3 +309,27 @@ def test_a_damaged_simulated_rollout_is_one_error(pushed, tmp_path, capsys,
     assert code != 0 and len(err) == 1 and err[0].startswith("error:"), err
     assert "damaged.h5" in err[0] and "damaged" in err[0].split(":", 2)[-1], err[0]
     assert not out.exists()
+
+
+def test_a_push_moves_the_hand_about_as_far_as_the_kinematic_push(sample_files) -> None:
+    """The impulse's size: the hand deviates from its unpushed path by about the kinematic
+    push's displacement (the servo's critically damped response peaks at ``d``)."""
+    from dsmp.formats.model import read_model
+    from dsmp.sim import reproduce as rp
+    from dsmp.sim.loop import LoopOptions, run
+    from dsmp.sim.scenario import Push, Scenario
+
+    policy = read_model(sample_files["katana_brick"]["model"])
+    kin, _ = rp.load_kinematics("ur5", None)
+    tp, tq, q_target = rp.place_target(kin, policy, 0)
+    start = rp.to_world(tp, tq, *rp.relative_start(policy))
+    q0 = rp.check_reachable(kin, *start, "the start", rp.search_rng(0, rp.POSE_SEARCH),
+                            q_target)
+    options = LoopOptions(duration=2.0, simulator="mujoco", position_tolerance=1e-9)
+    plain = run(policy, kin, q0, tp, tq, options, None).arrays()["ee_position"]
+    pushed = run(policy, kin, q0, tp, tq, options,
+                 Scenario("push", events=(Push(0.8, (0.0, 0.03, 0.0)),))).arrays()
+    n = min(len(plain), len(pushed["ee_position"]))
+    deviation = np.linalg.norm(pushed["ee_position"][:n] - plain[:n], axis=1)
+    assert 0.02 < deviation.max() < 0.045, deviation.max()
+    assert np.all(deviation[pushed["time"][:n] < 0.8] == 0)
