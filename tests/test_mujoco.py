@@ -220,9 +220,10 @@ def test_without_mujoco_the_error_names_the_extra(sample_files, tmp_path, capsys
     assert not out.exists()
 
 
-def test_a_diverged_simulation_is_an_error_not_a_reset() -> None:
+def test_a_diverged_simulation_is_an_error_not_a_reset(tmp_path, monkeypatch) -> None:
     """MuJoCo resets a state that stops being finite and only counts a warning: dsmp stops
-    with an error instead of carrying on from the reset arm."""
+    with an error instead of carrying on from the reset arm (and MuJoCo writes no log file
+    into the working directory)."""
     from dsmp.errors import DsmpError
     from dsmp.sim.mujoco_sim import ArmPhysics, PhysicsSettings
 
@@ -230,8 +231,10 @@ def test_a_diverged_simulation_is_an_error_not_a_reset() -> None:
     physics = ArmPhysics(robot, PhysicsSettings())
     physics.set_configuration(robot.q_middle)
     physics.data.qvel[0] = np.nan
+    monkeypatch.chdir(tmp_path)
     with pytest.raises(DsmpError, match="diverged"):
         physics.step(np.zeros(robot.nv), np.zeros(robot.nv), 0.002, None, None)
+    assert not list(tmp_path.iterdir())
 
 
 def test_the_urdf_becomes_a_mujoco_arm_with_its_defaults_recorded() -> None:

@@ -86,6 +86,16 @@ GRAVITY_SAMPLES = 32  # configurations over which a torque limit must hold the a
 GRAVITY_FACTOR = 2.0  # a limit that cannot is raised to this times the gravity torque
 
 
+WARNINGS: list[str] = []  # MuJoCo's warnings of this process (the last few)
+
+
+def _keep_warning(message: str) -> None:
+    """MuJoCo's warning handler: kept here (:meth:`ArmPhysics.check_finite` reports the ones
+    that matter) instead of a ``MUJOCO_LOG.TXT`` written into the working directory."""
+    WARNINGS.append(str(message))
+    del WARNINGS[:-10]
+
+
 def require_mujoco() -> Any:
     """The ``mujoco`` module, or the one-line error naming the extra to install."""
     try:
@@ -93,6 +103,8 @@ def require_mujoco() -> Any:
     except ImportError:
         raise DsmpError(f"--simulator mujoco needs the MuJoCo simulator, which is not "
                         f"installed: pip install 'dsmp[{EXTRA}]'") from None
+    if mujoco.get_mju_user_warning() is not _keep_warning:
+        mujoco.set_mju_user_warning(_keep_warning)
     return mujoco
 
 
