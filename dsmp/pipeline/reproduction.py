@@ -291,7 +291,11 @@ def _reproduce(model: Model, o: dict[str, Any]) -> Rollout | Sweep:
                           qp_solver=qp_solver, motor_lag=o["motor_lag"], seed=seed,
                           use_orientation=use_orientation, recovery=o["recovery"],
                           position_tolerance=o["pos_tol"],
-                          orientation_tolerance=math.radians(o["ori_tol"]), settle=o["settle"])
+                          orientation_tolerance=math.radians(o["ori_tol"]), settle=o["settle"],
+                          simulator=o["simulator"])
+    from dsmp.sim.simulators import check as check_simulator
+
+    check_simulator(options)
     attrs = {
         "robot": robot, "ee_frame": frame, "dt": dt, "ik": o["ik"], "coupling": o["coupling"],
         "qp_solver": qp_solver, "motor_lag": o["motor_lag"], "position_only": position_only,
@@ -313,7 +317,7 @@ def _reproduce(model: Model, o: dict[str, Any]) -> Rollout | Sweep:
                        {**provenance, "options": options_of}, notes=notes)
 
     if not sweep:
-        from dsmp.sim.loop import run, summary
+        from dsmp.sim.simulators import run, summary
 
         recorded = run(policy, kin, starts[0], tp, tq, options, loaded)
         return rollout(starts[0], recorded.arrays(), recorded.events,

@@ -79,6 +79,10 @@ class LoopOptions:
     # compiled loop (arm, QP, active-set): stretches without events in one call; False: one
     # compiled call per step (the same rollout, slower: for tests and timing)
     stretches: bool = True
+    # kinematic: the joints integrate the command (this module); mujoco: a simulated arm
+    # tracks it (dsmp.sim.mujoco_sim, its settings in physics: a PhysicsSettings or None)
+    simulator: str = "kinematic"
+    physics: Any = None
 
 
 @dataclass
@@ -106,6 +110,10 @@ class Rollout:
     outcome: str = "timeout"  # dsmp.sim.recovery.OUTCOMES
     outcome_detail: dict[str, Any] = field(default_factory=dict)
     stalls: list[dict[str, Any]] = field(default_factory=list)  # each stall, its cause, homing
+    # a simulated arm's own arrays (dsmp.sim.mujoco_sim: the reference, torques, forces) and
+    # its description; empty and None for the kinematic loop
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+    simulator: dict[str, Any] | None = None
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {}
@@ -114,6 +122,7 @@ class Rollout:
             out[name] = np.asarray(getattr(self, name), dtype=float)
         out["qp_ok"] = np.asarray(self.qp_ok, dtype=np.int8)
         out["violations"] = np.asarray(self.violations, dtype=np.int32)
+        out.update(self.extra)
         return out
 
 
@@ -268,7 +277,8 @@ def run(policy: Policy, kin: ArmKinematics | IdealEndEffector, q0: Array,
     active-set solver (the defaults), and on the ideal end effector, a stretch of steps
     without events, noise or homing in one compiled call (:func:`_compiled_stretch`), any
     other step in one compiled call (:func:`_compiled_step`); elsewhere the NumPy/OSQP step
-    (:func:`_reference_step`).  :func:`_advance` applies the command and records the step."""
+    (:func:`_reference_step`).  :func:`_advance` applies the command and records the step.
+    The kinematic simulator (:mod:`dsmp.sim.simulators` chooses between it and MuJoCo)."""
     loop = _loop(policy, kin, options, scenario)
     state = _State(np.array(q0, float), np.zeros(kin.nv), np.array(target_position, float),
                    quat_normalize(target_quaternion), _IDENTITY.copy(),
@@ -558,7 +568,7 @@ def summary(rollout: Rollout, options: LoopOptions) -> dict[str, Any]:
     final_p = float(np.linalg.norm(a["rel_position"][-1]))
     final_r = float(np.linalg.norm(a["rel_rotvec"][-1]))
     times = a["qp_time"][a["qp_time"] > 0]
-    return {
+    out = {
         "steps": len(a["time"]),
         "duration_s": float(a["time"][-1]),
         "converged": rollout.converged_time is not None,
@@ -579,3 +589,4 @@ def summary(rollout: Rollout, options: LoopOptions) -> dict[str, Any]:
         # rel_rotvec is taken from the w >= 0 quaternion: its norm is the angle, in [0, pi]
         "orientation_angle_deg_start": math.degrees(float(np.linalg.norm(a["rel_rotvec"][0]))),
     }
+    return out

@@ -474,7 +474,7 @@ _KINEMATICS: dict[tuple[str, str | None], ArmKinematics | IdealEndEffector] = {}
 def run_rollout_job(job: RolloutJob) -> tuple[dict[str, Array], list[dict[str, Any]],
                                               dict[str, Any]]:
     """``(arrays, events, summary)`` of one rollout; the robot is loaded once per process."""
-    from dsmp.sim.loop import run, summary
+    from dsmp.sim.simulators import run, summary
 
     key = (job.robot, job.ee_frame)
     if key not in _KINEMATICS:
