@@ -66,6 +66,12 @@ POS_TOL, ORI_TOL = 2e-3, math.radians(1.0)
 VARIANTS: dict[str, dict[str, Any]] = {
     "default": {},  # dsmp fit's defaults
     "decoupled": {"orientation_coupling": "none"},  # the paper's independent orientation DS
+    # the orientation on the position DS's phase s = sqrt(V / V_0) (dsmp.learn.coupling)
+    "progress": {"orientation_coupling": "progress"},
+    "hybrid": {"orientation_coupling": "hybrid"},  # ... on [x; s]
+    # ... on s = log(max(w, w_f) / w_f), w = sqrt(V / V_0): the last per cent spread out
+    "progress-log": {"orientation_coupling": "progress", "progress_floor": 0.01},
+    "hybrid-log": {"orientation_coupling": "hybrid", "progress_floor": 0.01},
     "global": {"stability": "global"},  # only the repaired GMR
     "lpv": {"stability": "lpv"},  # only the mixture of stable linear systems
     "diffeo": {"stability": "diffeo"},  # only the straightening diffeomorphism

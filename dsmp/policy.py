@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from dsmp.learn.coupling import OrientationCoupling
+from dsmp.learn.coupling import OrientationCoupling, ProgressCoupling
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.stability import StableField
 from dsmp.rotations import Array
@@ -138,8 +138,9 @@ class Policy:
     position: DynamicalSystem | None
     orientation: DynamicalSystem | None
     provenance: dict[str, Any] = field(default_factory=dict)
-    # orientation in step with position (dsmp.learn.coupling); None: the paper's decoupled DS
-    coupling: OrientationCoupling | None = None
+    # orientation in step with position or progress (dsmp.learn.coupling); None: the paper's
+    # decoupled DS
+    coupling: OrientationCoupling | ProgressCoupling | None = None
 
     @property
     def systems(self) -> list[DynamicalSystem]:

@@ -130,10 +130,12 @@ def model_summary(path: str | Path) -> dict[str, Any]:
         systems[ds.name] = entry
     coupling = policy.coupling
     if coupling is not None:
-        floats = coupling.gmr.n_components * (1 + 6 + 21) + 3
+        dim = coupling.gmr.in_dim + coupling.gmr.out_dim
+        floats = coupling.gmr.n_components * (1 + dim + dim * (dim + 1) // 2) + 3
         parameter_floats += floats
         systems["coupling"] = {
-            "kind": "orientation follows position",
+            "kind": ("orientation follows position" if coupling.gmr.in_dim == 3 else
+                     f"orientation follows progress ({coupling.kind})"),
             "n_components": coupling.gmr.n_components,
             "gain_per_s": round(float(coupling.gain), 9),
             "max_angle_deg": round(float(np.degrees(coupling.max_angle)), 6),

@@ -33,6 +33,10 @@ Layout::
         attrs: kind ("position"), gain (k, 1/s), max_angle (rad), step (m), max_rate (rad/s)
         priors (K,), means (K, 6), covariances (K, 6, 6)   GMM over [x; r]
         offset (3,)   E[r | x = 0], subtracted
+        kind "progress" / "hybrid": conditioned on the phase s of the position DS's
+        certificate (ProgressCoupling); attrs also scale (V_0), top (s_max), floor (w_f:
+        0 a linear phase, else logarithmic); the GMM over
+        [s; r] (K, 4) or [x; s; r] (K, 7); offset E[r | target]
 
 Loading re-checks the certificate (dsmp.learn.stability.check_field) and refuses a model whose
 certificate does not hold.  Version 2 adds the lpv mode and /coupling; version 1 files load.
@@ -61,7 +65,13 @@ from dsmp.formats.hdf5 import (
     text_attr,
     write_array,
 )
-from dsmp.learn.coupling import OrientationCoupling, check_coupling
+from dsmp.learn.coupling import (
+    PROGRESS_KINDS,
+    OrientationCoupling,
+    ProgressCoupling,
+    check_coupling,
+    check_progress,
+)
 from dsmp.learn.diffeo import Diffeomorphism
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.lpv import LpvCertificate
@@ -149,8 +159,13 @@ def _write_model_file(tmp: Path, policy: Policy) -> None:
             _write_coupling(f.create_group("coupling"), policy.coupling)
 
 
-def _write_coupling(g: h5py.Group, c: OrientationCoupling) -> None:
+def _write_coupling(g: h5py.Group, c: OrientationCoupling | ProgressCoupling) -> None:
     g.attrs["kind"] = "position"
+    if isinstance(c, ProgressCoupling):
+        g.attrs["kind"] = c.kind
+        g.attrs["scale"] = float(c.scale)
+        g.attrs["top"] = float(c.top)
+        g.attrs["floor"] = float(c.floor)
     g.attrs["gain"] = float(c.gain)
     g.attrs["max_angle"] = float(c.max_angle)
     g.attrs["step"] = float(c.step)
@@ -161,24 +176,41 @@ def _write_coupling(g: h5py.Group, c: OrientationCoupling) -> None:
     write_array(g, "offset", c.offset)
 
 
-def _read_coupling(g: h5py.Group, path: str | Path) -> OrientationCoupling:
-    if text_attr(g, "kind") != "position":
-        raise _damaged(f"'/coupling' has unknown kind {text_attr(g, 'kind')!r}", path)
+def _read_coupling(g: h5py.Group, path: str | Path,
+                   position: DynamicalSystem) -> OrientationCoupling | ProgressCoupling:
+    kind = text_attr(g, "kind")
+    if kind not in ("position", *PROGRESS_KINDS):
+        raise _damaged(f"'/coupling' has unknown kind {kind!r}", path)
+    n = {"position": 3, "progress": 1, "hybrid": 4}[kind]
     priors, means = _array(g, "priors", path), _array(g, "means", path)
     covs = read_array(g, "covariances", path)
     k = len(priors) if priors.ndim == 1 else 0
-    if not k or means.shape != (k, 6) or covs.shape != (k, 6, 6) or np.any(priors <= 0) \
-            or abs(float(priors.sum()) - 1.0) > 1e-6:
+    if not k or means.shape != (k, n + 3) or covs.shape != (k, n + 3, n + 3) \
+            or np.any(priors <= 0) or abs(float(priors.sum()) - 1.0) > 1e-6:
         raise _damaged("'/coupling' mixture arrays have the wrong shape or weights", path)
     try:
         gmr = GaussianMixtureRegression(priors, means, 0.5 * (covs + covs.transpose(0, 2, 1)),
-                                        in_dim=3)
+                                        in_dim=n)
     except np.linalg.LinAlgError:
         raise _damaged("'/coupling' covariances are not positive definite", path) from None
-    attrs = {key: g.attrs.get(key) for key in ("gain", "max_angle", "step", "max_rate")}
+    names = ("gain", "max_angle", "step", "max_rate") + (
+        ("scale", "top", "floor") if n != 3 else ())
+    attrs = {key: g.attrs.get(key) for key in names}
     if not all(finite_number(v) for v in attrs.values()):
-        raise _damaged("'/coupling' attributes gain, max_angle, step, max_rate must be "
-                       "finite numbers", path)
+        raise _damaged(f"'/coupling' attributes {', '.join(names)} must be finite numbers",
+                       path)
+    if n != 3:
+        if position.dim != 3 or position.field is None:
+            raise _damaged("'/coupling' of kind progress needs a 3-D position DS", path)
+        progress = ProgressCoupling(
+            gmr=gmr, offset=_array(g, "offset", path), gain=float(attrs["gain"]),
+            max_angle=float(attrs["max_angle"]), step=float(attrs["step"]),
+            max_rate=float(attrs["max_rate"]), scale=float(attrs["scale"]),
+            top=float(attrs["top"]), field=position.field, floor=float(attrs["floor"]))
+        why = check_progress(progress)
+        if why:
+            raise _damaged(f"'/coupling': {why}", path)
+        return progress
     coupling = OrientationCoupling(gmr=gmr, offset=_array(g, "offset", path),
                                    gain=float(attrs["gain"]), max_angle=float(attrs["max_angle"]),
                                    step=float(attrs["step"]),
@@ -489,7 +521,7 @@ def read_model(path: str | Path) -> Policy:
         if "coupling" in f:
             if "position" not in systems or "orientation" not in systems:
                 raise _damaged("'/coupling' needs both a position and an orientation DS", path)
-            coupling = _read_coupling(f["coupling"], path)
+            coupling = _read_coupling(f["coupling"], path, systems["position"])
         return Policy(
             position=systems.get("position"),
             orientation=systems.get("orientation"),

@@ -34,7 +34,15 @@ from dsmp import progress
 from dsmp.errors import DsmpError
 from dsmp.formats.dataset import Dataset
 from dsmp.learn.coupling import KINDS as COUPLINGS
-from dsmp.learn.coupling import OrientationCoupling, make_coupling
+from dsmp.learn.coupling import (
+    PROGRESS_KINDS,
+    OrientationCoupling,
+    ProgressCoupling,
+    make_coupling,
+    make_progress_coupling,
+    phase_inputs,
+    start_scale,
+)
 from dsmp.learn.diffeo import fit_diffeomorphism, mean_path, speed_profile, speed_scale
 from dsmp.learn.gmm import (
     FitResult,
@@ -87,8 +95,9 @@ class FitOptions:
     candidate_components: tuple[int, ...] = (3, 5, 8, 12)  # tried by --select rollout
     auto_modes: tuple[str, ...] = ("global", "lpv")  # the constructions --stability auto tries
     samples_per_demo: int = 0  # at most this many samples of each demo, evenly spaced (0: all)
-    orientation_coupling: str = "none"  # none | position (dsmp.learn.coupling)
+    orientation_coupling: str = "none"  # none | position | progress | hybrid (learn.coupling)
     coupling_gain: float = 10.0  # k x median duration: e-folds of the tracking error
+    progress_floor: float = 0.0  # w_f of progress | hybrid: 0 a linear phase, else log
 
 
 # dsmp fit's defaults where they differ from FitOptions' (the library's are the paper's plain
@@ -636,6 +645,9 @@ class _CouplingPart(_Part):
 
     rates: np.ndarray = field(default_factory=lambda: np.zeros(0))
     duration: float = 0.0
+    in_dim: int = 3  # the GMR's inputs: x (3), or the phase s (1) or [x; s] (4)
+    # the coupling of a fitted GMR (None: OrientationCoupling, make_coupling)
+    make: Callable[[GaussianMixtureRegression], ProgressCoupling] | None = None
     ks: list[int] = field(init=False, default_factory=list)
     splits: list[tuple[list[int], list[int]]] = field(init=False, default_factory=list)
 
@@ -658,9 +670,10 @@ class _CouplingPart(_Part):
                 total = []
                 for train, test in self.splits:
                     g = self.fits[("em", tuple(train), k)].get().gmm
-                    reg = GaussianMixtureRegression(g.priors, g.means, g.covariances, in_dim=3)
+                    n = self.in_dim
+                    reg = GaussianMixtureRegression(g.priors, g.means, g.covariances, in_dim=n)
                     held = np.vstack([self.per_demo[i] for i in test])
-                    total.append(np.linalg.norm(reg.predict_batch(held[:, :3]) - held[:, 3:],
+                    total.append(np.linalg.norm(reg.predict_batch(held[:, :n]) - held[:, n:],
                                                 axis=1))
                 errors[k] = float(np.mean(np.concatenate(total)))
             except DsmpError:
@@ -669,11 +682,14 @@ class _CouplingPart(_Part):
             self.final = replace(self.options,
                                  components=min(errors, key=lambda k: (errors[k], k)))
 
-    def finish(self) -> OrientationCoupling:
+    def finish(self) -> OrientationCoupling | ProgressCoupling:
         """The coupling fitted on every demonstration (a round 4 job)."""
         gmm = self.final_mixture().gmm
         data = np.vstack(self.per_demo)
-        gmr = GaussianMixtureRegression(gmm.priors, gmm.means, gmm.covariances, in_dim=3)
+        gmr = GaussianMixtureRegression(gmm.priors, gmm.means, gmm.covariances,
+                                        in_dim=self.in_dim)
+        if self.make is not None:
+            return self.make(gmr)
         return make_coupling(gmr, data[:, :3], data[:, 3:], self.rates, self.duration,
                              self.options.coupling_gain)
 
@@ -699,6 +715,33 @@ def _coupling_part(dataset: Dataset, durations: np.ndarray,
         phases=[d.t / d.t[-1] for d in dataset.demos],
         rates=np.vstack([d.rotvec_velocity for d in dataset.demos]),
         duration=float(np.median(durations)))
+
+
+def _progress_part(dataset: Dataset, durations: np.ndarray, options: FitOptions,
+                   position: DynamicalSystem) -> _CouplingPart:
+    """The desired orientation as a function of the fitted position DS's phase
+    (:class:`dsmp.learn.coupling.ProgressCoupling`): a GMM over ``[s; r]`` or ``[x; s; r]``
+    of the demonstrations, ``s`` from the certificate of ``position`` (so fitted after it)."""
+    assert position.field is not None
+    pos_field = position.field
+    kind = options.orientation_coupling
+    scale = start_scale(pos_field, np.stack([d.position[0] for d in dataset.demos]))
+    floor = options.progress_floor
+    inputs = [phase_inputs(pos_field, d.position, scale, kind, floor) for d in dataset.demos]
+    rates = np.vstack([d.rotvec_velocity for d in dataset.demos])
+    duration = float(np.median(durations))
+    positions = np.vstack([d.position for d in dataset.demos])
+    rotvecs = np.vstack([d.rotvec for d in dataset.demos])
+
+    def make(gmr: GaussianMixtureRegression) -> ProgressCoupling:
+        return make_progress_coupling(gmr, pos_field, scale, np.vstack(inputs), positions,
+                                      rotvecs, rates, duration, options.coupling_gain, floor)
+
+    return _CouplingPart(
+        name="coupling", path=dataset.path, options=options,
+        per_demo=[np.hstack([u, d.rotvec]) for u, d in zip(inputs, dataset.demos, strict=True)],
+        phases=[d.t / d.t[-1] for d in dataset.demos], rates=rates, duration=duration,
+        in_dim=inputs[0].shape[1], make=make)
 
 
 def _run_fits(workers: _Workers, parts: Sequence[_Part],
@@ -773,6 +816,8 @@ def fit_policy(dataset: Dataset, options: FitOptions, jobs: int = 1) -> Policy:
                         f"one of {', '.join(COUPLINGS)}")
     if not (math.isfinite(options.coupling_gain) and 0 < options.coupling_gain <= 1000):
         raise DsmpError(f"--coupling-gain must be in (0, 1000], got {options.coupling_gain}")
+    if not (math.isfinite(options.progress_floor) and 0 <= options.progress_floor < 1):
+        raise DsmpError(f"progress_floor must be in [0, 1), got {options.progress_floor}")
     if options.decay_rate is not None and not options.decay_rate > 0:
         raise DsmpError(f"--decay-rate must be positive, got {options.decay_rate}")
     if options.samples_per_demo < 0:
@@ -815,8 +860,13 @@ def fit_policy(dataset: Dataset, options: FitOptions, jobs: int = 1) -> Policy:
         parts["coupling"] = _coupling_part(dataset, durations, options)
     with _fit_context(jobs) as workers:
         models = dict(zip(parts, _fit_parts(list(parts.values()), workers), strict=True))
-    position = models["position"].get() if "position" in models else None
-    orientation = models["orientation"].get() if "orientation" in models else None
+        position = models["position"].get() if "position" in models else None
+        orientation = models["orientation"].get() if "orientation" in models else None
+        # the phase is the fitted position DS's: its coupling is fitted after it
+        if (options.orientation_coupling in PROGRESS_KINDS and position is not None
+                and orientation is not None and position.dim == 3):
+            part = _progress_part(dataset, durations, options, position)
+            models["coupling"] = _fit_parts([part], workers)[0]
     coupling = models["coupling"].get() if "coupling" in models else None
     provenance = {
         "dataset": dataset.provenance.get("output", ""),

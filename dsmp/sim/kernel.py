@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 from dsmp.control.qp_kernel import _dot, _mm, _mtv, _mv
-from dsmp.learn.coupling import OrientationCoupling
+from dsmp.learn.coupling import OrientationCoupling, ProgressCoupling, quadratic_metric
 from dsmp.learn.diffeo import diffeo_velocity
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.stability import StableField
@@ -44,14 +44,21 @@ def pack_ds(ds: DynamicalSystem | None) -> tuple[Array, Array]:
     return _pack(ds.gmr, ds.field, ds.representation == "axis-angle")
 
 
-def pack_coupling(c: OrientationCoupling | None) -> tuple[Array, Array, Array]:
+def pack_coupling(c: OrientationCoupling | ProgressCoupling | None
+                  ) -> tuple[Array, Array, Array]:
     """``(floats, ints, params)`` of an orientation coupling: its GMR ``E[r | x]`` packed as
-    a DS without repairs, and ``[offset (3), gain, max_angle, step, max_rate]``."""
+    a DS without repairs, and ``[offset (3), gain, max_angle, step, max_rate]``; a progress
+    coupling's (:func:`progress_rate`) go on with ``[V_0, s_max, w_f, P (9), x* (3)]``, the
+    quadratic phase of a position field without a Lyapunov function or diffeomorphism (its
+    other certificates are read from the packed position DS)."""
     if c is None:
         return (*_NO_DS, np.zeros(7))
     floats, ints = _pack(c.gmr, StableField(c.gmr), False)
-    return floats, ints, np.concatenate([c.offset, [c.gain, c.max_angle, c.step,
-                                                    c.max_rate]])
+    params = np.concatenate([c.offset, [c.gain, c.max_angle, c.step, c.max_rate]])
+    if isinstance(c, ProgressCoupling):
+        p, centre = quadratic_metric(c.field, 3)
+        params = np.concatenate([params, [c.scale, c.top, c.floor], p.ravel(), centre])
+    return floats, ints, params
 
 
 def _pack(g: GaussianMixtureRegression, field: StableField,
@@ -263,6 +270,137 @@ def coupled_rate(x: Array, x_dot: Array, r: Array, cov_x: Array, fl: Array, it: 
 
 
 @njit(cache=True)
+def _certificate(x: Array, fl: Array, it: Array, params: Array) -> tuple[float, Array]:
+    """:func:`dsmp.learn.coupling.certificate` of the packed position DS: ``V`` and
+    ``grad V`` of its diffeomorphism, its Lyapunov function, or the quadratic of ``params``
+    (``P`` at ``params[10:19]``, ``x*`` at ``params[19:22]``)."""
+    d = it[_D]
+    o = it[_HEAD:]
+    if it[_DIFFEO]:
+        m = it[_M]
+        centres = fl[o[16]:o[17]].reshape(m, d)
+        shifts = fl[o[17]:o[18]].reshape(m, d)
+        rhos = fl[o[18]:o[19]]
+        origin = fl[o[19]:o[20]][:d]
+        y = x.copy()
+        jac = np.eye(d)
+        g = np.empty(d)
+        for j in range(m):
+            r2 = rhos[j] * rhos[j]
+            s = 0.0
+            for a in range(d):
+                s += (y[a] - centres[j, a]) ** 2
+            k = math.exp(-r2 * s)
+            for b in range(d):
+                acc = 0.0
+                for a in range(d):
+                    acc += (y[a] - centres[j, a]) * jac[a, b]
+                g[b] = acc
+            for a in range(d):
+                for b in range(d):
+                    jac[a, b] -= 2.0 * r2 * k * shifts[j, a] * g[b]
+            for a in range(d):
+                y[a] += k * shifts[j, a]
+        y = y - origin
+        return _dot(y, y), 2.0 * _mtv(jac, y)
+    if it[_LYAP]:
+        n_terms = it[_L]
+        p0 = fl[o[10]:o[11]].reshape(d, d)
+        pl = fl[o[11]:o[12]].reshape(n_terms, d, d)
+        mu = fl[o[12]:o[13]].reshape(n_terms, d)
+        scale = fl[o[14]:o[15]][0]
+        u = (x - fl[o[13]:o[14]]) / scale
+        pu = _mv(p0, u)
+        value = _dot(u, pu)
+        grad = 2.0 * pu
+        for t in range(n_terms):
+            s = _dot(u, _mv(pl[t], u - mu[t]))
+            if s > 0.0:
+                value += s * s
+                grad += 2.0 * s * _mv(pl[t], 2.0 * u - mu[t])
+        return value, grad / scale
+    p = params[10:19].reshape(3, 3)
+    dx = x - params[19:22]
+    return _dot(dx, _mv(p, dx)), _mv(p + p.T, dx)
+
+
+@njit(cache=True)
+def _progress_inputs(x: Array, s: float, in_dim: int) -> Array:
+    u = np.empty(in_dim)
+    if in_dim == 4:
+        u[:3] = x
+    u[in_dim - 1] = s
+    return u
+
+
+@njit(cache=True)
+def _progress_phase(x: Array, pos_f: Array, pos_i: Array, params: Array) -> tuple[float, Array]:
+    """:meth:`dsmp.learn.coupling.ProgressCoupling.phase`: ``s`` and ``grad s``."""
+    v, grad = _certificate(x, pos_f, pos_i, params)
+    scale, top, floor = params[7], params[8], params[9]
+    w = math.sqrt(max(v, 0.0) / scale)
+    if not (v > 0.0 and w > floor):
+        return 0.0, np.zeros(3)
+    if floor > 0.0:
+        s = math.log(w / floor)
+        grad = grad / (2.0 * v)
+    else:
+        s = w
+        grad = grad / (2.0 * math.sqrt(v * scale))
+    if s >= top:
+        return top, np.zeros(3)
+    return s, grad
+
+
+@njit(cache=True)
+def _progress_desired(x: Array, fl: Array, it: Array, params: Array, pos_f: Array,
+                      pos_i: Array) -> Array:
+    s, _ = _progress_phase(x, pos_f, pos_i, params)
+    r, _ = _ds_query(_progress_inputs(x, s, it[_D]), fl, it)
+    r = r - params[:3]
+    angle = math.sqrt(_dot(r, r))
+    if angle > params[4]:
+        r = r * (params[4] / angle)
+    return r
+
+
+@njit(cache=True)
+def progress_rate(x: Array, x_dot: Array, r: Array, cov_x: Array, fl: Array, it: Array,
+                  params: Array, pos_f: Array, pos_i: Array) -> tuple[Array, Array]:
+    """:meth:`dsmp.learn.coupling.ProgressCoupling.rate` of a packed coupling, its phase the
+    certificate of the packed position DS ``pos_f, pos_i``."""
+    gain, step = params[3], params[5]
+    n = it[_D]
+    s, grad_s = _progress_phase(x, pos_f, pos_i, params)
+    mean, cond, jac_u = _gmr_all(_progress_inputs(x, s, n), fl, it)
+    jac = np.zeros((3, 3))
+    for a in range(3):
+        for b in range(3):
+            jac[a, b] = jac_u[a, n - 1] * grad_s[b]
+            if n == 4:
+                jac[a, b] += jac_u[a, b]
+    r_d = mean - params[:3]
+    angle = math.sqrt(_dot(r_d, r_d))
+    if angle > params[4]:
+        r_d = r_d * (params[4] / angle)
+        speed = math.sqrt(_dot(x_dot, x_dot))
+        feed = np.zeros(3)
+        if speed > 0.0:
+            h = (step / speed) * x_dot
+            feed = (_progress_desired(x + h, fl, it, params, pos_f, pos_i)
+                    - _progress_desired(x - h, fl, it, params, pos_f, pos_i)) * (
+                speed / (2.0 * step))
+    else:
+        feed = _mv(jac, x_dot)
+    cov = _mm(_mm(jac, cov_x), jac.T) + gain * gain * cond
+    r_dot = feed - gain * (r - r_d)
+    rate = math.sqrt(_dot(r_dot, r_dot))
+    if rate > params[6]:
+        r_dot = r_dot * (params[6] / rate)
+    return r_dot, 0.5 * (cov + cov.T)
+
+
+@njit(cache=True)
 def heun_rollout(x0: Array, attractor: Array, dt: float, steps: int, reach: float,
                  fl: Array, it: Array) -> tuple[Array, int, bool]:
     """Rollout of a packed DS from ``x0`` by Heun's method (explicit trapezoidal, second
@@ -409,7 +547,11 @@ def task(p: Array, meas_p: Array, meas_q: Array, tp: Array, tq: Array, target_v:
     w_w = np.zeros((3, 3))
     if coupled:  # the orientation in step with the position (dsmp.learn.coupling)
         r = _rotvec(rel_q)
-        r_dot, cov_r = coupled_rate(x, x_dot, r, cov_x, coup_f, coup_i, coup_params)
+        if coup_params.shape[0] > 7:  # ... with its progress
+            r_dot, cov_r = progress_rate(x, x_dot, r, cov_x, coup_f, coup_i, coup_params,
+                                         pos_f, pos_i)
+        else:
+            r_dot, cov_r = coupled_rate(x, x_dot, r, cov_x, coup_f, coup_i, coup_params)
         jl = _mm(rot_t, _left_jacobian(r))
         omega = target_w + _mv(jl, r_dot)
         w_w = _weight(_mm(_mm(jl, cov_r), jl.T), floor)

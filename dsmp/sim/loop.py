@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from dsmp.control.ik import ACTIVE_SET, IkTask, clip_to_limits, lagged_limit_theta, make_ik
-from dsmp.learn.coupling import OrientationCoupling
+from dsmp.learn.coupling import OrientationCoupling, ProgressCoupling
 from dsmp.policy import DynamicalSystem, Policy
 from dsmp.rotations import (
     Array,
@@ -146,7 +146,8 @@ def _weight(cov: Array) -> Array:
 def task_reference(pos_ds: DynamicalSystem, ori_ds: DynamicalSystem | None, p: Array,
                    meas_p: Array, meas_q: Array, tp: Array, tq: Array, target_v: Array,
                    target_w: Array, prev_rel_q: Array, orientation_on: bool, sequential: bool,
-                   switch: float, coupling: OrientationCoupling | None = None
+                   switch: float,
+                   coupling: OrientationCoupling | ProgressCoupling | None = None
                    ) -> tuple[Array, Array, Array, Array, Array, bool]:
     """Steps 2-4 of Table I in NumPy (the definition; :func:`dsmp.sim.kernel.task` is its
     compiled twin): ``(p_dot, omega, W_x, W_w, rel_q, orientation_on)``.  With ``coupling``
@@ -189,7 +190,7 @@ class CompiledTask:
     ``coupling`` the orientation follows the position instead of ``ori_ds``."""
 
     def __init__(self, pos_ds: DynamicalSystem, ori_ds: DynamicalSystem | None,
-                 coupling: OrientationCoupling | None) -> None:
+                 coupling: OrientationCoupling | ProgressCoupling | None) -> None:
         from dsmp.sim import kernel
 
         self._task = kernel.task
