@@ -72,6 +72,10 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # ... on s = log(max(w, w_f) / w_f), w = sqrt(V / V_0): the last per cent spread out
     "progress-log": {"orientation_coupling": "progress", "progress_floor": 0.01},
     "hybrid-log": {"orientation_coupling": "hybrid", "progress_floor": 0.01},
+    # ... the tracking error also shrinking with the progress (beta = 1), the time gain lower
+    "progress-pace": {"orientation_coupling": "progress", "progress_pace": 1.0,
+                      "coupling_gain": 2.0},
+    "progress-pace10": {"orientation_coupling": "progress", "progress_pace": 1.0},
     "global": {"stability": "global"},  # only the repaired GMR
     "lpv": {"stability": "lpv"},  # only the mixture of stable linear systems
     "diffeo": {"stability": "diffeo"},  # only the straightening diffeomorphism

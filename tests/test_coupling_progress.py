@@ -37,6 +37,9 @@ def curved() -> dict[tuple[str, str], object]:
         for kind in ("progress", "hybrid"):
             out[(mode, kind + "-log")] = fit_policy(ds, fit_options(
                 stability=mode, components=4, orientation_coupling=kind, progress_floor=0.01))
+        out[(mode, "progress-pace")] = fit_policy(ds, fit_options(  # error shrinks with w
+            stability=mode, components=4, orientation_coupling="progress", progress_pace=1.0,
+            coupling_gain=2.0))
     return out
 
 
@@ -72,6 +75,28 @@ def test_phase_falls_along_every_rollout_of_a_certified_field(curved, mode: str)
         assert phases[-1] < phases[0]
 
 
+@pytest.mark.parametrize("mode", ["global", "diffeo"])
+def test_with_a_pace_the_error_shrinks_with_the_progress(curved, mode: str) -> None:
+    """``e_dot = -(k + beta max(0, -w_dot / w)) e``: with ``k`` small and ``beta = 1`` the
+    error falls about as fast as ``w``, never slower than ``exp(-k t)``."""
+    policy = curved[(mode, "progress-pace")]
+    c, pos = policy.coupling, policy.position
+    x = np.array([0.4, 0.05, 0.25])
+    r = c.desired(x) + np.array([0.3, -0.2, 0.1])
+    dt = 1e-3
+    errors, ws = [], []
+    for _ in range(2000):
+        x_dot, cov = pos.velocity_and_covariance(x)
+        r_dot, _ = c.rate(x, x_dot, r, cov)
+        errors.append(np.linalg.norm(r - c.desired(x)))
+        ws.append(np.sqrt(certificate(pos.field, x)[0] / c.scale))
+        x, r = x + dt * x_dot, r + dt * r_dot
+    errors, ws = np.asarray(errors), np.asarray(ws)
+    assert np.all(errors[1:] <= errors[:-1] * (1 - c.gain * dt) * (1 + 1e-9))
+    ratio = (errors / errors[0]) / (ws / ws[0] * np.exp(-c.gain * dt * np.arange(len(ws))))
+    np.testing.assert_allclose(ratio, 1.0, rtol=0.05)
+
+
 def test_progress_tracking_error_decays_at_the_gain(curved) -> None:
     policy = curved[("global", "progress")]
     c, pos = policy.coupling, policy.position
@@ -90,11 +115,13 @@ def test_progress_tracking_error_decays_at_the_gain(curved) -> None:
 
 
 @pytest.mark.parametrize("mode", MODES)
-@pytest.mark.parametrize("kind", ["progress", "hybrid", "progress-log", "hybrid-log"])
+@pytest.mark.parametrize("kind", ["progress", "hybrid", "progress-log", "hybrid-log",
+                                  "progress-pace"])
 def test_compiled_progress_rate_matches_the_reference(curved, mode: str, kind: str) -> None:
     policy = curved[(mode, kind)]
     c, pos = policy.coupling, policy.position
     assert c.floor == (0.01 if kind.endswith("-log") else 0.0)
+    assert c.pace == (1.0 if kind.endswith("-pace") else 0.0)
     packed = kernel.pack_coupling(c)
     pos_packed = kernel.pack_ds(pos)
     rng = np.random.default_rng(3)
@@ -109,19 +136,23 @@ def test_compiled_progress_rate_matches_the_reference(curved, mode: str, kind: s
         r = rng.normal(0, 0.5, 3)
         ref = c.rate(x, x_dot, r, cov_x)
         got = kernel.progress_rate(x, x_dot, r, cov_x, *packed, *pos_packed)
+        # close in, V = |phi(x) - phi(x*)|^2 cancels (the two sum in different orders) and
+        # the pace's gain grad V . x_dot / 2V carries the round-off
+        rtol = 1e-6 if 0 < i < 10 and c.pace > 0 else 1e-8
         for a, b in zip(got, ref, strict=True):
-            np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-10)
+            np.testing.assert_allclose(a, b, rtol=rtol, atol=1e-10)
 
 
-@pytest.mark.parametrize("kind", ["progress", "hybrid-log"])
+@pytest.mark.parametrize("kind", ["progress", "hybrid-log", "progress-pace"])
 def test_progress_model_round_trip(tmp_path: Path, curved, kind: str) -> None:
-    policy = curved[("diffeo", kind)]
+    policy = curved[("diffeo" if kind != "progress-pace" else "lpv", kind)]
     path = tmp_path / "m.h5"
     write_model(path, policy)
     loaded = read_model(path)
     assert isinstance(loaded.coupling, ProgressCoupling)
-    assert loaded.coupling.kind == kind.removesuffix("-log")
+    assert loaded.coupling.kind == kind.split("-")[0]
     assert loaded.coupling.floor == policy.coupling.floor
+    assert loaded.coupling.pace == policy.coupling.pace
     assert loaded.coupling.field is loaded.position.field
     rng = np.random.default_rng(0)
     for x in rng.normal(0, 0.2, (20, 3)):

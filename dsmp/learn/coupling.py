@@ -194,7 +194,14 @@ class ProgressCoupling:
 
         r_dot = J_d x_dot - k (r - r_d(x)),  J_d = dg/dx + dg/ds (grad s)^T
 
-    so again ``e = r - r_d`` obeys ``e_dot = -k e`` (while ``|r_dot| <= max_rate``) and, as
+    so again ``e = r - r_d`` obeys ``e_dot = -k e`` (while ``|r_dot| <= max_rate``).  With a
+    pace ``beta > 0`` the error also shrinks with the progress made::
+
+        r_dot = J_d x_dot - (k + beta max(0, -w_dot / w)) (r - r_d(x)),
+        w_dot / w = grad V . x_dot / (2 V)
+
+    (``k = 0``, ``beta = 1``: ``e`` in proportion to ``w``, a start's orientation offset kept
+    along the way and gone at the target); ``e_dot = -k_e e`` with ``k_e >= k > 0``.  As
     ``x -> 0`` gives ``s -> 0`` and ``r_d -> 0`` (``s`` and ``r_d`` continuous; with a
     floor ``r_d = 0`` exactly once ``w <= w_f``), ``r = r_d + e -> 0``.
     ``Cov[r_dot] = J_d Cov[x_dot] J_d^T + k^2 Cov[r | u]``.
@@ -210,6 +217,7 @@ class ProgressCoupling:
     top: float  # s_max
     field: StableField  # the position DS's (its certificate is the phase)
     floor: float = 0.0  # w_f: 0 a linear phase, else logarithmic, 0 within w_f
+    pace: float = 0.0  # beta: the tracking error's decay per unit of relative progress
 
     @property
     def kind(self) -> str:
@@ -217,17 +225,23 @@ class ProgressCoupling:
 
     def phase(self, x: Array) -> tuple[float, Array]:
         """``s(x)`` and ``grad s`` (zero where clamped and at the target)."""
+        return self._phase(x)[:2]
+
+    def _phase(self, x: Array) -> tuple[float, Array, Array]:
+        """``s``, ``grad s`` and ``grad V / (2 V)`` (so ``w_dot / w`` is its product with
+        ``x_dot``; zero at the target)."""
         v, grad = certificate(self.field, x)
+        rel = grad / (2.0 * v) if v > 0.0 else np.zeros(3)
         w = math.sqrt(max(v, 0.0) / self.scale)
         if not (v > 0.0 and w > self.floor):
-            return 0.0, np.zeros(3)
+            return 0.0, np.zeros(3), rel
         if self.floor > 0.0:
-            s, grad = math.log(w / self.floor), grad / (2.0 * v)
+            s, grad = math.log(w / self.floor), rel
         else:
             s, grad = w, grad / (2.0 * math.sqrt(v * self.scale))
         if s >= self.top:
-            return self.top, np.zeros(3)
-        return s, grad
+            return self.top, np.zeros(3), rel
+        return s, grad, rel
 
     def _inputs(self, x: Array, s: float) -> Array:
         return np.array([s]) if self.gmr.in_dim == 1 else np.append(x, s)
@@ -245,7 +259,7 @@ class ProgressCoupling:
         x = np.asarray(x, float)
         x_dot = np.asarray(x_dot, float)
         with np.errstate(over="ignore", invalid="ignore"):
-            s, grad_s = self.phase(x)
+            s, grad_s, rel = self._phase(x)
             u = self._inputs(x, s)
             mean, cond = self.gmr.predict_with_covariance(u)
             jac_u = self.gmr.jacobian(u)
@@ -261,8 +275,9 @@ class ProgressCoupling:
                 feed = (self.desired(x + h) - self.desired(x - h)) * (speed / (2.0 * self.step))
         else:
             feed = jac @ x_dot
-        cov = jac @ cov_x @ jac.T + self.gain**2 * cond
-        r_dot = feed - self.gain * (np.asarray(r, float) - r_d)
+        gain = self.gain + self.pace * max(0.0, -float(rel @ x_dot))
+        cov = jac @ cov_x @ jac.T + gain**2 * cond
+        r_dot = feed - gain * (np.asarray(r, float) - r_d)
         rate = float(np.sqrt(r_dot @ r_dot))
         if rate > self.max_rate:
             r_dot = r_dot * (self.max_rate / rate)
@@ -295,7 +310,7 @@ def start_scale(field: StableField, starts: Array) -> float:
 def make_progress_coupling(gmr: GaussianMixtureRegression, field: StableField, scale: float,
                            inputs: Array, positions: Array, rotvecs: Array,
                            rotvec_rates: Array, duration: float, gain_factor: float,
-                           floor: float = 0.0) -> ProgressCoupling:
+                           floor: float = 0.0, pace: float = 0.0) -> ProgressCoupling:
     """The progress coupling for a GMR of ``r`` on ``u`` fitted to the demonstrations'
     samples: gains and caps as :func:`make_coupling`, ``s_max`` the largest demonstrated
     phase."""
@@ -310,7 +325,7 @@ def make_progress_coupling(gmr: GaussianMixtureRegression, field: StableField, s
     return ProgressCoupling(gmr=gmr, offset=gmr.predict(at_target), gain=gain_factor / duration,
                             max_angle=angle, step=max(1e-4 * extent, 1e-12),
                             max_rate=max(RATE_FACTOR * fastest, angle / duration),
-                            scale=scale, top=top, field=field, floor=floor)
+                            scale=scale, top=top, field=field, floor=floor, pace=pace)
 
 
 def check_progress(c: ProgressCoupling) -> str | None:
@@ -327,6 +342,8 @@ def check_progress(c: ProgressCoupling) -> str | None:
             return f"the coupling {name} must be in (0, {top:g}], got {value!r}"
     if not (np.isfinite(c.floor) and 0.0 <= c.floor < 1.0):
         return f"the coupling floor must be in [0, 1), got {c.floor!r}"
+    if not (np.isfinite(c.pace) and 0.0 <= c.pace <= 100.0):
+        return f"the coupling pace must be in [0, 100], got {c.pace!r}"
     if float(np.linalg.norm(c.desired(np.zeros(3)))) > 1e-9:
         return "the desired orientation at the target is not the identity"
     return None

@@ -98,6 +98,7 @@ class FitOptions:
     orientation_coupling: str = "none"  # none | position | progress | hybrid (learn.coupling)
     coupling_gain: float = 10.0  # k x median duration: e-folds of the tracking error
     progress_floor: float = 0.0  # w_f of progress | hybrid: 0 a linear phase, else log
+    progress_pace: float = 0.0  # beta of progress | hybrid: the error shrinks with progress
 
 
 # dsmp fit's defaults where they differ from FitOptions' (the library's are the paper's plain
@@ -735,7 +736,8 @@ def _progress_part(dataset: Dataset, durations: np.ndarray, options: FitOptions,
 
     def make(gmr: GaussianMixtureRegression) -> ProgressCoupling:
         return make_progress_coupling(gmr, pos_field, scale, np.vstack(inputs), positions,
-                                      rotvecs, rates, duration, options.coupling_gain, floor)
+                                      rotvecs, rates, duration, options.coupling_gain, floor,
+                                      options.progress_pace)
 
     return _CouplingPart(
         name="coupling", path=dataset.path, options=options,
@@ -818,6 +820,8 @@ def fit_policy(dataset: Dataset, options: FitOptions, jobs: int = 1) -> Policy:
         raise DsmpError(f"--coupling-gain must be in (0, 1000], got {options.coupling_gain}")
     if not (math.isfinite(options.progress_floor) and 0 <= options.progress_floor < 1):
         raise DsmpError(f"progress_floor must be in [0, 1), got {options.progress_floor}")
+    if not (math.isfinite(options.progress_pace) and 0 <= options.progress_pace <= 100):
+        raise DsmpError(f"progress_pace must be in [0, 100], got {options.progress_pace}")
     if options.decay_rate is not None and not options.decay_rate > 0:
         raise DsmpError(f"--decay-rate must be positive, got {options.decay_rate}")
     if options.samples_per_demo < 0:

@@ -48,7 +48,8 @@ def pack_coupling(c: OrientationCoupling | ProgressCoupling | None
                   ) -> tuple[Array, Array, Array]:
     """``(floats, ints, params)`` of an orientation coupling: its GMR ``E[r | x]`` packed as
     a DS without repairs, and ``[offset (3), gain, max_angle, step, max_rate]``; a progress
-    coupling's (:func:`progress_rate`) go on with ``[V_0, s_max, w_f, P (9), x* (3)]``, the
+    coupling's (:func:`progress_rate`) go on with ``[V_0, s_max, w_f, P (9), x* (3), beta]``,
+    the
     quadratic phase of a position field without a Lyapunov function or diffeomorphism (its
     other certificates are read from the packed position DS)."""
     if c is None:
@@ -57,7 +58,8 @@ def pack_coupling(c: OrientationCoupling | ProgressCoupling | None
     params = np.concatenate([c.offset, [c.gain, c.max_angle, c.step, c.max_rate]])
     if isinstance(c, ProgressCoupling):
         p, centre = quadratic_metric(c.field, 3)
-        params = np.concatenate([params, [c.scale, c.top, c.floor], p.ravel(), centre])
+        params = np.concatenate([params, [c.scale, c.top, c.floor], p.ravel(), centre,
+                                 [c.pace]])
     return floats, ints, params
 
 
@@ -334,28 +336,31 @@ def _progress_inputs(x: Array, s: float, in_dim: int) -> Array:
 
 
 @njit(cache=True)
-def _progress_phase(x: Array, pos_f: Array, pos_i: Array, params: Array) -> tuple[float, Array]:
-    """:meth:`dsmp.learn.coupling.ProgressCoupling.phase`: ``s`` and ``grad s``."""
+def _progress_phase(x: Array, pos_f: Array, pos_i: Array,
+                    params: Array) -> tuple[float, Array, Array]:
+    """:meth:`dsmp.learn.coupling.ProgressCoupling._phase`: ``s``, ``grad s`` and
+    ``grad V / (2 V)``."""
     v, grad = _certificate(x, pos_f, pos_i, params)
+    rel = grad / (2.0 * v) if v > 0.0 else np.zeros(3)
     scale, top, floor = params[7], params[8], params[9]
     w = math.sqrt(max(v, 0.0) / scale)
     if not (v > 0.0 and w > floor):
-        return 0.0, np.zeros(3)
+        return 0.0, np.zeros(3), rel
     if floor > 0.0:
         s = math.log(w / floor)
-        grad = grad / (2.0 * v)
+        grad = rel
     else:
         s = w
         grad = grad / (2.0 * math.sqrt(v * scale))
     if s >= top:
-        return top, np.zeros(3)
-    return s, grad
+        return top, np.zeros(3), rel
+    return s, grad, rel
 
 
 @njit(cache=True)
 def _progress_desired(x: Array, fl: Array, it: Array, params: Array, pos_f: Array,
                       pos_i: Array) -> Array:
-    s, _ = _progress_phase(x, pos_f, pos_i, params)
+    s, _, _ = _progress_phase(x, pos_f, pos_i, params)
     r, _ = _ds_query(_progress_inputs(x, s, it[_D]), fl, it)
     r = r - params[:3]
     angle = math.sqrt(_dot(r, r))
@@ -371,7 +376,7 @@ def progress_rate(x: Array, x_dot: Array, r: Array, cov_x: Array, fl: Array, it:
     certificate of the packed position DS ``pos_f, pos_i``."""
     gain, step = params[3], params[5]
     n = it[_D]
-    s, grad_s = _progress_phase(x, pos_f, pos_i, params)
+    s, grad_s, rel = _progress_phase(x, pos_f, pos_i, params)
     mean, cond, jac_u = _gmr_all(_progress_inputs(x, s, n), fl, it)
     jac = np.zeros((3, 3))
     for a in range(3):
@@ -392,6 +397,7 @@ def progress_rate(x: Array, x_dot: Array, r: Array, cov_x: Array, fl: Array, it:
                 speed / (2.0 * step))
     else:
         feed = _mv(jac, x_dot)
+    gain = gain + params[22] * max(0.0, -_dot(rel, x_dot))
     cov = _mm(_mm(jac, cov_x), jac.T) + gain * gain * cond
     r_dot = feed - gain * (r - r_d)
     rate = math.sqrt(_dot(r_dot, r_dot))
