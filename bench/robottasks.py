@@ -66,7 +66,9 @@ POS_TOL, ORI_TOL = 2e-3, math.radians(1.0)
 VARIANTS: dict[str, dict[str, Any]] = {
     "default": {},  # dsmp fit's defaults
     "decoupled": {"orientation_coupling": "none"},  # the paper's independent orientation DS
-    # the orientation on the position DS's phase s = sqrt(V / V_0) (dsmp.learn.coupling)
+    "position": {"orientation_coupling": "position"},  # the orientation on the position (r_d(x))
+    # the orientation on the position DS's phase s = sqrt(V / V_0) (dsmp.learn.coupling; the
+    # default)
     "progress": {"orientation_coupling": "progress"},
     "hybrid": {"orientation_coupling": "hybrid"},  # ... on [x; s]
     # ... on s = log(max(w, w_f) / w_f), w = sqrt(V / V_0): the last per cent spread out
@@ -76,6 +78,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "progress-pace": {"orientation_coupling": "progress", "progress_pace": 1.0,
                       "coupling_gain": 2.0},
     "progress-pace10": {"orientation_coupling": "progress", "progress_pace": 1.0},
+    "progress-k20": {"orientation_coupling": "progress", "coupling_gain": 20.0},  # tighter
     "global": {"stability": "global"},  # only the repaired GMR
     "lpv": {"stability": "lpv"},  # only the mixture of stable linear systems
     "diffeo": {"stability": "diffeo"},  # only the straightening diffeomorphism

@@ -273,11 +273,12 @@ def _components(value: str) -> int | None:
                    "median demonstration duration for global, 3 / duration for lpv].")
 @click.option("--local-radius", default=0.1, show_default=True, type=opt.positive(100.0),
               help="Radius of the local repair, in standard deviations of the states.")
-@click.option("--orientation-coupling", default="position", show_default=True,
+@click.option("--orientation-coupling", default="progress", show_default=True,
               type=click.Choice(COUPLINGS),
-              help="position: the orientation follows the position's progress (the desired "
-                   "orientation learned as a function of position, tracked); none: the "
-                   "paper's independent orientation DS.")
+              help="progress: the desired orientation learned as a function of the position "
+                   "DS's progress (its Lyapunov value), tracked; hybrid: of position and "
+                   "progress; position: of position; none: the paper's independent "
+                   "orientation DS.")
 @click.option("--coupling-gain", default=10.0, show_default=True,
               type=opt.positive(1000.0),
               help="Tracking gain of --orientation-coupling position, in e-folds of the "
@@ -332,7 +333,7 @@ def fit(dataset_file: str, output: str, components: str, min_components: int,
     write_model(output, policy, replace=force)
     parts = [f"{ds.name} K = {ds.components_label} ({ds.stability})" for ds in policy.systems]
     if policy.coupling is not None:
-        parts.append("orientation coupled to position")
+        parts.append(f"orientation coupled to {getattr(policy.coupling, 'kind', 'position')}")
     click.echo(f"wrote {printable(output)}: {', '.join(parts)}", err=True)
 
 

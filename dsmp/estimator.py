@@ -57,7 +57,7 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
     ingest`` does, unless ``allow_implausible``."""
 
     def __init__(self, components: int | str = "auto", stability: str = "auto",
-                 orientation_coupling: str = "position", reg_covar: float = 1e-3,
+                 orientation_coupling: str = "progress", reg_covar: float = 1e-3,
                  samples_per_demo: int = 200, seed: int = 0, window: float = 0.15,
                  order: int = 2, trim: str = "head", length_unit: str = "m",
                  allow_implausible: bool = False) -> None:

@@ -29,7 +29,7 @@ NAME_MAX = 255  # bytes of one path component on the usual file systems
 
 TRIMS = ("none", "head", "tail", "both")
 STABILITY_MODES = ("auto", "diffeo", "global", "lpv", "local", "none")
-COUPLINGS = ("position", "none")
+COUPLINGS = ("progress", "hybrid", "position", "none")  # dsmp.learn.coupling.KINDS
 
 
 class InvalidArgument(DsmpError, ValueError):

@@ -227,3 +227,13 @@ def test_a_detour_back_near_earlier_positions_does_not_turn_the_hand_back() -> N
         angle = np.linalg.norm(out.arrays()["rel_rotvec"], axis=1)
         backwards[kind] = float(np.sum(np.maximum(np.diff(angle), 0.0)))  # turning back
     assert backwards["progress"] < 1e-3 < backwards["position"], backwards
+
+
+def test_every_coupling_kind_is_a_choice_of_the_command_and_the_learner() -> None:
+    from dsmp.cli import fit as fit_command
+    from dsmp.learn.coupling import KINDS
+    from dsmp.validation import COUPLINGS
+
+    assert set(COUPLINGS) == set(KINDS)
+    option = next(p for p in fit_command.params if p.name == "orientation_coupling")
+    assert set(option.type.choices) == set(KINDS) and option.default == "progress"

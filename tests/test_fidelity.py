@@ -141,7 +141,8 @@ def test_lpv_model_round_trip_and_tampering(tmp_path: Path) -> None:
 
 # ---- the orientation coupled to the position ------------------------------------------------
 def test_coupling_desired_orientation_vanishes_at_the_target() -> None:
-    policy = fit_policy(dataset_of(curved_raws()), fit_options(stability="global"))
+    policy = fit_policy(dataset_of(curved_raws()), fit_options(stability="global",
+                                                              orientation_coupling="position"))
     c = policy.coupling
     assert c is not None and check_coupling(c) is None
     assert np.linalg.norm(c.desired(np.zeros(3))) < 1e-12
@@ -152,7 +153,8 @@ def test_coupling_desired_orientation_vanishes_at_the_target() -> None:
 def test_coupled_tracking_error_decays_at_the_gain() -> None:
     """``e = r - r_d(x)`` obeys ``e_dot = -k e``: along an Euler rollout it shrinks by
     ``(1 - k dt)`` per step whatever the position does."""
-    policy = fit_policy(dataset_of(curved_raws()), fit_options(stability="global"))
+    policy = fit_policy(dataset_of(curved_raws()), fit_options(stability="global",
+                                                              orientation_coupling="position"))
     c, pos = policy.coupling, policy.position
     x = np.array([0.4, 0.05, 0.25])
     r = c.desired(x) + np.array([0.3, -0.2, 0.1])  # start off the learned relation

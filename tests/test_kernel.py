@@ -22,10 +22,14 @@ VARIANTS = {
     "global-wsaqf": FitOptions(components=5, stability="global", lyapunov="wsaqf", seed=1),
     "axis-angle": FitOptions(components=5, stability="global", orientation="axis-angle",
                              seed=1),
-    "coupled-lpv": fit_options(components=5, stability="lpv", seed=1),
-    "coupled-global": fit_options(components=5, stability="global", seed=1),
+    "coupled-lpv": fit_options(components=5, stability="lpv", seed=1,
+                               orientation_coupling="position"),
+    "coupled-global": fit_options(components=5, stability="global", seed=1,
+                                  orientation_coupling="position"),
+    "progress-lpv": fit_options(components=5, stability="lpv", seed=1),  # the default
     "diffeo": FitOptions(components=5, stability="diffeo", seed=1),
-    "coupled-diffeo": fit_options(components=5, stability="diffeo", seed=1),
+    "coupled-diffeo": fit_options(components=5, stability="diffeo", seed=1,
+                                  orientation_coupling="position"),
 }
 
 
@@ -94,7 +98,8 @@ def test_qp_data_matches_the_reference(robot: str, centering: str) -> None:
             np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-9)
 
 
-@pytest.mark.parametrize("variant", ["global-quadratic", "coupled-lpv", "coupled-global"])
+@pytest.mark.parametrize("variant", ["global-quadratic", "coupled-lpv", "coupled-global",
+                                     "progress-lpv"])
 def test_compiled_rollout_equals_the_numpy_rollout(policies, variant: str) -> None:
     policy = policies[variant]
     kin = ArmKinematics(load_robot("ur5"))

@@ -105,7 +105,7 @@ class FitOptions:
 # fit; the command's are what measures best, see the README's benchmark section)
 CLI_DEFAULTS: dict[str, Any] = {
     "stability": "auto", "lyapunov": "quadratic", "selection": "rollout",
-    "samples_per_demo": 200, "orientation_coupling": "position", "background": 1e-3,
+    "samples_per_demo": 200, "orientation_coupling": "progress", "background": 1e-3,
     "tol": 1e-4, "auto_modes": ("global", "lpv", "diffeo"),
 }
 
