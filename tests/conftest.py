@@ -91,6 +91,18 @@ def sample_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str
     return out
 
 
+@pytest.fixture(scope="session")
+def katana_position_model(sample_files: dict[str, dict[str, Path]],
+                          tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The KATANA sample task's default fit with the orientation on position
+    (``--orientation-coupling position``, the previous default): the model the stalling
+    start of ``test_recovery`` was found with (the path, hence the stall, depends on it)."""
+    out = tmp_path_factory.mktemp("position-model") / "katana_brick-position-model.h5"
+    assert run_cli(["fit", sample_files["katana_brick"]["dataset"], "--orientation", "rotvec",
+                    "--orientation-coupling", "position", "--seed", "1", "-o", out]) == 0
+    return out
+
+
 def random_mixture(rng: np.random.Generator, k: int, dim: int) -> tuple[np.ndarray, ...]:
     """Random priors, means and well-conditioned SPD covariances."""
     priors = rng.uniform(0.2, 1.0, k)

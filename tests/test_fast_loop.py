@@ -83,12 +83,12 @@ def test_stretches_give_the_rollout_of_single_steps(katana_model, robot: str,
     assert len(stepwise.step_time) == len(stepwise.time)
 
 
-def test_a_stall_and_its_homing_are_the_same_in_stretches(sample_files) -> None:
+def test_a_stall_and_its_homing_are_the_same_in_stretches(katana_position_model) -> None:
     """The KATANA start of test_recovery that stalls at its stops: the compiled monitor sees
     the stall at the same step, Python homes, the DS takes over again."""
     from test_recovery import STALL_ROUNDED
 
-    policy = read_model(sample_files["katana_brick"]["model"])
+    policy = read_model(katana_position_model)
     kin = ArmKinematics(load_robot("katana"))
     tp, tq = rp.default_target(policy, "model")
     stretched, stepwise = _both(policy, kin, kin.clip(STALL_ROUNDED), tp, tq, duration=8.0)

@@ -27,8 +27,8 @@ STALL_ROUNDED = np.array([-0.4546, 0.0465, 0.0101, -1.8589, 1.7453, 2.871])
 
 
 @pytest.fixture(scope="module")
-def katana(sample_files):
-    policy = read_model(sample_files["katana_brick"]["model"])
+def katana(katana_position_model):
+    policy = read_model(katana_position_model)
     kin = ArmKinematics(load_robot("katana"))
     target = rp.default_target(policy, "model")
     global STALL_START
