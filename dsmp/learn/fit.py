@@ -722,7 +722,8 @@ def _progress_part(dataset: Dataset, durations: np.ndarray, options: FitOptions,
                    position: DynamicalSystem) -> _CouplingPart:
     """The desired orientation as a function of the fitted position DS's phase
     (:class:`dsmp.learn.coupling.ProgressCoupling`): a GMM over ``[s; r]`` or ``[x; s; r]``
-    of the demonstrations, ``s`` from the certificate of ``position`` (so fitted after it)."""
+    of the demonstrations, ``s`` from the certificate of ``position`` (so fitted after it;
+    the held-out choice of its K uses the phases of that DS, fitted on every demonstration)."""
     assert position.field is not None
     pos_field = position.field
     kind = options.orientation_coupling
