@@ -58,6 +58,24 @@ def test_fit_builds_the_coupling_on_the_position_certificate(curved, mode: str,
     assert np.linalg.norm(c.desired(np.array([5.0, -4.0, 3.0]))) <= c.max_angle * (1 + 1e-12)
 
 
+def test_within_the_arrival_tolerance_the_phase_ramps_to_the_target(curved) -> None:
+    """An arm resting within tolerance but short of the target still gets ``r_d -> 0``:
+    inside ``d_tol`` the phase is ``s |x| / d_tol``, continuous at ``d_tol`` and 0 at 0."""
+    c = curved[("global", "progress")].coupling
+    assert c.tolerance == 2e-3
+    u = np.array([0.6, -0.48, 0.64])
+    outside = ProgressCoupling(**{**vars(c), "tolerance": 0.0})
+    at = c.tolerance * u
+    assert c.phase(at)[0] == pytest.approx(outside.phase(at)[0], rel=1e-9)
+    for d in (1e-3, 1e-5, 1e-8):
+        s_ramp, s_plain = c.phase(d * u)[0], outside.phase(d * u)[0]
+        assert s_ramp == pytest.approx(s_plain * d / c.tolerance, rel=1e-9)
+    # its gradient (the feed-forward's) is the ramped phase's: a central difference
+    x, h = 1e-3 * u, 1e-9
+    numeric = [(c.phase(x + h * e)[0] - c.phase(x - h * e)[0]) / (2 * h) for e in np.eye(3)]
+    np.testing.assert_allclose(c.phase(x)[1], numeric, rtol=1e-5)
+
+
 @pytest.mark.parametrize("mode", ["global", "lpv", "diffeo"])
 def test_phase_falls_along_every_rollout_of_a_certified_field(curved, mode: str) -> None:
     """``s = sqrt(V / V_0)`` is monotone along rollouts from starts never demonstrated."""

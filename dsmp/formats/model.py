@@ -35,7 +35,8 @@ Layout::
         offset (3,)   E[r | x = 0], subtracted
         kind "progress" / "hybrid": conditioned on the phase s of the position DS's
         certificate (ProgressCoupling); attrs also scale (V_0), top (s_max), floor (w_f:
-        0 a linear phase, else logarithmic), pace (beta); the GMM over
+        0 a linear phase, else logarithmic), pace (beta), tolerance (m: the phase ramps to 0
+        within it); the GMM over
         [s; r] (K, 4) or [x; s; r] (K, 7); offset E[r | target]
 
 Loading re-checks the certificate (dsmp.learn.stability.check_field) and refuses a model whose
@@ -167,6 +168,7 @@ def _write_coupling(g: h5py.Group, c: OrientationCoupling | ProgressCoupling) ->
         g.attrs["top"] = float(c.top)
         g.attrs["floor"] = float(c.floor)
         g.attrs["pace"] = float(c.pace)
+        g.attrs["tolerance"] = float(c.tolerance)
     g.attrs["gain"] = float(c.gain)
     g.attrs["max_angle"] = float(c.max_angle)
     g.attrs["step"] = float(c.step)
@@ -195,7 +197,7 @@ def _read_coupling(g: h5py.Group, path: str | Path,
     except np.linalg.LinAlgError:
         raise _damaged("'/coupling' covariances are not positive definite", path) from None
     names = ("gain", "max_angle", "step", "max_rate") + (
-        ("scale", "top", "floor", "pace") if n != 3 else ())
+        ("scale", "top", "floor", "pace", "tolerance") if n != 3 else ())
     attrs = {key: g.attrs.get(key) for key in names}
     if not all(finite_number(v) for v in attrs.values()):
         raise _damaged(f"'/coupling' attributes {', '.join(names)} must be finite numbers",
@@ -208,7 +210,7 @@ def _read_coupling(g: h5py.Group, path: str | Path,
             max_angle=float(attrs["max_angle"]), step=float(attrs["step"]),
             max_rate=float(attrs["max_rate"]), scale=float(attrs["scale"]),
             top=float(attrs["top"]), field=position.field, floor=float(attrs["floor"]),
-            pace=float(attrs["pace"]))
+            pace=float(attrs["pace"]), tolerance=float(attrs["tolerance"]))
         why = check_progress(progress)
         if why:
             raise _damaged(f"'/coupling': {why}", path)

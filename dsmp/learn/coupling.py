@@ -182,7 +182,10 @@ class ProgressCoupling:
     than any demonstration asks for the orientation of the demonstrations' beginning, not an
     extrapolation).  The logarithm spreads the last few per cent of the approach, where
     demonstrations often still turn the hand while the position barely moves (pouring);
-    within ``w_f`` of the target ``s = 0``.  With ``global``, ``lpv`` and ``diffeo``
+    within ``w_f`` of the target ``s = 0``.  Within the arrival tolerance ``d_tol`` of the
+    target the phase is also scaled by ``|x| / d_tol`` (continuous, ``0`` at the target): an
+    arm that rests there, within tolerance but short of the target, still gets ``r_d -> 0``.
+    With ``global``, ``lpv`` and ``diffeo``
     ``dV/dt < 0`` along every rollout of the position DS, so ``s`` is monotone along every
     rollout, from any start: a position detour back through earlier positions does not bring
     back an earlier orientation.  (``none`` and ``local`` certify nothing; ``|x|`` is their
@@ -218,6 +221,7 @@ class ProgressCoupling:
     field: StableField  # the position DS's (its certificate is the phase)
     floor: float = 0.0  # w_f: 0 a linear phase, else logarithmic, 0 within w_f
     pace: float = 0.0  # beta: the tracking error's decay per unit of relative progress
+    tolerance: float = 0.0  # m, d_tol: the phase ramps to 0 within it (0: no ramp)
 
     @property
     def kind(self) -> str:
@@ -230,6 +234,7 @@ class ProgressCoupling:
     def _phase(self, x: Array) -> tuple[float, Array, Array]:
         """``s``, ``grad s`` and ``grad V / (2 V)`` (so ``w_dot / w`` is its product with
         ``x_dot``; zero at the target)."""
+        x = np.asarray(x, float)
         v, grad = certificate(self.field, x)
         rel = grad / (2.0 * v) if v > 0.0 else np.zeros(3)
         w = math.sqrt(max(v, 0.0) / self.scale)
@@ -240,7 +245,11 @@ class ProgressCoupling:
         else:
             s, grad = w, grad / (2.0 * math.sqrt(v * self.scale))
         if s >= self.top:
-            return self.top, np.zeros(3), rel
+            s, grad = self.top, np.zeros(3)
+        d = float(np.sqrt(x @ x))
+        if d < self.tolerance:  # s |x| / d_tol
+            grad = (d / self.tolerance) * grad + (s / self.tolerance) * (x / d)
+            s *= d / self.tolerance
         return s, grad, rel
 
     def _inputs(self, x: Array, s: float) -> Array:
@@ -310,7 +319,8 @@ def start_scale(field: StableField, starts: Array) -> float:
 def make_progress_coupling(gmr: GaussianMixtureRegression, field: StableField, scale: float,
                            inputs: Array, positions: Array, rotvecs: Array,
                            rotvec_rates: Array, duration: float, gain_factor: float,
-                           floor: float = 0.0, pace: float = 0.0) -> ProgressCoupling:
+                           floor: float = 0.0, pace: float = 0.0,
+                           tolerance: float = 0.0) -> ProgressCoupling:
     """The progress coupling for a GMR of ``r`` on ``u`` fitted to the demonstrations'
     samples: gains and caps as :func:`make_coupling`, ``s_max`` the largest demonstrated
     phase."""
@@ -325,7 +335,8 @@ def make_progress_coupling(gmr: GaussianMixtureRegression, field: StableField, s
     return ProgressCoupling(gmr=gmr, offset=gmr.predict(at_target), gain=gain_factor / duration,
                             max_angle=angle, step=max(1e-4 * extent, 1e-12),
                             max_rate=max(RATE_FACTOR * fastest, angle / duration),
-                            scale=scale, top=top, field=field, floor=floor, pace=pace)
+                            scale=scale, top=top, field=field, floor=floor, pace=pace,
+                            tolerance=tolerance)
 
 
 def check_progress(c: ProgressCoupling) -> str | None:
@@ -344,6 +355,8 @@ def check_progress(c: ProgressCoupling) -> str | None:
         return f"the coupling floor must be in [0, 1), got {c.floor!r}"
     if not (np.isfinite(c.pace) and 0.0 <= c.pace <= 100.0):
         return f"the coupling pace must be in [0, 100], got {c.pace!r}"
+    if not (np.isfinite(c.tolerance) and 0.0 <= c.tolerance <= 1.0):
+        return f"the coupling tolerance must be in [0, 1] m, got {c.tolerance!r}"
     if float(np.linalg.norm(c.desired(np.zeros(3)))) > 1e-9:
         return "the desired orientation at the target is not the identity"
     return None

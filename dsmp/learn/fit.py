@@ -718,6 +718,10 @@ def _coupling_part(dataset: Dataset, durations: np.ndarray,
         duration=float(np.median(durations)))
 
 
+PROGRESS_TOLERANCE = 2e-3  # m: the progress coupling's phase ramps to 0 within it (the
+# reproduction's arrival tolerance, dsmp reproduce --pos-tol)
+
+
 def _progress_part(dataset: Dataset, durations: np.ndarray, options: FitOptions,
                    position: DynamicalSystem) -> _CouplingPart:
     """The desired orientation as a function of the fitted position DS's phase
@@ -738,7 +742,7 @@ def _progress_part(dataset: Dataset, durations: np.ndarray, options: FitOptions,
     def make(gmr: GaussianMixtureRegression) -> ProgressCoupling:
         return make_progress_coupling(gmr, pos_field, scale, np.vstack(inputs), positions,
                                       rotvecs, rates, duration, options.coupling_gain, floor,
-                                      options.progress_pace)
+                                      options.progress_pace, PROGRESS_TOLERANCE)
 
     return _CouplingPart(
         name="coupling", path=dataset.path, options=options,

@@ -48,8 +48,8 @@ def pack_coupling(c: OrientationCoupling | ProgressCoupling | None
                   ) -> tuple[Array, Array, Array]:
     """``(floats, ints, params)`` of an orientation coupling: its GMR ``E[r | x]`` packed as
     a DS without repairs, and ``[offset (3), gain, max_angle, step, max_rate]``; a progress
-    coupling's (:func:`progress_rate`) go on with ``[V_0, s_max, w_f, P (9), x* (3), beta]``,
-    the
+    coupling's (:func:`progress_rate`) go on with ``[V_0, s_max, w_f, P (9), x* (3), beta,
+    d_tol]``, the
     quadratic phase of a position field without a Lyapunov function or diffeomorphism (its
     other certificates are read from the packed position DS)."""
     if c is None:
@@ -59,7 +59,7 @@ def pack_coupling(c: OrientationCoupling | ProgressCoupling | None
     if isinstance(c, ProgressCoupling):
         p, centre = quadratic_metric(c.field, 3)
         params = np.concatenate([params, [c.scale, c.top, c.floor], p.ravel(), centre,
-                                 [c.pace]])
+                                 [c.pace, c.tolerance]])
     return floats, ints, params
 
 
@@ -353,7 +353,13 @@ def _progress_phase(x: Array, pos_f: Array, pos_i: Array,
         s = w
         grad = grad / (2.0 * math.sqrt(v * scale))
     if s >= top:
-        return top, np.zeros(3), rel
+        s = top
+        grad = np.zeros(3)
+    d = math.sqrt(_dot(x, x))
+    tol = params[23]
+    if d < tol:  # s |x| / d_tol
+        grad = (d / tol) * grad + (s / tol) * (x / d)
+        s *= d / tol
     return s, grad, rel
 
 
