@@ -154,6 +154,7 @@ def test_compiled_progress_rate_matches_the_reference(curved, mode: str, kind: s
         r = rng.normal(0, 0.5, 3)
         ref = c.rate(x, x_dot, r, cov_x)
         got = kernel.progress_rate(x, x_dot, r, cov_x, *packed, *pos_packed)
+        assert all(np.all(np.isfinite(v)) for v in (*got, *ref)), x
         # close in, V = |phi(x) - phi(x*)|^2 cancels (the two sum in different orders) and
         # the pace's gain grad V . x_dot / 2V carries the round-off
         rtol = 1e-6 if 0 < i < 10 and c.pace > 0 else 1e-8

@@ -247,6 +247,8 @@ class ProgressCoupling:
         if s >= self.top:
             s, grad = self.top, np.zeros(3)
         d = float(np.sqrt(x @ x))
+        if not d > 0.0:
+            return 0.0, np.zeros(3), rel
         if d < self.tolerance:  # s |x| / d_tol
             grad = (d / self.tolerance) * grad + (s / self.tolerance) * (x / d)
             s *= d / self.tolerance

@@ -356,6 +356,8 @@ def _progress_phase(x: Array, pos_f: Array, pos_i: Array,
         s = top
         grad = np.zeros(3)
     d = math.sqrt(_dot(x, x))
+    if not d > 0.0:
+        return 0.0, np.zeros(3), rel
     tol = params[23]
     if d < tol:  # s |x| / d_tol
         grad = (d / tol) * grad + (s / tol) * (x / d)
