@@ -134,8 +134,9 @@ def model_summary(path: str | Path) -> dict[str, Any]:
         floats = coupling.gmr.n_components * (1 + dim + dim * (dim + 1) // 2) + 3
         parameter_floats += floats
         systems["coupling"] = {
-            "kind": ("orientation follows position" if coupling.gmr.in_dim == 3 else
-                     f"orientation follows progress ({coupling.kind})"),
+            "kind": {1: "orientation follows progress",
+                     4: "orientation follows position and progress"}.get(
+                         coupling.gmr.in_dim, "orientation follows position"),
             "n_components": coupling.gmr.n_components,
             "gain_per_s": round(float(coupling.gain), 9),
             "max_angle_deg": round(float(np.degrees(coupling.max_angle)), 6),
@@ -219,7 +220,8 @@ def render_text(summary: dict[str, Any]) -> str:
     else:
         for name, s in summary["systems"].items():
             if name == "coupling":
-                lines.append(f"  coupling: the orientation follows the position (K = "
+                what = s["kind"].removeprefix("orientation follows ")
+                lines.append(f"  coupling: the orientation follows {what} (K = "
                              f"{s['n_components']}, tracking gain {s['gain_per_s']:.3g}/s, "
                              f"desired angle at most {s['max_angle_deg']:.1f} deg)")
                 continue
