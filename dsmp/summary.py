@@ -130,10 +130,13 @@ def model_summary(path: str | Path) -> dict[str, Any]:
         systems[ds.name] = entry
     coupling = policy.coupling
     if coupling is not None:
-        floats = coupling.gmr.n_components * (1 + 6 + 21) + 3
+        dim = coupling.gmr.in_dim + coupling.gmr.out_dim
+        floats = coupling.gmr.n_components * (1 + dim + dim * (dim + 1) // 2) + 3
         parameter_floats += floats
         systems["coupling"] = {
-            "kind": "orientation follows position",
+            "kind": {1: "orientation follows progress",
+                     4: "orientation follows position and progress"}.get(
+                         coupling.gmr.in_dim, "orientation follows position"),
             "n_components": coupling.gmr.n_components,
             "gain_per_s": round(float(coupling.gain), 9),
             "max_angle_deg": round(float(np.degrees(coupling.max_angle)), 6),
@@ -217,7 +220,8 @@ def render_text(summary: dict[str, Any]) -> str:
     else:
         for name, s in summary["systems"].items():
             if name == "coupling":
-                lines.append(f"  coupling: the orientation follows the position (K = "
+                what = s["kind"].removeprefix("orientation follows ")
+                lines.append(f"  coupling: the orientation follows {what} (K = "
                              f"{s['n_components']}, tracking gain {s['gain_per_s']:.3g}/s, "
                              f"desired angle at most {s['max_angle_deg']:.1f} deg)")
                 continue

@@ -135,7 +135,8 @@ class Model:
         parts = [f"{ds.name} K = {ds.components_label} ({ds.stability})"
                  for ds in self.policy.systems]
         if self.policy.coupling is not None:
-            parts.append("orientation coupled to position")
+            kind = getattr(self.policy.coupling, "kind", "position")
+            parts.append(f"orientation coupled to {kind}")
         return ", ".join(parts)
 
     def __repr__(self) -> str:

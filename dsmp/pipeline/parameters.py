@@ -280,9 +280,9 @@ FIT = Spec((
     Param("local_radius", 0.1, positive(100.0),
           "Radius of the local repair, in standard deviations of the states."),
     Param("orientation_coupling", _FIT_DEFAULTS["orientation_coupling"], OneOf(COUPLINGS),
-          "position: the orientation follows the position's progress (the desired "
-          "orientation learned as a function of position, tracked); none: the paper's "
-          "independent orientation DS."),
+          "progress: the desired orientation learned as a function of the position DS's "
+          "progress (its Lyapunov value), tracked; hybrid: of position and progress; "
+          "position: of position; none: the paper's independent orientation DS."),
     Param("coupling_gain", _FIT_DEFAULTS["coupling_gain"], positive(1000.0),
           "Tracking gain of --orientation-coupling position, in e-folds of the tracking "
           "error per demonstration duration."),
