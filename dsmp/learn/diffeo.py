@@ -245,10 +245,11 @@ FAR = 60.0  # r^2 |y - c|^2 beyond which the compiled field skips a kernel (exp(
 
 
 @njit(cache=True)
-def diffeo_velocity(x: Array, centres: Array, shifts: Array, rhos: Array, origin: Array,
-                    alpha: float, r_near: float, speeds: Array, step: float,
-                    cap: float) -> Array:
-    """:meth:`Diffeomorphism.velocity_batch` at one state, compiled."""
+def diffeo_map(x: Array, centres: Array, shifts: Array, rhos: Array) -> tuple[Array, Array]:
+    """``phi(x)`` and its Jacobian, compiled: the kernels ``y <- y + k_j v_j`` with
+    ``k_j = exp(-r_j^2 |y - c_j|^2)`` applied in order, ``J <- (I - 2 r_j^2 k_j v_j (y -
+    c_j)^T) J``; a kernel farther than :data:`FAR` is skipped (it moves ``y`` and ``J`` by
+    less than their rounding)."""
     d = x.shape[0]
     y = x.copy()
     jac = np.eye(d)
@@ -258,7 +259,7 @@ def diffeo_velocity(x: Array, centres: Array, shifts: Array, rhos: Array, origin
         s = 0.0
         for a in range(d):
             s += (y[a] - centres[j, a]) ** 2
-        if r2 * s > FAR:  # k < 1e-26: the kernel moves y and J by less than their rounding
+        if r2 * s > FAR:
             continue
         k = math.exp(-r2 * s)
         # J <- (I - 2 r^2 k v (y - c)^T) J: a rank-one update, row by row
@@ -272,6 +273,16 @@ def diffeo_velocity(x: Array, centres: Array, shifts: Array, rhos: Array, origin
                 jac[a, b] -= 2.0 * r2 * k * shifts[j, a] * g[b]
         for a in range(d):
             y[a] += k * shifts[j, a]
+    return y, jac
+
+
+@njit(cache=True)
+def diffeo_velocity(x: Array, centres: Array, shifts: Array, rhos: Array, origin: Array,
+                    alpha: float, r_near: float, speeds: Array, step: float,
+                    cap: float) -> Array:
+    """:meth:`Diffeomorphism.velocity_batch` at one state, compiled."""
+    d = x.shape[0]
+    y, jac = diffeo_map(x, centres, shifts, rhos)
     norm = 0.0
     for a in range(d):
         y[a] -= origin[a]

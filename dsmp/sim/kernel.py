@@ -22,7 +22,7 @@ from numba import njit
 
 from dsmp.control.qp_kernel import _dot, _mm, _mtv, _mv
 from dsmp.learn.coupling import OrientationCoupling, ProgressCoupling, quadratic_metric
-from dsmp.learn.diffeo import diffeo_velocity
+from dsmp.learn.diffeo import diffeo_map, diffeo_velocity
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.stability import StableField
 from dsmp.policy import PLANAR_RATE, DynamicalSystem
@@ -238,6 +238,12 @@ def _gmr_all(x: Array, fl: Array, it: Array) -> tuple[Array, Array, Array]:
 @njit(cache=True)
 def _desired(x: Array, fl: Array, it: Array, params: Array) -> Array:
     r, _ = _ds_query(x, fl, it)
+    return _capped_offset(r, params)
+
+
+@njit(cache=True)
+def _capped_offset(r: Array, params: Array) -> Array:
+    """``r_d = E[r | .] - offset``, scaled down to the largest demonstrated angle."""
     r = r - params[:3]
     angle = math.sqrt(_dot(r, r))
     if angle > params[4]:
@@ -284,25 +290,7 @@ def _certificate(x: Array, fl: Array, it: Array, params: Array) -> tuple[float, 
         shifts = fl[o[17]:o[18]].reshape(m, d)
         rhos = fl[o[18]:o[19]]
         origin = fl[o[19]:o[20]][:d]
-        y = x.copy()
-        jac = np.eye(d)
-        g = np.empty(d)
-        for j in range(m):
-            r2 = rhos[j] * rhos[j]
-            s = 0.0
-            for a in range(d):
-                s += (y[a] - centres[j, a]) ** 2
-            k = math.exp(-r2 * s)
-            for b in range(d):
-                acc = 0.0
-                for a in range(d):
-                    acc += (y[a] - centres[j, a]) * jac[a, b]
-                g[b] = acc
-            for a in range(d):
-                for b in range(d):
-                    jac[a, b] -= 2.0 * r2 * k * shifts[j, a] * g[b]
-            for a in range(d):
-                y[a] += k * shifts[j, a]
+        y, jac = diffeo_map(x, centres, shifts, rhos)
         y = y - origin
         return _dot(y, y), 2.0 * _mtv(jac, y)
     if it[_LYAP]:
@@ -370,11 +358,7 @@ def _progress_desired(x: Array, fl: Array, it: Array, params: Array, pos_f: Arra
                       pos_i: Array) -> Array:
     s, _, _ = _progress_phase(x, pos_f, pos_i, params)
     r, _ = _ds_query(_progress_inputs(x, s, it[_D]), fl, it)
-    r = r - params[:3]
-    angle = math.sqrt(_dot(r, r))
-    if angle > params[4]:
-        r = r * (params[4] / angle)
-    return r
+    return _capped_offset(r, params)
 
 
 @njit(cache=True)

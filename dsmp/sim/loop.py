@@ -115,6 +115,25 @@ class Rollout:
     extra: dict[str, np.ndarray] = field(default_factory=dict)
     simulator: dict[str, Any] | None = None
 
+    def record(self, t: float, q: Array, v: Array, p: Array, quat: Array, tp: Array,
+               tq: Array, rel_position: Array, rel_rotvec: Array, command: Array, ok: bool,
+               solve_time: float, violations: int) -> None:
+        """One step's row of every recorded array (the caller passes copies it may not
+        change later)."""
+        self.time.append(t)
+        self.q.append(q)
+        self.v.append(v)
+        self.ee_position.append(p)
+        self.ee_quaternion.append(quat)
+        self.target_position.append(tp)
+        self.target_quaternion.append(tq)
+        self.rel_position.append(rel_position)
+        self.rel_rotvec.append(rel_rotvec)
+        self.command.append(command)
+        self.qp_ok.append(ok)
+        self.qp_time.append(solve_time)
+        self.violations.append(violations)
+
     def arrays(self) -> dict[str, np.ndarray]:
         out = {}
         for name in ("time", "q", "v", "ee_position", "ee_quaternion", "target_position",
@@ -498,20 +517,10 @@ def _advance(loop: _Loop, state: _State, inputs: _Inputs, taken: Step, t: float,
     if inputs.holding:
         state.v_applied = np.zeros(kin.nv)
     out.step_time.append(time.perf_counter() - started)
-    out.time.append(t)
-    out.q.append(state.q.copy())
-    out.v.append(state.v_applied.copy())
-    out.ee_position.append(p)
-    out.ee_quaternion.append(quat)
-    out.target_position.append(state.tp.copy())
-    out.target_quaternion.append(state.tq.copy())
     true_x, true_r = loop.relative(p, quat, state.tp, state.tq)
-    out.rel_position.append(true_x)
-    out.rel_rotvec.append(true_r)
-    out.command.append(command)
-    out.qp_ok.append(ok)
-    out.qp_time.append(solve_time)
-    out.violations.append(kin.joints.violations(theta))
+    out.record(t, state.q.copy(), state.v_applied.copy(), p, quat, state.tp.copy(),
+               state.tq.copy(), true_x, true_r, command, ok, solve_time,
+               kin.joints.violations(theta))
     reached = (math.sqrt(float(true_x @ true_x)) <= options.position_tolerance
                and (loop.ori_ds is None or math.sqrt(float(true_r @ true_r))
                     <= options.orientation_tolerance))
