@@ -19,6 +19,7 @@ from dsmp.formats.model import read_model, write_model
 from dsmp.learn.coupling import check_coupling
 from dsmp.learn.fit import CLI_DEFAULTS, fit_options, fit_policy, thin
 from dsmp.learn.lpv import contraction
+from dsmp.learn.selection import TIME_WEIGHT, VELOCITY_WEIGHT, RolloutScore
 from dsmp.learn.stability import check_field
 from dsmp.rotations import quat_multiply, quat_to_matrix, rotvec_to_quat
 from dsmp.sim.kinematics import IdealEndEffector
@@ -224,6 +225,21 @@ def test_selection_records_every_candidate_and_its_choice() -> None:
                    and c["stability"] == chosen["stability"] for c in scored)
         assert dsys.stability == chosen["stability"]
         assert dsys.gmr.n_components == chosen["components"] + 1  # + the background
+        # each score is its stored terms' means under the score's weights (module doc)
+        for c in scored:
+            p = c["parts"]
+            assert 0.0 <= p["arrived"] <= 1.0 and p["path"] >= 0 and p["velocity"] >= 0
+            assert c["score"] == pytest.approx(
+                p["path"] + VELOCITY_WEIGHT * p["velocity"] + TIME_WEIGHT * p["time"]
+                + 1.0 - p["arrived"], rel=1e-12, abs=1e-15)
+
+
+def test_a_rollout_score_is_the_sum_of_its_terms() -> None:
+    assert float(RolloutScore(0.1, 0.5, 0.3, True)) == pytest.approx(
+        0.1 + VELOCITY_WEIGHT * 0.3 + TIME_WEIGHT * 0.5)
+    assert float(RolloutScore(0.1, 0.0, 0.3, False)) == pytest.approx(
+        0.1 + VELOCITY_WEIGHT * 0.3 + 1.0)
+    assert float(RolloutScore(math.inf, 0.0, 0.0, False)) == math.inf
 
 
 def test_fit_is_deterministic_given_the_seed() -> None:

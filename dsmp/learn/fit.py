@@ -61,7 +61,7 @@ from dsmp.learn.gmm import (
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.lpv import certify, fit_lpv, lpv_mixture
 from dsmp.learn.lyapunov import KINDS, Lyapunov, fit_lyapunov
-from dsmp.learn.selection import folds, rollout_score, tally
+from dsmp.learn.selection import RolloutScore, folds, rollout_score, tally
 from dsmp.learn.stability import MODES, StableField, check_field, make_local_fix
 from dsmp.policy import VARIABLES, DynamicalSystem, Policy, lift_planar
 from dsmp.rotations import mean_quaternion
@@ -593,7 +593,7 @@ class _SystemPart(_Part):
     def score_jobs(self) -> list[tuple[int, str, int]]:
         return [(k, mode, f) for k, mode in self.candidates for f in range(len(self.splits))]
 
-    def score(self, job: tuple[int, str, int]) -> list[float] | Exception:
+    def score(self, job: tuple[int, str, int]) -> list[RolloutScore] | Exception:
         """The held-out scores of candidate ``(K, mode)`` on one fold, or the exception its
         fit raised (a round 2 job)."""
         k, mode, f = job

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -74,9 +75,29 @@ def dtw(a: Array, b: Array) -> float:
     return prev[m - 1]
 
 
-def rollout_score(ds: Any, demo: Array, duration: float, velocity: Array | None = None) -> float:
-    """Score of the DS ``ds``'s rollout from ``demo[0]`` against ``demo`` (see above);
-    the rollout runs in the compiled kernel (:func:`dsmp.sim.kernel.heun_rollout`)."""
+@dataclass(frozen=True)
+class RolloutScore:
+    """One held-out rollout's score (module doc), kept in its parts: ``path`` the DTW term,
+    ``time`` ``|ln(T / T_demo)|`` (0 when it did not arrive), ``velocity`` the field's
+    relative velocity error; ``float()`` of it is the score."""
+
+    path: float
+    time: float
+    velocity: float
+    arrived: bool
+
+    def __float__(self) -> float:
+        if not math.isfinite(self.path):
+            return math.inf
+        total = self.path + VELOCITY_WEIGHT * self.velocity
+        return total + (TIME_WEIGHT * self.time if self.arrived else 1.0)
+
+
+def rollout_score(ds: Any, demo: Array, duration: float,
+                  velocity: Array | None = None) -> RolloutScore:
+    """Score of the DS ``ds``'s rollout from ``demo[0]`` against ``demo`` (see above),
+    in its parts; the rollout runs in the compiled kernel
+    (:func:`dsmp.sim.kernel.heun_rollout`)."""
     from dsmp.sim.kernel import heun_rollout, pack_ds
 
     attractor = np.asarray(ds.attractor, float)
@@ -86,22 +107,21 @@ def rollout_score(ds: Any, demo: Array, duration: float, velocity: Array | None 
     start = float(np.linalg.norm(x0 - attractor))
     states, n, finite = heun_rollout(x0, attractor, dt, steps, 0.01 * start, *pack_ds(ds))
     if not finite:
-        return math.inf
+        return RolloutScore(math.inf, 0.0, 0.0, False)
     path = states[:n]
     arrived = float(np.linalg.norm(path[-1] - attractor)) <= 0.01 * start
     length = float(np.linalg.norm(np.diff(demo, axis=0), axis=1).sum())
     scale = length if length > 0 else max(start, 1e-12)
-    score = dtw(np.ascontiguousarray(resample(path, N_POINTS)),
-                np.ascontiguousarray(resample(demo, N_POINTS))) / (N_POINTS * scale)
+    distance = dtw(np.ascontiguousarray(resample(path, N_POINTS)),
+                   np.ascontiguousarray(resample(demo, N_POINTS))) / (N_POINTS * scale)
+    error = 0.0
     if velocity is not None and len(velocity):
         predicted = ds.velocity_batch(demo)
         speed = float(np.mean(np.linalg.norm(velocity, axis=1)))
         if speed > 0:
-            score += VELOCITY_WEIGHT * float(
-                np.mean(np.linalg.norm(predicted - velocity, axis=1))) / speed
-    if not arrived:
-        return score + 1.0
-    return score + TIME_WEIGHT * abs(math.log(max((n - 1) * dt, dt) / duration))
+            error = float(np.mean(np.linalg.norm(predicted - velocity, axis=1))) / speed
+    late = abs(math.log(max((n - 1) * dt, dt) / duration)) if arrived else 0.0
+    return RolloutScore(distance, late, error, arrived)
 
 
 def folds(n_demos: int) -> list[tuple[list[int], list[int]]]:
@@ -115,7 +135,8 @@ def folds(n_demos: int) -> list[tuple[list[int], list[int]]]:
 
 def select(candidates: Sequence[tuple[int, str]], n_demos: int,
            fit: Callable[[list[int], int, str], Any],
-           score: Callable[[Any, int], float]) -> tuple[tuple[int, str], list[dict[str, Any]]]:
+           score: Callable[[Any, int], float | RolloutScore]
+           ) -> tuple[tuple[int, str], list[dict[str, Any]]]:
     """The candidate ``(K, mode)`` with the lowest mean held-out score, and every score.
 
     ``fit(train_demos, K, mode)`` returns a model or raises (the candidate is then out);
@@ -123,7 +144,7 @@ def select(candidates: Sequence[tuple[int, str]], n_demos: int,
     """
     splits = folds(n_demos)
 
-    def evaluate(k: int, mode: str, fold: int) -> list[float] | Exception:
+    def evaluate(k: int, mode: str, fold: int) -> list[float | RolloutScore] | Exception:
         train, test = splits[fold]
         try:
             model = fit(train, k, mode)
@@ -135,7 +156,7 @@ def select(candidates: Sequence[tuple[int, str]], n_demos: int,
 
 
 def tally(candidates: Sequence[tuple[int, str]], n_folds: int,
-          evaluate: Callable[[int, str, int], list[float] | Exception]
+          evaluate: Callable[[int, str, int], Sequence[float | RolloutScore] | Exception]
           ) -> tuple[tuple[int, str], list[dict[str, Any]]]:
     """:func:`select` from the folds' results: ``evaluate(K, mode, fold)`` gives the scores of
     that fold's left-out demonstrations, or the exception that fitting raised (the candidate
@@ -144,7 +165,7 @@ def tally(candidates: Sequence[tuple[int, str]], n_folds: int,
     earlier candidate)."""
     record = []
     for k, mode in candidates:
-        scores: list[float] = []
+        scores: list[float | RolloutScore] = []
         for fold in range(n_folds):
             result = evaluate(k, mode, fold)
             if isinstance(result, Exception):
@@ -153,9 +174,15 @@ def tally(candidates: Sequence[tuple[int, str]], n_folds: int,
                 break
             scores += result
         else:
-            value = float(np.mean(scores)) if scores else math.inf
-            record.append({"components": k, "stability": mode,
-                           "score": value if math.isfinite(value) else None})
+            value = float(np.mean([float(x) for x in scores])) if scores else math.inf
+            entry: dict[str, Any] = {"components": k, "stability": mode,
+                                     "score": value if math.isfinite(value) else None}
+            parts = [x for x in scores if isinstance(x, RolloutScore)]
+            if parts and len(parts) == len(scores) and entry["score"] is not None:
+                # the score's terms, each a mean over the left-out demonstrations
+                entry["parts"] = {name: float(np.mean([getattr(x, name) for x in parts]))
+                                  for name in ("path", "time", "velocity", "arrived")}
+            record.append(entry)
     valid = [r for r in record if r.get("score") is not None]
     if not valid:
         raise ValueError("no candidate model could be fitted and rolled out")
