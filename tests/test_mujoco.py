@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from conftest import ROOT, run_cli
 
 from dsmp.formats.rollout import read_rollout
 from dsmp.robots import load_robot
+from dsmp.rotations import Array
 from dsmp.sim.kinematics import ArmKinematics
 
 pytest.importorskip("mujoco")
@@ -315,26 +317,100 @@ def test_a_damaged_simulated_rollout_is_one_error(pushed, tmp_path, capsys,
     assert not out.exists()
 
 
-def test_a_push_moves_the_hand_about_as_far_as_the_kinematic_push(sample_files) -> None:
-    """The impulse's size: the hand deviates from its unpushed path by about the kinematic
-    push's displacement (the servo's critically damped response peaks at ``d``)."""
+def _task_start(robot: str, model: Path) -> tuple[Any, ...]:
+    """The sample task on ``robot``: policy, kinematics, start configuration and target."""
     from dsmp.formats.model import read_model
     from dsmp.sim import reproduce as rp
-    from dsmp.sim.loop import LoopOptions
-    from dsmp.sim.scenario import Push, Scenario
-    from dsmp.sim.simulators import run
 
-    policy = read_model(sample_files["katana_brick"]["model"])
-    kin, _ = rp.load_kinematics("ur5", None)
+    policy = read_model(model)
+    kin, _ = rp.load_kinematics(robot, None)
     tp, tq, q_target = rp.place_target(kin, policy, 0)
     start = rp.to_world(tp, tq, *rp.relative_start(policy))
     q0 = rp.check_reachable(kin, *start, "the start", rp.search_rng(0, rp.POSE_SEARCH),
                             q_target)
+    return policy, kin, q0, tp, tq
+
+
+def _pushed(robot: str, model: Path, push: Any) -> tuple[dict[str, np.ndarray], Any, Any]:
+    """The unpushed and the pushed rollout (2 s, never converging) on the simulated arm."""
+    from dsmp.sim.loop import LoopOptions
+    from dsmp.sim.scenario import Scenario
+    from dsmp.sim.simulators import run
+
+    policy, kin, q0, tp, tq = _task_start(robot, model)
     options = LoopOptions(duration=2.0, simulator="mujoco", position_tolerance=1e-9)
-    plain = run(policy, kin, q0, tp, tq, options, None).arrays()["ee_position"]
-    pushed = run(policy, kin, q0, tp, tq, options,
-                 Scenario("push", events=(Push(0.8, (0.0, 0.03, 0.0)),))).arrays()
-    n = min(len(plain), len(pushed["ee_position"]))
-    deviation = np.linalg.norm(pushed["ee_position"][:n] - plain[:n], axis=1)
-    assert 0.02 < deviation.max() < 0.045, deviation.max()
-    assert np.all(deviation[pushed["time"][:n] < 0.8] == 0)
+    plain = run(policy, kin, q0, tp, tq, options, None).arrays()
+    return plain, run(policy, kin, q0, tp, tq, options, Scenario("push", events=(push,))), kin
+
+
+def _motion(arrays: dict[str, np.ndarray], t0: float, t1: float) -> tuple[Array, Array]:
+    """The hand's displacement and rotation vector (world) from ``t0`` to ``t1``."""
+    from dsmp.rotations import quat_conjugate, quat_multiply, quat_to_rotvec
+
+    i0, i1 = (int(np.argmin(np.abs(arrays["time"] - t))) for t in (t0, t1))
+    rel = quat_multiply(arrays["ee_quaternion"][i1], quat_conjugate(arrays["ee_quaternion"][i0]))
+    return (arrays["ee_position"][i1] - arrays["ee_position"][i0],
+            quat_to_rotvec(rel if rel[0] >= 0 else -rel))
+
+
+@pytest.mark.parametrize("robot", ["ur5", "panda"])
+def test_a_push_moves_and_turns_the_hand_as_the_kinematic_push(sample_files, robot) -> None:
+    """A displacement push on the simulated arm ends with the hand where the kinematic push
+    puts it: a 3 cm push moves it 3 cm and does not turn it; a pure 0.2 rad turn turns it
+    0.2 rad about the asked axis and leaves its point in place, and afterwards (the servo and
+    the DS taking it back) moves it from its unpushed path much less than the 3 cm push."""
+    from dsmp.sim.mujoco_sim import PhysicsSettings
+    from dsmp.sim.scenario import Push
+
+    model = sample_files["katana_brick"]["model"]
+    span = PhysicsSettings().push_duration
+    deviation = {}
+    for name, d, r in (("move", (0.0, 0.03, 0.0), (0.0, 0.0, 0.0)),
+                       ("turn", (0.0, 0.0, 0.0), (0.0, 0.0, 0.2))):
+        plain, rollout, _ = _pushed(robot, model, Push(0.8, d, r))
+        arrays = rollout.arrays()
+        moved, turned = _motion(arrays, 0.8, 0.8 + span)
+        np.testing.assert_allclose(moved, d, atol=1e-3, err_msg=name)
+        np.testing.assert_allclose(turned, r, atol=0.01, err_msg=name)
+        n = min(len(plain["time"]), len(arrays["time"]))
+        off = np.linalg.norm(arrays["ee_position"][:n] - plain["ee_position"][:n], axis=1)
+        assert np.all(off[arrays["time"][:n] < 0.8] == 0)
+        deviation[name] = off.max()
+        (record,) = rollout.simulator["perturbations"]
+        assert record["given_as"] == "displacement" and np.linalg.norm(
+            record["impulse_Ns"] + record["angular_impulse_Nms"]) > 0.1
+    # the 3 cm push: the hand about 3 cm off its path (held while the path goes on, then
+    # the servo gives back); the turn: a fraction of it
+    assert 0.025 < deviation["move"] < 0.05, deviation
+    assert deviation["turn"] < 0.6 * deviation["move"], deviation
+
+
+def test_a_push_given_as_an_impulse_is_applied_as_is(sample_files, tmp_path, capsys) -> None:
+    """``impulse_Ns`` / ``angular_impulse_Nms``: the wrench applied integrates to the impulse
+    given (world axes, at the end-effector point) and sets the hand moving along it; the
+    kinematic loop refuses it with one error line naming the scenario and the fix."""
+    from dsmp.sim.mujoco_sim import PhysicsSettings
+    from dsmp.sim.scenario import Push
+
+    impulse, angular = (0.0, 20.0, 0.0), (0.0, 0.0, 0.5)
+    push = Push(0.8, impulse_Ns=impulse, angular_impulse_Nms=angular)
+    plain, rollout, _ = _pushed("ur5", sample_files["katana_brick"]["model"], push)
+    (record,) = rollout.simulator["perturbations"]
+    assert record["given_as"] == "impulse"
+    assert record["impulse_Ns"] == list(impulse) and record["angular_impulse_Nms"] == list(angular)
+    arrays = rollout.arrays()
+    dt = float(arrays["time"][1] - arrays["time"][0])
+    applied = rollout.extra["external_force"].sum(axis=0) * dt
+    np.testing.assert_allclose(applied, impulse + angular, rtol=1e-9, atol=1e-9)
+    pulse = PhysicsSettings().pulse
+    kick = _motion(arrays, 0.8, 0.8 + pulse)[0] - _motion(plain, 0.8, 0.8 + pulse)[0]
+    assert kick[1] > 0.003 and abs(kick[1]) > 2 * max(abs(kick[0]), abs(kick[2])), kick
+    scenario = tmp_path / "impulse.toml"
+    scenario.write_text('[[event]]\ntype = "push"\ntime = 0.5\nimpulse_Ns = [0, 20, 0]\n')
+    out = tmp_path / "rollout.h5"
+    code = run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "ur5",
+                    "--target-pose", "auto", "--scenario", scenario, "-o", out])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0 and len(err) == 1 and err[0].startswith("error:"), err
+    assert "impulse.toml" in err[0] and "--simulator mujoco" in err[0], err[0]
+    assert not out.exists()

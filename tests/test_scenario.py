@@ -149,6 +149,33 @@ delta = -0.1
         push.time = 2.0  # type: ignore[misc]
 
 
+def test_an_impulse_push_is_read_recorded_and_refused_by_the_kinematic_loop(
+        tmp_path: Path) -> None:
+    """``impulse_Ns`` / ``angular_impulse_Nms``: an impulse push (the other field zeros), its
+    record and TOML carry only the fields given, the schema accepts it, and only the simulated
+    arm takes it (one error naming the file and the fix)."""
+    text = PUSH + "impulse_Ns = [0, 12.5, 0]\n"
+    path = write(tmp_path, text, "impulse.toml")
+    s = load_scenario(path)
+    (push,) = s.events
+    assert push.is_impulse and push.impulse() == ((0.0, 12.5, 0.0), (0.0, 0.0, 0.0))
+    assert push.to_dict() == {"type": "push", "time": 0.8, "impulse_Ns": [0.0, 12.5, 0.0]}
+    assert VALIDATOR.is_valid(tomllib.loads(text))
+    assert load_scenario(write(tmp_path, s.to_toml(), "again.toml")).events == s.events
+    assert scenario_from_dict(s.to_dict()).events == s.events
+    s.check_simulator("mujoco")
+    with pytest.raises(DsmpError) as info:
+        s.check_simulator("kinematic")
+    assert info.value.path == str(path) and "--simulator mujoco" in info.value.message
+    assert "displacement / rotation" in info.value.message
+    # a displacement push's record is what it always was, and the kinematic loop takes it
+    plain = Push(1.0, (0.0, 0.01, 0.0))
+    assert not plain.is_impulse
+    assert plain.to_dict() == {"type": "push", "time": 1.0, "displacement": [0.0, 0.01, 0.0],
+                               "rotation": [0.0, 0.0, 0.0]}
+    Scenario("p", events=(plain,)).check_simulator("kinematic")
+
+
 def test_events_sorted_by_time_stably() -> None:
     a, b, c = Hold(1.0, 0.5), Push(1.0, (0.01, 0, 0)), TargetShift(0.5, (0.02, 0, 0))
     d = JointPush(1.0, 0, 0.1)
@@ -414,6 +441,14 @@ BAD = [
     ("obstacle-in-mm", '[[event]]\ntype = "obstacle"\ntime = 0\nposition = [0.5, 0, 0]\n'
                        'size = [100, 100, 20]\n', ["'size'", "give metres"], True),
     ("description-not-string", "description = [1]\n", ["'description' must be a string"], True),
+    ("push-displacement-and-impulse", PUSH + "rotation = [0, 0, 0.1]\n"
+                                             "angular_impulse_Nms = [0, 0, 1]\n",
+     ["gives both 'rotation' and 'angular_impulse_Nms'", "split it into two push events"],
+     True),
+    ("impulse-unit-mistake", PUSH + "impulse_Ns = [0, 0, 2000]\n",
+     ["'impulse_Ns' has a norm of 2000 N s", "give N s"], True),
+    ("impulse-short", PUSH + "angular_impulse_Nms = [0, 1]\n",
+     ["'angular_impulse_Nms' has 2 numbers; give 3, [x, y, z] in N m s"], True),
 ]
 
 

@@ -296,6 +296,8 @@ def _reproduce(model: Model, o: dict[str, Any]) -> Rollout | Sweep:
     from dsmp.sim.simulators import check as check_simulator
 
     check_simulator(options)
+    if loaded is not None:  # an impulse push needs the simulated arm
+        loaded.check_simulator(options.simulator)
     attrs = {
         "robot": robot, "ee_frame": frame, "dt": dt, "ik": o["ik"], "coupling": o["coupling"],
         "qp_solver": qp_solver, "motor_lag": o["motor_lag"], "position_only": position_only,

@@ -34,17 +34,21 @@ diagonal at the middle of the ranges, armature included; ``omega`` = :data:`SERV
 ``zeta`` = 1; ``D`` the joints' viscous damping, compensated at the commanded speed); the
 compensation terms are evaluated at the control rate.
 
-**Perturbations become physical.**  A ``push`` of displacement ``d`` and rotation ``r`` is the
-impulse ``[J; J_r] = Lambda(q) [d; r] / T`` (``Lambda = (J M^-1 J^T)^-1`` the hand's
-operational-space inertia, ``T`` = :data:`PUSH_TIME` ``= 1 / (e omega)``: the impulse that
-starts the hand at the speed ``d / T`` from which the critically damped servo's response
-``x(t) = v_0 t exp(-omega t)`` peaks at ``d``, so the hand is pushed about as far as the
-kinematic push moves it), delivered on the end-effector body at its origin as a constant force
-over :data:`PULSE` s; a ``joint_push`` of ``delta`` is the torque impulse ``m_jj delta / T`` on
-that joint over the same pulse; a ``hold`` activates one equality
-constraint per joint (a contact-free constraint holding every joint where it was) for its
-duration; an ``obstacle`` is a box the arm collides with from its time on (its contact
-forces recorded).  Target events and sensor noise act as in the kinematic loop.
+**Perturbations become physical.**  A ``push`` of displacement ``d`` and rotation ``r`` is
+done by an external hand (:class:`HandGuide`): a wrench on the end effector (a force at its
+point, a torque about it) that takes the hand from its pose at the push to the displaced pose
+along a minimum-jerk path over :data:`PUSH_DURATION` s, cancelling the arm's own forces (the
+servo resisting, gravity, damping) and tracking the path at :data:`PUSH_OMEGA`, then lets go at
+rest: the kinematic push, done by a force (its impulse, the wrench's integral, is recorded).
+(An impulse sized for a linear, decoupled servo misses: the servo's torques saturate and
+its joints are coupled through ``M``; README.md has the figures.)  A ``push`` given as ``impulse_Ns`` / ``angular_impulse_Nms`` is that
+impulse, as is: a constant wrench at the end-effector point over :data:`PULSE` s.  A
+``joint_push`` of ``delta`` is the torque impulse ``m_jj delta / T`` on that joint over the same
+pulse (``T`` = :data:`PUSH_TIME` ``= 1 / (e omega)``: the critically damped servo's response to
+the joint speed ``delta / T``, ``v_0 t exp(-omega t)``, peaks at ``delta``); a ``hold``
+activates one equality constraint per joint (a contact-free constraint holding every joint
+where it was) for its duration; an ``obstacle`` is a box the arm collides with from its time on
+(its contact forces recorded).  Target events and sensor noise act as in the kinematic loop.
 """
 
 from __future__ import annotations
@@ -73,10 +77,12 @@ DEFAULT_EFFORT = 50.0  # N m (N): torque limit where the URDF has no positive ef
 SERVO_OMEGA = 20.0  # rad/s: the joint servo's natural frequency
 SERVO_ZETA = 1.0  # its damping ratio
 TRACKING_BOUND = 0.1  # rad (m): |q_r - q| at most this (anti-windup)
-# s: a push of d gives the hand the speed d / PUSH_TIME = d e omega, from which the
-# critically damped servo's response peaks at d (x(t) = v0 t exp(-omega t), at t = 1/omega)
+# s: a joint push of delta gives the joint the speed delta / PUSH_TIME = delta e omega, from
+# which the critically damped servo's response peaks at delta (v0 t exp(-omega t), t = 1/omega)
 PUSH_TIME = 1.0 / (math.e * SERVO_OMEGA)
 PULSE = 0.02  # s: an impulse is a constant force over this long
+PUSH_DURATION = 0.1  # s: a displacement push moves the hand along its path over this long
+PUSH_OMEGA = 100.0  # rad/s: the pushing hand's stiffness about that path (5 x the servo's)
 TIMESTEP = 0.0005  # s: the physics step
 LIMIT_MARGIN = 0.02  # rad: the reference keeps this far inside the URDF limits (m: / 10)
 STOP_TIME = 0.004  # s: time constant of the joint stops (8 physics steps, critically damped)
@@ -118,6 +124,8 @@ class PhysicsSettings:
     tracking_bound: float = TRACKING_BOUND
     push_time: float = PUSH_TIME
     pulse: float = PULSE
+    push_duration: float = PUSH_DURATION
+    push_omega: float = PUSH_OMEGA
     default_link_mass: float = DEFAULT_LINK_MASS
     default_link_radius: float = DEFAULT_LINK_RADIUS
     default_damping: float = DEFAULT_DAMPING
@@ -434,10 +442,13 @@ class ArmPhysics:
             self.map.actuator[iv] = mujoco.mj_name2id(m, obj.mjOBJ_ACTUATOR, f"servo_{name}")
             self.map.equality[iv] = mujoco.mj_name2id(m, obj.mjOBJ_EQUALITY, f"hold_{name}")
         body = mujoco.mj_name2id(m, obj.mjOBJ_BODY, robot.ee_frame)
-        if body < 0:  # a frame that is no link: the body of the last joint moving it
-            parent = robot.model.frames[robot.ee_frame_id].parentJoint
+        self.ee_offset = np.zeros(3)  # the end-effector point in the body's frame
+        if body < 0:  # a frame that is no link: the body of the last joint moving it, whose
+            # frame is the joint's (URDF: the joint's child link), the frame placed in it
+            frame = robot.model.frames[robot.ee_frame_id]
             body = int(m.jnt_bodyid[mujoco.mj_name2id(m, obj.mjOBJ_JOINT,
-                                                       robot.model.names[parent])])
+                                                       robot.model.names[frame.parentJoint])])
+            self.ee_offset = np.array(frame.placement.translation, float)
         self.ee_body = body
         self.obstacle_geoms = [mujoco.mj_name2id(m, obj.mjOBJ_GEOM, f"obstacle_{i}")
                                for i in range(len(obstacles))]
@@ -529,29 +540,58 @@ class ArmPhysics:
 
     # -- one control period ----------------------------------------------------------------
     def step(self, error: Array, v_ref: Array, duration: float, wrench: Array | None,
-             joint_torque: Array | None) -> None:
+             joint_torque: Array | None, guides: list[HandGuide] | None = None) -> None:
         """Run the physics for ``duration`` s with the servo reference ``q + error``
         (``error`` per velocity coordinate: the reference at the middle of the period
         minus the measured joints) and ``v_ref``, the compensation
         ``g + C q_dot`` of now, an applied end-effector ``wrench`` ``[F; tau]`` (world, at
-        the end-effector body's origin) and joint torques."""
+        the end-effector point: a force there and a torque about it), joint torques, and
+        the wrenches of the ``guides`` (displacement pushes), recomputed at every physics
+        step."""
         m, d, mp = self.model, self.data, self.map
         # the model's torques at the commanded speed: gravity, Coriolis and the joints'
         # viscous friction (the servo then only corrects the error)
         bias = d.qfrc_bias[mp.dof] + m.dof_damping[mp.dof] * v_ref
         d.ctrl[mp.actuator] = (d.qpos[mp.qpos] + error
                                + (self.kd * v_ref + bias) / self.kp)
-        d.xfrc_applied[:] = 0.0
         d.qfrc_applied[:] = 0.0
-        if wrench is not None:
-            offset = d.xpos[self.ee_body] - d.xipos[self.ee_body]
-            d.xfrc_applied[self.ee_body, :3] = wrench[:3]
-            d.xfrc_applied[self.ee_body, 3:] = wrench[3:] + np.cross(offset, wrench[:3])
         if joint_torque is not None:
             d.qfrc_applied[mp.dof] = joint_torque
         n = max(1, round(duration / m.opt.timestep))
-        self.mujoco.mj_step(m, d, nstep=n)
+        if not guides:
+            self.apply_wrench(wrench)
+            self.mujoco.mj_step(m, d, nstep=n)
+        else:
+            for _ in range(n):
+                total = np.zeros(6) if wrench is None else np.array(wrench, float)
+                for guide in guides:
+                    total = total + guide.wrench(self, float(d.time))
+                self.apply_wrench(total)
+                self.mujoco.mj_step(m, d)
         self.check_finite()
+
+    def ee_point(self) -> Array:
+        """The end-effector point (world): where the Jacobian and a push's wrench are."""
+        d, b = self.data, self.ee_body
+        return d.xpos[b] + d.xmat[b].reshape(3, 3) @ self.ee_offset
+
+    def apply_wrench(self, wrench: Array | None) -> None:
+        """``xfrc_applied`` (a force at the body's centre of mass and a torque) equal to the
+        wrench ``[F; tau]`` at the end-effector point ``p``: ``tau + (p - c) x F``."""
+        d = self.data
+        d.xfrc_applied[:] = 0.0
+        if wrench is None:
+            return
+        offset = self.ee_point() - d.xipos[self.ee_body]
+        d.xfrc_applied[self.ee_body, :3] = wrench[:3]
+        d.xfrc_applied[self.ee_body, 3:] = wrench[3:] + np.cross(offset, wrench[:3])
+
+    def arm_forces(self) -> Array:
+        """The arm's own generalised forces of the last step (nv,): servo, passive (damping),
+        constraints (stops, hold, contacts) minus gravity and Coriolis."""
+        d, dof = self.data, self.map.dof
+        return (d.qfrc_actuator[dof] + d.qfrc_passive[dof] + d.qfrc_constraint[dof]
+                - d.qfrc_bias[dof])
 
     def check_finite(self) -> None:
         """Refuse a diverged simulation: MuJoCo resets the state when an acceleration, a
@@ -636,25 +676,86 @@ def physics_for(robot: Any, settings: PhysicsSettings,
 # The reproduction loop on the simulated arm
 # ---------------------------------------------------------------------------------------------
 
+def min_jerk(tau: float) -> tuple[float, float, float]:
+    """``s, ds/dtau, d2s/dtau2`` of ``s = 10 tau^3 - 15 tau^4 + 6 tau^5`` (tau clipped to
+    [0, 1]): from 0 to 1 at rest at both ends."""
+    t = min(max(tau, 0.0), 1.0)
+    return (t ** 3 * (10.0 - 15.0 * t + 6.0 * t * t), 30.0 * t * t * (1.0 - t) ** 2,
+            60.0 * t * (1.0 - t) * (1.0 - 2.0 * t))
+
+
+class HandGuide:
+    r"""A displacement push on the simulated arm: an external hand takes the end effector
+    from its pose at the push, ``(p_0, R_0)``, to ``(p_0 + d, exp(r) R_0)`` along
+    ``s(t)`` (:func:`min_jerk` over ``P`` = ``push_duration``) and lets go at rest there:
+    the kinematic push, done by a force.  Its wrench (world, at the end-effector point) is
+
+    .. math:: F = \Lambda\,(\ddot s\,[d; r] + \omega_p^2 e + 2\omega_p (\dot s [d; r]
+              - J \dot q) - J M^{-1} f_{arm})
+
+    with ``e`` the pose error about the path (position; rotation vector of
+    ``R_s R^T``), ``omega_p`` = ``push_omega`` and ``f_arm`` the arm's own forces
+    (:meth:`ArmPhysics.arm_forces`: the servo resisting, gravity, damping, the stops),
+    cancelled, so the hand follows the path whatever the servo does (saturated or not)."""
+
+    def __init__(self, kin: Any, q: Array, displacement: Array, rotation: Array,
+                 start: float, settings: PhysicsSettings) -> None:
+        self.kin = kin
+        self.p0, self.quat0, _ = kin.pose_and_jacobian(q)
+        self.twist = np.concatenate([np.asarray(displacement, float),
+                                     np.asarray(rotation, float)])
+        self.start, self.duration, self.omega = start, settings.push_duration, \
+            settings.push_omega
+        self.impulse = np.zeros(6)  # the integral of the wrench (N s, N m s)
+        self.last = np.zeros(6)
+
+    @property
+    def end(self) -> float:
+        return self.start + self.duration
+
+    def wrench(self, physics: ArmPhysics, t: float) -> Array:
+        """The wrench at time ``t`` (zero outside the push), accumulated into ``impulse``."""
+        from dsmp.rotations import quat_conjugate, quat_multiply, quat_to_rotvec, rotvec_to_quat
+
+        if not self.start <= t < self.end:
+            self.last = np.zeros(6)
+            return self.last
+        s, ds, dds = min_jerk((t - self.start) / self.duration)
+        kin = self.kin
+        q = physics.configuration()
+        p, quat, jac = kin.pose_and_jacobian(q)
+        d, r = self.twist[:3], self.twist[3:]
+        want = quat_multiply(rotvec_to_quat(s * r), self.quat0)
+        rel = quat_multiply(want, quat_conjugate(quat))
+        error = np.concatenate([self.p0 + s * d - p,
+                                quat_to_rotvec(rel if rel[0] >= 0 else -rel)])
+        velocity = jac @ physics.velocity()
+        w = self.omega
+        accel = (dds / self.duration ** 2) * self.twist + w * w * error \
+            + 2.0 * w * ((ds / self.duration) * self.twist - velocity)
+        mass = physics.mass_matrix()
+        inverse = jac @ np.linalg.solve(mass, jac.T)
+        drift = jac @ np.linalg.solve(mass, physics.arm_forces())
+        self.last = np.linalg.pinv(inverse, rcond=1e-6) @ (accel - drift)
+        self.impulse = self.impulse + self.last * physics.model.opt.timestep
+        return self.last
+
+
 def _event_wrench(event: Any, physics: ArmPhysics, kin: Any, q: Array,
                   settings: PhysicsSettings) -> tuple[Array | None, Array | None,
                                                       dict[str, Any]]:
-    """The constant end-effector wrench (world, N and N m) or joint torques (nv,) of a
-    ``push`` / ``joint_push`` over the pulse, and its record (impulse in N s, N m s)."""
+    """The constant end-effector wrench (world, N and N m, at the end-effector point) of an
+    impulse ``push``, or the joint torques (nv,) of a ``joint_push``, over the pulse, and its
+    record (impulse in N s, N m s).  (A displacement push is a :class:`HandGuide`.)"""
     kind = type(event).__name__
-    mass = physics.mass_matrix()
     if kind == "Push":
-        _, _, jac = kin.pose_and_jacobian(q)
-        twist = np.concatenate([np.asarray(event.displacement, float),
-                                np.asarray(event.rotation, float)]) / settings.push_time
-        # Lambda = (J M^-1 J^T)^-1, pseudo-inverted (an arm of fewer than 6 joints)
-        inverse = jac @ np.linalg.solve(mass, jac.T)
-        impulse = np.linalg.pinv(inverse, rcond=1e-6) @ twist
-        wrench = impulse / settings.pulse
-        return wrench, None, {"type": "push", "time": event.time,
-                              "impulse_Ns": [float(v) for v in impulse[:3]],
-                              "angular_impulse_Nms": [float(v) for v in impulse[3:]],
-                              "pulse_s": settings.pulse}
+        linear, angular = event.impulse()
+        impulse = np.concatenate([np.asarray(linear, float), np.asarray(angular, float)])
+        return impulse / settings.pulse, None, {
+            "type": "push", "time": event.time, "given_as": "impulse",
+            "impulse_Ns": [float(v) for v in impulse[:3]],
+            "angular_impulse_Nms": [float(v) for v in impulse[3:]], "pulse_s": settings.pulse}
+    mass = physics.mass_matrix()
     index = kin.joint_velocity_index(event.joint_index(list(kin.joint_names)))
     impulse = float(mass[index, index]) * float(event.delta) / settings.push_time
     torque = np.zeros(kin.nv)
@@ -743,10 +844,13 @@ def run_mujoco(policy: Any, kin: Any, q0: Array, target_position: Array,
         from dsmp.sim.scenario import EventClock
 
         clock = EventClock(scenario)
-        pulses = any(type(e).__name__ in ("Push", "JointPush") for e in scenario.events)
-        last_event_end = scenario.end_time + (settings.pulse if pulses else 0.0)
+        last_event_end = max([scenario.end_time] + [
+            e.time + (settings.push_duration if type(e).__name__ == "Push"
+                      and not e.is_impulse else settings.pulse)
+            for e in scenario.events if type(e).__name__ in ("Push", "JointPush")])
     fired: set[int] = set()
     pulses_on: list[tuple[float, Array | None, Array | None]] = []  # (end, wrench, torque)
+    guides: list[tuple[HandGuide, dict[str, Any]]] = []  # displacement pushes, their records
     realised: list[dict[str, Any]] = []
     was_holding = False
     started_run = time.perf_counter()
@@ -765,7 +869,14 @@ def run_mujoco(policy: Any, kin: Any, q0: Array, target_position: Array,
                 fired.add(id(event))
                 fired_now = True
                 kind = type(event).__name__
-                if kind in ("Push", "JointPush"):
+                if kind == "Push" and not event.is_impulse:
+                    guide = HandGuide(kin, q, np.asarray(event.displacement, float),
+                                      np.asarray(event.rotation, float), t, settings)
+                    record = {"applied_at": t, "type": "push", "time": event.time,
+                              "given_as": "displacement", "duration_s": guide.duration}
+                    guides.append((guide, record))
+                    realised.append(record)
+                elif kind in ("Push", "JointPush"):
                     wrench, torque, record = _event_wrench(event, physics, kin, q, settings)
                     pulses_on.append((t + settings.pulse - 1e-12, wrench, torque))
                     realised.append({"applied_at": t, **record})
@@ -788,6 +899,11 @@ def run_mujoco(policy: Any, kin: Any, q0: Array, target_position: Array,
             physics.hold(holding)
             was_holding = holding
         pulses_on = [p for p in pulses_on if p[0] >= t]
+        for guide, record in [g for g in guides if g[0].end < t]:  # done: its impulse
+            record["impulse_Ns"] = [float(v) for v in guide.impulse[:3]]
+            record["angular_impulse_Nms"] = [float(v) for v in guide.impulse[3:]]
+        guides = [g for g in guides if g[0].end >= t]
+        pushing = [g[0] for g in guides]
         wrench = np.zeros(6) if pulses_on else None
         joint_torque = np.zeros(kin.nv) if pulses_on else None
         for _, w, tau in pulses_on:
@@ -829,7 +945,10 @@ def run_mujoco(policy: Any, kin: Any, q0: Array, target_position: Array,
                    command, ok, solve_time, kin.joints.violations(theta))
         extra["q_command"].append(q_ref.copy())
         extra["v_command"].append(v_cmd.copy())
-        extra["external_force"].append(wrench.copy() if wrench is not None else np.zeros(6))
+        applied = np.zeros(6) if wrench is None else wrench.copy()
+        for guide in pushing:
+            applied = applied + guide.last
+        extra["external_force"].append(applied)
         reached = (math.sqrt(float(true_x @ true_x)) <= options.position_tolerance
                    and (ori_ds is None or math.sqrt(float(true_r @ true_r))
                         <= options.orientation_tolerance))
@@ -838,14 +957,14 @@ def run_mujoco(policy: Any, kin: Any, q0: Array, target_position: Array,
         stop = (out.converged_time is not None
                 and t >= out.converged_time + options.settle - 1e-12)
         recovery.observe(t, q, (tp, tq), true_x, true_r, command,
-                         holding or fired_now or bool(pulses_on))
+                         holding or fired_now or bool(pulses_on) or bool(pushing))
         if stop or step == steps:
             extra["torque"].append(physics.torque())
             extra["contact_force"].append(physics.contact_force())
             break
         error = kin.difference(q, q_mid)
         bound = settings.tracking_bound
-        physics.step(np.clip(error, -bound, bound), v_cmd, dt, wrench, joint_torque)
+        physics.step(np.clip(error, -bound, bound), v_cmd, dt, wrench, joint_torque, pushing)
         extra["torque"].append(physics.torque())
         extra["contact_force"].append(physics.contact_force())
         # anti-windup: the next reference within the bound of where the joints are
@@ -857,6 +976,9 @@ def run_mujoco(policy: Any, kin: Any, q0: Array, target_position: Array,
         if target_v.any() or target_w.any():
             tp = tp + target_v * dt
             tq = quat_normalize(quat_multiply(rotvec_to_quat(target_w * dt), tq))
+    for guide, record in guides:  # a push still on at the end of the rollout
+        record["impulse_Ns"] = [float(v) for v in guide.impulse[:3]]
+        record["angular_impulse_Nms"] = [float(v) for v in guide.impulse[3:]]
     out.wall_time = time.perf_counter() - started_run
     converged = out.converged_time is not None
     out.outcome, out.outcome_detail = recovery.outcome(converged, out.q[-1], (tp, tq))

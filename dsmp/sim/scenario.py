@@ -18,7 +18,10 @@ is listed; of a pair joined by "and/or" at least one must be given, the other de
 
 =================  =====================================================================
 ``push``           ``displacement`` (m) and/or ``rotation`` (rad) of the end effector; the
-                   arm is released at rest (behind a motor lag, its velocity is zero)
+                   arm is released at rest (behind a motor lag, its velocity is zero).  Or,
+                   instead, ``impulse_Ns`` (N s) and/or ``angular_impulse_Nms`` (N m s):
+                   a physical impulse on the hand (world axes, at the end-effector point),
+                   for the simulated arm only (the kinematic loop refuses it)
 ``joint_push``     ``joint`` (index from 0, or the joint's name), ``delta`` (rad, or m);
                    released at rest likewise
 ``target_shift``   the target jumps: ``displacement`` (m) and/or ``rotation`` (rad)
@@ -90,6 +93,8 @@ MAX_SPEED = 2.0  # m/s
 MAX_ANGULAR_SPEED = 2.0 * math.pi  # rad/s
 MAX_POSITION_STD = 0.1  # m: 10 cm of tracker noise
 MAX_ANGLE_STD = 0.5  # rad: about 29 degrees of tracker noise
+MAX_IMPULSE = 1000.0  # N s: 1 kN for a second (a 3 cm push of a UR5's hand: ~50 N s)
+MAX_ANGULAR_IMPULSE = 100.0  # N m s
 MAX_OBSTACLE_POSITION = 10.0  # m: an obstacle's centre from the origin
 MAX_OBSTACLE_SIZE = 10.0  # m: the norm of its edge lengths (a 4 m x 4 m table is 5.7 m)
 MAX_TIME = 1e6  # s: 'time' and 'duration' (11.6 days; no rollout dsmp records is longer)
@@ -138,12 +143,33 @@ class _IntervalMixin(_EventMixin):
 
 @dataclass(frozen=True)
 class Push(_EventMixin):
-    """Displace and/or rotate the end effector (world frame); applied to the joints."""
+    """Displace and/or rotate the end effector (world frame); applied to the joints.  Or, with
+    ``impulse_Ns`` / ``angular_impulse_Nms`` (world axes, at the end-effector point), a
+    physical impulse on the hand, which only a simulated arm can take (:attr:`is_impulse`)."""
 
     type: ClassVar[str] = "push"
     time: float
     displacement: Vector3 = ZERO3  # m
     rotation: Vector3 = ZERO3  # rad, rotation vector
+    impulse_Ns: Vector3 | None = None  # N s; None: a displacement push
+    angular_impulse_Nms: Vector3 | None = None  # N m s
+
+    @property
+    def is_impulse(self) -> bool:
+        """Whether the push is given as an impulse (the displacement fields are then zero)."""
+        return self.impulse_Ns is not None or self.angular_impulse_Nms is not None
+
+    def impulse(self) -> tuple[Vector3, Vector3]:
+        """``(linear N s, angular N m s)``, zeros for a field not given."""
+        return (self.impulse_Ns or ZERO3, self.angular_impulse_Nms or ZERO3)
+
+    def to_dict(self) -> dict[str, Any]:
+        """As every event's, the impulse fields only when given (a displacement push's record
+        is what it always was) and the displacement fields only when no impulse is."""
+        out = super().to_dict()
+        drop = ("displacement", "rotation") if self.is_impulse else ()
+        drop += tuple(k for k in ("impulse_Ns", "angular_impulse_Nms") if out[k] is None)
+        return {k: v for k, v in out.items() if k not in drop}
 
 
 @dataclass(frozen=True)
@@ -285,6 +311,19 @@ class Scenario:
                 raise DsmpError(f"{label}: unknown joint {e.joint!r}{hint}; the robot's joints "
                                 f"are {known}", self.source or None)
 
+    def check_simulator(self, simulator: str) -> None:
+        """Raise :class:`DsmpError` (naming ``source``) for a push given as an impulse on the
+        kinematic simulator: a massless arm has no response to an impulse (no principled
+        conversion to a displacement without the arm's inertia and servo)."""
+        if simulator == "mujoco":
+            return
+        for e in self.events:
+            if isinstance(e, Push) and e.is_impulse:
+                raise DsmpError(f"push at t = {e.time:g} s is an impulse (impulse_Ns / "
+                                "angular_impulse_Nms): only the simulated arm (--simulator "
+                                "mujoco) has the mass to take one; run with --simulator mujoco, "
+                                "or give the push as displacement / rotation", self.source or None)
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-able, stable key order: ``name, description, source, event`` (the TOML
         document's layout plus ``source``; :func:`scenario_from_dict` reads it back)."""
@@ -387,6 +426,9 @@ _ANGLE = "give radians, not degrees"
 _SPEED = "give m/s, not mm/s or cm/s"
 _ANGULAR_SPEED = "give rad/s, not degrees per second"
 
+_IMPULSE = "give N s, force times duration (100 N for 0.1 s is 10 N s)"
+_ANGULAR_IMPULSE = "give N m s, torque times duration (10 N m for 0.1 s is 1 N m s)"
+
 _TIME = _Field("time", "s", required=True)
 _DURATION = _Field("duration", "s", required=True)
 _DISPLACEMENT = _Field("vector", "m", limit=MAX_DISPLACEMENT, hint=_LENGTH)
@@ -394,8 +436,11 @@ _ROTATION = _Field("vector", "rad", limit=MAX_ROTATION, hint=_ANGLE)
 
 # type -> (field -> spec, fields of which at least one must be given)
 _SPECS: dict[str, tuple[dict[str, _Field], tuple[str, ...]]] = {
-    "push": ({"time": _TIME, "displacement": _DISPLACEMENT, "rotation": _ROTATION},
-             ("displacement", "rotation")),
+    "push": ({"time": _TIME, "displacement": _DISPLACEMENT, "rotation": _ROTATION,
+              "impulse_Ns": _Field("vector", "N s", limit=MAX_IMPULSE, hint=_IMPULSE),
+              "angular_impulse_Nms": _Field("vector", "N m s", limit=MAX_ANGULAR_IMPULSE,
+                                            hint=_ANGULAR_IMPULSE)},
+             ("displacement", "rotation", "impulse_Ns", "angular_impulse_Nms")),
     "joint_push": ({"time": _TIME, "joint": _Field("joint", "", required=True),
                     "delta": _Field("scalar", "rad", required=True, limit=MAX_JOINT_DELTA,
                                     hint="give radians (metres for a prismatic joint), "
@@ -545,6 +590,13 @@ def _parse_event(item: dict[str, Any], number: int, at: str, fail: Any) -> Event
     if one_of and not any(k in item for k in one_of):
         need = " and/or ".join(f"'{k}' ({specs[k].unit})" for k in one_of)
         raise fail(f"{label}: give {need}; as written the event does nothing")
+    if kind == "push":
+        given = [k for k in ("displacement", "rotation") if k in item]
+        impulse = [k for k in ("impulse_Ns", "angular_impulse_Nms") if k in item]
+        if given and impulse:
+            raise fail(f"{label}: gives both '{given[0]}' and '{impulse[0]}'; a push is either "
+                       "a displacement (displacement / rotation, m and rad) or an impulse "
+                       "(impulse_Ns / angular_impulse_Nms): split it into two push events")
     values = {key: _value(item[key], key, spec, label, fail)
               for key, spec in specs.items() if key in item}
     return EVENT_TYPES[kind](**values)

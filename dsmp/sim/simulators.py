@@ -30,6 +30,8 @@ def run(policy: Any, kin: Any, q0: Array, target_position: Array, target_quatern
     """One reproduction from ``q0`` on the chosen simulator (the same arguments and record
     for both)."""
     check(options)
+    if scenario is not None:
+        scenario.check_simulator(options.simulator)
     if options.simulator == "mujoco":
         from dsmp.sim.mujoco_sim import run_mujoco
 

@@ -114,6 +114,10 @@ def scenario_files() -> dict[str, str]:
         "unknown_field.toml": push + "displacement = [0.01, 0.0, 0.0]\nforce = 3.0\n",
         "event_not_table.toml": 'event = ["push"]\n',
         "binary.toml": "\x00\x01\x02 = \xff\n",
+        "push_displacement_and_impulse.toml": push + "displacement = [0.01, 0.0, 0.0]\n"
+                                                     "impulse_Ns = [0.0, 5.0, 0.0]\n",
+        "impulse_in_mNs.toml": push + "impulse_Ns = [0.0, 5000.0, 0.0]\n",
+        "impulse_on_kinematic.toml": push + "impulse_Ns = [0.0, 5.0, 0.0]\n",
     }
 
 
