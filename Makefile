@@ -95,7 +95,7 @@ $(OUT)/%/summary.txt: $(OUT)/%/dataset.h5 $(OUT)/%/model.h5 $(OUT)/%/region.json
 	mv $@.tmp $@
 
 # one reproduction on a simulated arm (MuJoCo, the sim extra): the KATANA task on a UR5, its
-# target placed in the UR5's workspace, pushed; each push is an impulse on the hand
+# target placed in the UR5's workspace, pushed; each push is a force on the hand
 # (dsmp/sim/mujoco_sim.py), the rollout records the joint torques and the contact forces
 $(MUJOCO_DEMO)/rollout.h5: $(OUT)/katana_brick/model.h5 sample_data/scenarios/push.toml
 	@mkdir -p $(@D)

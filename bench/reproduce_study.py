@@ -23,7 +23,7 @@ table.  Needs the demo models (``make demo``).
 ``--simulator mujoco`` (:mod:`dsmp.sim.mujoco_sim`, needs ``dsmp[sim]``): the simulated arm
 against the kinematic loop on the same starts, on ``ur5``, ``panda`` and ``xarm7`` (the URDF
 path) by default: per start, no perturbation and the seeded push of column ``push`` above,
-each on the kinematic loop and on the simulated arm (the push an impulse on the hand); success
+each on the kinematic loop and on the simulated arm (the push a force on the hand); success
 rate, time to target (median and worst over the successes), the peak joint torque as a
 fraction of its limit, the peak tracking error ``|q_r - q|`` and the peak
 contact force.  Writes ``bench/reproduce_study_mujoco.json``.

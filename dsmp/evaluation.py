@@ -333,7 +333,8 @@ def _norm(value: Any) -> float:
 def event_size(event: dict[str, Any]) -> dict[str, float]:
     """Size of the disturbance of one applied event (its own fields, SI units, angles in deg).
 
-    push, target_shift: ``displacement_m = |displacement|``, ``rotation_deg = |rotation|``;
+    push, target_shift: ``displacement_m = |displacement|``, ``rotation_deg = |rotation|``
+    (a push given as an impulse adds ``impulse_Ns``, ``angular_impulse_Nms``, the norms);
     joint_push: ``delta_rad = |delta|``; target_motion: ``speed_m_s = |velocity|``,
     ``distance_m = |velocity| duration``, ``angular_speed_deg_s = |angular_velocity|``,
     ``rotation_deg = |angular_velocity| duration``; hold: ``duration_s``; sensor_noise:
@@ -342,8 +343,12 @@ def event_size(event: dict[str, Any]) -> dict[str, float]:
     kind = event.get("type")
     duration = float(event.get("duration", 0.0) or 0.0)
     if kind in ("push", "target_shift"):
-        return {"displacement_m": _norm(event.get("displacement")),
+        size = {"displacement_m": _norm(event.get("displacement")),
                 "rotation_deg": math.degrees(_norm(event.get("rotation")))}
+        if "impulse_Ns" in event or "angular_impulse_Nms" in event:  # an impulse push
+            size["impulse_Ns"] = _norm(event.get("impulse_Ns"))
+            size["angular_impulse_Nms"] = _norm(event.get("angular_impulse_Nms"))
+        return size
     if kind == "joint_push":
         return {"delta_rad": abs(float(event.get("delta", 0.0)))}
     if kind == "target_motion":

@@ -588,6 +588,11 @@ def event_size(event: Mapping[str, Any]) -> str:
             parts.append(f"{d * 1000:.0f} mm")
         if r:
             parts.append(f"{math.degrees(r):.0f} deg")
+        impulse, angular = norm("impulse_Ns"), norm("angular_impulse_Nms")
+        if impulse:
+            parts.append(f"{impulse:.3g} N s")
+        if angular:
+            parts.append(f"{angular:.3g} N m s")
     elif kind == "joint_push":
         delta = norm("delta")
         if delta is not None:

@@ -414,3 +414,24 @@ def test_a_push_given_as_an_impulse_is_applied_as_is(sample_files, tmp_path, cap
     assert code != 0 and len(err) == 1 and err[0].startswith("error:"), err
     assert "impulse.toml" in err[0] and "--simulator mujoco" in err[0], err[0]
     assert not out.exists()
+
+
+def test_a_push_is_applied_at_the_end_effector_point() -> None:
+    """The wrench is at the end-effector frame's point, also for a frame that is no body of
+    MuJoCo's model (the UR5's ``ee_fixed_joint``, 82 mm beyond the wrist's body origin): a pure
+    force there puts, about the body's centre of mass, the torque ``(p - c) x F``."""
+    from dsmp.robots import random_configuration
+    from dsmp.sim.mujoco_sim import ArmPhysics, PhysicsSettings
+
+    robot = load_robot("ur5", ee_frame="ee_fixed_joint")
+    kin, physics = ArmKinematics(robot), ArmPhysics(robot, PhysicsSettings())
+    q = random_configuration(robot, np.random.default_rng(3))
+    physics.set_configuration(q)
+    point, _, _ = kin.pose_and_jacobian(q)
+    body = physics.ee_body
+    assert np.linalg.norm(physics.data.xpos[body] - point) > 0.08  # not the body's origin
+    np.testing.assert_allclose(physics.ee_point(), point, atol=1e-12)
+    force = np.array([0.0, 0.0, 10.0])
+    physics.apply_wrench(np.concatenate([force, np.zeros(3)]))
+    np.testing.assert_allclose(physics.data.xfrc_applied[body, 3:],
+                               np.cross(point - physics.data.xipos[body], force), atol=1e-12)

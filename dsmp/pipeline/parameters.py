@@ -335,7 +335,8 @@ REPRODUCE = Spec((
     Param("position_only", False, Flag(), "Control the position only."),
     Param("simulator", "kinematic", OneOf(("kinematic", "mujoco")),
           "kinematic: the joints integrate the command; mujoco: a simulated arm (masses, "
-          "gravity, torque limits) tracks it, pushes are impulses (pip install 'dsmp[sim]')."),
+          "gravity, torque limits) tracks it, pushes are forces on the hand "
+          "(pip install 'dsmp[sim]')."),
     Param("starts", None, Whole(1, MAX_STARTS),
           "Reproduce from N seeded starts in the --region box; -o is then a directory.",
           show_default=False),

@@ -41,8 +41,9 @@ along a minimum-jerk path over :data:`PUSH_DURATION` s, cancelling the arm's own
 servo resisting, gravity, damping) and tracking the path at :data:`PUSH_OMEGA`, then lets go at
 rest: the kinematic push, done by a force (its impulse, the wrench's integral, is recorded).
 (An impulse sized for a linear, decoupled servo misses: the servo's torques saturate and
-its joints are coupled through ``M``; README.md has the figures.)  A ``push`` given as ``impulse_Ns`` / ``angular_impulse_Nms`` is that
-impulse, as is: a constant wrench at the end-effector point over :data:`PULSE` s.  A
+its joints are coupled through ``M``; README.md has the figures.)  A ``push`` given as
+``impulse_Ns`` / ``angular_impulse_Nms`` is that impulse, as is: a constant wrench at the
+end-effector point over :data:`PULSE` s.  A
 ``joint_push`` of ``delta`` is the torque impulse ``m_jj delta / T`` on that joint over the same
 pulse (``T`` = :data:`PUSH_TIME` ``= 1 / (e omega)``: the critically damped servo's response to
 the joint speed ``delta / T``, ``v_0 t exp(-omega t)``, peaks at ``delta``); a ``hold``
