@@ -588,11 +588,11 @@ class ArmPhysics:
         d.xfrc_applied[self.ee_body, 3:] = wrench[3:] + np.cross(offset, wrench[:3])
 
     def arm_forces(self) -> Array:
-        """The arm's own generalised forces of the last step (nv,): servo, passive (damping),
-        constraints (stops, hold, contacts) minus gravity and Coriolis."""
+        """The arm's own smooth generalised forces of the last step (nv,): servo, passive
+        (damping) minus gravity and Coriolis; not the constraints (stops, a hold, contacts),
+        which a push meets as they are."""
         d, dof = self.data, self.map.dof
-        return (d.qfrc_actuator[dof] + d.qfrc_passive[dof] + d.qfrc_constraint[dof]
-                - d.qfrc_bias[dof])
+        return d.qfrc_actuator[dof] + d.qfrc_passive[dof] - d.qfrc_bias[dof]
 
     def check_finite(self) -> None:
         """Refuse a diverged simulation: MuJoCo resets the state when an acceleration, a
@@ -696,8 +696,9 @@ class HandGuide:
 
     with ``e`` the pose error about the path (position; rotation vector of
     ``R_s R^T``), ``omega_p`` = ``push_omega`` and ``f_arm`` the arm's own forces
-    (:meth:`ArmPhysics.arm_forces`: the servo resisting, gravity, damping, the stops),
-    cancelled, so the hand follows the path whatever the servo does (saturated or not)."""
+    (:meth:`ArmPhysics.arm_forces`: the servo resisting, gravity, damping), cancelled, so the
+    hand follows the path whatever the servo does (saturated or not); a joint stop, a hold or
+    an obstacle is not cancelled: the push meets it."""
 
     def __init__(self, kin: Any, q: Array, displacement: Array, rotation: Array,
                  start: float, settings: PhysicsSettings) -> None:
