@@ -628,9 +628,6 @@ class ArmPhysics:
             total += abs(float(wrench[0]))
         return total
 
-    def ee_position(self) -> Array:
-        return self.data.xpos[self.ee_body].copy()
-
     def describe(self) -> dict[str, Any]:
         """The simulator, its version and every number it used (for the rollout)."""
         joints = []
