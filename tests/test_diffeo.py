@@ -16,6 +16,7 @@ from dsmp.formats.dataset import Dataset
 from dsmp.formats.hdf5 import describe
 from dsmp.formats.model import read_model, write_model
 from dsmp.learn.diffeo import (
+    CONDITION,
     INVERTIBLE,
     SPEED_NODES,
     Diffeomorphism,
@@ -77,6 +78,24 @@ def test_the_map_straightens_the_mean_path_and_every_kernel_is_invertible() -> N
     x = rng.uniform(-1, 1, (2000, 3))
     _, jac = phi.forward_and_jacobian_batch(x)
     assert np.all(np.linalg.det(jac) > 0)
+
+
+def test_the_map_keeps_its_stretch_bounded_on_a_winding_path() -> None:
+    """A path winding twice round the target cannot be straightened by bounded kernels
+    without compounding compression: the fit stops short of it instead, every singular value
+    of ``J_phi`` at the path within [1 / CONDITION, CONDITION]; unguarded (an infinite bound)
+    the same greedy fit compresses space there far beyond it."""
+    s = np.linspace(0.0, 1.0, 100)
+    angle = 4.0 * np.pi * s
+    radius = 0.3 * (1.0 - s)
+    path = np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=1)
+    guarded = fit_diffeomorphism(path, np.zeros(2))
+    sv = np.linalg.svd(guarded.forward_and_jacobian_batch(path)[1], compute_uv=False)
+    assert sv.min() >= 1.0 / CONDITION * (1 - 1e-9) and sv.max() <= CONDITION * (1 + 1e-9)
+    assert guarded.check() is None and guarded.n_kernels > 0
+    free = fit_diffeomorphism(path, np.zeros(2), condition=math.inf)
+    sv_free = np.linalg.svd(free.forward_and_jacobian_batch(path)[1], compute_uv=False)
+    assert sv_free.min() < 1.0 / CONDITION or sv_free.max() > CONDITION
 
 
 def random_states(seed: int) -> np.ndarray:

@@ -57,6 +57,9 @@ SAFETY = 0.5  # of INVERTIBLE: each kernel's Jacobian has singular values within
 MAX_KERNELS = 150
 PATH_POINTS = 100  # the mean path's samples
 WIDTHS = 25  # candidate kernel widths per step, log-spaced over two decades
+# the map's stretch at the demonstrations stays within [1 / CONDITION, CONDITION] in every
+# direction: where it compounds beyond (strongly curved paths), the field's speed does too
+CONDITION = 10.0
 SPEED_NODES = 50  # the speed table's nodes, equally spaced in |y| from 0 to the farthest sample
 SPEED_BANDWIDTH = 1.0  # the table's Gaussian smoothing, in node steps
 
@@ -173,16 +176,24 @@ def straight_line(path: Array, attractor: Array) -> Array:
 
 
 def fit_diffeomorphism(path: Array, attractor: Array, max_kernels: int = MAX_KERNELS,
-                       safety: float = SAFETY, tol: float = 1e-3) -> Diffeomorphism:
+                       safety: float = SAFETY, tol: float = 1e-3,
+                       guard: Array | None = None,
+                       condition: float = CONDITION) -> Diffeomorphism:
     """Greedy matching of ``path`` onto :func:`straight_line` (module doc): at step ``j`` the
     point ``p_i`` farthest from its target ``t_i`` gives ``c_j = p_i``, ``v_j = t_i - p_i``,
     and ``rho_j`` is the candidate (``WIDTHS`` log-spaced up to ``safety sqrt(e/2) / |v_j|``)
-    that minimises ``sum_i |t_i - psi_j(p_i)|^2``; every point then moves by ``psi_j``.
-    Stops after ``max_kernels`` or when every point is within ``tol`` of the path's extent."""
+    that minimises ``sum_i |t_i - psi_j(p_i)|^2`` among those that keep every singular value
+    of ``J_phi`` at the points ``guard`` (the path's own when None) within ``[1 / condition,
+    condition]``; every point then moves by ``psi_j``.  Stops after ``max_kernels``, when
+    every point is within ``tol`` of the path's extent, or when no width keeps the bound."""
     attractor = np.asarray(attractor, float)
     points = np.array(path, float)
     target = straight_line(points, attractor)
     extent = float(np.max(np.linalg.norm(points - attractor, axis=1), initial=0.0))
+    watched = np.array(points if guard is None else guard, float)  # phi(guard) so far
+    jac = np.broadcast_to(np.eye(points.shape[1]), (len(watched),) + (points.shape[1],) * 2
+                          ).copy()
+    lo, hi = 1.0 / condition, condition
     centres, shifts, rhos = [], [], []
     for _ in range(max_kernels if extent > 0 else 0):
         error = target - points
@@ -197,11 +208,25 @@ def fit_diffeomorphism(path: Array, attractor: Array, max_kernels: int = MAX_KER
         k = np.exp(-np.outer(rho * rho, dist2))  # (WIDTHS, n)
         # sum_i |e_i - k_i v|^2 = sum |e|^2 - 2 k . (e v) + |v|^2 sum k^2
         cost = -2.0 * k @ (error @ v) + float(v @ v) * np.einsum("wn,wn->w", k, k)
-        best = int(np.argmin(cost))
-        points = points + k[best][:, None] * v
+        offset = watched - c
+        g = np.einsum("na,nab->nb", offset, jac)
+        chosen = None
+        for best in np.argsort(cost, kind="stable"):
+            r2 = float(rho[best]) ** 2
+            kw = np.exp(-r2 * np.einsum("ni,ni->n", offset, offset))
+            new = jac - (2.0 * r2 * kw)[:, None, None] * v[None, :, None] * g[:, None, :]
+            sv = np.linalg.svd(new, compute_uv=False)
+            if sv.min(initial=hi) >= lo and sv.max(initial=lo) <= hi:
+                chosen = int(best)
+                break
+        if chosen is None:
+            break
+        points = points + k[chosen][:, None] * v
+        watched = watched + kw[:, None] * v
+        jac = new
         centres.append(c)
         shifts.append(v)
-        rhos.append(float(rho[best]))
+        rhos.append(float(rho[chosen]))
     d = len(attractor)
     raw = Diffeomorphism(np.reshape(centres, (-1, d)), np.reshape(shifts, (-1, d)),
                          np.asarray(rhos, float), np.zeros(d))

@@ -269,7 +269,8 @@ def _diffeo_field(states: np.ndarray, velocities: np.ndarray, phase: np.ndarray,
                         "is not a vector space)")
     per_demo, per_phase = _split_demos(states, phase)
     path = mean_path(per_demo, per_phase)
-    diffeo = fit_diffeomorphism(path, attractor)
+    # the map's stretch bounded at the demonstrations (every fourth sample) and the path
+    diffeo = fit_diffeomorphism(path, attractor, guard=np.vstack([path, states[::4]]))
     tol = DEFAULT_TOLERANCE[representation]
     r_near = speed_scale(diffeo.forward_batch(starts), np.zeros(len(attractor)), duration,
                          rate, tol)
