@@ -380,9 +380,11 @@ def test_a_push_moves_and_turns_the_hand_as_the_kinematic_push(sample_files, rob
         assert record["given_as"] == "displacement" and np.linalg.norm(
             record["impulse_Ns"] + record["angular_impulse_Nms"]) > 0.1
     # the 3 cm push: the hand about 3 cm off its path (held while the path goes on, then
-    # the servo gives back); the turn: a fraction of it
+    # the servo gives back); the turn: less than that (the arm's servo turning the hand back
+    # moves its point, 14-24 mm on these arms and models; before the external hand, the turn
+    # alone took it 78-122 mm off its path)
     assert 0.025 < deviation["move"] < 0.05, deviation
-    assert deviation["turn"] < 0.6 * deviation["move"], deviation
+    assert deviation["turn"] < deviation["move"], deviation
 
 
 def test_a_push_given_as_an_impulse_is_applied_as_is(sample_files, tmp_path, capsys) -> None:
