@@ -18,9 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from dsmp.boxes import DEFAULT_TOLERANCE
 from dsmp.learn.coupling import OrientationCoupling, ProgressCoupling
 from dsmp.learn.gmr import GaussianMixtureRegression
-from dsmp.learn.stability import StableField
+from dsmp.learn.stability import ARRIVAL_REGION, StableField, certified_arrival_bound
 from dsmp.rotations import Array
 
 REPRESENTATIONS = ("cartesian", "rotvec", "axis-angle")
@@ -82,6 +83,19 @@ class DynamicalSystem:
         mixture also holds the broad background component (``8 + background``)."""
         fitted = int(self.info.get("n_components", self.gmr.n_components))
         return f"{fitted} + background" if self.gmr.n_components > fitted else f"{fitted}"
+
+    def arrival_bound(self, factor: float = ARRIVAL_REGION,
+                      tolerance: float | None = None) -> float | None:
+        """The certificate's time (s) within which every start in the bounding box scaled by
+        ``factor`` comes within ``tolerance`` (default: the representation's) of the
+        attractor (:func:`dsmp.learn.stability.certified_arrival_bound`); None for ``none``
+        and ``local``, which certify no rate."""
+        assert self.field is not None
+        if self.field.mode not in ("global", "lpv", "diffeo"):
+            return None
+        tol = DEFAULT_TOLERANCE[self.representation] if tolerance is None else tolerance
+        return certified_arrival_bound(self.field, self.attractor, self.bounding_box, factor,
+                                       tol)
 
     def velocity(self, state: Array) -> Array:
         """``f(state)`` (Eq. 7, repaired by the stability mode)."""

@@ -100,11 +100,15 @@ def test_the_certificate_holds_everywhere(policy) -> None:
     w = np.linalg.norm(y, axis=1)
     q = np.linalg.solve(jac, (y / w[:, None])[..., None])[..., 0]
     sigma = np.clip(phi.speed(w) / np.linalg.norm(q, axis=1), None, phi.speed_cap * w)
-    sigma = np.maximum(sigma, field.decay_rate * w / (1 + w / math.sqrt(field.v_near)))
-    assert np.allclose(rate, -2.0 * w * sigma, rtol=1e-7, atol=1e-300)
-    # the floor and the cap are both active somewhere: the test exercises every branch
+    # the floor: the near law, and beyond the farthest demonstrated progress the far law
     floor = field.decay_rate * w / (1 + w / math.sqrt(field.v_near))
-    assert np.any(np.isclose(sigma, floor)) and np.any(np.isclose(sigma, phi.speed_cap * w))
+    beyond = field.far_rate * np.maximum(w - math.sqrt(field.v_far), 0.0)
+    sigma = np.maximum(sigma, floor + beyond)
+    assert np.allclose(rate, -2.0 * w * sigma, rtol=1e-7, atol=1e-300)
+    # the floor (far out: with the far law) and the cap are both active somewhere: the test
+    # exercises every branch
+    assert field.far_rate > 0 and np.any(np.isclose(sigma, floor + beyond) & (beyond > 0))
+    assert np.any(np.isclose(sigma, phi.speed_cap * w))
     assert check_field(field, policy.position.bounding_box) is None
     assert np.allclose(field.velocity(np.zeros(3)), 0.0)
 
@@ -167,15 +171,17 @@ def test_the_compiled_field_equals_the_numpy_definition(policy) -> None:
     phi = ds.field.diffeo
     rng = np.random.default_rng(3)
     x = rng.uniform(-0.5, 0.5, (50, 3))
-    x = np.vstack([x, 20 * x, 1e-4 * x])  # inside, beyond the table (floor), close in (cap)
-    ref = phi.velocity_batch(x, ds.field.decay_rate, math.sqrt(ds.field.v_near))
+    x = np.vstack([x, 20 * x, 1e-4 * x])  # inside, beyond the table (far law), close in (cap)
+    ref = phi.velocity_batch(x, ds.field.decay_rate, math.sqrt(ds.field.v_near),
+                             ds.field.far_rate, math.sqrt(ds.field.v_far))
     assert len(phi.speeds) and np.all(np.isfinite(ref))
     assert np.allclose(ds.velocity_batch(x), ref, rtol=1e-10, atol=1e-13)
     floats, ints = pack_ds(ds)
     for xi, fi in zip(x, ref, strict=True):
         direct = diffeo_velocity(xi, phi.centres, phi.shifts, phi.rhos, phi.origin,
                                  ds.field.decay_rate, math.sqrt(ds.field.v_near), phi.speeds,
-                                 phi.speed_step, phi.speed_cap)
+                                 phi.speed_step, phi.speed_cap, ds.field.far_rate,
+                                 math.sqrt(ds.field.v_far))
         packed, cov = _ds_query(xi, floats, ints)
         assert np.allclose(direct, fi, rtol=1e-10, atol=1e-13)
         assert np.allclose(packed, fi, rtol=1e-10, atol=1e-13)

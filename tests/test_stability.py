@@ -11,14 +11,21 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from dsmp.boxes import scaled_box
 from dsmp.demonstrations import Demonstration
 from dsmp.errors import DsmpError
 from dsmp.formats.dataset import Dataset
 from dsmp.formats.model import read_model, write_model
 from dsmp.learn.fit import FitOptions, fit_policy
 from dsmp.learn.lyapunov import Lyapunov, check_certificate, fit_lyapunov
-from dsmp.learn.stability import StableField, check_field, jacobian_numeric
-from dsmp.region import DEFAULT_TOLERANCE, MAX_STEP, region_starts
+from dsmp.learn.stability import (
+    StableField,
+    box_corners,
+    check_field,
+    jacobian_numeric,
+    region_value_bound,
+)
+from dsmp.region import DEFAULT_TOLERANCE, MAX_STEP, region_of_applicability, region_starts
 
 
 def random_dataset(seed: int, dim: int = 2, demos: int = 3, n: int = 150) -> Dataset:
@@ -68,27 +75,53 @@ def test_global_certificate_holds_on_sampled_states(kind: str, seed: int) -> Non
                                    atol=1e-12)
 
 
-@pytest.mark.parametrize("seed", [0, 1, 3, 4])  # 2 passes too, after 80 s of slow approach
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4, 5, 6, 7])
 def test_global_reaches_the_attractor_from_the_whole_region(seed: int) -> None:
-    """The certificate's claim, with margin: every start of the 2x region arrives within
-    half the stored arrival-time bound, at the certified Euler step.  (A fixed budget of 10x
-    the demonstrations' duration is no claim of the certificate: a start 0.87 from the
-    target that the field moves slowly arrives after ~70 s, and floating point decided on
-    which side of a 21 s budget it landed, machine by machine.)"""
+    """The certificate's claim, with margin: the region study's budget is the certified
+    arrival-time bound from the 2x region, and every start arrives within half of it (at the
+    certified Euler step).  (A fixed budget of 10x the demonstrations' duration is no claim of
+    the certificate: a start 0.87 from the target that the field moved slowly arrived after
+    ~70 s, and floating point decided on which side of a 21 s budget it landed.)"""
     policy = fit_policy(planar(seed), FitOptions(components=5, stability="global", seed=seed))
     ds = policy.position
+    result = region_of_applicability(ds, 2.0, 60, seed)
+    assert result["time_budget_from"] == "arrival_time_bound"
+    assert result["time_budget_s"] == pytest.approx(ds.info["arrival_time_bound"], rel=1e-9)
+    assert result["dt_s"] <= ds.field.step_margin
+    assert result["reached_fraction"] == 1.0 and result["diverged"] == 0, result
+    assert result["slowest_arrival_s"] <= 0.5 * result["time_budget_s"], result
+
+
+def _vertices_and_samples(ds, n: int, seed: int) -> np.ndarray:
+    """``n`` seeded starts of the 2x box and its corners (where ``V`` is largest)."""
+    corners = box_corners(scaled_box(ds.bounding_box, 2.0))
+    return np.vstack([region_starts(ds, 2.0, n, seed), corners])
+
+
+@pytest.mark.parametrize("mode", ["global", "lpv", "diffeo"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_stored_arrival_bound_holds(mode: str, seed: int) -> None:
+    """Each construction's stored bound is the one its rate law gives from every state of
+    the 2x box, and rollouts from that box (its corners too) arrive within it; the bound
+    is no looser than it need be by more than the rate law's floor allows (30 x the
+    slowest arrival)."""
+    policy = fit_policy(planar(seed), FitOptions(components=5, stability=mode, seed=seed))
+    ds = policy.position
     bound = float(ds.info["arrival_time_bound"])
+    assert bound == pytest.approx(ds.arrival_bound(), rel=1e-12)
+    assert region_value_bound(ds.field, ds.attractor, ds.bounding_box, 2.0) >= float(
+        ds.field.lyapunov_value(_vertices_and_samples(ds, 4000, seed + 50)).max())
+    x = _vertices_and_samples(ds, 60, seed)
     dt = min(ds.field.step_margin, MAX_STEP)
     tol = DEFAULT_TOLERANCE[ds.representation]
-    x = region_starts(ds, 2.0, 60, seed)
     arrived = np.full(len(x), np.inf)
     t = 0.0
-    while t < 0.5 * bound and not np.all(np.isfinite(arrived)):
+    while t < bound and not np.all(np.isfinite(arrived)):
         x = x + dt * ds.velocity_batch(x)
         t += dt
         arrived[(np.linalg.norm(x, axis=1) <= tol) & ~np.isfinite(arrived)] = t
     assert np.all(np.isfinite(arrived)), (bound, int(np.sum(~np.isfinite(arrived))))
-    assert np.all(np.isfinite(x))
+    assert bound <= 30.0 * arrived.max(), (bound, arrived.max())
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

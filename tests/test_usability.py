@@ -16,6 +16,24 @@ from conftest import ROOT, run_cli
 
 from dsmp.formats.model import read_model
 from dsmp.formats.rollout import read_rollout
+from dsmp.region import region_of_applicability
+from dsmp.sim.reproduce import AUTO_BOUND_FACTOR, parse_duration
+
+
+@pytest.mark.parametrize("task", ["katana_brick", "hoap3_grasp"])
+def test_duration_auto_covers_the_certified_region(sample_files, task: str) -> None:
+    """``--duration auto`` is 1.5 x the largest certified arrival-time bound at least, that
+    bound is the region study's budget, and every start of the 2x region arrives within it
+    (its slowest arrival below the bound: the bound is true, and the duration has room)."""
+    policy = read_model(sample_files[task]["model"])
+    auto = parse_duration("auto", policy)
+    for ds in policy.systems:
+        bound = ds.arrival_bound()
+        assert bound is not None and bound == pytest.approx(ds.info["arrival_time_bound"])
+        result = region_of_applicability(ds, 2.0, 20, 0)
+        assert result["time_budget_from"] == "arrival_time_bound"
+        assert result["reached_fraction"] == 1.0, result
+        assert result["slowest_arrival_s"] <= bound <= auto / AUTO_BOUND_FACTOR * (1 + 1e-12)
 
 
 def test_reproduce_defaults_tell_the_truth(sample_files, tmp_path: Path, capsys) -> None:

@@ -17,7 +17,8 @@ Layout::
         bounding_box  (2, d)       min and max of the demonstrated states
         bic_curve     (n, 2)       [K, BIC] rows, when --components auto
         stability/    (stability local, global or lpv) the repair and its certificate
-            attrs: mode, decay_rate (alpha, 1/s), v_near, step_margin (tau, s), lyapunov_kind,
+            attrs: mode, decay_rate (alpha, 1/s), v_near, step_margin (tau, s), far_rate
+                   (beta, 1/s) and v_far (absent: no far law), lyapunov_kind,
                    lyapunov_scale, lyapunov_agreement, arrival_time_bound (s),
                    arrival_tolerance
             local_offset (d,), local_shift (d, d), local_radius (d,),
@@ -25,8 +26,9 @@ Layout::
             lyapunov_p0 (d, d), lyapunov_p (L, d, d), lyapunov_mu (L, d), lyapunov_centre (d,)
             lpv: attrs mode="lpv", decay_rate, step_margin, lpv_step; array lpv_p (d, d)
             diffeo: attrs mode="diffeo", decay_rate, v_near (r_near^2), step_margin,
-                   arrival_time_bound, arrival_tolerance; arrays diffeo_centres (M, d),
-                   diffeo_shifts (M, d), diffeo_rhos (M,), diffeo_origin (d,); the
+                   far_rate, v_far, arrival_time_bound, arrival_tolerance; arrays
+                   diffeo_centres (M, d), diffeo_shifts (M, d), diffeo_rhos (M,),
+                   diffeo_origin (d,); the
                    demonstrated speed: attrs diffeo_speed_step (in |y|), diffeo_speed_cap
                    (kappa, 1/s), array diffeo_speeds (G,) (absent: the fixed profile)
     /coupling         (format_version 2; orientation coupled to position, dsmp.learn.coupling)
@@ -77,7 +79,15 @@ from dsmp.learn.diffeo import Diffeomorphism
 from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.lpv import LpvCertificate
 from dsmp.learn.lyapunov import Lyapunov
-from dsmp.learn.stability import LocalFix, StableField, check_field, lyapunov_upper_bound
+from dsmp.learn.stability import (
+    ARRIVAL_REGION,
+    LocalFix,
+    StableField,
+    arrival_end_value,
+    certified_arrival_bound,
+    check_field,
+    region_value_bound,
+)
 from dsmp.policy import REPRESENTATIONS, DynamicalSystem, Policy
 
 FORMAT = "dsmp-model"
@@ -101,7 +111,6 @@ MAX_RATE_STEP = 1.0  # decay_rate x step_margin: fit writes <= 12 x 0.005 (globa
 #                      construction (lpv); past 1 one Euler step of the certified period
 #                      overshoots the attractor (and past 2 the motion diverges)
 MAX_STEP_FRACTION = 0.1  # step_margin / demo_duration: fit writes <= 0.005
-ARRIVAL_REGION = 2.0  # fit's arrival-time bound starts in the bounding box scaled by this
 STILL_V_NEAR = 1e100  # V_near of a DS whose demonstrations never move (dsmp.learn.fit)
 STILL_EXTENT = 1e-6  # a box this small is a DS that never moves: its Lyapunov scale is 1
 RELATIVE_SLACK = 1e-6  # rounding allowed against a bound recomputed from the file
@@ -237,6 +246,9 @@ def _write_stability(g: h5py.Group, ds: DynamicalSystem) -> None:
         return
     g.attrs["decay_rate"] = float(field.decay_rate)
     g.attrs["v_near"] = float(field.v_near)
+    if field.far_rate > 0:
+        g.attrs["far_rate"] = float(field.far_rate)
+        g.attrs["v_far"] = float(field.v_far)
     if field.diffeo is not None:
         for key in ("arrival_time_bound", "arrival_tolerance"):
             if key in ds.info:
@@ -297,6 +309,7 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
                 _array(g, "diffeo_speeds", path).ravel(),
                 _number_attr(g, "diffeo_speed_step", here, path),
                 _number_attr(g, "diffeo_speed_cap", here, path, unit="1/s"))
+        far_rate, v_far = _far_law(g, alpha, tau, here, path)
         why = diffeo.check()
         if why is None and diffeo.origin.shape != (d,):
             why = "its origin is not a state"
@@ -307,7 +320,7 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
         if why:
             raise _damaged(f"'{here}': the diffeomorphism is invalid ({why})", path)
         return StableField(gmr, decay_rate=alpha, v_near=v_near, step_margin=tau,
-                           diffeo=diffeo)
+                           diffeo=diffeo, far_rate=far_rate, v_far=v_far)
     if mode == "lpv":
         values = [g.attrs.get(k) for k in ("decay_rate", "lpv_step", "step_margin")]
         if not all(finite_number(v) for v in values):
@@ -338,7 +351,9 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
     scale = _number_attr(g, "lyapunov_scale", here, path, what="the Lyapunov scale")
     _check_rate_and_step(alpha, tau, info, here, path)
     _check_lyapunov_scale(scale, attractor, box, info, here, path)
-    field = StableField(gmr, local, decay_rate=alpha, v_near=v_near, step_margin=tau)
+    far_rate, v_far = _far_law(g, alpha, tau, here, path)
+    field = StableField(gmr, local, decay_rate=alpha, v_near=v_near, step_margin=tau,
+                        far_rate=far_rate, v_far=v_far)
     field.lyapunov = Lyapunov(
         kind=text_attr(g, "lyapunov_kind"),
         p0=_array(g, "lyapunov_p0", path),
@@ -391,6 +406,22 @@ def _check_rate_and_step(alpha: float, tau: float, info: dict[str, Any], where: 
                        "certified step would overshoot the attractor", path)
 
 
+def _far_law(g: h5py.Group, alpha: float, tau: float, where: str,
+             path: str | Path) -> tuple[float, float]:
+    """``(beta, V_far)`` of the rate law beyond the demonstrations (absent: none, ``(0,
+    inf)``): ``beta >= 0`` at most ``alpha`` (fit writes ``1 / duration <= alpha``), and
+    ``V_far`` positive when ``beta`` is."""
+    far_rate = _number_attr(g, "far_rate", where, path, unit="1/s", default=0.0, minimum=0.0)
+    if far_rate == 0.0:
+        return 0.0, math.inf
+    v_far = _number_attr(g, "v_far", where, path)
+    if far_rate > alpha * (1 + RELATIVE_SLACK):
+        raise _damaged(f"'{where}' attribute 'far_rate' is {far_rate:.6g} 1/s, more than the "
+                       f"decay rate alpha ({alpha:.6g} 1/s; dsmp fit writes at most alpha)",
+                       path)
+    return far_rate, v_far
+
+
 def _check_lyapunov_scale(scale: float, attractor: np.ndarray, box: np.ndarray,
                           info: dict[str, Any], where: str, path: str | Path) -> None:
     """fit's scale is the RMS distance of the ``n_samples`` states from the attractor (1 if
@@ -409,28 +440,30 @@ def _check_lyapunov_scale(scale: float, attractor: np.ndarray, box: np.ndarray,
                        "from the attractor, by their bounding_box)", path)
 
 
-def _check_certificate_bounds(field: StableField, g: h5py.Group, box: np.ndarray,
-                              info: dict[str, Any], where: str, path: str | Path) -> None:
-    """A global certificate's ``V_near`` and arrival-time bound within what fit can compute
-    from it: ``V_end = lambda_min(P0) (tolerance / scale)^2 <= V_near <= max(V_max, V_end)``
-    (or the never-moving :data:`STILL_V_NEAR`), and ``0 <= bound <= T(V_max, V_end)``, with
-    ``V_max`` an upper bound of ``V`` over the :data:`ARRIVAL_REGION` box
-    (:func:`dsmp.learn.stability.lyapunov_upper_bound`)."""
-    lyap = field.lyapunov
-    assert lyap is not None
-    v_max = lyapunov_upper_bound(lyap, box, ARRIVAL_REGION)
+def _check_certificate_bounds(field: StableField, g: h5py.Group, attractor: np.ndarray,
+                              box: np.ndarray, info: dict[str, Any], where: str,
+                              path: str | Path) -> None:
+    """A certificate's ``V_near`` and arrival-time bound within what fit computes from it.
+    global: ``V_end = lambda_min(P0) (tolerance / scale)^2 <= V_near <= max(V_max, V_end)``
+    (or the never-moving :data:`STILL_V_NEAR`), ``V_max`` the largest ``V`` over the
+    :data:`ARRIVAL_REGION` box (:func:`dsmp.learn.stability.region_value_bound`).  Every
+    certified mode: ``0 <= bound <= T`` with ``T`` the bound the checked rate law gives from
+    every state of that box (:func:`dsmp.learn.stability.certified_arrival_bound`; a bound
+    written before it was exact, from sampled states, is below it)."""
     stab = g["stability"].attrs
     tolerance = info.get("arrival_tolerance", stab.get("arrival_tolerance"))
     v_end = None
     if finite_number(tolerance) and tolerance > 0:
-        v_end = float(np.linalg.eigvalsh(lyap.p0).min()) * (tolerance / lyap.scale) ** 2
-    low = v_end if v_end is not None else 0.0
-    high = max(v_max, low)
-    if field.v_near != STILL_V_NEAR and not (
-            low * (1 - RELATIVE_SLACK) <= field.v_near <= high * (1 + RELATIVE_SLACK)):
-        raise _damaged(f"'{where}/stability' attribute 'v_near' is {field.v_near:.6g}, outside "
-                       f"[{low:.3g}, {high:.3g}] (V at the arrival tolerance, and at most V "
-                       f"over the {ARRIVAL_REGION:g}x bounding_box)", path)
+        v_end = arrival_end_value(field, attractor, float(tolerance))
+    if field.lyapunov is not None:
+        v_max = region_value_bound(field, attractor, box, ARRIVAL_REGION)
+        low = v_end if v_end is not None else 0.0
+        high = max(v_max, low)
+        if field.v_near != STILL_V_NEAR and not (
+                low * (1 - RELATIVE_SLACK) <= field.v_near <= high * (1 + RELATIVE_SLACK)):
+            raise _damaged(f"'{where}/stability' attribute 'v_near' is {field.v_near:.6g}, "
+                           f"outside [{low:.3g}, {high:.3g}] (V at the arrival tolerance, and "
+                           f"at most V over the {ARRIVAL_REGION:g}x bounding_box)", path)
     stored = {}
     for label, attrs in ((where, g.attrs), (f"{where}/stability", stab)):
         value = attrs.get("arrival_time_bound")
@@ -441,7 +474,8 @@ def _check_certificate_bounds(field: StableField, g: h5py.Group, box: np.ndarray
             raise _damaged(f"'{label}' attribute 'arrival_time_bound' is not a finite number",
                            path)
         stored[label] = float(value)
-        limit = 0.0 if v_end is None else field.arrival_time_bound(v_max, v_end)
+        limit = 0.0 if tolerance is None or v_end is None else certified_arrival_bound(
+            field, attractor, box, ARRIVAL_REGION, float(tolerance))
         if value < 0 or (v_end is not None and value > limit * (1 + RELATIVE_SLACK) + 1e-9):
             raise _damaged(f"'{label}' attribute 'arrival_time_bound' is {value:.6g} s, outside "
                            f"[0, {limit:.6g}] s (the arrival time its certificate bounds from "
@@ -609,8 +643,8 @@ def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
                 "the file was altered or damaged: refit with dsmp fit",
                 path,
             )
-        if field.lyapunov is not None:
-            _check_certificate_bounds(field, g, box, info, where, path)
+        if field.mode in ("global", "lpv", "diffeo"):
+            _check_certificate_bounds(field, g, attractor, box, info, where, path)
     if "reg_diagonal" in g:
         info["reg_diagonal"] = read_array(g, "reg_diagonal", path)
     if "bic_curve" in g:

@@ -39,6 +39,14 @@ approach's, ``q = J_phi^{-1} y / |y|`` (so ``J_phi q = y / |y|``), and its rate 
 ``alpha``) is its floor away from the target, so the decrease ``rho(V)`` and its arrival-time
 bound stay certified.  Without a table (``speeds`` empty) ``sigma`` is the floor alone: the
 fixed-profile approach above.
+
+Beyond the demonstrations' farthest progress ``w_far`` the floor also gains ``beta (|y| -
+w_far)`` (the global repair's far law, :mod:`dsmp.learn.stability`): there the table holds
+the demonstrations' start speed, often near rest, and the floor alone is slow.  The
+arrival-time bound needs ``|y|`` over the region: ``phi = id + sum_j k_j v_j`` with kernels
+``0 <= k_j <= 1`` gives ``|y(x)| <= |x - x*| + sum_j |v_j| max(k_j(x*), 1 - k_j(x*))`` for
+every state, loose (the kernels' shifts partly cancel) but entering the bound only through a
+logarithm beyond ``w_far``.
 """
 
 from __future__ import annotations
@@ -87,6 +95,16 @@ class Diffeomorphism:
             y = y + np.exp(-r * r * np.einsum("ni,ni->n", d, d))[:, None] * v
         return y - self.origin
 
+    def activations(self, x: Array) -> Array:
+        """The kernels ``k_j = exp(-rho_j^2 |y_{j-1} - c_j|^2)`` (M,) along the chain at one
+        state ``x`` (``y_0 = x``, ``y_j = y_{j-1} + k_j v_j``)."""
+        y = np.array(x, float)
+        out = np.empty(self.n_kernels)
+        for j, (c, v, r) in enumerate(zip(self.centres, self.shifts, self.rhos, strict=True)):
+            out[j] = math.exp(-r * r * float((y - c) @ (y - c)))
+            y = y + out[j] * v
+        return out
+
     def forward_and_jacobian_batch(self, x: Array) -> tuple[Array, Array]:
         """``y`` and ``J_phi`` at rows of ``x`` (the chain rule over the kernels):
         ``(n, d)`` and ``(n, d, d)``."""
@@ -111,12 +129,15 @@ class Diffeomorphism:
         """``s(w)``: the table interpolated linearly, its last node's value beyond it."""
         return np.interp(w, self.speed_step * np.arange(len(self.speeds)), self.speeds)
 
-    def velocity_batch(self, x: Array, alpha: float, r_near: float) -> Array:
+    def velocity_batch(self, x: Array, alpha: float, r_near: float, far_rate: float = 0.0,
+                       w_far: float = math.inf) -> Array:
         """The pulled-back field: ``J_phi^{-1} (-alpha y / (1 + |y| / r_near))`` without a
-        speed table, ``-sigma J_phi^{-1} y / |y|`` with one (module doc)."""
+        speed table, ``-sigma J_phi^{-1} y / |y|`` with one (module doc); beyond ``w_far``
+        the approach's rate in ``|y|`` gains ``beta (|y| - w_far)``."""
         y, jac = self.forward_and_jacobian_batch(x)
         w = np.linalg.norm(y, axis=1)
-        rate = alpha / (1.0 + w / r_near)
+        safe_w = np.where(w > 0, w, 1.0)
+        rate = alpha / (1.0 + w / r_near) + far_rate * np.maximum(w - w_far, 0.0) / safe_w
         if not len(self.speeds):
             return np.linalg.solve(jac, -(rate[:, None] * y)[..., None])[..., 0]
         safe = np.where(w > 0, w, 1.0)
@@ -279,7 +300,7 @@ def diffeo_map(x: Array, centres: Array, shifts: Array, rhos: Array) -> tuple[Ar
 @njit(cache=True)
 def diffeo_velocity(x: Array, centres: Array, shifts: Array, rhos: Array, origin: Array,
                     alpha: float, r_near: float, speeds: Array, step: float,
-                    cap: float) -> Array:
+                    cap: float, far_rate: float, w_far: float) -> Array:
     """:meth:`Diffeomorphism.velocity_batch` at one state, compiled."""
     d = x.shape[0]
     y, jac = diffeo_map(x, centres, shifts, rhos)
@@ -289,6 +310,8 @@ def diffeo_velocity(x: Array, centres: Array, shifts: Array, rhos: Array, origin
         norm += y[a] * y[a]
     w = math.sqrt(norm)
     rate = alpha / (1.0 + w / r_near)
+    if w > w_far:
+        rate += far_rate * (w - w_far) / w
     n = speeds.shape[0]
     if n == 0:
         return np.linalg.solve(jac, -rate * y)
@@ -308,10 +331,10 @@ def diffeo_velocity(x: Array, centres: Array, shifts: Array, rhos: Array, origin
 @njit(cache=True)
 def diffeo_velocity_batch(x: Array, centres: Array, shifts: Array, rhos: Array,
                           origin: Array, alpha: float, r_near: float, speeds: Array,
-                          step: float, cap: float) -> Array:
+                          step: float, cap: float, far_rate: float, w_far: float) -> Array:
     """:func:`diffeo_velocity` at every row of ``x``."""
     out = np.empty_like(x)
     for i in range(x.shape[0]):
         out[i] = diffeo_velocity(x[i].copy(), centres, shifts, rhos, origin, alpha, r_near,
-                                 speeds, step, cap)
+                                 speeds, step, cap, far_rate, w_far)
     return out

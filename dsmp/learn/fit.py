@@ -31,7 +31,7 @@ import numpy as np
 from threadpoolctl import ThreadpoolController
 
 from dsmp import progress
-from dsmp.boxes import DEFAULT_TOLERANCE, scaled_box_samples
+from dsmp.boxes import DEFAULT_TOLERANCE
 from dsmp.errors import DsmpError
 from dsmp.formats.dataset import Dataset
 from dsmp.learn.choices import CLI_DEFAULTS as CLI_DEFAULTS
@@ -62,7 +62,15 @@ from dsmp.learn.gmr import GaussianMixtureRegression
 from dsmp.learn.lpv import certify, fit_lpv, lpv_mixture
 from dsmp.learn.lyapunov import KINDS, Lyapunov, fit_lyapunov
 from dsmp.learn.selection import folds, rollout_score, tally
-from dsmp.learn.stability import MODES, StableField, check_field, make_local_fix
+from dsmp.learn.stability import (
+    ARRIVAL_REGION,
+    MODES,
+    StableField,
+    arrival_end_value,
+    certified_arrival_bound,
+    check_field,
+    make_local_fix,
+)
 from dsmp.policy import VARIABLES, DynamicalSystem, Policy, lift_planar
 from dsmp.rotations import mean_quaternion
 
@@ -121,6 +129,13 @@ DIFFEO_RATE = 12.0  # near the target; far from it the speed is set by the arriv
 # DIFFEO_CAP x DIFFEO_RATE in y (an exponential approach; demonstrations brake later)
 DIFFEO_FLOOR = 0.1
 DIFFEO_CAP = 2.0
+# global and diffeo beyond V_far, FAR_MARGIN^2 x the demonstrations' largest V: sqrt V also
+# falls at this rate (x 1 / median duration) times its excess, so a start far out approaches
+# the demonstrated level exponentially instead of at the speed floor, and the arrival-time
+# bound grows with the log of the start's V, not its root (the margin leaves alone the
+# states of other demonstrations a little beyond those fitted)
+FAR_RATE = 1.0
+FAR_MARGIN = 1.5
 STILL_V_NEAR = 1e100  # V_near of a DS whose demonstrations never move: exponential decay
 
 
@@ -200,16 +215,12 @@ def _build_system(name: str, representation: str, variables: tuple[list[str], li
                               duration, representation, options)
         info["decay_rate"] = field.decay_rate
         info["diffeo_kernels"] = field.diffeo.n_kernels  # type: ignore[union-attr]
-        tol = DEFAULT_TOLERANCE[representation]
-        # within tol of x* once |y| <= sigma_min(J_phi(x*)) tol / 2 (half: the map's curvature
-        # over that tiny ball)
-        jac = field.diffeo.forward_and_jacobian_batch(attractor)[1][0]  # type: ignore[union-attr]
-        v_end = (float(np.linalg.svd(jac, compute_uv=False).min()) * tol / 2.0) ** 2
-        _store_arrival_bound(info, field, box, tol, v_end, options.seed)
+        _store_arrival_bound(info, field, attractor, box, DEFAULT_TOLERANCE[representation])
     if options.stability == "lpv":
         gmr, field = _lpv_field(states, velocities, gmm, gmr, attractor, rate, duration,
                                 options, lyapunov)
         info["decay_rate"] = rate
+        _store_arrival_bound(info, field, attractor, box, DEFAULT_TOLERANCE[representation])
     if options.stability in ("local", "global"):
         std = states.std(axis=0)
         radius = options.local_radius * np.maximum(std, 1e-2 * max(float(std.max()), 1e-12))
@@ -222,13 +233,16 @@ def _build_system(name: str, representation: str, variables: tuple[list[str], li
         # demonstrations that never leave the attractor (a held orientation) have no scale:
         # then the decay is exponential everywhere, x_dot = -alpha x at the least
         tol = DEFAULT_TOLERANCE[representation]
-        v_end = float(np.linalg.eigvalsh(lyap.p0).min()) * (tol / lyap.scale) ** 2
+        v_end = arrival_end_value(field, attractor, tol)
         still = float(np.sqrt(np.mean(np.sum((states - attractor) ** 2, axis=1)))) <= 1e-12
         field.v_near = STILL_V_NEAR if still else max(options.near_fraction * float(
             np.median(lyap.value_and_gradient_batch(starts)[0])), v_end)
+        if not still:
+            field.far_rate = min(FAR_RATE / duration, rate)
+            field.v_far = FAR_MARGIN**2 * float(lyap.value_and_gradient_batch(states)[0].max())
         # a fast motion (milliseconds) needs finer steps than a slow one
         field.step_margin = min(options.step_margin, options.step_fraction * duration)
-        _store_arrival_bound(info, field, box, tol, v_end, options.seed)
+        _store_arrival_bound(info, field, attractor, box, tol)
     if options.stability != "none":
         why = check_field(field, box)
         if why:  # by construction only on degenerate data (outliers, overflowing values)
@@ -244,14 +258,14 @@ def _build_system(name: str, representation: str, variables: tuple[list[str], li
     )
 
 
-def _store_arrival_bound(info: dict[str, Any], field: StableField, box: np.ndarray,
-                         tol: float, v_end: float, seed: int) -> None:
-    """The certified arrival-time bound from the region of applicability (the largest ``V``
-    on 4000 seeded states of the 2x box) into ``V = v_end`` (the tolerance), into ``info``."""
-    region = scaled_box_samples(box, 2.0, 4000, np.random.default_rng(seed))
+def _store_arrival_bound(info: dict[str, Any], field: StableField, attractor: np.ndarray,
+                         box: np.ndarray, tol: float) -> None:
+    """The certified arrival-time bound from every state of the region of applicability (the
+    2x box) into the tolerance (:func:`dsmp.learn.stability.certified_arrival_bound`), into
+    ``info``."""
     info["arrival_tolerance"] = tol
-    info["arrival_time_bound"] = field.arrival_time_bound(
-        float(field.lyapunov_value(region).max()), v_end)
+    info["arrival_time_bound"] = certified_arrival_bound(field, attractor, box, ARRIVAL_REGION,
+                                                         tol)
 
 
 def _diffeo_field(states: np.ndarray, velocities: np.ndarray, phase: np.ndarray,
@@ -281,6 +295,10 @@ def _diffeo_field(states: np.ndarray, velocities: np.ndarray, phase: np.ndarray,
         diffeo = diffeo.with_speeds(speeds, step, DIFFEO_CAP * rate)
         rate = DIFFEO_FLOOR * rate
     field = StableField(gmr, decay_rate=rate, v_near=v_near, diffeo=diffeo)
+    if math.isfinite(r_near):
+        field.far_rate = min(FAR_RATE / duration, rate)
+        field.v_far = FAR_MARGIN**2 * float(np.max(np.sum(diffeo.forward_batch(states) ** 2,
+                                                          axis=1)))
     field.step_margin = min(options.step_margin, options.step_fraction * duration)
     return field
 

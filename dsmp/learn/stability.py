@@ -15,19 +15,28 @@ out at a few radii ``r_i = local_radius x std_i`` of the demonstrated states.
 
 ``global`` — convergence from everywhere, with a certificate.  A Lyapunov candidate ``V``
 (:mod:`dsmp.learn.lyapunov`, learned so the demonstrations run downhill) and a required decay
-``rho(x) = 2 alpha V / (1 + sqrt(V / V_near))``: with ``w = sqrt V`` (a distance), near the
-attractor ``w`` falls at least as fast as ``exp(-alpha t)``, far from it at least at the speed
-``alpha sqrt(V_near)``, which leaves the demonstrations' own slow start alone); the policy outputs
-the smallest change of ``f_local`` that decreases ``V`` at least that fast::
+``rho(V)``; with ``w = sqrt V`` (a distance) the rate law is::
+
+    dw/dt <= -alpha w / (1 + w / w_near) - beta max(0, w - w_far)
+
+i.e. ``rho(V) = 2 alpha V / (1 + sqrt(V / V_near)) + 2 beta sqrt V max(0, sqrt V - sqrt
+V_far)``: near the attractor ``w`` falls at least as fast as ``exp(-alpha t)``, farther out at
+least at the speed ``alpha w_near`` (which leaves the demonstrations' own slow start alone),
+and beyond the demonstrations' largest ``V`` (``V_far``) also at ``beta`` times its excess, an
+exponential approach to the demonstrated level.  The policy outputs the smallest change of
+``f_local`` that decreases ``V`` at least that fast::
 
     f~(x) = f_local(x) - max(0, grad V . f_local + rho + tau kappa |f_T|^2) / |grad V|^2  grad V
 
-so ``dV/dt = grad V . f~ <= -rho(x) < 0`` for every ``x != x*``
+so ``dV/dt = grad V . f~ <= -rho(V) < 0`` for every ``x != x*``
 (``grad V`` vanishes only at ``x*``).  ``V`` is radially unbounded, so every motion converges
-to ``x*``; and since ``dV/dt <= -rho``, ``V`` falls from ``V_0`` to ``V_eps`` within
-``T = (ln(w_0 / w_eps) + (w_0 - w_eps) / w_near) / alpha``: arrival in bounded time,
-recorded for the region of applicability.  Where the GMR already descends ``V`` fast enough
-(wherever it agrees with the demonstrations), it is output unchanged.
+to ``x*``, and the rate law bounds the arrival time (:meth:`StableField.arrival_time_bound`):
+from ``w_0`` into ``w_1`` within ``T(w_0) = (ln(w_0 / w_1) + (w_0 - w_1) / w_near) / alpha``
+for ``w_0 <= w_far``, and ``ln(1 + beta (w_0 - w_far) / c) / beta + T(w_far)`` beyond (``c``
+the first term's speed at ``w_far``).  From every state of the 2x region
+(:func:`certified_arrival_bound`: ``V`` is convex, so its largest value over the box is at a
+corner) it is stored, and it is the region study's budget.  Where the GMR already descends
+``V`` fast enough (wherever it agrees with the demonstrations) it is output unchanged.
 
 The term ``tau kappa |f_T|^2`` (``f_T`` the part of ``f_local`` along the level set of ``V``,
 ``kappa`` a bound on the curvature of ``V``) adds the second-order rise of ``V`` that an explicit
@@ -45,11 +54,13 @@ import numpy as np
 from dsmp.boxes import scaled_box, scaled_box_samples
 from dsmp.learn.diffeo import Diffeomorphism, diffeo_velocity_batch
 from dsmp.learn.gmr import GaussianMixtureRegression
-from dsmp.learn.lpv import LpvCertificate, check_lpv
+from dsmp.learn.lpv import LpvCertificate, check_lpv, contraction
 from dsmp.learn.lyapunov import Lyapunov, check_certificate
 from dsmp.rotations import Array
 
 MODES = ("none", "local", "global", "lpv", "diffeo")
+ARRIVAL_REGION = 2.0  # the stored arrival-time bound holds from every state of the bounding box
+#                       scaled by this (the paper's region of applicability)
 
 
 @dataclass
@@ -101,6 +112,10 @@ class StableField:
     lyapunov: Lyapunov | None = None
     decay_rate: float = 0.0  # alpha, 1/s
     v_near: float = float("inf")  # V below which the decay is exponential
+    # beyond V_far (the largest V of the demonstrations) sqrt V also falls at beta (1/s) times
+    # its excess: an exponential approach to the demonstrated level (0: none, files before it)
+    far_rate: float = 0.0
+    v_far: float = float("inf")
     step_margin: float = 0.0  # tau (s): Euler steps up to tau keep the decrease
     # lpv: the GMR is itself a mixture of stable linear systems (dsmp.learn.lpv), no repair
     lpv: LpvCertificate | None = None
@@ -136,8 +151,14 @@ class StableField:
         return f
 
     def margin(self, value: Array | float) -> Array | float:
-        """Required decay ``rho = 2 alpha V / (1 + sqrt(V / V_near))``."""
-        return 2.0 * self.decay_rate * value / (1.0 + np.sqrt(value / self.v_near))
+        """Required decay ``rho = 2 alpha V / (1 + sqrt(V / V_near)) + 2 beta sqrt V
+        max(0, sqrt V - sqrt V_far)``: with ``w = sqrt V``, ``dw/dt <= -alpha w / (1 + w /
+        w_near) - beta max(0, w - w_far)``."""
+        near = 2.0 * self.decay_rate * value / (1.0 + np.sqrt(value / self.v_near))
+        if not self.far_rate:
+            return near
+        root = np.sqrt(value)
+        return near + 2.0 * self.far_rate * root * np.maximum(root - np.sqrt(self.v_far), 0.0)
 
     def velocity(self, x: Array) -> Array:
         x = np.asarray(x, float)
@@ -157,11 +178,12 @@ class StableField:
         phi = self.diffeo
         if phi is not None:  # compiled (the NumPy definition: Diffeomorphism.velocity_batch)
             if not np.all(np.isfinite(x)) or x.shape[1:] != phi.origin.shape:
-                return phi.velocity_batch(x, self.decay_rate, math.sqrt(self.v_near))
+                return phi.velocity_batch(x, self.decay_rate, math.sqrt(self.v_near),
+                                          self.far_rate, math.sqrt(self.v_far))
             return diffeo_velocity_batch(np.ascontiguousarray(x), phi.centres, phi.shifts,
                                          phi.rhos, phi.origin, self.decay_rate,
                                          math.sqrt(self.v_near), phi.speeds, phi.speed_step,
-                                         phi.speed_cap)
+                                         phi.speed_cap, self.far_rate, math.sqrt(self.v_far))
         f = self.gmr.predict_batch(x)
         assert isinstance(f, np.ndarray)
         if self.local is not None:
@@ -182,10 +204,14 @@ class StableField:
         return f
 
     def lyapunov_value(self, x: Array) -> Array:
-        """``V`` at rows of ``x``: ``|phi(x) - phi(x*)|^2`` (diffeo) or the learned ``V``."""
+        """``V`` at rows of ``x``: ``|phi(x) - phi(x*)|^2`` (diffeo), ``(x - x*)^T P (x - x*)``
+        (lpv) or the learned ``V`` (global)."""
         if self.diffeo is not None:
             y = self.diffeo.forward_batch(x)
             return np.einsum("ni,ni->n", y, y)
+        if self.lpv is not None:
+            dx = np.atleast_2d(np.asarray(x, float)) - self.lpv.attractor
+            return np.einsum("ni,ij,nj->n", dx, self.lpv.p, dx)
         assert self.lyapunov is not None
         return self.lyapunov.value_and_gradient_batch(x)[0]
 
@@ -200,30 +226,96 @@ class StableField:
         rate = np.einsum("ni,ni->n", grad, self.velocity_batch(x))
         return rate, -np.asarray(self.margin(value))
 
+    def certified_rate(self) -> float:
+        """``alpha`` of the rate law ``dV/dt <= -rho(V)``: ``decay_rate`` (global, diffeo);
+        for lpv the least contraction ``min_k sigma_k`` of its systems in the metric ``P``
+        (``>= alpha`` by construction, computed exactly from the gains, :mod:`dsmp.learn.lpv`),
+        since ``dV/dt = sum_k h_k 2 y^T sym(M_k) y <= -2 min_k sigma_k V``."""
+        if self.lpv is not None:
+            sigma, _ = contraction(self.gmr.gains, 0.5 * (self.lpv.p + self.lpv.p.T))
+            return max(float(sigma), float(self.lpv.alpha))
+        return float(self.decay_rate)
+
     def arrival_time_bound(self, v_start: float, v_end: float) -> float:
-        """Time within which ``V`` falls from ``v_start`` to ``v_end`` (global mode)."""
+        """Time within which ``V`` falls from ``v_start`` to ``v_end`` under the rate law
+        (:meth:`margin`): below ``w_f = sqrt V_far``, ``dw/dt <= -alpha w / (1 + w / w_near)``
+        integrates to ``T(w_0) = (ln(w_0 / w_1) + (w_0 - w_1) / w_near) / alpha``; from beyond
+        it, ``ln(1 + beta (w_0 - w_f) / c) / beta + T(w_f)``.  lpv: ``w_near`` infinite,
+        ``T = ln(w_0 / w_1) / alpha``."""
         if v_start <= v_end:
             return 0.0
-        w0, w1, wn = np.sqrt(v_start), np.sqrt(v_end), np.sqrt(self.v_near)
-        return float((np.log(w0 / w1) + (w0 - w1) / wn) / self.decay_rate)
+        alpha = self.certified_rate()
+        w0, w1 = float(np.sqrt(v_start)), float(np.sqrt(v_end))
+        if self.lpv is not None:
+            return math.log(w0 / w1) / alpha
+        wn = math.sqrt(self.v_near)
+        wf = max(math.sqrt(self.v_far), w1)
+        if self.far_rate > 0 and w0 > wf:
+            # beyond w_f: dz/dt <= -c - beta z for z = w - w_f, c = alpha w_f / (1 + w_f / w_near)
+            # (the first term grows with w), so z reaches 0 by ln(1 + beta z_0 / c) / beta
+            c = alpha * wf / (1.0 + wf / wn)
+            beyond = math.log1p(self.far_rate * (w0 - wf) / c) / self.far_rate
+            return beyond + (math.log(wf / w1) + (wf - w1) / wn) / alpha
+        return (math.log(w0 / w1) + (w0 - w1) / wn) / alpha
 
 
 def lyapunov_upper_bound(lyap: Lyapunov, box: Array, factor: float) -> float:
-    """An upper bound on ``V`` over ``box`` scaled by ``factor`` (:func:`dsmp.region.scaled_box`).
+    """The largest ``V`` over ``box`` scaled by ``factor`` (:func:`dsmp.region.scaled_box`),
+    exactly: ``V`` is convex (``u^T P0 u`` is; each ``s_l = u^T P_l (u - mu_l)`` is a convex
+    quadratic, so ``max(0, s_l)`` is convex and non-negative and its square convex), and a
+    convex function's maximum over a box is at one of its ``2^d`` corners."""
+    return float(lyap.value_and_gradient_batch(box_corners(scaled_box(box, factor)))[0].max())
 
-    With ``rho`` the largest ``|u|`` there (the farthest corner from the centre, over the
-    scale): ``u^T P0 u <= lambda_max(P0) rho^2`` and ``u^T P_l (u - mu_l) <= lambda_max(P_l)
-    rho^2 + |P_l mu_l| rho``, so ``V <= lambda_max(P0) rho^2 + sum_l max(0, ...)^2``.  What
-    ``dsmp fit`` samples of ``V`` in that region (its arrival-time bound, ``V_near``) is below.
-    """
-    lo, hi = scaled_box(box, factor)
-    far = np.maximum(np.abs(lo - lyap.centre), np.abs(hi - lyap.centre))
-    rho = float(np.linalg.norm(far)) / lyap.scale
-    bound = float(np.linalg.eigvalsh(0.5 * (lyap.p0 + lyap.p0.T)).max()) * rho**2
-    for p_l, mu_l in zip(lyap.p, lyap.mu, strict=True):
-        top = float(np.linalg.eigvalsh(0.5 * (p_l + p_l.T)).max())
-        bound += max(0.0, top * rho**2 + float(np.linalg.norm(p_l @ mu_l)) * rho) ** 2
-    return bound
+
+def box_corners(box: Array) -> Array:
+    """The ``2^d`` corners ``(2^d, d)`` of the box ``(2, d)``."""
+    lo, hi = np.asarray(box, float)
+    bits = (np.arange(2 ** len(lo))[:, None] >> np.arange(len(lo))) & 1
+    return np.where(bits == 1, hi, lo)
+
+
+def region_value_bound(field: StableField, attractor: Array, box: Array,
+                       factor: float) -> float:
+    """An upper bound of the certificate's ``V`` over every state of ``box`` scaled by
+    ``factor``.  global and lpv: ``V`` is convex, its maximum at a corner (exact).  diffeo:
+    ``phi = id + sum_j k_j v_j`` with kernels ``0 <= k_j <= 1``, so ``|y(x)| <= |x - x*| +
+    sum_j |v_j| max(k*_j, 1 - k*_j)`` (``k*_j`` the kernels at ``x*``), ``|x - x*|`` convex:
+    its maximum at a corner."""
+    corners = box_corners(scaled_box(box, factor))
+    if field.diffeo is not None:
+        at = field.diffeo.activations(np.asarray(attractor, float))
+        far = float(np.linalg.norm(corners - attractor, axis=1).max())
+        moved = float(np.linalg.norm(field.diffeo.shifts, axis=1) @ np.maximum(at, 1.0 - at))
+        return (far + moved) ** 2
+    if field.lyapunov is not None:
+        return lyapunov_upper_bound(field.lyapunov, box, factor)
+    return float(field.lyapunov_value(corners).max())
+
+
+def arrival_end_value(field: StableField, attractor: Array, tolerance: float) -> float:
+    """``V_end``: ``V <= V_end`` puts the state within ``tolerance`` of ``x*``.  global:
+    ``V >= lambda_min(P0) |u|^2``, so ``lambda_min(P0) (tol / scale)^2``; lpv
+    ``lambda_min(P) tol^2``; diffeo ``(sigma_min(J_phi(x*)) tol / 2)^2`` (``|y| ~ J_phi(x*)
+    (x - x*)`` close in; half: the map's curvature over that tiny ball)."""
+    if field.diffeo is not None:
+        jac = field.diffeo.forward_and_jacobian_batch(np.asarray(attractor, float)[None])[1][0]
+        return (float(np.linalg.svd(jac, compute_uv=False).min()) * tolerance / 2.0) ** 2
+    if field.lpv is not None:
+        p = 0.5 * (field.lpv.p + field.lpv.p.T)
+        return float(np.linalg.eigvalsh(p).min()) * tolerance**2
+    assert field.lyapunov is not None
+    lyap = field.lyapunov
+    return float(np.linalg.eigvalsh(0.5 * (lyap.p0 + lyap.p0.T)).min()) * (
+        tolerance / lyap.scale) ** 2
+
+
+def certified_arrival_bound(field: StableField, attractor: Array, box: Array, factor: float,
+                            tolerance: float) -> float:
+    """The time within which every start in ``box`` scaled by ``factor`` comes within
+    ``tolerance`` of ``x*``: :meth:`StableField.arrival_time_bound` from
+    :func:`region_value_bound` to :func:`arrival_end_value`."""
+    return field.arrival_time_bound(region_value_bound(field, attractor, box, factor),
+                                    arrival_end_value(field, attractor, tolerance))
 
 
 def jacobian_numeric(field: StableField, x: Array, step: float) -> Array:

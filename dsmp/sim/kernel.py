@@ -80,18 +80,20 @@ def _pack(g: GaussianMixtureRegression, field: StableField,
         n_terms = len(lyap.p)
         parts += [lyap.p0.ravel(), lyap.p.ravel(), lyap.mu.ravel(), lyap.centre,
                   np.array([lyap.scale, top0, field.decay_rate, field.v_near,
-                            field.step_margin]), np.asarray(top, float)]
+                            field.step_margin, field.far_rate, math.sqrt(field.v_far)]),
+                  np.asarray(top, float)]
     else:
         parts += [np.zeros(d * d), np.zeros(0), np.zeros(0), np.zeros(d),
-                  np.array([1.0, 0.0, 0.0, np.inf, 0.0]), np.zeros(0)]
+                  np.array([1.0, 0.0, 0.0, np.inf, 0.0, 0.0, np.inf]), np.zeros(0)]
     diffeo = field.diffeo
     if diffeo is not None:
         parts += [diffeo.centres.ravel(), diffeo.shifts.ravel(), diffeo.rhos,
                   np.concatenate([diffeo.origin, [field.decay_rate, math.sqrt(field.v_near),
-                                                  diffeo.speed_step, diffeo.speed_cap]]),
+                                                  diffeo.speed_step, diffeo.speed_cap,
+                                                  field.far_rate, math.sqrt(field.v_far)]]),
                   diffeo.speeds]
     else:
-        parts += [np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(d + 4), np.zeros(0)]
+        parts += [np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(d + 6), np.zeros(0)]
     offsets = np.cumsum([0] + [len(p) for p in parts])
     ints = np.zeros(_N_INTS, dtype=np.int64)
     ints[:_HEAD] = (k, d, e, local is not None, lyap is not None, n_terms, axis_angle,
@@ -156,7 +158,8 @@ def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
         params = fl[o[19]:o[20]]
         f = diffeo_velocity(x, fl[o[16]:o[17]].reshape(m, d), fl[o[17]:o[18]].reshape(m, d),
                             fl[o[18]:o[19]], params[:d], params[d], params[d + 1],
-                            fl[o[20]:o[21]], params[d + 2], params[d + 3])
+                            fl[o[20]:o[21]], params[d + 2], params[d + 3], params[d + 4],
+                            params[d + 5])
         return f, cov
     # --- local fix: f -= w(x) (f(x*) + D (x - x*))
     if it[_LOCAL]:
@@ -178,6 +181,7 @@ def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
         centre = fl[o[13]:o[14]]
         params = fl[o[14]:o[15]]
         scale, top0, decay, v_near, tau = params[0], params[1], params[2], params[3], params[4]
+        far_rate, w_far = params[5], params[6]
         top = fl[o[15]:o[16]]
         u = (x - centre) / scale
         pu = _mv(p0, u)
@@ -195,7 +199,10 @@ def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
         bound /= scale * scale
         norm2 = _dot(grad, grad)
         slope = _dot(grad, f)
+        root = math.sqrt(value)
         need = slope + 2.0 * decay * value / (1.0 + math.sqrt(value / v_near))
+        if root > w_far:
+            need += 2.0 * root * far_rate * (root - w_far)
         if tau > 0.0 and norm2 > 0.0:
             tangential = f - (slope / norm2) * grad
             need += tau * bound * _dot(tangential, tangential)

@@ -87,13 +87,14 @@ AUTO_BOUND_FACTOR = 1.5  # --duration auto: at least this times the certified ar
 
 def parse_duration(text: str, policy: Policy | None) -> float:
     """``--duration``: seconds, or ``auto`` = the largest of 10 s, 10 x the demonstrations'
-    duration (the region study's budget) and 1.5 x the DS's certified arrival-time bound from
-    the 2x region (``global`` models store it), room for the arm's stalls and homing; a
-    rollout that converges stops sooner, so a long budget costs only the rollouts that fail."""
+    duration and 1.5 x the DS's certified arrival-time bound from the 2x region
+    (:meth:`dsmp.policy.DynamicalSystem.arrival_bound`, the region study's budget), room for
+    the arm's stalls and homing; a rollout that converges stops sooner, so a long budget
+    costs only the rollouts that fail."""
     if text.strip().lower() == "auto":
         assert policy is not None
-        bounds = [float(ds.info.get("arrival_time_bound", 0.0)) for ds in policy.systems]
-        bound = max((b for b in bounds if math.isfinite(b) and b > 0), default=0.0)
+        bounds = [ds.arrival_bound() for ds in policy.systems]
+        bound = max((b for b in bounds if b is not None and math.isfinite(b)), default=0.0)
         return max(AUTO_DURATION_MIN, AUTO_DURATION_FACTOR * demo_duration(policy),
                    AUTO_BOUND_FACTOR * bound)
     try:
