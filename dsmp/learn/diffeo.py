@@ -40,8 +40,9 @@ approach's, ``q = J_phi^{-1} y / |y|`` (so ``J_phi q = y / |y|``), and its rate 
 bound stay certified.  Without a table (``speeds`` empty) ``sigma`` is the floor alone: the
 fixed-profile approach above.
 
-Beyond the demonstrations' farthest progress ``w_far`` the floor also gains ``beta (|y| -
-w_far)`` (the global repair's far law, :mod:`dsmp.learn.stability`): there the table holds
+Beyond ``w_far`` (a margin past the demonstrations' farthest progress) the floor also gains
+``beta (|y| - w_far)`` (the global repair's far law, :mod:`dsmp.learn.stability`): there the
+table holds
 the demonstrations' start speed, often near rest, and the floor alone is slow.  The
 arrival-time bound needs ``|y|`` over the region: ``phi = id + sum_j k_j v_j`` with kernels
 ``0 <= k_j <= 1`` gives ``|y(x)| <= |x - x*| + sum_j |v_j| max(k_j(x*), 1 - k_j(x*))`` for

@@ -22,9 +22,9 @@ out at a few radii ``r_i = local_radius x std_i`` of the demonstrated states.
 i.e. ``rho(V) = 2 alpha V / (1 + sqrt(V / V_near)) + 2 beta sqrt V max(0, sqrt V - sqrt
 V_far)``: near the attractor ``w`` falls at least as fast as ``exp(-alpha t)``, farther out at
 least at the speed ``alpha w_near`` (which leaves the demonstrations' own slow start alone),
-and beyond the demonstrations' largest ``V`` (``V_far``) also at ``beta`` times its excess, an
-exponential approach to the demonstrated level.  The policy outputs the smallest change of
-``f_local`` that decreases ``V`` at least that fast::
+and beyond ``V_far`` (a margin above the demonstrations' largest ``V``) also at ``beta`` times
+its excess, an exponential approach to the demonstrated level.  The policy outputs the
+smallest change of ``f_local`` that decreases ``V`` at least that fast::
 
     f~(x) = f_local(x) - max(0, grad V . f_local + rho + tau kappa |f_T|^2) / |grad V|^2  grad V
 
@@ -112,7 +112,7 @@ class StableField:
     lyapunov: Lyapunov | None = None
     decay_rate: float = 0.0  # alpha, 1/s
     v_near: float = float("inf")  # V below which the decay is exponential
-    # beyond V_far (the largest V of the demonstrations) sqrt V also falls at beta (1/s) times
+    # beyond V_far (above the demonstrations' largest V) sqrt V also falls at beta (1/s) times
     # its excess: an exponential approach to the demonstrated level (0: none, files before it)
     far_rate: float = 0.0
     v_far: float = float("inf")
