@@ -32,6 +32,7 @@ if TYPE_CHECKING:
 
 MAX_STEP = 0.002  # s: the rollout step is at most the control period of a 500 Hz loop
 MAX_STEPS = 20_000  # per rollout: bounds the time of a region study of a very slow motion
+CERTIFIED_STEP_FRACTION = 5e-4  # a certified DS's coarsest step, of the median duration
 UNCERTIFIED_BUDGET = 10.0  # x the median demonstration duration, without a certified bound
 
 
@@ -53,24 +54,28 @@ def region_of_applicability(
     slowest first arrival."""
     tol = DEFAULT_TOLERANCE[ds.representation] if tolerance is None else tolerance
     bound = ds.arrival_bound(factor, tol)
+    duration = float(ds.info.get("demo_duration", 5.0))
     if time_budget is not None:
         budget, rule = time_budget, "given"
     elif bound is not None and bound > 0:
         budget, rule = bound, "arrival_time_bound"
     else:
-        budget = UNCERTIFIED_BUDGET * float(ds.info.get("demo_duration", 5.0))
+        budget = UNCERTIFIED_BUDGET * duration
         rule = f"{UNCERTIFIED_BUDGET:g}x demo_duration"
     dt = min(float(ds.info.get("demo_dt", MAX_STEP)), MAX_STEP)
     if ds.field.step_margin > 0:
         dt = min(dt, ds.field.step_margin)  # within the certified Euler step
     steps = max(1, math.ceil(budget / dt))
-    # a slow uncertified motion (minutes): coarser steps, still << 1 / decay rate; a certified
-    # one keeps its step (coarser Euler steps can stall where the continuous field would not)
-    # and stops once every start is inside the level set V <= V_end (the flow never leaves it)
+    # a slow motion (minutes): coarser steps, still << 1 / decay rate; a certified one allows
+    # more steps (coarser Euler steps can stall where the continuous field would not) and
+    # stops once every start is inside the level set V <= V_end (the flow never leaves it)
     v_end = None if bound is None else arrival_end_value(ds.field, ds.attractor, tol)
-    if steps > MAX_STEPS and v_end is None:
-        steps = MAX_STEPS
-        dt = budget / steps
+    if steps > MAX_STEPS:
+        coarse = budget / MAX_STEPS
+        if v_end is not None:  # at most CERTIFIED_STEP_FRACTION of the demonstrations' duration
+            coarse = min(coarse, CERTIFIED_STEP_FRACTION * duration)
+        dt = max(dt, coarse)
+        steps = max(1, math.ceil(budget / dt))
     x = region_starts(ds, factor, n_starts, seed)
     finite = np.ones(len(x), dtype=bool)
     arrival = np.full(len(x), np.inf)  # the first time within the tolerance
