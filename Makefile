@@ -130,8 +130,10 @@ lint: $(STAMP)
 docs: $(STAMP)
 	$(BIN)/python docs/generate_api.py
 
+# the suite on every core (pytest-xdist), each test file on one worker (its module fixtures
+# are built once)
 test: $(STAMP) lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 
 BENCH_STAMP := $(VENV)/.bench-stamp
 $(BENCH_STAMP): $(STAMP)
