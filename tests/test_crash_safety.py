@@ -122,7 +122,7 @@ def test_sigkill_mid_run_leaves_nothing(command: str, task: dict[str, Path], tmp
     """Killed at several moments of a run: never a partial output; the re-run succeeds."""
     argv, output = writers(task, tmp_path)[command]
     if command == "fit":
-        argv = ["fit", task["dataset"], "--seed", "1", "-o", output]  # K by BIC: seconds
+        argv = ["fit", task["dataset"], "--select", "bic", "--seed", "1", "-o", output]  # seconds
     else:
         argv = [*argv[:-2], "--jobs", "2", "-o", output]
         argv[argv.index("--starts") + 1] = "8"

@@ -28,15 +28,15 @@ def test_a_committed_version_1_model_loads_and_predicts_the_same_velocities() ->
                                        atol=1e-15)
 
 
-def test_soak_1000_random_perturbation_rollouts_on_the_ur5() -> None:
-    """1,000 seeded random scenarios (0.5 s each, starts anywhere in the joint ranges): no NaN,
+def test_soak_random_perturbation_rollouts_on_the_ur5() -> None:
+    """120 seeded random scenarios (0.5 s each, starts anywhere in the joint ranges): no NaN,
     no joint-limit violation on any step, no QP failure (a failure would be handled by the safe
-    command, and counted)."""
+    command, and counted).  ``make soak`` runs 400 longer ones on each of six arms."""
     policy = read_model(FIXTURES / "katana_brick_model_v1.h5")
     results = run_jobs(rp.random_perturbation_rollout,
-                       [(policy, "ur5", seed, 0.5) for seed in range(1000)], n_jobs=2,
+                       [(policy, "ur5", seed, 0.5) for seed in range(120)], n_jobs=2,
                        progress=False)
-    assert len(results) == 1000
+    assert len(results) == 120
     assert sum(r["joint_limit_violations"] for r in results) == 0
     assert sum(r["qp_failures"] for r in results) == 0
     assert all(r["finite"] for r in results)

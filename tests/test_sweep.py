@@ -86,13 +86,15 @@ def test_an_unreachable_scheduler_is_one_clear_error(sample_files, tmp_path, cap
     assert code != 0 and "give --starts" in capsys.readouterr().err
 
 
-def test_a_200_rollout_sweep_has_the_same_metrics_on_1_2_processes_and_dask(
-        sample_files, tmp_path) -> None:
-    """The issue's acceptance: 200 rollouts, reproduced and evaluated with --jobs 1, --jobs 2
-    and --dask on a local cluster, give identical metrics (solver timings aside)."""
+ROLLOUTS = 24  # more than one chunk per worker; the long sweeps are `make soak`'s
+
+
+def test_a_sweep_has_the_same_metrics_on_1_2_processes_and_dask(sample_files, tmp_path) -> None:
+    """A sweep reproduced and evaluated with --jobs 1, --jobs 2 and --dask on a local cluster
+    gives identical metrics (solver timings aside)."""
     distributed = pytest.importorskip("distributed")
     model = sample_files["katana_brick"]["model"]
-    sweep = ["--robot", "none", "--starts", "200", "--region", "2.0", "--seed", "5",
+    sweep = ["--robot", "none", "--starts", str(ROLLOUTS), "--region", "2.0", "--seed", "5",
              "--perturb", "random", "--duration", "1"]
     reports = {}
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
@@ -102,7 +104,7 @@ def test_a_200_rollout_sweep_has_the_same_metrics_on_1_2_processes_and_dask(
             folder = tmp_path / name
             assert run_cli(["reproduce", model, *sweep, *runner, "-o", folder]) == 0
             files = sorted(folder.glob("rollout_*.h5"))
-            assert len(files) == 200
+            assert len(files) == ROLLOUTS
             metrics = tmp_path / f"{name}.json"
             assert run_cli(["evaluate", *files, *runner, "--format", "json", "-o",
                             metrics]) == 0
@@ -115,4 +117,4 @@ def test_a_200_rollout_sweep_has_the_same_metrics_on_1_2_processes_and_dask(
                                               if not k.startswith("qp.")}
             reports[name] = report
     assert reports["jobs1"] == reports["jobs2"] == reports["dask"]
-    assert reports["jobs1"]["aggregate"]["count"] == 200
+    assert reports["jobs1"]["aggregate"]["count"] == ROLLOUTS
