@@ -200,7 +200,8 @@ def test_the_compiled_field_equals_the_numpy_definition(policy) -> None:
         direct = diffeo_velocity(xi, phi.centres, phi.shifts, phi.rhos, phi.origin,
                                  ds.field.decay_rate, math.sqrt(ds.field.v_near), phi.speeds,
                                  phi.speed_step, phi.speed_cap, ds.field.far_rate,
-                                 math.sqrt(ds.field.v_far))
+                                 math.sqrt(ds.field.v_far), ds.gmr.predict(xi),
+                                 phi.gmr_weight, phi.gmr_radius, phi.gmr_rate, phi.gmr_near)
         packed, cov = _ds_query(xi, floats, ints)
         assert np.allclose(direct, fi, rtol=1e-10, atol=1e-13)
         assert np.allclose(packed, fi, rtol=1e-10, atol=1e-13)
@@ -307,4 +308,99 @@ def test_a_model_with_misshapen_kernels_is_refused_in_one_line(policy, tmp_path:
         del f["position/stability/diffeo_shifts"]
         f["position/stability/diffeo_shifts"] = shifts.ravel()[:-1]
     with pytest.raises(DsmpError, match=r"\(M, 3\)"):
+        read_model(path)
+
+
+def spiral_dataset(demos: int = 4, seed: int = 0) -> Dataset:
+    """Planar demonstrations winding three quarters of a turn into the target (a curved
+    handwriting-like shape): the bounded map cannot straighten their mean path."""
+    rng = np.random.default_rng(seed)
+    items = []
+    for i in range(demos):
+        t = np.linspace(0.0, 3.0, 300)
+        s = t / t[-1]
+        ease = 10 * s**3 - 15 * s**4 + 6 * s**5
+        radius = (0.3 + 0.01 * rng.normal()) * (1 - ease)
+        angle = -0.5 * np.pi + 0.05 * rng.normal() + 1.5 * np.pi * ease
+        pos = np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=1)
+        items.append(Demonstration(name=f"d{i}", source="spiral", source_demo_id=str(i), t=t,
+                                   position=pos, velocity=np.gradient(pos, t, axis=0)))
+    return Dataset(demos=items, position_dim=2, has_orientation=False, provenance={},
+                   path="spiral")
+
+
+@pytest.fixture(scope="module")
+def spiral():
+    data = spiral_dataset()
+    return data, fit_policy(data, FitOptions(components=6, stability="diffeo", seed=0))
+
+
+def test_where_the_map_cannot_straighten_the_path_the_field_follows_the_gmr(spiral) -> None:
+    """On the spiral the pulled-back approach runs across the demonstrations (its direction
+    is exact only where the map straightens the mean path); the fit then gives the GMR the
+    whole share: at the demonstrated states the field's direction error is below 0.1 (mean
+    |1 - cos|) and under a third of the pulled-back approach's, its velocity RMSE under half
+    of it (measured 0.04 against 0.21, 0.08 against 0.32 m/s)."""
+    data, policy = spiral
+    field = policy.position.field
+    phi = field.diffeo
+    assert phi.gmr_weight == 1.0 and phi.gmr_radius > 0 and phi.gmr_rate > 1
+    pulled = StableField(field.gmr, decay_rate=field.decay_rate, v_near=field.v_near,
+                         far_rate=field.far_rate, v_far=field.v_far,
+                         diffeo=phi.with_gmr(0.0, 0.0))
+    x = np.vstack([d.position for d in data.demos])
+    v = np.vstack([d.velocity for d in data.demos])
+
+    def errors(f: np.ndarray) -> tuple[float, float]:
+        cos = np.einsum("ni,ni->n", f, v) / np.maximum(
+            np.linalg.norm(f, axis=1) * np.linalg.norm(v, axis=1), 1e-300)
+        return float(np.mean(np.abs(1 - cos))), float(np.sqrt(np.mean(np.sum((f - v) ** 2,
+                                                                              axis=1))))
+    e_blend, rmse_blend = errors(field.velocity_batch(x))
+    e_pull, rmse_pull = errors(pulled.velocity_batch(x))
+    assert e_blend < 0.1 and e_blend < e_pull / 3
+    assert rmse_blend < 0.5 * rmse_pull
+
+
+def test_the_detour_keeps_the_pulled_back_approach(policy) -> None:
+    """Where the map straightens the demonstrations (the detour) the GMR gets no share."""
+    assert policy.position.field.diffeo.gmr_weight == 0.0
+
+
+def test_with_the_gmr_share_the_certificate_and_compiled_field_hold(spiral) -> None:
+    """dV/dt <= -rho(V) near, inside and far from the data with the GMR's share (each part
+    descends V at least at the floor); the field is zero at the target; the compiled field and
+    the packed one equal the NumPy definition."""
+    _, policy = spiral
+    ds = policy.position
+    field = ds.field
+    rng = np.random.default_rng(6)
+    states = np.vstack([rng.uniform(-0.5, 0.5, (2000, 2)), 1e-5 * rng.normal(size=(200, 2)),
+                        50 * rng.normal(size=(200, 2))])
+    rate, required = field.lyapunov_rates(states)
+    assert np.all(required < 0) and np.all(rate <= required * (1 - 1e-9))
+    assert check_field(field, ds.bounding_box) is None
+    assert np.allclose(field.velocity(np.zeros(2)), 0.0)
+    x = states[::20]
+    ref = field.diffeo.velocity_batch(x, field.decay_rate, math.sqrt(field.v_near),
+                                      field.far_rate, math.sqrt(field.v_far),
+                                      ds.gmr.predict_batch(x))
+    assert np.allclose(ds.velocity_batch(x), ref, rtol=1e-10, atol=1e-13)
+    floats, ints = pack_ds(ds)
+    for xi, fi in zip(x, ref, strict=True):
+        assert np.allclose(_ds_query(xi, floats, ints)[0], fi, rtol=1e-10, atol=1e-13)
+
+
+def test_the_gmr_share_round_trips_and_a_bad_one_is_refused(spiral, tmp_path: Path) -> None:
+    _, policy = spiral
+    path = tmp_path / "model.h5"
+    write_model(path, policy)
+    back = read_model(path)
+    x = np.random.default_rng(7).uniform(-0.3, 0.3, (20, 2))
+    assert np.array_equal(back.position.velocity_batch(x), policy.position.velocity_batch(x))
+    assert back.position.field.diffeo.gmr_weight == 1.0
+    check(describe(path), "model.schema.json", path)
+    with h5py.File(path, "r+") as f:
+        f["position/stability"].attrs["diffeo_gmr_weight"] = 1.5
+    with pytest.raises(DsmpError, match="GMR's share"):
         read_model(path)

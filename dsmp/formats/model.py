@@ -30,7 +30,9 @@ Layout::
                    diffeo_centres (M, d), diffeo_shifts (M, d), diffeo_rhos (M,),
                    diffeo_origin (d,); the
                    demonstrated speed: attrs diffeo_speed_step (in |y|), diffeo_speed_cap
-                   (kappa, 1/s), array diffeo_speeds (G,) (absent: the fixed profile)
+                   (kappa, 1/s), array diffeo_speeds (G,) (absent: the fixed profile);
+                   the GMR's share: attrs diffeo_gmr_weight (lambda_0), diffeo_gmr_radius
+                   (w_b), diffeo_gmr_rate (m), diffeo_gmr_near (r_g) (absent: none)
     /coupling         (format_version 2; orientation coupled to position, dsmp.learn.coupling)
         attrs: kind ("position"), gain (k, 1/s), max_angle (rad), step (m), max_rate (rad/s)
         priors (K,), means (K, 6), covariances (K, 6, 6)   GMM over [x; r]
@@ -261,6 +263,11 @@ def _write_stability(g: h5py.Group, ds: DynamicalSystem) -> None:
             g.attrs["diffeo_speed_step"] = float(field.diffeo.speed_step)
             g.attrs["diffeo_speed_cap"] = float(field.diffeo.speed_cap)
             write_array(g, "diffeo_speeds", field.diffeo.speeds)
+        if field.diffeo.gmr_weight > 0:
+            g.attrs["diffeo_gmr_weight"] = float(field.diffeo.gmr_weight)
+            g.attrs["diffeo_gmr_radius"] = float(field.diffeo.gmr_radius)
+            g.attrs["diffeo_gmr_rate"] = float(field.diffeo.gmr_rate)
+            g.attrs["diffeo_gmr_near"] = float(field.diffeo.gmr_near)
         return
     local = field.local
     assert local is not None
@@ -309,6 +316,12 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
                 _array(g, "diffeo_speeds", path).ravel(),
                 _number_attr(g, "diffeo_speed_step", here, path),
                 _number_attr(g, "diffeo_speed_cap", here, path, unit="1/s"))
+        if "diffeo_gmr_weight" in g.attrs:  # the GMR's share (absent: none)
+            diffeo = diffeo.with_gmr(
+                _number_attr(g, "diffeo_gmr_weight", here, path, minimum=0.0),
+                _number_attr(g, "diffeo_gmr_radius", here, path),
+                _number_attr(g, "diffeo_gmr_rate", here, path, default=1.0),
+                _number_attr(g, "diffeo_gmr_near", here, path, default=0.0, minimum=0.0))
         far_rate, v_far = _far_law(g, alpha, tau, here, path)
         why = diffeo.check()
         if why is None and diffeo.origin.shape != (d,):

@@ -48,6 +48,22 @@ arrival-time bound needs ``|y|`` over the region: ``phi = id + sum_j k_j v_j`` w
 ``0 <= k_j <= 1`` gives ``|y(x)| <= |x - x*| + sum_j |v_j| max(k_j(x*), 1 - k_j(x*))`` for
 every state, loose (the kernels' shifts partly cancel) but entering the bound only through a
 logarithm beyond ``w_far``.
+
+The GMR's share (``gmr_weight`` ``lambda_0 > 0``): the pulled-back direction is exact only
+where the map straightens the demonstrations, and on strongly curved paths the stretch guard
+stops it short (its field then runs across them).  There the field blends in the GMR's
+``f_g(x)``, repaired as the global repair does but against this ``V``::
+
+    f_r = f_g - max(0, grad V . f_g + rho_g(V)) / |grad V|^2 grad V,   grad V = 2 J_phi^T y
+    rho_g = 2 |y|^2 max(r(|y|), m alpha / (1 + |y| / r_g)),
+    lambda = lambda_0 |y|^2 / (|y|^2 + w_b^2),   f = (1 - lambda) f_d + lambda f_r
+
+(``f_d`` the pulled-back field above, ``r(|y|)`` its floor's rate in ``|y|``, so
+``rho_g >= rho``; within ``r_g`` the GMR part approaches at the fixed profile's rate ``m
+alpha``, so it does not crawl at the floor where the GMR slows short of the target).  Both
+parts descend ``V`` at least at ``rho(V)`` and ``dV/dt`` is linear in ``f``, so ``dV/dt <=
+-rho(V)`` still holds everywhere, with the same arrival-time bound; ``lambda -> 0`` at the
+target keeps ``f`` continuous with ``f(x*) = 0``.
 """
 
 from __future__ import annotations
@@ -86,6 +102,11 @@ class Diffeomorphism:
     speeds: Array = field(default_factory=lambda: np.zeros(0))
     speed_step: float = 0.0
     speed_cap: float = 0.0
+    # the GMR's share lambda_0 in [0, 1] and its radius w_b in |y| (module doc); 0: none
+    gmr_weight: float = 0.0
+    gmr_radius: float = 0.0
+    gmr_rate: float = 1.0  # m >= 1: the GMR part descends V at m rho(V)
+    gmr_near: float = 0.0  # r_g: the GMR part's rate m alpha / (1 + |y| / r_g) (0: m alpha)
 
     @property
     def n_kernels(self) -> int:
@@ -127,29 +148,52 @@ class Diffeomorphism:
         """The same map with the speed table ``speeds`` (nodes ``step`` apart) and cap
         ``kappa``."""
         return Diffeomorphism(self.centres, self.shifts, self.rhos, self.origin,
-                              np.asarray(speeds, float), float(step), float(cap))
+                              np.asarray(speeds, float), float(step), float(cap),
+                              self.gmr_weight, self.gmr_radius, self.gmr_rate, self.gmr_near)
+
+    def with_gmr(self, weight: float, radius: float, rate: float = 1.0,
+                 near: float = 0.0) -> Diffeomorphism:
+        """The same map and table with the GMR's share ``lambda_0``, its radius ``w_b``, and
+        the GMR part's rate ``m`` and ``r_g``."""
+        return Diffeomorphism(self.centres, self.shifts, self.rhos, self.origin, self.speeds,
+                              self.speed_step, self.speed_cap, float(weight), float(radius),
+                              float(rate), float(near))
 
     def speed(self, w: Array) -> Array:
         """``s(w)``: the table interpolated linearly, its last node's value beyond it."""
         return np.interp(w, self.speed_step * np.arange(len(self.speeds)), self.speeds)
 
     def velocity_batch(self, x: Array, alpha: float, r_near: float, far_rate: float = 0.0,
-                       w_far: float = math.inf) -> Array:
+                       w_far: float = math.inf, gmr: Array | None = None) -> Array:
         """The pulled-back field: ``J_phi^{-1} (-alpha y / (1 + |y| / r_near))`` without a
         speed table, ``-sigma J_phi^{-1} y / |y|`` with one (module doc); beyond ``w_far``
-        the approach's rate in ``|y|`` gains ``beta (|y| - w_far)``."""
+        the approach's rate in ``|y|`` gains ``beta (|y| - w_far)``.  With a GMR share, the
+        blend with the GMR's field ``gmr`` (rows at ``x``) descending ``V`` (module doc)."""
         y, jac = self.forward_and_jacobian_batch(x)
         w = np.linalg.norm(y, axis=1)
         safe_w = np.where(w > 0, w, 1.0)
         rate = alpha / (1.0 + w / r_near) + far_rate * np.maximum(w - w_far, 0.0) / safe_w
         if not len(self.speeds):
-            return np.linalg.solve(jac, -(rate[:, None] * y)[..., None])[..., 0]
-        safe = np.where(w > 0, w, 1.0)
-        q = np.linalg.solve(jac, (y / safe[:, None])[..., None])[..., 0]
-        qn = np.linalg.norm(q, axis=1)
-        sigma = np.minimum(self.speed(w) / np.where(qn > 0, qn, 1.0), self.speed_cap * w)
-        sigma = np.maximum(sigma, rate * w)
-        return -sigma[:, None] * q
+            f = np.linalg.solve(jac, -(rate[:, None] * y)[..., None])[..., 0]
+        else:
+            q = np.linalg.solve(jac, (y / safe_w[:, None])[..., None])[..., 0]
+            qn = np.linalg.norm(q, axis=1)
+            sigma = np.minimum(self.speed(w) / np.where(qn > 0, qn, 1.0), self.speed_cap * w)
+            sigma = np.maximum(sigma, rate * w)
+            f = -sigma[:, None] * q
+        if self.gmr_weight <= 0 or gmr is None:
+            return f
+        g = 2.0 * np.einsum("nij,ni->nj", jac, y)  # grad V
+        norm2 = np.einsum("ni,ni->n", g, g)
+        if self.gmr_near > 0:
+            boost = self.gmr_rate * alpha / (1.0 + w / self.gmr_near)
+        else:
+            boost = self.gmr_rate * rate
+        need = np.einsum("ni,ni->n", g, gmr) + 2.0 * np.maximum(rate, boost) * w * w
+        lift = np.where(need > 0, need / np.where(norm2 > 0, norm2, 1.0), 0.0)
+        repaired = gmr - lift[:, None] * g
+        share = self.gmr_weight * w * w / (w * w + self.gmr_radius**2)
+        return f + share[:, None] * (repaired - f)
 
     def check(self) -> str | None:
         """Why this is not a diffeomorphism fixing the certificate, or None."""
@@ -174,6 +218,11 @@ class Diffeomorphism:
                 and math.isfinite(self.speed_cap) and self.speed_cap > 0):
             return ("the speed table is not at least two finite non-negative speeds with a "
                     "positive step and cap")
+        if not (0.0 <= self.gmr_weight <= 1.0 and (
+                self.gmr_weight == 0.0 or (0.0 < self.gmr_radius < math.inf
+                                           and 1.0 <= self.gmr_rate < math.inf))):
+            return ("the GMR's share is not in [0, 1] with a positive finite radius and a "
+                    "rate factor of at least 1")
         return None
 
 
@@ -326,8 +375,45 @@ def diffeo_map(x: Array, centres: Array, shifts: Array, rhos: Array) -> tuple[Ar
 @njit(cache=True)
 def diffeo_velocity(x: Array, centres: Array, shifts: Array, rhos: Array, origin: Array,
                     alpha: float, r_near: float, speeds: Array, step: float,
-                    cap: float, far_rate: float, w_far: float) -> Array:
-    """:meth:`Diffeomorphism.velocity_batch` at one state, compiled."""
+                    cap: float, far_rate: float, w_far: float, gmr: Array,
+                    weight: float, radius: float, factor: float, near: float) -> Array:
+    """:meth:`Diffeomorphism.velocity_batch` at one state, compiled (``gmr`` the GMR's
+    field there, used when ``weight > 0``)."""
+    f = _pulled_back(x, centres, shifts, rhos, origin, alpha, r_near, speeds, step, cap,
+                     far_rate, w_far)
+    if weight <= 0.0:
+        return f
+    d = x.shape[0]
+    y, jac = diffeo_map(x, centres, shifts, rhos)
+    w2 = 0.0
+    for a in range(d):
+        y[a] -= origin[a]
+        w2 += y[a] * y[a]
+    if w2 <= 0.0:
+        return f
+    w = math.sqrt(w2)
+    rate = alpha / (1.0 + w / r_near)
+    if w > w_far:
+        rate += far_rate * (w - w_far) / w
+    g = 2.0 * (jac.T @ y)
+    boost = factor * alpha / (1.0 + w / near) if near > 0.0 else factor * rate
+    need = 2.0 * max(rate, boost) * w2
+    norm2 = 0.0
+    for a in range(d):
+        need += g[a] * gmr[a]
+        norm2 += g[a] * g[a]
+    lift = need / norm2 if need > 0.0 and norm2 > 0.0 else 0.0
+    share = weight * w2 / (w2 + radius * radius)
+    for a in range(d):
+        f[a] += share * (gmr[a] - lift * g[a] - f[a])
+    return f
+
+
+@njit(cache=True)
+def _pulled_back(x: Array, centres: Array, shifts: Array, rhos: Array, origin: Array,
+                 alpha: float, r_near: float, speeds: Array, step: float,
+                 cap: float, far_rate: float, w_far: float) -> Array:
+    """The pulled-back straight approach of :func:`diffeo_velocity` (no GMR share)."""
     d = x.shape[0]
     y, jac = diffeo_map(x, centres, shifts, rhos)
     norm = 0.0
@@ -357,10 +443,13 @@ def diffeo_velocity(x: Array, centres: Array, shifts: Array, rhos: Array, origin
 @njit(cache=True)
 def diffeo_velocity_batch(x: Array, centres: Array, shifts: Array, rhos: Array,
                           origin: Array, alpha: float, r_near: float, speeds: Array,
-                          step: float, cap: float, far_rate: float, w_far: float) -> Array:
-    """:func:`diffeo_velocity` at every row of ``x``."""
+                          step: float, cap: float, far_rate: float, w_far: float,
+                          gmr: Array, weight: float, radius: float, factor: float,
+                          near: float) -> Array:
+    """:func:`diffeo_velocity` at every row of ``x`` (``gmr`` the GMR's field at them)."""
     out = np.empty_like(x)
     for i in range(x.shape[0]):
         out[i] = diffeo_velocity(x[i].copy(), centres, shifts, rhos, origin, alpha, r_near,
-                                 speeds, step, cap, far_rate, w_far)
+                                 speeds, step, cap, far_rate, w_far, gmr[i], weight, radius,
+                                 factor, near)
     return out

@@ -129,6 +129,15 @@ DIFFEO_RATE = 12.0  # near the target; far from it the speed is set by the arriv
 # DIFFEO_CAP x DIFFEO_RATE in y (an exponential approach; demonstrations brake later)
 DIFFEO_FLOOR = 0.1
 DIFFEO_CAP = 2.0
+# diffeo's GMR share (dsmp.learn.diffeo): on when the pulled-back approach's velocity error at
+# the demonstrations exceeds DIFFEO_GMR_GAIN x the blend's (LASA's curved shapes, where the
+# bounded map cannot straighten the path: 1.6-4.9x; RoboTasks9's: at most 1.35x); it fades
+# within DIFFEO_GMR_RADIUS of the median start's |y| of the target; the GMR part descends V at
+# the fixed-profile rate within DIFFEO_GMR_NEAR of it (so its motion does not stall at the
+# floor where the GMR slows short of the target), at the floor's beyond
+DIFFEO_GMR_GAIN = 1.5
+DIFFEO_GMR_RADIUS = 0.05
+DIFFEO_GMR_NEAR = 0.03
 # global and diffeo beyond V_far, FAR_MARGIN^2 x the demonstrations' largest V: sqrt V also
 # falls at this rate (x 1 / median duration) times its excess, so a start far out approaches
 # the demonstrated level exponentially instead of at the speed floor, and the arrival-time
@@ -277,7 +286,8 @@ def _diffeo_field(states: np.ndarray, velocities: np.ndarray, phase: np.ndarray,
     (:mod:`dsmp.learn.diffeo`); the GMR stays for the covariance.  The fixed-profile
     approach (speed set so the median start arrives within the tolerance in the median
     duration, rate ``alpha``): ``DIFFEO_FLOOR`` of it is the certified floor, and the speed
-    close in is capped at ``DIFFEO_CAP alpha |y|``."""
+    close in is capped at ``DIFFEO_CAP alpha |y|``.  Where the map cannot straighten the
+    demonstrations, the GMR repaired against ``V`` takes over (:func:`_share_with_gmr`)."""
     if representation == "axis-angle":
         raise DsmpError("--stability diffeo needs --orientation rotvec (the axis-angle state "
                         "is not a vector space)")
@@ -300,8 +310,33 @@ def _diffeo_field(states: np.ndarray, velocities: np.ndarray, phase: np.ndarray,
         field.far_rate = min(FAR_RATE / duration, rate)
         field.v_far = FAR_MARGIN**2 * float(np.max(np.sum(diffeo.forward_batch(states) ** 2,
                                                           axis=1)))
+    if math.isfinite(r_near) and len(speeds):
+        _share_with_gmr(field, starts, states, velocities, rate / DIFFEO_FLOOR)
     field.step_margin = min(options.step_margin, options.step_fraction * duration)
     return field
+
+
+def _share_with_gmr(field: StableField, starts: np.ndarray, states: np.ndarray,
+                    velocities: np.ndarray, fixed_rate: float) -> None:
+    """The GMR's share of a diffeo field (:mod:`dsmp.learn.diffeo`): ``lambda_0 = 1`` when
+    the pulled-back approach misses the demonstrated velocities (RMSE at the demonstrated
+    states) by more than ``DIFFEO_GMR_GAIN`` times the GMR-blended field's, else 0 (the map
+    straightens the demonstrations well enough: the pulled-back approach follows their path
+    exactly).  ``w_b = DIFFEO_GMR_RADIUS w_0``, ``r_g = DIFFEO_GMR_NEAR w_0`` (``w_0`` the
+    median start's ``|y|``), ``m alpha`` the fixed-profile rate."""
+    phi = field.diffeo
+    assert phi is not None
+    w0 = float(np.median(np.linalg.norm(phi.forward_batch(starts), axis=1)))
+    if not w0 > 0:
+        return
+    blended = phi.with_gmr(1.0, DIFFEO_GMR_RADIUS * w0, fixed_rate / field.decay_rate,
+                           DIFFEO_GMR_NEAR * w0)
+    errors = []
+    for candidate in (phi, blended):
+        field.diffeo = candidate
+        miss = field.velocity_batch(states) - velocities
+        errors.append(float(np.sqrt(np.mean(np.einsum("ni,ni->n", miss, miss)))))
+    field.diffeo = blended if errors[0] > DIFFEO_GMR_GAIN * errors[1] else phi
 
 
 def _split_demos(states: np.ndarray, phase: np.ndarray) -> tuple[list[np.ndarray],
@@ -562,11 +597,12 @@ class _SystemPart(_Part):
               and k * (2 * d + 1) <= n_samples] or [options.min_components]
         if options.components is not None:
             ks = [options.components]
-        if modes == ["diffeo"]:  # its field does not depend on K: every K's held-out
-            # rollouts tie, and a tie goes to the smallest K (the GMR's, for the covariance)
+        if modes == ["diffeo"]:  # the smallest K (the GMR's: for the covariance, and for
+            # the field only where the GMR gets a share, _share_with_gmr)
             self.final = replace(options, components=ks[0], stability="diffeo")
             return
-        # diffeo's field does not depend on K (the GMR's, for the covariance): one candidate
+        # diffeo: one candidate, the smallest K (its field depends on K only where the GMR
+        # has a share, _share_with_gmr)
         self.candidates = [(k, m) for m in modes for k in (ks[:1] if m == "diffeo" else ks)]
 
     def fit(self, key: _FitKey) -> Any:

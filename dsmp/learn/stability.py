@@ -177,13 +177,17 @@ class StableField:
         x = np.atleast_2d(np.asarray(x, float))
         phi = self.diffeo
         if phi is not None:  # compiled (the NumPy definition: Diffeomorphism.velocity_batch)
+            gmr = (np.asarray(self.gmr.predict_batch(x), float) if phi.gmr_weight > 0
+                   else np.zeros_like(x))
             if not np.all(np.isfinite(x)) or x.shape[1:] != phi.origin.shape:
                 return phi.velocity_batch(x, self.decay_rate, math.sqrt(self.v_near),
-                                          self.far_rate, math.sqrt(self.v_far))
+                                          self.far_rate, math.sqrt(self.v_far), gmr)
             return diffeo_velocity_batch(np.ascontiguousarray(x), phi.centres, phi.shifts,
                                          phi.rhos, phi.origin, self.decay_rate,
                                          math.sqrt(self.v_near), phi.speeds, phi.speed_step,
-                                         phi.speed_cap, self.far_rate, math.sqrt(self.v_far))
+                                         phi.speed_cap, self.far_rate, math.sqrt(self.v_far),
+                                         np.ascontiguousarray(gmr), phi.gmr_weight,
+                                         phi.gmr_radius, phi.gmr_rate, phi.gmr_near)
         f = self.gmr.predict_batch(x)
         assert isinstance(f, np.ndarray)
         if self.local is not None:

@@ -266,7 +266,8 @@ FIT = Spec((
     Param("only", "both", OneOf(WHICH), "Fit only one of the two DS."),
     Param("stability", _FIT_DEFAULTS["stability"], OneOf(STABILITY_MODES),
           "diffeo: the demonstrations' path straightened by a learned diffeomorphism, a "
-          "straight approach pulled back (exact certificate); global: GMR repaired to "
+          "straight approach pulled back (exact certificate), the GMR repaired against its "
+          "V taking over where the map cannot straighten the path; global: GMR repaired to "
           "converge from everywhere (Lyapunov certificate); lpv: a mixture of stable linear "
           "systems (exact certificate); auto: the best of the three by --select rollout; "
           "local: f(0) = 0 and a Hurwitz Jacobian there; none: Eq. 7 alone."),

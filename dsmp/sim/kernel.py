@@ -90,10 +90,12 @@ def _pack(g: GaussianMixtureRegression, field: StableField,
         parts += [diffeo.centres.ravel(), diffeo.shifts.ravel(), diffeo.rhos,
                   np.concatenate([diffeo.origin, [field.decay_rate, math.sqrt(field.v_near),
                                                   diffeo.speed_step, diffeo.speed_cap,
-                                                  field.far_rate, math.sqrt(field.v_far)]]),
+                                                  field.far_rate, math.sqrt(field.v_far),
+                                                  diffeo.gmr_weight, diffeo.gmr_radius,
+                                                  diffeo.gmr_rate, diffeo.gmr_near]]),
                   diffeo.speeds]
     else:
-        parts += [np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(d + 6), np.zeros(0)]
+        parts += [np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(d + 10), np.zeros(0)]
     offsets = np.cumsum([0] + [len(p) for p in parts])
     ints = np.zeros(_N_INTS, dtype=np.int64)
     ints[:_HEAD] = (k, d, e, local is not None, lyap is not None, n_terms, axis_angle,
@@ -159,7 +161,8 @@ def _ds_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
         f = diffeo_velocity(x, fl[o[16]:o[17]].reshape(m, d), fl[o[17]:o[18]].reshape(m, d),
                             fl[o[18]:o[19]], params[:d], params[d], params[d + 1],
                             fl[o[20]:o[21]], params[d + 2], params[d + 3], params[d + 4],
-                            params[d + 5])
+                            params[d + 5], mean, params[d + 6], params[d + 7],
+                            params[d + 8], params[d + 9])
         return f, cov
     # --- local fix: f -= w(x) (f(x*) + D (x - x*))
     if it[_LOCAL]:
