@@ -131,7 +131,7 @@ DIFFEO_FLOOR = 0.1
 DIFFEO_CAP = 2.0
 # diffeo's GMR share (dsmp.learn.diffeo): on when the pulled-back approach's velocity error at
 # the demonstrations exceeds DIFFEO_GMR_GAIN x the blend's (LASA's curved shapes, where the
-# bounded map cannot straighten the path: 1.6-4.9x; RoboTasks9's: at most 1.35x); it fades
+# bounded map cannot straighten the path: 1.6-4.8x; RoboTasks9's: at most 1.32x); it fades
 # within DIFFEO_GMR_RADIUS of the median start's |y| of the target; the GMR part descends V at
 # the fixed-profile rate within DIFFEO_GMR_NEAR of it (so its motion does not stall at the
 # floor where the GMR slows short of the target), at the floor's beyond
