@@ -36,15 +36,19 @@ import numpy as np
 from dsmp.errors import DsmpError
 from dsmp.rotations import Array
 from dsmp.validation import (
+    IK_KINDS,
     MAX_POSITION,
     MAX_SPEED,
     MAX_STATE,
     Interval,
     InvalidArgument,
+    check_choice,
     check_number,
     check_quaternion,
+    check_text,
     check_vector,
     in_api_words,
+    python_words,
 )
 
 _IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
@@ -76,23 +80,37 @@ class Twist:
 class Policy:
     """A fitted model with its target: the learned DS as a world-frame twist."""
 
+    @python_words
     def __init__(self, model: Any, target_position: Array | None = None,
                  target_quaternion: Array | None = None, use_orientation: bool = True) -> None:
+        from dsmp.policy import Policy as Learned
         from dsmp.sim.loop import CompiledTask
         from dsmp.sim.reproduce import default_target
 
+        if isinstance(model, str | Path):
+            from dsmp.formats.model import read_model
+
+            model = read_model(model)
+        model = getattr(model, "policy", model)  # a dsmp.Model (dsmp.fit, dsmp.load)
+        if not isinstance(model, Learned):
+            raise InvalidArgument(f"model: {type(model).__name__}; give a fitted model "
+                                  "(dsmp.fit, dsmp.load) or the path of a model file")
+        if not isinstance(use_orientation, bool | np.bool_):
+            raise InvalidArgument(f"use_orientation: {use_orientation!r}; give True or False")
         self.model = model
         if model.position is None or model.position.dim not in (2, 3):
-            raise ValueError("the model has no position DS")
+            raise InvalidArgument("model: the model has no position DS")
         if target_position is None:  # the model's own target (checked by its reader)
             target_position, default_q = default_target(model, "the model")
             self.target_position = np.asarray(target_position, float)
             self.target_quaternion = default_q
             if target_quaternion is not None:
-                self.set_target(self.target_position, target_quaternion)
+                self.target_quaternion = check_quaternion(target_quaternion,
+                                                          "target_quaternion")
         else:
-            self.set_target(target_position,
-                            _IDENTITY if target_quaternion is None else target_quaternion)
+            self._target(target_position,
+                         _IDENTITY if target_quaternion is None else target_quaternion,
+                         "target_position", "target_quaternion")
         ori = model.orientation if use_orientation else None
         self._task = CompiledTask(model.position, ori,
                                   model.coupling if ori is not None else None)
@@ -101,8 +119,12 @@ class Policy:
     def set_target(self, position: Array, quaternion: Array) -> None:
         """Move the target (the DS is time-invariant: the motion adapts at once); within
         100 m of the origin, as ``--target-pose``."""
-        self.target_position = check_vector(position, "position", 3, MAX_POSITION)
-        self.target_quaternion = check_quaternion(quaternion, "quaternion")
+        self._target(position, quaternion, "position", "quaternion")
+
+    def _target(self, position: Array, quaternion: Array, position_name: str,
+                quaternion_name: str) -> None:
+        self.target_position = check_vector(position, position_name, 3, MAX_POSITION)
+        self.target_quaternion = check_quaternion(quaternion, quaternion_name)
 
     def twist(self, position: Array, quaternion: Array, target_velocity: Array | None = None,
               target_angular_velocity: Array | None = None) -> Twist:
@@ -143,26 +165,41 @@ class Controller:
     limits; pass the measured joint velocity to :meth:`step` then.  A failed QP gives zero
     velocity (``last_ok`` is False)."""
 
+    @python_words
     def __init__(self, policy: Policy | str | Path, robot: str,
                  ee_frame: str | None = None, dt: float = 0.002, ik: str = "qp",
                  qp_solver: str = "active-set", motor_lag: float = 0.0) -> None:
-        from dsmp.control.ik import ACTIVE_SET, make_ik
+        from dsmp.control.ik import ACTIVE_SET, check_qp_solver, make_ik
         from dsmp.sim.kinematics import ArmKinematics
         from dsmp.sim.reproduce import check_control_period, load_kinematics
 
-        self.policy = policy if isinstance(policy, Policy) else load_policy(policy)
+        if not isinstance(policy, Policy | str | Path):
+            raise InvalidArgument(f"policy: {type(policy).__name__}; give a dsmp.Policy "
+                                  "(dsmp.load_policy) or the path of a model file")
+        self.policy = policy if isinstance(policy, Policy) else Policy(policy)
         dt = check_number(dt, "dt", _PERIOD)
         motor_lag = check_number(motor_lag, "motor_lag", Interval(0.0, 10.0, unit="s"))
-        check_control_period(self.policy.model, dt, "the model")
+        check_choice(ik, "ik", IK_KINDS)
+        if ik == "qp":
+            check_qp_solver(qp_solver)
+        if not isinstance(robot, str | Path):
+            raise InvalidArgument(f"robot: {type(robot).__name__}; give a name of "
+                                  "dsmp.robots.list_robots() or the path of a URDF file")
+        if ee_frame is not None:
+            check_text(ee_frame, "ee_frame")
         try:
-            kin, _ = load_kinematics(robot, ee_frame)
+            check_control_period(self.policy.model, dt, None)
+        except DsmpError as exc:  # worded with --dt: say it of the argument
+            raise InvalidArgument(f"dt: {exc.message.removeprefix('--dt ')}") from None
+        try:
+            kin, _ = load_kinematics(str(robot), ee_frame)
         except DsmpError as exc:  # the loader words its fixes as the CLI's flags
             argument = "ee_frame" if "frame" in exc.message.split(";")[0] else "robot"
             where = f"{exc.path}: " if exc.path else ""
             raise InvalidArgument(f"{argument}: {where}{in_api_words(exc.message)}") from None
         if not isinstance(kin, ArmKinematics):
-            raise ValueError("the Controller drives an arm; for the ideal end effector use "
-                             "Policy.twist")
+            raise InvalidArgument(f"robot: {robot!r} is the ideal end effector; the Controller "
+                                  "drives an arm (for the end effector alone use Policy.twist)")
         self.kinematics, self.dt, self.motor_lag = kin, dt, motor_lag
         self._ik = make_ik(ik, kin.joints, dt, qp_solver)
         self.last_ok = True
@@ -185,8 +222,19 @@ class Controller:
 
     def pose(self, q: Array) -> tuple[Array, Array]:
         """The end-effector position and quaternion at ``q``."""
-        p, quat, _ = self.kinematics.pose_and_jacobian(check_vector(q, "q", self.nq))
+        p, quat, _ = self.kinematics.pose_and_jacobian(self._configuration(q))
         return p, quat
+
+    def _configuration(self, q: Array, name: str = "q") -> Array:
+        """``q``: ``nq`` finite values within :data:`MAX_STATE`, each continuous joint's
+        ``(cos, sin)`` of unit norm (normalised within 1 %)."""
+        from dsmp.sim.reproduce import unit_pairs
+
+        q = check_vector(q, name, self.nq)
+        if np.abs(q).max(initial=0.0) > MAX_STATE:
+            raise InvalidArgument(f"{name}: holds {np.abs(q).max():g}, beyond +-{MAX_STATE:g} "
+                                  "(not a joint configuration)")
+        return unit_pairs(self.kinematics, q.copy(), name)
 
     def step(self, q: Array, joint_velocity: Array | None = None,
              target_velocity: Array | None = None,
@@ -194,9 +242,9 @@ class Controller:
         """The joint velocity command at configuration ``q`` (``nq``; continuous joints as
         (cos, sin)).  ``joint_velocity``: the joints' present velocity (``nv``), used with a
         motor lag."""
-        q = check_vector(q, "q", self.nq)
+        q = self._configuration(q)
         applied = (np.zeros(self.nv) if joint_velocity is None
-                   else check_vector(joint_velocity, "joint_velocity", self.nv))
+                   else check_vector(joint_velocity, "joint_velocity", self.nv, MAX_SPEED))
         tv, tw = _target_velocities(target_velocity, target_angular_velocity)
         if self._fast is not None:
             policy = self.policy
@@ -220,7 +268,7 @@ class Controller:
         """``q`` moved by ``v`` for ``dt`` (default the control period): Pinocchio's integrate,
         so continuous joints stay on their circle."""
         return self.kinematics.integrate(
-            check_vector(q, "q", self.nq), check_vector(v, "v", self.nv),
+            self._configuration(q), check_vector(v, "v", self.nv, MAX_SPEED),
             self.dt if dt is None else check_number(dt, "dt", Interval(-1e5, 1e5, unit="s")))
 
 

@@ -5,6 +5,8 @@ the library, writes, prints and sets the exit status; nothing else lives here.""
 from __future__ import annotations
 
 import contextlib
+import errno
+import io
 import os
 import signal
 import sys
@@ -20,7 +22,7 @@ from dsmp.compile import kernels_cached as kernels_cached
 from dsmp.errors import DsmpError, DsmpWarning
 from dsmp.jsontext import dumps
 from dsmp.pipeline import parameters as spec
-from dsmp.validation import cli_words, printable, printable_strings
+from dsmp.validation import cli_words, printable, printable_strings, shortened
 
 FLAGS = {p.name: p.option for s in (spec.INGEST, spec.FIT, spec.REPRODUCE, spec.EVALUATE,
                                     spec.PLOT, spec.REPLAY) for p in s.params}
@@ -411,7 +413,7 @@ def validate(files: tuple[str, ...], fmt: str) -> None:
             rows.append({"file": name, "valid": True, "kind": validate_file(name),
                          "error": None})
         except DsmpError as exc:
-            click.echo(f"error: {printable(str(exc))}", err=True)
+            click.echo(f"error: {printable(shortened(str(exc)))}", err=True)
             rows.append({"file": name, "valid": False, "kind": None, "error": str(exc)})
             continue
         if fmt == "table":
@@ -424,13 +426,29 @@ def validate(files: tuple[str, ...], fmt: str) -> None:
         sys.exit(1)
 
 
+# what writing to standard output raises when it cannot take the output
+STDOUT_ERRORS = (errno.EPIPE, errno.ENOSPC, errno.EBADF, errno.EIO, errno.EDQUOT)
+
+
+class _ClosedStdout(io.TextIOBase):
+    """Standard output when the caller closed it: writing raises ``EBADF``."""
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, text: str) -> int:
+        raise OSError(errno.EBADF, "it is closed")
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: user mistakes become one ``error:`` line (names in it escaped, so it stays
     one line) and a non-zero exit."""
+    if sys.stdout is None:  # closed by the caller: what goes there is an error, not lost
+        sys.stdout = _ClosedStdout()
     for stream in (sys.stdout, sys.stderr):  # a non-UTF-8 name is shown, never a crash
         with contextlib.suppress(AttributeError, ValueError):
             stream.reconfigure(errors="backslashreplace")  # type: ignore[union-attr]
-    previous = signal.signal(signal.SIGINT, _interrupted)
+    previous = {sig: signal.signal(sig, _interrupted) for sig in STOP_SIGNALS}
     try:
         with cli_words(FLAGS), warnings.catch_warnings():
             shown = warnings.showwarning
@@ -438,7 +456,7 @@ def main(argv: list[str] | None = None) -> None:
             def show(message: Any, category: type[Warning], *args: Any, **kw: Any) -> None:
                 """A library warning as one ``warning:`` line (others as Python shows them)."""
                 if issubclass(category, DsmpWarning):
-                    click.echo(f"warning: {printable(str(message))}", err=True)
+                    click.echo(f"warning: {printable(shortened(str(message)))}", err=True)
                 else:
                     shown(message, category, *args, **kw)
 
@@ -446,7 +464,20 @@ def main(argv: list[str] | None = None) -> None:
             warnings.showwarning = show
             cli.main(args=argv, prog_name="dsmp", standalone_mode=False)
     except DsmpError as exc:
-        click.echo(f"error: {printable(str(exc))}", err=True)
+        click.echo(f"error: {printable(shortened(str(exc)))}", err=True)
+        sys.exit(1)
+    except OSError as exc:
+        if exc.errno == errno.ENAMETOOLONG:  # Path.exists() and the like raise it
+            name = printable(shortened(os.fsdecode(exc.filename or "a path")))
+            click.echo(f"error: {name}: a path longer than the file system allows; give a "
+                       "shorter path", err=True)
+            sys.exit(1)
+        if exc.filename is not None or exc.errno not in STDOUT_ERRORS:
+            raise
+        with contextlib.suppress(OSError):  # nothing more goes there (nor at exit)
+            os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
+        click.echo(f"error: cannot write to standard output ({exc.strerror}); give a place "
+                   "that takes it (or -o FILE)", err=True)
         sys.exit(1)
     except MemoryError:
         click.echo("error: out of memory: the inputs need more than this machine (or its "
@@ -461,7 +492,7 @@ def main(argv: list[str] | None = None) -> None:
         if command == "dsmp":  # an option error inside a subcommand is raised at group level
             named = [a for a in args if a in cli.commands]  # type: ignore[attr-defined]
             command = f"dsmp {named[0]}" if named else command
-        message = printable(exc.format_message().replace("\n", " "))
+        message = printable(shortened(exc.format_message().replace("\n", " ")))
         click.echo(f"error: {message} (see '{command} --help')", err=True)
         sys.exit(2)
     except click.exceptions.Exit as exc:
@@ -470,16 +501,24 @@ def main(argv: list[str] | None = None) -> None:
         click.echo("error: aborted", err=True)
         sys.exit(130)
     except click.ClickException as exc:
-        click.echo(f"error: {printable(exc.format_message())}", err=True)
+        click.echo(f"error: {printable(shortened(exc.format_message()))}", err=True)
         sys.exit(exc.exit_code)
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
-def _interrupted(_signum: int, _frame: Any) -> None:
-    """Ctrl-C: stop a sweep's workers, remove the temporaries of the outputs being written,
-    one line, exit 130 — at once and whatever runs (an exception raised here could land where
-    Python ignores exceptions, such as a weakref callback, and be lost)."""
+# Ctrl-C, kill's default and a closed terminal: each stops dsmp cleanly
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+_STOPPED = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated (SIGTERM)",
+            signal.SIGHUP: "hung up (SIGHUP)"}
+
+
+def _interrupted(signum: int, _frame: Any) -> None:
+    """Ctrl-C (or SIGTERM, SIGHUP): stop a sweep's workers, remove the temporaries of the
+    outputs being written, one line, exit 128 + the signal's number (130 for Ctrl-C) — at
+    once and whatever runs (an exception raised here could land where Python ignores
+    exceptions, such as a weakref callback, and be lost)."""
     sweep = sys.modules.get("dsmp.sweep")
     if sweep is not None:
         sweep.stop_workers()
@@ -487,10 +526,10 @@ def _interrupted(_signum: int, _frame: Any) -> None:
 
     remove_temporaries()
     with contextlib.suppress(Exception):
-        sys.stderr.write("error: interrupted; no output is left half-written (each is "
-                         "written whole or not at all)\n")
+        sys.stderr.write(f"error: {_STOPPED.get(signum, 'stopped')}; no output is left "
+                         "half-written (each is written whole or not at all)\n")
         sys.stderr.flush()
-    os._exit(130)
+    os._exit(128 + signum)
 
 
 if __name__ == "__main__":

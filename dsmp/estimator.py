@@ -31,10 +31,12 @@ from dsmp.errors import DsmpError
 from dsmp.formats.demo_csv import LENGTH_UNITS
 from dsmp.rotations import Array, quat_to_matrix
 from dsmp.validation import (
+    MAX_STATE,
     Interval,
     InvalidArgument,
     check_number,
     in_api_words,
+    python_words,
 )
 
 
@@ -77,6 +79,7 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
         INGEST.check({k: getattr(self, k) for k in ("window", "order", "trim", "length_unit",
                                                     "allow_implausible")})
 
+    @python_words
     def fit(self, X: Sequence[Array], y: None = None, t: Sequence[Array] | None = None,
             dt: float | None = None) -> MotionLearner:
         """Fit on demonstrations ``X`` sampled at times ``t`` (one vector per demo) or every
@@ -95,15 +98,15 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
         raws = _raw_demonstrations(X, t, dt)
         for raw in raws:
             raw.position *= LENGTH_UNITS[self.length_unit]
-        if not self.allow_implausible:
-            try:
-                check_plausible(raws, self.length_unit)
-            except DsmpError as exc:  # worded with ingest's flags: say it in arguments
-                raise InvalidArgument(f"X: {in_api_words(exc.message)}") from None
-        check_consistent(raws)
         options = IngestOptions(window=float(self.window), order=int(self.order),
                                 trim=str(self.trim))
-        demos = process_demonstrations(raws, options)
+        try:  # ingest's checks, worded with its flags and naming the 'file': say it of X
+            if not self.allow_implausible:
+                check_plausible(raws, self.length_unit)
+            check_consistent(raws)
+            demos = process_demonstrations(raws, options)
+        except DsmpError as exc:
+            raise InvalidArgument(f"X: {in_api_words(exc.message)}") from None
         provenance = {"command": "MotionLearner.fit", "inputs": [{"file": "arrays",
                                                                    "demos": len(raws)}],
                       "options": {"window_s": options.window, "order": options.order,
@@ -128,7 +131,16 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
         m/s and rad/s, as :meth:`dsmp.api.Policy.twist` gives it (the orientation coupled
         to the position when the model has the coupling); each row on its own."""
         policy = self._fitted()
-        x = np.atleast_2d(np.asarray(X, float))
+        try:
+            if np.iscomplexobj(X):
+                raise TypeError("complex")
+            x = np.atleast_2d(np.asarray(X, float))
+        except (TypeError, ValueError):
+            raise InvalidArgument("X: not an array of real numbers; give world positions (M, 3) "
+                                  "or poses [x, y, z, qw, qx, qy, qz] (M, 7)") from None
+        if x.size and np.isfinite(x).all() and np.abs(x[..., :3]).max() > MAX_STATE:
+            raise InvalidArgument(f"X: a position of magnitude {np.abs(x[..., :3]).max():g} m, "
+                                  f"beyond {MAX_STATE:g} m (a unit mistake?)")
         if self.model_.position is not None and self.model_.position.dim == 2:
             if x.ndim != 2 or x.shape[1] != 2 or not np.all(np.isfinite(x)):
                 raise InvalidArgument("X: this model is planar: predict takes finite positions "
@@ -174,19 +186,31 @@ def _raw_demonstrations(X: Sequence[Array], t: Sequence[Array] | None,
     if (t is None) == (dt is None):
         raise InvalidArgument("t, dt: give the sample times: t (one vector per demonstration) "
                               "or dt")
+    if isinstance(X, str | bytes) or not isinstance(X, Sequence | np.ndarray):
+        raise InvalidArgument(f"X: {type(X).__name__}; give a list of arrays, one per "
+                              "demonstration")
     if len(X) == 0:
         raise InvalidArgument("X: no demonstrations given")
+    if t is not None and (isinstance(t, str | bytes) or not isinstance(t, Sequence | np.ndarray)
+                          or len(t) != len(X)):
+        size = f"{len(t)} vectors" if isinstance(t, Sequence | np.ndarray) else type(t).__name__
+        raise InvalidArgument(f"t: {size} for {len(X)} demonstrations; give one vector of "
+                              "times per demonstration")
     raws = []
     for i, demo in enumerate(X):
-        a = np.asarray(demo, float)
+        a = _numbers(demo, "X", i)
         if a.ndim != 2 or a.shape[1] not in (2, 3, 7) or len(a) < 5:
             raise InvalidArgument(f"X: demonstration {i} has shape {a.shape}; give (N, 3) "
                                   "positions, (N, 2) planar positions or (N, 7) poses [x, y, "
                                   "z, qw, qx, qy, qz] with N >= 5")
+        if a.shape[1] != np.shape(X[0])[1]:
+            raise InvalidArgument(f"X: demonstration {i} has {a.shape[1]} columns, demonstration "
+                                  f"0 has {np.shape(X[0])[1]}; give every demonstration the same "
+                                  "columns")
         if not np.all(np.isfinite(a)):
             raise InvalidArgument(f"X: demonstration {i} holds NaN or infinite values")
         times = (np.arange(len(a)) * check_number(dt, "dt", Interval(0.0, 1e4, open_low=True))
-                 if t is None else np.asarray(t[i], float))
+                 if t is None else _numbers(t[i], "t", i))
         if times.shape != (len(a),) or not np.all(np.diff(times) > 0):
             raise InvalidArgument(f"t: demonstration {i}: its times must be {len(a)} increasing "
                                   "values")
@@ -202,3 +226,14 @@ def _raw_demonstrations(X: Sequence[Array], t: Sequence[Array] | None,
             position=a[:, :min(a.shape[1], 3)].copy(), quaternion=quat, target_position=None,
             target_quaternion=None, orientation_columns=None if quat is None else "quaternion"))
     return raws
+
+
+def _numbers(value: Any, name: str, i: int) -> np.ndarray:
+    """Demonstration ``i`` of argument ``name`` as a float array (real numbers only)."""
+    try:
+        if np.iscomplexobj(value):
+            raise TypeError("complex")
+        return np.asarray(value, float)
+    except (TypeError, ValueError):
+        raise InvalidArgument(f"{name}: demonstration {i} is not an array of real numbers"
+                              ) from None

@@ -10,10 +10,14 @@ run then compiles the kernels again).
 
 from __future__ import annotations
 
+import importlib.abc
+import importlib.util
 import os
 import sys
 import tempfile
 from pathlib import Path
+from types import ModuleType
+from typing import Any
 
 PACKAGE = Path(__file__).resolve().parent
 KERNEL_FOLDERS = ("sim", "control", "learn", "robots")  # the folders of cache=True modules
@@ -22,6 +26,9 @@ WARNED = "DSMP_NUMBA_CACHE_WARNED"  # set once warned, so worker processes stay 
 WARNING = ("warning: no writable folder for numba's cache (NUMBA_CACHE_DIR, the dsmp package, "
            "{user}): the kernels are compiled in every run (1-2 minutes); set "
            "NUMBA_CACHE_DIR to a writable folder")
+DAMAGED = ("warning: numba's cache in {folder} could not be read or written ({reason}): the "
+           "kernels are compiled in memory instead; delete the folder's *.nbi and *.nbc files, "
+           "or set NUMBA_CACHE_DIR to a writable folder")
 
 
 def writable(folder: Path) -> bool:
@@ -73,6 +80,7 @@ def configure() -> None:
             os.environ[WARNED] = "1"
             sys.stderr.write(WARNING.format(user=user_folder()) + "\n")
         return
+    _guard_cache_files()
     if "numba" in sys.modules:  # imported before dsmp: its configuration is already read
         from numba.core import config
 
@@ -84,3 +92,70 @@ def _disable_cache() -> None:
     from numba.core.dispatcher import Dispatcher
 
     Dispatcher.enable_caching = lambda self: None  # type: ignore[method-assign]
+
+
+def _guard_cache_files() -> None:
+    """Make numba's reading and writing of a cache entry fail soft: a damaged index or data
+    file, or a full disk, gives one warning line and an in-memory compile, not a traceback.
+    numba's caching module is patched when it is first imported (importing it here would
+    cost a second on every start)."""
+    caching = sys.modules.get("numba.core.caching")
+    if caching is not None:
+        _guard(caching)
+    elif not any(isinstance(f, _CachingHook) for f in sys.meta_path):
+        sys.meta_path.insert(0, _CachingHook())
+
+
+class _CachingHook(importlib.abc.MetaPathFinder):
+    """Patches ``numba.core.caching`` (:func:`_guard`) as it is imported."""
+
+    def find_spec(self, name: str, path: Any, target: Any = None) -> Any:
+        if name != "numba.core.caching":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.loader is None:
+            return spec
+        execute = spec.loader.exec_module
+
+        def exec_module(module: ModuleType) -> None:
+            execute(module)
+            _guard(module)
+
+        spec.loader.exec_module = exec_module  # type: ignore[method-assign]
+        return spec
+
+
+def _guard(caching: ModuleType) -> None:
+    cache = caching.Cache
+    if getattr(cache, "_dsmp_guarded", False):
+        return
+    load, save = cache.load_overload, cache.save_overload
+
+    def load_overload(self: Any, sig: Any, target_context: Any) -> Any:
+        try:
+            return load(self, sig, target_context)
+        except Exception as exc:  # any damage: compile instead
+            _warn_damaged(self, exc)
+            return None
+
+    def save_overload(self: Any, sig: Any, data: Any) -> None:
+        try:
+            save(self, sig, data)
+        except Exception as exc:  # the compiled code still runs
+            _warn_damaged(self, exc)
+
+    cache.load_overload, cache.save_overload = load_overload, save_overload
+    cache._dsmp_guarded = True
+
+
+_DAMAGE_WARNED = "DSMP_NUMBA_CACHE_DAMAGED"  # set once warned (worker processes stay quiet)
+
+
+def _warn_damaged(cache: Any, exc: Exception) -> None:
+    if os.environ.get(_DAMAGE_WARNED):
+        return
+    os.environ[_DAMAGE_WARNED] = "1"
+    reason = " ".join(str(exc).split())[:120] or type(exc).__name__
+    folder = getattr(cache, "cache_path", "?")
+    sys.stderr.write(DAMAGED.format(folder=folder, reason=reason) + "\n")

@@ -7,6 +7,7 @@ that no option can make dsmp allocate without bound, loop forever or compute wit
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from typing import Any
 
@@ -16,7 +17,7 @@ from dsmp.pipeline import parameters as spec
 from dsmp.validation import MAX_COMPONENTS as MAX_COMPONENTS
 from dsmp.validation import MAX_SAMPLES_PER_DEMO as MAX_SAMPLES_PER_DEMO
 from dsmp.validation import SEED_MAX as SEED_MAX
-from dsmp.validation import Interval, check_file_name, decoded
+from dsmp.validation import Interval, check_file_name, decimal, decoded, whole
 
 MAX_STARTS = 100_000  # rollouts of one sweep or region study
 MAX_JOBS = 1024  # parallel processes
@@ -70,6 +71,9 @@ class Output(click.Path):
             check_file_name(text, "the path")
         except ValueError as exc:
             self.fail(str(exc).removeprefix("the path: "), param, ctx)
+        if not self.dir_okay and text.endswith(("/", os.sep)):
+            self.fail(f"'{text}' ends with '/', so it names a folder; give a file name",
+                      param, ctx)
         return str(super().convert(value, param, ctx))
 
 
@@ -106,9 +110,39 @@ def non_negative(high: float, unit: str = "") -> Number:
     return Number(0.0, high, unit=unit)
 
 
-def count(low: int, high: int) -> click.IntRange:
+class Plain(click.ParamType):
+    """A number as a person types it (``parse``: :func:`dsmp.validation.decimal` or
+    :func:`~dsmp.validation.whole`); its range is the library's to check."""
+
+    def __init__(self, parse: Callable[[str], float | int]) -> None:
+        self.parse = parse
+        self.name = "integer" if parse is whole else "float"
+
+    def convert(self, value: Any, param: click.Parameter | None,
+                ctx: click.Context | None) -> float | int:
+        try:
+            return self.parse(str(value))
+        except ValueError:
+            self.fail(f"{value!r} is not a number", param, ctx)
+
+
+class Count(click.IntRange):
+    """An integer in ``[low, high]``, written in plain digits (:func:`dsmp.validation.whole`:
+    not ``1_0`` or full-width digits, which ``int()`` takes)."""
+
+    def convert(self, value: Any, param: click.Parameter | None,
+                ctx: click.Context | None) -> Any:
+        if isinstance(value, str):
+            try:
+                whole(value)
+            except ValueError:
+                self.fail(f"{value!r} is not a whole number (digits 0-9)", param, ctx)
+        return super().convert(value, param, ctx)
+
+
+def count(low: int, high: int) -> Count:
     """An integer in ``[low, high]``."""
-    return click.IntRange(low, high)
+    return Count(low, high)
 
 
 SEED = count(0, SEED_MAX)
@@ -120,11 +154,11 @@ def click_type(rule: spec.Rule) -> Any:
         i = rule.interval
         return Number(i.low, i.high, i.open_low, i.open_high, i.unit)
     if isinstance(rule, spec.Whole):
-        return click.IntRange(rule.low, rule.high)
+        return Count(rule.low, rule.high)
     if isinstance(rule, spec.OneOf):
         return click.Choice(list(rule.choices))
     # the library checks these itself (its message, not click's, for a bad value)
-    return {spec.Setting: float, spec.Degree: int, spec.Components: str}.get(
+    return {spec.Setting: Plain(decimal), spec.Degree: Plain(whole), spec.Components: str}.get(
         type(rule), Given())
 
 

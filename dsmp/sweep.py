@@ -78,8 +78,11 @@ def run_jobs(fn: Callable[[J], R], jobs: Sequence[J], n_jobs: int | None = None,
 
 
 def _ignore_interrupts() -> None:
-    """In a worker: Ctrl-C is the parent's to handle (it stops the workers)."""
+    """In a worker: Ctrl-C is the parent's to handle (it stops the workers, with SIGTERM:
+    which ends a worker at once, not through the parent's handler)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
 
 
 _running: list[ProcessPoolExecutor] = []  # the pools of this process, for stop_workers

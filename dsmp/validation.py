@@ -31,10 +31,39 @@ MAX_POSITION = 100.0  # m: |position| of a pose given by a user (beyond it: a un
 MAX_STATE = 1e6  # m: |position| of an end effector a policy is asked about
 MAX_SPEED = 1e3  # m/s or rad/s: a target's velocity
 NAME_MAX = 255  # bytes of one path component on the usual file systems
+PATH_MAX = 4095  # bytes of a whole path the kernel takes (Linux's 4096 with its NUL)
+LINE_MAX = 2000  # characters of one error or warning line; beyond, its middle is cut
 
 TRIMS = ("none", "head", "tail", "both")
 STABILITY_MODES = ("auto", "diffeo", "global", "lpv", "local", "none")
 COUPLINGS = ("progress", "hybrid", "position", "none")  # dsmp.learn.coupling.KINDS
+IK_KINDS = ("qp", "clip", "pinv")  # dsmp.control.ik.make_ik
+
+
+# A number as text (a CSV cell, an option): a plain decimal, optional sign, digits with an
+# optional '.', optional exponent; or a non-finite word (refused by the checks that follow,
+# with their own message).  Python's float() and int() also read '1_000' and full-width or
+# Arabic-Indic digits, which no one types as a number.
+DECIMAL = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+WHOLE = re.compile(r"[+-]?[0-9]+")
+
+
+def decimal(text: str) -> float:
+    """``text`` (white space aside) as a float if it is a plain decimal (:data:`DECIMAL`) or a
+    non-finite word; ``ValueError`` otherwise."""
+    stripped = text.strip()
+    if DECIMAL.fullmatch(stripped) is None and NON_FINITE.fullmatch(stripped) is None:
+        raise ValueError(f"not a plain decimal number: {text!r}")
+    return float(stripped)
+
+
+def whole(text: str) -> int:
+    """``text`` (white space aside) as an int if it is plain digits (:data:`WHOLE`);
+    ``ValueError`` otherwise."""
+    if WHOLE.fullmatch(text.strip()) is None:
+        raise ValueError(f"not a whole number: {text!r}")
+    return int(text)
 
 
 class InvalidArgument(DsmpError, ValueError):
@@ -133,7 +162,7 @@ class Interval:
             number = float(value)
         else:
             try:
-                number = float(str(value).strip())
+                number = decimal(str(value))
             except ValueError:
                 return math.nan, f"{value!r} is not a number"
         if not math.isfinite(number):
@@ -148,7 +177,11 @@ class Interval:
 
 
 def check_number(value: Any, name: str, interval: Interval = Interval()) -> float:
-    """``value`` as a finite float within ``interval``."""
+    """``value`` as a finite float within ``interval`` (a Python number: text is the command
+    line's, which its option types convert)."""
+    if isinstance(value, str | bytes):
+        raise InvalidArgument(f"{name}: {value!r} is text, not a number; give one "
+                              f"{interval.describe()}")
     number, problem = interval.problem(value)
     if problem is not None:
         raise InvalidArgument(f"{name}: {problem}")
@@ -179,6 +212,8 @@ def check_vector(value: Any, name: str, size: int, limit: float | None = None,
                  what: str = "numbers") -> np.ndarray:
     """``value`` as ``size`` finite floats, their norm at most ``limit``."""
     try:
+        if np.iscomplexobj(value):
+            raise TypeError("complex")
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise InvalidArgument(f"{name}: not an array of {size} {what}") from None
@@ -253,8 +288,13 @@ def check_paths(value: Any, name: str) -> list[str]:
 
 
 def check_file_name(path: str, name: str) -> str:
-    """A path the file system can hold: not empty, each part at most :data:`NAME_MAX` bytes."""
+    """A path the file system can hold: not empty, at most :data:`PATH_MAX` bytes, each part
+    at most :data:`NAME_MAX` bytes."""
     check_text(path, name)
+    total = len(os.fsencode(path))
+    if total > PATH_MAX:
+        raise InvalidArgument(f"{name}: a path of {total} bytes, more than the {PATH_MAX} a "
+                              "file system allows; give a shorter path")
     for part in str(path).split(os.sep):
         size = len(os.fsencode(part))
         if size > NAME_MAX:
@@ -284,6 +324,15 @@ def printable(text: str) -> str:
         else:
             out.append(repr(ch)[1:-1] if ord(ch) < 0x10000 else f"\\U{ord(ch):08x}")
     return "".join(out)
+
+
+def shortened(text: str, limit: int = LINE_MAX) -> str:
+    """``text`` cut in the middle to at most about ``limit`` characters (a name of megabytes
+    in a message still makes a line a person can read)."""
+    if len(text) <= limit:
+        return text
+    keep = limit // 2
+    return f"{text[:keep]}...({len(text) - 2 * keep:,} characters)...{text[-keep:]}"
 
 
 def printable_strings(value: Any) -> Any:

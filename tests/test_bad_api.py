@@ -20,8 +20,8 @@ MODEL = CORPUS / "good" / "model.h5"
 
 
 @cache
-def _controller() -> dsmp.Controller:
-    return dsmp.Controller(dsmp.load_policy(MODEL), robot="ur5")
+def _controller(robot: str = "ur5") -> dsmp.Controller:
+    return dsmp.Controller(dsmp.load_policy(MODEL), robot=robot)
 
 
 @cache
@@ -61,6 +61,13 @@ def _call(call: str, kwargs: dict[str, Any]) -> Any:
         return dsmp.Controller(dsmp.load_policy(MODEL), robot="ur5", **kwargs)
     if call == "Controller_arm":
         return dsmp.Controller(dsmp.load_policy(MODEL), **kwargs)
+    if call == "load_policy":
+        return dsmp.load_policy(MODEL, **kwargs)
+    if call == "load_policy_path":
+        return dsmp.load_policy(**kwargs)
+    if "." in call:  # "kinova.step": a method of that arm's controller
+        robot, method = call.split(".")
+        return getattr(_controller(robot), method)(**kwargs)
     return getattr(_controller(), call)(**kwargs)
 
 
@@ -126,3 +133,46 @@ def test_millimetres_read_as_metres_are_refused_naming_length_unit() -> None:
     assert np.abs(learner.dataset_.demos[0].position).max() < 0.5  # metres now
     with pytest.raises(ValueError, match=r"^length_unit: "):
         dsmp.MotionLearner(length_unit="furlong")
+
+
+# What TOML cannot write: numpy scalars, complex numbers, generators, None, objects.
+PYTHON_CASES: dict[str, tuple[Any, str]] = {
+    "fit-X-generator": (lambda: dsmp.MotionLearner(components=2).fit(
+        (d for d in _demos()), dt=0.01), "X"),
+    "fit-X-none": (lambda: dsmp.MotionLearner(components=2).fit(None, dt=0.01), "X"),
+    "fit-X-complex": (lambda: dsmp.MotionLearner(components=2).fit(
+        [d + 1j for d in _demos()], dt=0.01), "X"),
+    "fit-t-words": (lambda: dsmp.MotionLearner(components=2).fit(
+        _demos(), t=[["a"] * len(d) for d in _demos()]), "t"),
+    "fit-components-past-the-data-in-api-words": (lambda: dsmp.MotionLearner(
+        components=150).fit([d[:6] for d in _demos()], dt=0.01), "position model"),
+    "predict-complex": (lambda: _fitted().predict(np.array([[1j, 0.0, 0.0]])), "X"),
+    "twist-position-complex": (lambda: dsmp.load_policy(MODEL).twist(
+        np.array([1j, 0.0, 0.0]), [1.0, 0.0, 0.0, 0.0]), "position"),
+    "policy-of-none": (lambda: dsmp.Policy(None), "model"),
+    "policy-of-a-number": (lambda: dsmp.Policy(5), "model"),
+    "controller-policy-a-number": (lambda: dsmp.Controller(5, robot="ur5"), "policy"),
+    "controller-robot-none-object": (lambda: dsmp.Controller(dsmp.load_policy(MODEL),
+                                                             robot=None), "robot"),
+    "controller-qp-solver-none-object": (lambda: dsmp.Controller(
+        dsmp.load_policy(MODEL), robot="ur5", qp_solver=None), "qp_solver"),
+    "controller-motor-lag-numpy-nan": (lambda: dsmp.Controller(
+        dsmp.load_policy(MODEL), robot="ur5", motor_lag=np.float32("nan")), "motor_lag"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(PYTHON_CASES))
+def test_bad_python_values(name: str) -> None:
+    call, argument = PYTHON_CASES[name]
+    with pytest.raises((ValueError, TypeError)) as caught:
+        call()
+    message = str(caught.value)
+    assert message.startswith(f"{argument}: "), message
+    assert "\n" not in message and "--" not in message
+
+
+def test_a_policy_takes_a_model_path_or_a_fitted_model() -> None:
+    """``dsmp.Policy`` is given what ``dsmp.load`` and ``dsmp.fit`` give, or a path."""
+    from_path = dsmp.Policy(str(MODEL))
+    from_model = dsmp.Policy(dsmp.load(MODEL))
+    assert np.allclose(from_path.target_position, from_model.target_position)

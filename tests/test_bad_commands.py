@@ -7,12 +7,14 @@ corpus copy):
 
 * ``["write", PATH, TEXT]`` / ``["repeat", PATH, HEAD, BODY, N, TAIL]``: a text file
   (``HEAD + BODY * N + TAIL``);
-* ``["copy", SRC, DST]``, ``["mkdir", PATH]``, ``["symlink", TARGET, PATH]``, ``["fifo", PATH]``;
+* ``["copy", SRC, DST]``, ``["mkdir", PATH]``, ``["symlink", TARGET, PATH]``,
+  ``["hardlink", TARGET, PATH]``, ``["fifo", PATH]``;
 * ``["h5attr", FILE, GROUP, NAME, VALUE]``: set an HDF5 attribute (``"/"`` is the root);
 * ``["provenance", FILE, "a/b", JSON_VALUE]``: set a key of the root ``provenance`` JSON;
 * ``["h5declare", FILE, DATASET, ROWS]``: replace a dataset by an unwritten chunked one of
   ``ROWS`` rows (it declares far more bytes than the file holds);
 * ``["h5scale", FILE, DATASET, FACTOR]``: multiply a dataset's values by ``FACTOR``;
+* ``["h5reshape", FILE, DATASET, SHAPE]``: give a dataset's values another shape;
 * ``["readonly", PATH]``: a read-only file system mounted at ``PATH``;
 * ``["full", PATH]``: a file system mounted at ``PATH`` with no space left.
 
@@ -105,6 +107,8 @@ def apply(step: list[Any], root: Path, mounts: list[Path]) -> None:
         (root / args[0]).mkdir(parents=True)
     elif kind == "symlink":
         os.symlink(args[0], root / args[1])
+    elif kind == "hardlink":
+        os.link(root / args[0], root / args[1])
     elif kind == "fifo":
         os.mkfifo(root / args[0])
     elif kind == "h5attr":
@@ -125,6 +129,11 @@ def apply(step: list[Any], root: Path, mounts: list[Path]) -> None:
     elif kind == "h5scale":
         with h5py.File(root / args[0], "a") as f:
             value = f[args[1]][()] * float(args[2])
+            del f[args[1]]
+            f[args[1]] = value
+    elif kind == "h5reshape":
+        with h5py.File(root / args[0], "a") as f:
+            value = f[args[1]][()].reshape(args[2])
             del f[args[1]]
             f[args[1]] = value
     elif kind == "readonly":

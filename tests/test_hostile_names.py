@@ -157,3 +157,48 @@ def test_control_characters_in_file_names_are_escaped_in_tables(tmp_path: Path) 
         text = done.stdout.decode()
         assert "\x1b" not in text and "\nforged" not in text, text
         assert "a\\x1b[31m\\nforged.h5" in text
+
+
+def _one_error_line(done: subprocess.CompletedProcess) -> str:
+    err = done.stderr.decode()
+    assert done.returncode != 0 and err.count("\n") == 1 and err.startswith("error: "), err
+    assert "Traceback" not in err
+    return err
+
+
+def test_a_name_of_megabytes_makes_a_short_error_line(tmp_path: Path) -> None:
+    """A CSV header of one 3 MB column name: the line names it, cut in the middle (before,
+    the whole name was printed)."""
+    (tmp_path / "wide.csv").write_text("t,x,y," + "z" * 3_000_000 + "\n0,0,0,0\n")
+    err = _one_error_line(dsmp(["ingest", "wide.csv", "-o", "d.h5"], tmp_path))
+    assert len(err) < 2_500 and "characters)..." in err, err[:300]
+    assert not (tmp_path / "d.h5").exists()
+
+
+@pytest.mark.parametrize("argv", [
+    ["inspect", "PATH/model.h5"],
+    ["reproduce", str(GOOD / "model.h5"), "--robot", "none", "--scenario", "PATH/s.toml",
+     "-o", "r.h5"],
+    ["reproduce", str(GOOD / "model.h5"), "--robot", "PATH/arm.urdf", "--ee-frame", "tool",
+     "-o", "r.h5"],
+    ["report", "PATH/task", "-o", "r.html"],
+], ids=["inspect", "scenario", "urdf", "report"])
+def test_an_input_path_over_path_max_is_one_line(argv: list[str], tmp_path: Path) -> None:
+    """A path longer than the kernel takes (4096 bytes): one line, not pathlib's OSError."""
+    long = "a/" * 2100
+    _one_error_line(dsmp([a.replace("PATH/", long) for a in argv], tmp_path))
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_standard_output_full_or_closed_is_one_line(tmp_path: Path) -> None:
+    """``> /dev/full`` and a closed standard output: one line saying so (before: a traceback,
+    and with it closed, the table silently lost and exit 0)."""
+    model = str(GOOD / "model.h5")
+    with open("/dev/full", "wb") as full:
+        done = subprocess.run([sys.executable, "-m", "dsmp", "inspect", model], cwd=tmp_path,
+                              stdout=full, stderr=subprocess.PIPE, timeout=300)
+    assert "No space left" in _one_error_line(done)
+    done = subprocess.run([sys.executable, "-m", "dsmp", "inspect", model], cwd=tmp_path,
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=300,
+                          preexec_fn=lambda: os.close(1))
+    assert "standard output" in _one_error_line(done)

@@ -1,5 +1,6 @@
-"""Ctrl-C (SIGINT to the process group, as a terminal sends it) stops a two-process sweep at
-once: one ``error:`` line, a non-zero exit, no worker left running, nothing written."""
+"""Ctrl-C (SIGINT to the process group, as a terminal sends it), and SIGTERM or SIGHUP to
+dsmp alone (``kill PID``, a closed terminal), stop a two-process sweep at once: one ``error:``
+line, a non-zero exit, no worker left running, nothing written."""
 
 from __future__ import annotations
 
@@ -19,9 +20,10 @@ MODEL = CORPUS / "good" / "model.h5"
 STOP_S = 5.0
 
 
-def _interrupt_when_working(argv: list[str], cwd: Path) -> tuple[int, str, float, list[int]]:
-    """Run ``dsmp argv``, SIGINT its group once two workers run; the exit code, stderr, the
-    seconds it took to stop and the workers' pids."""
+def _interrupt_when_working(argv: list[str], cwd: Path, sig: int = signal.SIGINT,
+                            group: bool = True) -> tuple[int, str, float, list[int]]:
+    """Run ``dsmp argv``, send ``sig`` to its group (or to dsmp alone) once two workers run;
+    the exit code, stderr, the seconds it took to stop and the workers' pids."""
     proc = subprocess.Popen([sys.executable, "-m", "dsmp", *argv], cwd=cwd,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             start_new_session=True)
@@ -36,7 +38,10 @@ def _interrupt_when_working(argv: list[str], cwd: Path) -> tuple[int, str, float
         assert proc.poll() is None and len(workers) >= 2, "the sweep never ran two workers"
         time.sleep(1.0)  # into the rollouts
         started = time.monotonic()
-        os.killpg(proc.pid, signal.SIGINT)
+        if group:
+            os.killpg(proc.pid, sig)
+        else:
+            os.kill(proc.pid, sig)
         _, err = proc.communicate(timeout=60)
         return proc.returncode, err.decode(), time.monotonic() - started, [w.pid for w in
                                                                              workers]
@@ -64,6 +69,29 @@ def test_sigint_stops_a_two_process_sweep(argv: list[str], tmp_path: Path) -> No
     assert code != 0
     assert err.count("\n") == 1 and err.startswith("error: interrupted"), err
     assert "Traceback" not in err
+    assert list((tmp_path / "out").iterdir()) == [], "something was written"
+    time.sleep(0.5)
+    assert not [p for p in workers if psutil.pid_exists(p)
+                and psutil.Process(p).status() != psutil.STATUS_ZOMBIE], "a worker still runs"
+
+
+@pytest.mark.parametrize(("sig", "words"), [(signal.SIGTERM, "terminated (SIGTERM)"),
+                                            (signal.SIGHUP, "hung up (SIGHUP)")])
+@pytest.mark.parametrize("argv", [
+    ["reproduce", str(MODEL), "--robot", "none", "--starts", "400", "--jobs", "2", "-o",
+     "out/sweep"],
+    ["evaluate", "--model", str(MODEL), "--starts", "20000", "--jobs", "2", "-o",
+     "out/region.json"],
+], ids=["reproduce-sweep", "evaluate-region"])
+def test_sigterm_and_sighup_to_dsmp_alone_stop_its_workers(argv: list[str], sig: int,
+                                                          words: str, tmp_path: Path) -> None:
+    """The workers get no signal of their own here: dsmp ends them (before, they ran on as
+    orphans, and a SIGHUP left the sweep's temporary folder)."""
+    (tmp_path / "out").mkdir()
+    code, err, seconds, workers = _interrupt_when_working(argv, tmp_path, sig, group=False)
+    assert seconds < STOP_S, f"took {seconds:.1f} s to stop"
+    assert code == 128 + sig
+    assert err.count("\n") == 1 and err.startswith(f"error: {words}"), err
     assert list((tmp_path / "out").iterdir()) == [], "something was written"
     time.sleep(0.5)
     assert not [p for p in workers if psutil.pid_exists(p)

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from dsmp import numba_cache
+from tests.test_bad_inputs import CORPUS
 
 ROOT = Path(__file__).resolve().parents[1]
 KERNELS = "import dsmp.sim.kernel, dsmp.control.qp_kernel, dsmp.sim.fast_loop, dsmp.learn.gmm"
@@ -92,3 +93,33 @@ def test_nowhere_to_cache_is_one_warning_line(read_only_package: Path, tmp_path:
     assert len(lines) == 1 and lines[0].startswith("warning: no writable folder for numba"), (
         done.stderr)
     assert "Traceback" not in done.stderr
+
+
+@pytest.mark.parametrize("damage", ["garbage-index", "truncated-data", "index-is-a-folder"])
+def test_a_damaged_cache_entry_is_one_warning_line(damage: str, tmp_path: Path) -> None:
+    """A cache file numba cannot read (garbage, cut short, a folder in its place) is compiled
+    again in memory, with one warning line: before, numba's unpickling traceback."""
+    package = tmp_path / "pkg"
+    shutil.copytree(ROOT / "dsmp", package / "dsmp", copy_function=shutil.copy2)
+    cache = package / "dsmp" / "__pycache__"
+    index = sorted(cache.glob("metrics._dtw_alignment-*.nbi"))
+    if not index:
+        pytest.skip("the metrics kernel is not cached here (run dsmp compile)")
+    for f in index:
+        if damage == "garbage-index":
+            f.write_bytes(b"\x80\x03garbage, not a pickle")
+        elif damage == "index-is-a-folder":
+            f.unlink()
+            f.mkdir()
+    if damage == "truncated-data":
+        for f in cache.glob("metrics._dtw_alignment-*.nbc"):
+            f.write_bytes(f.read_bytes()[:10])
+    good = CORPUS / "good"
+    done = subprocess.run([sys.executable, "-m", "dsmp", "evaluate", str(good / "rollout.h5"),
+                           "--dataset", str(good / "dataset.h5"), "-o", str(tmp_path / "m.json")],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=300,
+                          env={**os.environ, "PYTHONPATH": str(package)})
+    assert done.returncode == 0, done.stderr
+    lines = done.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("warning: numba's cache in "), done.stderr
+    assert (tmp_path / "m.json").exists()

@@ -38,6 +38,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -331,6 +332,23 @@ def clip_to_limits(v: Array, theta: Array, joints: JointSpace, dt: float) -> Arr
     out = v.copy()
     out[b] = (np.clip(nxt[b], joints.lower[b], joints.upper[b]) - theta[b]) / dt
     return out
+
+
+def check_qp_solver(solver: Any) -> str:
+    """A QP solver dsmp has: ``active-set``, ``osqp`` or one of qpsolvers' (``daqp``...)."""
+    from dsmp.validation import InvalidArgument, arg
+
+    if solver in (ACTIVE_SET, "osqp"):
+        return str(solver)
+    import qpsolvers
+
+    if not (isinstance(solver, str)
+            and solver.removeprefix("qpsolvers:") in qpsolvers.available_solvers):
+        shown = f"'{solver}'" if isinstance(solver, str) else repr(solver)
+        raise InvalidArgument(
+            f"{arg('qp_solver')}: unknown solver {shown}; give active-set, osqp or one of "
+            f"qpsolvers': {', '.join(qpsolvers.available_solvers)}")
+    return solver
 
 
 def make_ik(kind: str, joints: JointSpace, dt: float, solver: str = ACTIVE_SET,

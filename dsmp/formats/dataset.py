@@ -51,6 +51,7 @@ ARRAYS = (
     "axis_angle_velocity", "angular_velocity", "world_position", "world_quaternion",
     "target_position", "target_quaternion",
 )
+UNIT_TOLERANCE = 1e-6  # |norm - 1| of a stored quaternion (ingest writes them normalised)
 POSITION_ARRAYS = ("position", "velocity")  # what every reader of a position needs
 ORIENTATION_ARRAYS = ("quaternion", "rotvec", "rotvec_velocity", "axis_angle",
                       "axis_angle_velocity", "angular_velocity")
@@ -147,6 +148,9 @@ def read_dataset(path: str | Path) -> Dataset:
         for name in sorted(f["demos"]):
             g = f["demos"][name]
             t = read_array(g, "t", path)
+            if t.ndim != 1:
+                raise DsmpError(f"'/demos/{name}/t' has shape {t.shape}, not a time axis (N,); "
+                                "the file is damaged: ingest the CSVs again", path)
             n = len(t)
             demo = Demonstration(
                 name=name,
@@ -166,6 +170,10 @@ def read_dataset(path: str | Path) -> Dataset:
                             f"({n}, {width}) like its time axis; the file is damaged",
                             path,
                         )
+                    if key.endswith("quaternion") and np.any(
+                            np.abs(np.linalg.norm(value, axis=1) - 1.0) > UNIT_TOLERANCE):
+                        raise DsmpError(f"'/demos/{name}/{key}' holds quaternions that are not "
+                                        "unit; the file is damaged: ingest the CSVs again", path)
                     setattr(demo, key, value)
             needed = (POSITION_ARRAYS if position_dim else ()) + (
                 ORIENTATION_ARRAYS if has_orientation else ())

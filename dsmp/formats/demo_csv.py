@@ -24,7 +24,6 @@ from __future__ import annotations
 import hashlib
 import io
 import math
-import re
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +34,7 @@ import numpy as np
 from dsmp.errors import DsmpError
 from dsmp.formats.files import STDIN_NAME, read_input_bytes, read_stdin_bytes
 from dsmp.rotations import Array, axis_angle_to_quat
+from dsmp.validation import DECIMAL, NON_FINITE
 
 TIME = "t"
 DEMO = "demo"
@@ -359,8 +359,7 @@ def _demonstrations(table: _Table, columns: dict[str, Any], header: tuple[str, .
 # A number is a plain decimal: optional sign, digits with an optional '.', optional exponent
 # (no '_' separators, hex, 'inf'/'nan' words, non-ASCII digits or inner spaces).  A cell may be
 # padded with white space and wrapped in double quotes.
-DECIMAL = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
-_NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+_NON_FINITE = NON_FINITE
 # line breaks of str.splitlines other than "\n" and "\r\n" (in UTF-8; a lone "\r" is one too)
 _ODD_ASCII_BREAKS = (b"\x0b", b"\x0c", b"\x1c", b"\x1d", b"\x1e")
 _ODD_UTF8_BREAKS = (b"\xc2\x85", b"\xe2\x80\xa8", b"\xe2\x80\xa9")

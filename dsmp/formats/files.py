@@ -226,6 +226,9 @@ def check_save_path(path: str | Path, force: bool = False) -> Path:
         raise InvalidArgument("path: '-' (standard output) is not a place for a file; give a "
                               "path")
     check_file_name(os.fspath(path), "path")
+    if os.fspath(path).endswith(("/", os.sep)):
+        raise InvalidArgument(f"path: '{os.fspath(path)}' ends with '/', so it names a folder; "
+                              "give a file name")
     return check_output_path(path, [], force)
 
 

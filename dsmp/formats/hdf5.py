@@ -85,6 +85,10 @@ def reader(function: _F) -> _F:
 
     @functools.wraps(function)
     def guarded(path: str | Path, *args: Any, **kwargs: Any) -> Any:
+        if not isinstance(path, str | os.PathLike):
+            from dsmp.validation import InvalidArgument
+
+            raise InvalidArgument(f"path: {type(path).__name__}; give the path of a file")
         try:
             return function(path, *args, **kwargs)
         except DsmpError:
@@ -235,6 +239,9 @@ def open_dsmp(path: str | Path, fmt: str, supported_version: int) -> h5py.File:
         version = f.attrs.get("format_version")
         if version is None:
             raise DsmpError("no 'format_version' attribute; the file is damaged", path)
+        if isinstance(version, bool | np.bool_) or not isinstance(version, int | np.integer):
+            raise DsmpError(f"format_version {_attr_value(version)!r} is not a whole number; "
+                            "the file is damaged or was altered: write it again with dsmp", path)
         if int(version) > supported_version:
             raise DsmpError(
                 f"format_version {int(version)} is newer than this dsmp {__version__} reads "

@@ -626,6 +626,9 @@ def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
                 raise _damaged(f"'{where}' attribute {key!r} is not valid JSON", path) from None
         info[key] = value
     _check_info(info, box, where, path)
+    if info.get("n_components", 1) > k:  # K, the broad background component aside
+        raise _damaged(f"'{where}' attribute 'n_components' is {info['n_components']}, more than "
+                       f"the {k} components its priors hold", path)
     gmr = GaussianMixtureRegression(priors, means, covs, in_dim=d)
     stability = text_attr(g, "stability", "none")
     field = StableField(gmr)
@@ -647,6 +650,9 @@ def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
             _check_certificate_bounds(field, g, attractor, box, info, where, path)
     if "reg_diagonal" in g:
         info["reg_diagonal"] = read_array(g, "reg_diagonal", path)
+        if info["reg_diagonal"].shape != (dim,) or np.any(info["reg_diagonal"] < 0):
+            raise _damaged(f"'{where}/reg_diagonal' is not {dim} numbers >= 0 (what was added "
+                           "to each covariance's diagonal)", path)
     if "bic_curve" in g:
         info["bic_curve"] = [(int(k_), float(b)) for k_, b in read_array(g, "bic_curve", path)]
     return DynamicalSystem(

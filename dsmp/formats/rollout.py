@@ -55,6 +55,7 @@ from dsmp.formats.hdf5 import (
     stamp_root,
     write_array,
 )
+from dsmp.validation import IK_KINDS
 
 FORMAT = "dsmp-rollout"
 FORMAT_VERSION = 1
@@ -173,7 +174,7 @@ def _check_attrs(attrs: dict[str, Any], path: str | Path) -> None:
         raise damaged("'dt' is not a positive number")
     if not finite_number(attrs.get("motor_lag", 0.0), 0.0):
         raise damaged("'motor_lag' is not a number >= 0")
-    for key, allowed in (("ik", ("qp", "clip", "pinv")), ("coupling", ("coupled", "sequential"))):
+    for key, allowed in (("ik", IK_KINDS), ("coupling", ("coupled", "sequential"))):
         if attrs.get(key) not in allowed:
             raise damaged(f"'{key}' is {attrs.get(key)!r}, not one of {', '.join(allowed)}")
     for key in ("position_only", "planar"):

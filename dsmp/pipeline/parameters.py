@@ -27,6 +27,7 @@ from dsmp.learn.choices import (
 )
 from dsmp.validation import (
     COUPLINGS,
+    IK_KINDS,
     MAX_COMPONENTS,
     MAX_SAMPLES_PER_DEMO,
     SEED_MAX,
@@ -41,6 +42,7 @@ from dsmp.validation import (
     check_number,
     check_order,
     check_text,
+    whole,
 )
 
 MAX_STARTS = 100_000  # rollouts of one sweep or region study
@@ -130,7 +132,7 @@ class Components:
         if not name.startswith("--"):
             return check_int(value, name, 1, MAX_COMPONENTS)
         try:
-            k = int(value)
+            k = whole(str(value))
         except ValueError:
             raise InvalidArgument(f"{name} must be a positive integer or 'auto', got "
                                   f"'{value}'") from None
@@ -319,7 +321,7 @@ REPRODUCE = Spec((
     Param("perturb", None, OneOf(("random",)),
           "Draw a random perturbation scenario (with --seed).", show_default=False),
     Param("seed", 0, SEED, "Seed of --perturb random and of sensor noise."),
-    Param("ik", "qp", OneOf(("qp", "clip", "pinv")),
+    Param("ik", "qp", OneOf(IK_KINDS),
           "qp: Eq. 9-10 with hard limits; clip, pinv: baselines."),
     Param("coupling", "coupled", OneOf(("coupled", "sequential")),
           "coupled (the paper) or sequential (position first, then orientation)."),

@@ -222,14 +222,9 @@ def _reproduce(model: Model, o: dict[str, Any]) -> Rollout | Sweep:
             f"least {MIN_DT:g} s): raise {arg('dt')} or lower {arg('duration')}")
     if o["scenario"] and o["perturb"]:
         raise InvalidArgument(f"give {arg('scenario')} or {arg('perturb')} random, not both")
-    qp_solver = o["qp_solver"]
-    if qp_solver not in ("active-set", "osqp"):
-        import qpsolvers
+    from dsmp.control.ik import check_qp_solver
 
-        if qp_solver.removeprefix("qpsolvers:") not in qpsolvers.available_solvers:
-            raise InvalidArgument(
-                f"unknown {arg('qp_solver')} '{qp_solver}'; give active-set, osqp or one of "
-                f"qpsolvers': {', '.join(qpsolvers.available_solvers)}")
+    qp_solver = check_qp_solver(o["qp_solver"])
     rp.check_control_period(policy, dt, model_file)
     if policy.position is None or policy.position.dim not in (2, 3):
         raise InvalidArgument("has no position DS; reproduce needs one (fit a dataset with "
@@ -298,6 +293,7 @@ def _reproduce(model: Model, o: dict[str, Any]) -> Rollout | Sweep:
     check_simulator(options)
     if loaded is not None:  # an impulse push needs the simulated arm
         loaded.check_simulator(options.simulator)
+        loaded.check_duration(duration)
     attrs = {
         "robot": robot, "ee_frame": frame, "dt": dt, "ik": o["ik"], "coupling": o["coupling"],
         "qp_solver": qp_solver, "motor_lag": o["motor_lag"], "position_only": position_only,

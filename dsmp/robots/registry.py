@@ -427,8 +427,17 @@ def _build_from_urdf(path: Path) -> pinocchio.Model:
     if len(moving) > MAX_MOVING_JOINTS:
         raise DsmpError(f"has {len(moving)} moving joints; dsmp drives arms of at most "
                         f"{MAX_MOVING_JOINTS}: give the URDF of the arm alone", path)
-    for joint in moving:  # the IK bounds every joint's speed by it: none may be 0 or less
-        limit = joint.find("limit")
+    for joint in moving:
+        axis = joint.find("axis")  # a direction (urdfdom and Pinocchio take a zero one)
+        try:
+            xyz = [float(v) for v in (axis.get("xyz") or "").split()] if axis is not None else []
+        except ValueError:  # not numbers: urdfdom says so below
+            xyz = []
+        if len(xyz) == 3 and not math.hypot(*xyz) > 1e-9:
+            raise DsmpError(f"joint {joint.get('name')!r} has axis {axis.get('xyz')!r}, not a "
+                            "direction (zero length); give the one it turns or slides along, "
+                            "e.g. <axis xyz=\"0 0 1\"/>", path)
+        limit = joint.find("limit")  # the IK bounds every joint's speed by it: none <= 0
         raw = "" if limit is None else (limit.get("velocity") or "")
         try:
             speed = float(raw)
@@ -501,6 +510,9 @@ def _lock_beyond_frame(model: pinocchio.Model, ee_frame: str,
     controller does not drive joints the task cannot use.  A URDF's registry entry names its
     locks instead (``_Entry.lock_joints``)."""
     on_path = set(model.supports[model.frames[_frame_id(model, ee_frame)].parentJoint])
+    if on_path <= {0}:  # 0: the universe, not a joint
+        raise DsmpError(f"end-effector frame {ee_frame!r} is moved by no joint (it is fixed to "
+                        "the base); give a link at the end of the arm with --ee-frame", path)
     names, values = [], []
     for j in range(1, model.njoints):
         if j in on_path:

@@ -21,6 +21,7 @@ from dsmp.rotations import (
 )
 from dsmp.sim.kinematics import ArmKinematics, IdealEndEffector
 from dsmp.sim.postures import UNREACHABLE_ANGLE, UNREACHABLE_POSITION, centred_solution
+from dsmp.validation import InvalidArgument, decimal
 
 IDEAL_NAMES = ("none",)
 # streams of the seeded searches: each candidate, draw and posture search has its own
@@ -53,7 +54,7 @@ def load_kinematics(robot: str, ee_frame: str | None) -> tuple[ArmKinematics | I
     return ArmKinematics(arm), arm.ee_frame
 
 
-def check_control_period(policy: Policy, dt: float, model_file: str) -> None:
+def check_control_period(policy: Policy, dt: float, model_file: str | None) -> None:
     """Refuse a control period longer than the Euler step a DS's certificate covers."""
     for ds in policy.systems:
         tau = ds.field.step_margin
@@ -98,7 +99,7 @@ def parse_duration(text: str, policy: Policy | None) -> float:
         return max(AUTO_DURATION_MIN, AUTO_DURATION_FACTOR * demo_duration(policy),
                    AUTO_BOUND_FACTOR * bound)
     try:
-        return float(text)
+        return decimal(text)
     except ValueError:
         raise DsmpError(f"--duration takes seconds or 'auto', got '{text}'") from None
 
@@ -116,7 +117,7 @@ UNIT_TOLERANCE = 0.01  # |norm - 1| of a quaternion or a continuous joint's (cos
 def _numbers(text: str, option: str, form: str) -> list[float]:
     """Comma-separated finite numbers of ``option``."""
     try:
-        values = [float(v) for v in text.split(",")]
+        values = [decimal(v) for v in text.split(",")]
     except ValueError:
         raise DsmpError(f"{option} takes numbers {form}, got '{text}'") from None
     bad = [v for v in values if not math.isfinite(v)]
@@ -265,6 +266,25 @@ def start_solution(kin: ArmKinematics, position: Array, quat: Array | None, q_se
                              angle_tolerance=UNREACHABLE_ANGLE if full else None)
 
 
+def unit_pairs(kin: ArmKinematics, q: Array, name: str) -> Array:
+    """``q`` with every continuous joint's ``(cos, sin)`` pair normalised; a pair farther than
+    :data:`UNIT_TOLERANCE` from unit norm is refused, naming ``name`` (the argument)."""
+    model = kin.robot.model
+    for j in range(1, model.njoints):
+        if model.nqs[j] != 2:
+            continue
+        iq = int(model.idx_qs[j])
+        pair = q[iq:iq + 2]
+        norm = math.hypot(pair[0], pair[1])
+        if not abs(norm - 1.0) <= UNIT_TOLERANCE:
+            raise InvalidArgument(
+                f"{name}: joint {model.names[j]!r} is continuous, its values {iq + 1} "
+                f"and {iq + 2} are (cos, sin) of its angle; ({pair[0]:g}, {pair[1]:g}) has norm "
+                f"{norm:.4g}, not 1 (within {UNIT_TOLERANCE:g}): give cos a, sin a, e.g. 1,0")
+        q[iq:iq + 2] = pair / norm
+    return q
+
+
 def check_start_q(kin: ArmKinematics | IdealEndEffector, q: Array) -> Array:
     """A start configuration: ``nq`` finite values; for the ideal end effector ``[p; quat]``
     (position within :data:`MAX_POSITION`, unit quaternion); for an arm every continuous
@@ -279,19 +299,7 @@ def check_start_q(kin: ArmKinematics | IdealEndEffector, q: Array) -> Array:
         checked_position(q[:3], "--start-q (x,y,z of the ideal end effector)")
         q[3:] = unit_quaternion(q[3:], "--start-q (qw,qx,qy,qz of the ideal end effector)")
         return q
-    model = kin.robot.model
-    for j in range(1, model.njoints):
-        if model.nqs[j] != 2:
-            continue
-        iq = int(model.idx_qs[j])
-        pair = q[iq:iq + 2]
-        norm = math.hypot(pair[0], pair[1])
-        if not abs(norm - 1.0) <= UNIT_TOLERANCE:
-            raise DsmpError(
-                f"--start-q: joint {model.names[j]!r} is continuous, its values {iq + 1} and "
-                f"{iq + 2} are (cos, sin) of its angle; ({pair[0]:g}, {pair[1]:g}) has norm "
-                f"{norm:.4g}, not 1 (within {UNIT_TOLERANCE:g}): give cos a, sin a, e.g. 1,0")
-        q[iq:iq + 2] = pair / norm
+    q = unit_pairs(kin, q, "--start-q")
     if kin.violations(q, tol=0.0):
         th = kin.theta(q)
         j = kin.joints

@@ -81,6 +81,7 @@ import numpy as np
 
 from dsmp.errors import DsmpError
 from dsmp.formats.files import read_input_bytes, regular_input
+from dsmp.validation import arg
 
 Vector3 = tuple[float, float, float]
 ZERO3: Vector3 = (0.0, 0.0, 0.0)
@@ -310,6 +311,15 @@ class Scenario:
                 hint = _did_you_mean(e.joint, names or [])
                 raise DsmpError(f"{label}: unknown joint {e.joint!r}{hint}; the robot's joints "
                                 f"are {known}", self.source or None)
+
+    def check_duration(self, duration: float) -> None:
+        """Raise :class:`DsmpError` (naming ``source``) for an event starting after
+        ``duration``, the rollout's end: it would never happen."""
+        late = next((e for e in self.events if e.time > duration), None)
+        if late is not None:
+            raise DsmpError(f"{late.type} at t = {late.time:g} s starts after the rollout ends "
+                            f"({arg('duration')} {duration:g} s), so it would never happen; give "
+                            f"a longer {arg('duration')} or an earlier time", self.source or None)
 
     def check_simulator(self, simulator: str) -> None:
         """Raise :class:`DsmpError` (naming ``source``) for a push given as an impulse on the
