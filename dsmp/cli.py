@@ -163,6 +163,12 @@ def evaluate(rollout_files: tuple[str, ...], fmt: str, output: str | None,
                         "both; run dsmp evaluate once for each")
     if not rollout_files and not options["model"]:
         raise DsmpError("give rollout files (ROLLOUT.h5...) or --model MODEL.h5")
+    rollouts_only = [f"--{k.replace('_', '-')}" for k in ("dataset", "held_out", "robot_urdf",
+                                                          "dask") if options[k]]
+    if options["model"] and rollouts_only:  # the region study would ignore them
+        verb = "measures" if len(rollouts_only) == 1 else "measure"
+        raise DsmpError(f"{', '.join(rollouts_only)} {verb} rollouts; the region study of "
+                        "--model takes --region, --starts, --seed, --time-budget and --jobs")
     given = [options[k] for k in ("dataset", "held_out", "robot_urdf", "model") if options[k]]
     if output == "-":
         output, fmt = None, "json"
