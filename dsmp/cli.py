@@ -5,9 +5,6 @@ the library, writes, prints and sets the exit status; nothing else lives here.""
 from __future__ import annotations
 
 import contextlib
-import errno
-import io
-import os
 import signal
 import sys
 import warnings
@@ -16,7 +13,7 @@ from typing import Any
 
 import click
 
-from dsmp import __version__, progress
+from dsmp import __version__, progress, terminal
 from dsmp import options as opt
 from dsmp.compile import kernels_cached as kernels_cached
 from dsmp.errors import DsmpError, DsmpWarning
@@ -432,29 +429,15 @@ def validate(files: tuple[str, ...], fmt: str) -> None:
         sys.exit(1)
 
 
-# what writing to standard output raises when it cannot take the output
-STDOUT_ERRORS = (errno.EPIPE, errno.ENOSPC, errno.EBADF, errno.EIO, errno.EDQUOT)
-
-
-class _ClosedStdout(io.TextIOBase):
-    """Standard output when the caller closed it: writing raises ``EBADF``."""
-
-    def writable(self) -> bool:
-        return True
-
-    def write(self, text: str) -> int:
-        raise OSError(errno.EBADF, "it is closed")
-
-
 def main(argv: list[str] | None = None) -> None:
     """Entry point: user mistakes become one ``error:`` line (names in it escaped, so it stays
     one line) and a non-zero exit."""
     if sys.stdout is None:  # closed by the caller: what goes there is an error, not lost
-        sys.stdout = _ClosedStdout()
+        sys.stdout = terminal.ClosedStdout()
     for stream in (sys.stdout, sys.stderr):  # a non-UTF-8 name is shown, never a crash
         with contextlib.suppress(AttributeError, ValueError):
             stream.reconfigure(errors="backslashreplace")  # type: ignore[union-attr]
-    previous = {sig: signal.signal(sig, _interrupted) for sig in STOP_SIGNALS}
+    previous = {sig: signal.signal(sig, terminal.stop) for sig in terminal.STOP_SIGNALS}
     try:
         with cli_words(FLAGS), warnings.catch_warnings():
             shown = warnings.showwarning
@@ -473,17 +456,10 @@ def main(argv: list[str] | None = None) -> None:
         click.echo(f"error: {printable(shortened(str(exc)))}", err=True)
         sys.exit(1)
     except OSError as exc:
-        if exc.errno == errno.ENAMETOOLONG:  # Path.exists() and the like raise it
-            name = printable(shortened(os.fsdecode(exc.filename or "a path")))
-            click.echo(f"error: {name}: a path longer than the file system allows; give a "
-                       "shorter path", err=True)
-            sys.exit(1)
-        if exc.filename is not None or exc.errno not in STDOUT_ERRORS:
+        line = terminal.os_error_line(exc)
+        if line is None:
             raise
-        with contextlib.suppress(OSError):  # nothing more goes there (nor at exit)
-            os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
-        click.echo(f"error: cannot write to standard output ({exc.strerror}); give a place "
-                   "that takes it (or -o FILE)", err=True)
+        click.echo(line, err=True)
         sys.exit(1)
     except MemoryError:
         click.echo("error: out of memory: the inputs need more than this machine (or its "
@@ -512,30 +488,6 @@ def main(argv: list[str] | None = None) -> None:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-
-
-# Ctrl-C, kill's default and a closed terminal: each stops dsmp cleanly
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-_STOPPED = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated (SIGTERM)",
-            signal.SIGHUP: "hung up (SIGHUP)"}
-
-
-def _interrupted(signum: int, _frame: Any) -> None:
-    """Ctrl-C (or SIGTERM, SIGHUP): stop a sweep's workers, remove the temporaries of the
-    outputs being written, one line, exit 128 + the signal's number (130 for Ctrl-C) — at
-    once and whatever runs (an exception raised here could land where Python ignores
-    exceptions, such as a weakref callback, and be lost)."""
-    sweep = sys.modules.get("dsmp.sweep")
-    if sweep is not None:
-        sweep.stop_workers()
-    from dsmp.formats.files import remove_temporaries
-
-    remove_temporaries()
-    with contextlib.suppress(Exception):
-        sys.stderr.write(f"error: {_STOPPED.get(signum, 'stopped')}; no output is left "
-                         "half-written (each is written whole or not at all)\n")
-        sys.stderr.flush()
-    os._exit(128 + signum)
 
 
 if __name__ == "__main__":
