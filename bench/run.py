@@ -42,6 +42,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from conftest import TASKS, random_mixture  # noqa: E402
 
+import dsmp  # noqa: E402
 from dsmp.cli import main as dsmp_main  # noqa: E402
 from dsmp.formats.dataset import read_dataset  # noqa: E402
 from dsmp.learn.fit import FitOptions, fit_policy  # noqa: E402
@@ -227,6 +228,29 @@ def _timed_steps(controller, q0: np.ndarray, steps: int = 500, repeats: int = 5)
     return np.asarray(times)
 
 
+def _timed_twists(policy, p: np.ndarray, quat: np.ndarray, calls: int = 2000) -> np.ndarray:
+    """Seconds of each ``policy.twist(p, quat)`` call, after 50 warm-up calls."""
+    for _ in range(50):
+        policy.twist(p, quat)
+    times = []
+    for _ in range(calls):
+        started = time.perf_counter()
+        policy.twist(p, quat)
+        times.append(time.perf_counter() - started)
+    return np.asarray(times)
+
+
+def describe(policy) -> str:
+    """``position diffeo K = 3, M = 101; ...``: each DS's construction and size."""
+    parts = []
+    for ds in policy.systems:
+        size = f"K = {ds.gmr.n_components}"
+        if ds.field is not None and getattr(ds.field, "diffeo", None) is not None:
+            size += f", M = {ds.field.diffeo.n_kernels}"
+        parts.append(f"{ds.name} {ds.stability} {size}")
+    return "; ".join(parts)
+
+
 def bench_control_step(workdir: Path) -> list[dict]:
     """Pose read to joint command (``dsmp.Controller.step``: kinematics, Jacobian, both DS with
     their covariances, the QP data, the QP, the safe-command check), every call timed, on
@@ -244,6 +268,8 @@ def bench_control_step(workdir: Path) -> list[dict]:
     dataset = read_dataset(workdir / "katana_brick.h5")
     policy = fit_policy(dataset, FitOptions(components=8, stability="global", seed=1))
     write_model(workdir / "katana_global.h5", policy)
+    default = dsmp.fit(workdir / "katana_brick.h5", seed=1).policy  # `dsmp fit`'s defaults
+    row_model = describe(default)
     rows = []
     for robot in ("ur5", "panda", "kinova"):
         kin = ArmKinematics(load_robot(robot))
@@ -274,18 +300,21 @@ def bench_control_step(workdir: Path) -> list[dict]:
             if label == "loop_numpy":  # pose to command in the NumPy loop, every step
                 row["numpy_p50_us"] = float(np.median(control) * 1e6)
         twist_policy = Policy(policy, tp, tq)  # the DS alone, as a custom loop calls it
-        for _ in range(50):
-            twist_policy.twist(p, quat)
-        twist_times = []
-        for _ in range(2000):
-            started = time.perf_counter()
-            twist_policy.twist(p, quat)
-            twist_times.append(time.perf_counter() - started)
+        twist_times = _timed_twists(twist_policy, p, quat)
         row["twist_p50_us"] = float(np.median(twist_times) * 1e6)
+        # the same two calls on the model `dsmp fit`'s defaults give this task (its
+        # construction and size are the selection's: the diffeomorphism's kernels cost per call)
+        default_policy = Policy(default, tp, tq)
+        controller = Controller(default_policy, robot=robot)
+        _timed_steps(controller, q0, 50, 1)
+        row["default_step_p50_us"] = float(np.median(_timed_steps(controller, q0)) * 1e6)
+        row["default_twist_p50_us"] = float(np.median(_timed_twists(default_policy, p, quat))
+                                            * 1e6)
         row["qpsolvers_ratio"] = row["qpsolvers_osqp_p50_us"] / row["compiled_p50_us"]
         row["osqp_ratio"] = row["osqp_p50_us"] / row["compiled_p50_us"]
         row["numpy_ratio"] = row["numpy_p50_us"] / row["compiled_p50_us"]
         row["loop_ratio"] = row["loop_osqp_step_us"] / row["loop_compiled_step_us"]
+        row["default_model"] = row_model
         rows.append(row)
         print(f"  control step {robot}: Policy.twist {row['twist_p50_us']:.1f} us, "
               f"compiled {row['compiled_p50_us']:.1f} us "
@@ -496,18 +525,21 @@ def markdown(results: dict) -> str:
     for r in results.get("stable_query", []):
         lines.append(f"| stability {r['stability']}, Lyapunov {r['lyapunov']} | "
                      f"{r['query_us']:.1f} | {r['ratio_vs_plain_gmr']:.2f}x |")
-    lines += ["", "| pose to command, `Controller.step` | nv | compiled p50 / p99 (us) "
+    lines += ["", "| pose to command, `Controller.step` (global, K = 8) | nv | `Policy.twist` "
+              "p50 (us) | compiled p50 / p99 (us) "
               "| parts + OSQP (us) | ratio | `qpsolvers` per call (us) | ratio | NumPy (us) "
-              "| ratio | loop step, compiled (us) | step by step, OSQP (us) | ratio |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| ratio | loop step, compiled (us) | step by step, OSQP (us) | ratio "
+              "| default fit: `Policy.twist` / `Controller.step` p50 (us) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results.get("control_step", []):
         lines.append(
-            f"| {r['robot']} | {r['nv']} | {r['compiled_p50_us']:.1f} / "
+            f"| {r['robot']} | {r['nv']} | {r['twist_p50_us']:.1f} | {r['compiled_p50_us']:.1f} / "
             f"{r['compiled_p99_us']:.0f} | {r['osqp_p50_us']:.0f} | {r['osqp_ratio']:.1f}x | "
             f"{r['qpsolvers_osqp_p50_us']:.0f} | {r['qpsolvers_ratio']:.0f}x | "
             f"{r['numpy_p50_us']:.0f} | {r['numpy_ratio']:.0f}x | "
             f"{r['loop_compiled_step_us']:.1f} | {r['loop_osqp_step_us']:.0f} | "
-            f"{r['loop_ratio']:.1f}x |")
+            f"{r['loop_ratio']:.1f}x | {r['default_twist_p50_us']:.1f} / "
+            f"{r['default_step_p50_us']:.1f} |")
     bb = results.get("black_box_step")
     if bb:
         lines += ["", "| `dsmp reproduce` on the UR5, per simulated step (whole process) "
