@@ -140,6 +140,8 @@ def study(records: list[dict[str, Any]], results: dict[tuple[Any, ...], dict[str
 # stores per candidate, so each weighting's choice is computed exactly from the default fit
 WEIGHTINGS = {
     "path + 0.05 time + 0.2 velocity (default)": (0.05, 0.2),
+    "path + 0.05 time + 0.15 velocity": (0.05, 0.15),
+    "path + 0.05 time + 0.1 velocity": (0.05, 0.1),
     "path + 0.05 time + 0.05 velocity": (0.05, 0.05),
     "path + 0.05 time": (0.05, 0.0),
     "path alone": (0.0, 0.0),
