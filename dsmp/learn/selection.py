@@ -44,7 +44,8 @@ STEPS = 400  # Heun steps over 3x the demonstration's duration
 TIME_WEIGHT = 0.05  # of |ln(arrival time / demonstration duration)|
 # of the field's mean velocity error on the demonstration, relative: 0.2 keeps a construction
 # whose path is close but whose field runs against the demonstrations (diffeo on LASA's
-# BendedLine) from winning; 0.05 and 0.4 measured worse (README, benchmarks)
+# WShape, global with a small K) from winning; 0.4, 0.15, 0.1 and 0.05 measured worse
+# on LASA's RMSE (README, bench/selection.py)
 VELOCITY_WEIGHT = 0.2
 
 
