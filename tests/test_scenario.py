@@ -489,3 +489,21 @@ def test_scenario_from_dict_rejects_like_the_file() -> None:
         scenario_from_dict({"event": [{"type": "hold", "time": 1.0}]}, source="memory")
     with pytest.raises(TypeError):
         Scenario("s", events=({"type": "hold"},))  # type: ignore[arg-type]
+
+
+def test_an_event_after_the_rollouts_end_is_one_warning_and_the_rollout_runs(
+        sample_files, tmp_path: Path, capsys) -> None:
+    """A rollout cut short on purpose (or a time in the wrong unit): the events past its end
+    do not happen, and one ``warning:`` line says which, naming the file."""
+    from conftest import run_cli
+
+    late = tmp_path / "late.toml"
+    late.write_text('[[event]]\ntype = "push"\ntime = 0.1\ndisplacement = [0.01, 0.0, 0.0]\n'
+                    '[[event]]\ntype = "hold"\ntime = 50.0\nduration = 0.1\n')
+    out = tmp_path / "rollout.h5"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "none",
+                    "--duration", "0.2", "--scenario", late, "-o", out]) == 0
+    warned = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("warning:")]
+    assert warned == [f"warning: {late}: hold at t = 50 s start(s) after the rollout ends "
+                      "(--duration 0.2 s) and will not happen"], warned
+    assert out.exists()

@@ -5,6 +5,7 @@ plus parsing, printing and the output files."""
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -12,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from dsmp.errors import DsmpWarning
 from dsmp.formats.dataset import Dataset
 from dsmp.jsontext import dumps
 from dsmp.pipeline.learning import Model, as_dataset, as_model, file_reference
@@ -293,7 +295,9 @@ def _reproduce(model: Model, o: dict[str, Any]) -> Rollout | Sweep:
     check_simulator(options)
     if loaded is not None:  # an impulse push needs the simulated arm
         loaded.check_simulator(options.simulator)
-        loaded.check_duration(duration)
+        late = loaded.late_events(duration)
+        if late is not None:
+            warnings.warn(late, DsmpWarning, stacklevel=2)
     attrs = {
         "robot": robot, "ee_frame": frame, "dt": dt, "ik": o["ik"], "coupling": o["coupling"],
         "qp_solver": qp_solver, "motor_lag": o["motor_lag"], "position_only": position_only,

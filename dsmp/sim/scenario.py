@@ -312,14 +312,17 @@ class Scenario:
                 raise DsmpError(f"{label}: unknown joint {e.joint!r}{hint}; the robot's joints "
                                 f"are {known}", self.source or None)
 
-    def check_duration(self, duration: float) -> None:
-        """Raise :class:`DsmpError` (naming ``source``) for an event starting after
-        ``duration``, the rollout's end: it would never happen."""
-        late = next((e for e in self.events if e.time > duration), None)
-        if late is not None:
-            raise DsmpError(f"{late.type} at t = {late.time:g} s starts after the rollout ends "
-                            f"({arg('duration')} {duration:g} s), so it would never happen; give "
-                            f"a longer {arg('duration')} or an earlier time", self.source or None)
+    def late_events(self, duration: float) -> str | None:
+        """A warning for the events starting after ``duration``, the rollout's end (they do
+        not happen: a rollout cut short on purpose, or a time in the wrong unit), or None."""
+        late = [e for e in self.events if e.time > duration]
+        if not late:
+            return None
+        first = late[0]
+        more = f" and {len(late) - 1} more event(s)" if len(late) > 1 else ""
+        where = f"{self.source}: " if self.source else ""
+        return (f"{where}{first.type} at t = {first.time:g} s{more} start(s) after the rollout "
+                f"ends ({arg('duration')} {duration:g} s) and will not happen")
 
     def check_simulator(self, simulator: str) -> None:
         """Raise :class:`DsmpError` (naming ``source``) for a push given as an impulse on the
