@@ -171,7 +171,7 @@ class Controller:
                  qp_solver: str = "active-set", motor_lag: float = 0.0) -> None:
         from dsmp.control.ik import ACTIVE_SET, check_qp_solver, make_ik
         from dsmp.sim.kinematics import ArmKinematics
-        from dsmp.sim.reproduce import check_control_period, load_kinematics
+        from dsmp.sim.reproduce import check_control_period, continuous_pairs, load_kinematics
 
         if not isinstance(policy, Policy | str | Path):
             raise InvalidArgument(f"policy: {type(policy).__name__}; give a dsmp.Policy "
@@ -201,6 +201,7 @@ class Controller:
             raise InvalidArgument(f"robot: {robot!r} is the ideal end effector; the Controller "
                                   "drives an arm (for the end effector alone use Policy.twist)")
         self.kinematics, self.dt, self.motor_lag = kin, dt, motor_lag
+        self._pairs = continuous_pairs(kin)  # checked in every call: found once
         self._ik = make_ik(ik, kin.joints, dt, qp_solver)
         self.last_ok = True
         self._fast = None
@@ -228,13 +229,16 @@ class Controller:
     def _configuration(self, q: Array, name: str = "q") -> Array:
         """``q``: ``nq`` finite values within :data:`MAX_STATE`, each continuous joint's
         ``(cos, sin)`` of unit norm (normalised within 1 %)."""
+        q = check_vector(q, name, self.nq)
+        largest = max(map(abs, q.tolist()), default=0.0)  # a few floats: Python's math
+        if largest > MAX_STATE:
+            raise InvalidArgument(f"{name}: holds {largest:g}, beyond +-{MAX_STATE:g} "
+                                  "(not a joint configuration)")
+        if not self._pairs:
+            return q
         from dsmp.sim.reproduce import unit_pairs
 
-        q = check_vector(q, name, self.nq)
-        if np.abs(q).max(initial=0.0) > MAX_STATE:
-            raise InvalidArgument(f"{name}: holds {np.abs(q).max():g}, beyond +-{MAX_STATE:g} "
-                                  "(not a joint configuration)")
-        return unit_pairs(self.kinematics, q.copy(), name)
+        return unit_pairs(self.kinematics, q.copy(), name, self._pairs)
 
     def step(self, q: Array, joint_velocity: Array | None = None,
              target_velocity: Array | None = None,

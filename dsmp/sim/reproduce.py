@@ -266,22 +266,27 @@ def start_solution(kin: ArmKinematics, position: Array, quat: Array | None, q_se
                              angle_tolerance=UNREACHABLE_ANGLE if full else None)
 
 
-def unit_pairs(kin: ArmKinematics, q: Array, name: str) -> Array:
-    """``q`` with every continuous joint's ``(cos, sin)`` pair normalised; a pair farther than
-    :data:`UNIT_TOLERANCE` from unit norm is refused, naming ``name`` (the argument)."""
+def continuous_pairs(kin: ArmKinematics) -> tuple[tuple[int, str], ...]:
+    """``(index in q, joint name)`` of every continuous joint's ``(cos, sin)`` pair."""
     model = kin.robot.model
-    for j in range(1, model.njoints):
-        if model.nqs[j] != 2:
-            continue
-        iq = int(model.idx_qs[j])
-        pair = q[iq:iq + 2]
-        norm = math.hypot(pair[0], pair[1])
+    return tuple((int(model.idx_qs[j]), str(model.names[j])) for j in range(1, model.njoints)
+                 if model.nqs[j] == 2)
+
+
+def unit_pairs(kin: ArmKinematics, q: Array, name: str,
+               pairs: tuple[tuple[int, str], ...] | None = None) -> Array:
+    """``q`` with every continuous joint's ``(cos, sin)`` pair normalised; a pair farther than
+    :data:`UNIT_TOLERANCE` from unit norm is refused, naming ``name`` (the argument).
+    ``pairs``: :func:`continuous_pairs` of ``kin``, computed once by a caller in a loop."""
+    for iq, joint in continuous_pairs(kin) if pairs is None else pairs:
+        c, s = float(q[iq]), float(q[iq + 1])
+        norm = math.hypot(c, s)
         if not abs(norm - 1.0) <= UNIT_TOLERANCE:
             raise InvalidArgument(
-                f"{name}: joint {model.names[j]!r} is continuous, its values {iq + 1} "
-                f"and {iq + 2} are (cos, sin) of its angle; ({pair[0]:g}, {pair[1]:g}) has norm "
+                f"{name}: joint {joint!r} is continuous, its values {iq + 1} "
+                f"and {iq + 2} are (cos, sin) of its angle; ({c:g}, {s:g}) has norm "
                 f"{norm:.4g}, not 1 (within {UNIT_TOLERANCE:g}): give cos a, sin a, e.g. 1,0")
-        q[iq:iq + 2] = pair / norm
+        q[iq], q[iq + 1] = c / norm, s / norm
     return q
 
 
