@@ -378,23 +378,20 @@ def diffeo_velocity(x: Array, centres: Array, shifts: Array, rhos: Array, origin
                     cap: float, far_rate: float, w_far: float, gmr: Array,
                     weight: float, radius: float, factor: float, near: float) -> Array:
     """:meth:`Diffeomorphism.velocity_batch` at one state, compiled (``gmr`` the GMR's
-    field there, used when ``weight > 0``)."""
-    f = _pulled_back(x, centres, shifts, rhos, origin, alpha, r_near, speeds, step, cap,
-                     far_rate, w_far)
-    if weight <= 0.0:
-        return f
+    field there, used when ``weight > 0``); the map is evaluated once."""
     d = x.shape[0]
     y, jac = diffeo_map(x, centres, shifts, rhos)
     w2 = 0.0
     for a in range(d):
         y[a] -= origin[a]
         w2 += y[a] * y[a]
-    if w2 <= 0.0:
-        return f
     w = math.sqrt(w2)
     rate = alpha / (1.0 + w / r_near)
     if w > w_far:
         rate += far_rate * (w - w_far) / w
+    f = _pulled_back(y, jac, w, rate, speeds, step, cap)
+    if weight <= 0.0 or w2 <= 0.0:
+        return f
     g = 2.0 * (jac.T @ y)
     boost = factor * alpha / (1.0 + w / near) if near > 0.0 else factor * rate
     need = 2.0 * max(rate, boost) * w2
@@ -410,24 +407,15 @@ def diffeo_velocity(x: Array, centres: Array, shifts: Array, rhos: Array, origin
 
 
 @njit(cache=True)
-def _pulled_back(x: Array, centres: Array, shifts: Array, rhos: Array, origin: Array,
-                 alpha: float, r_near: float, speeds: Array, step: float,
-                 cap: float, far_rate: float, w_far: float) -> Array:
-    """The pulled-back straight approach of :func:`diffeo_velocity` (no GMR share)."""
-    d = x.shape[0]
-    y, jac = diffeo_map(x, centres, shifts, rhos)
-    norm = 0.0
-    for a in range(d):
-        y[a] -= origin[a]
-        norm += y[a] * y[a]
-    w = math.sqrt(norm)
-    rate = alpha / (1.0 + w / r_near)
-    if w > w_far:
-        rate += far_rate * (w - w_far) / w
+def _pulled_back(y: Array, jac: Array, w: float, rate: float, speeds: Array, step: float,
+                 cap: float) -> Array:
+    """The pulled-back straight approach of :func:`diffeo_velocity` (no GMR share) at the
+    latent ``y = phi(x) - phi(x*)``, ``w = |y|``, the map's Jacobian ``jac`` and the
+    approach's rate."""
     n = speeds.shape[0]
     if n == 0:
         return np.linalg.solve(jac, -rate * y)
-    q = np.linalg.solve(jac, y / w) if w > 0.0 else np.zeros(d)
+    q = np.linalg.solve(jac, y / w) if w > 0.0 else np.zeros(y.shape[0])
     qn = math.sqrt(np.sum(q * q))
     g = w / step
     if g >= n - 1:
