@@ -74,12 +74,29 @@ def _control_part(robot: str) -> None:
     run_loop(learner.model_, controller.kinematics, q)
 
 
+def _qp_part(robot: str) -> None:
+    """The QP of Eq. 9-10 on the arm (its data and the box-QP solver), as the NumPy loop's IK
+    calls it: the same signatures as the controller's compiled step, so that step loads them
+    from the cache."""
+    from dsmp.control.ik import IkTask, make_ik
+    from dsmp.robots import load_robot
+    from dsmp.sim.kinematics import ArmKinematics
+
+    kin = ArmKinematics(load_robot(robot))
+    q = np.zeros(kin.nq) if kin.nq == kin.nv else np.r_[np.ones(1), np.zeros(kin.nq - 1)]
+    _, _, jac = kin.pose_and_jacobian(q)
+    weight = np.eye(3)
+    make_ik("qp", kin.joints, 0.002).solve(IkTask(jac, np.full(3, 0.01), np.zeros(3), weight,
+                                                  weight), kin.theta(q))
+
+
 def compile_kernels(robot: str = "katana", parallel: bool = True) -> float:
     """Run every compiled kernel once; return the seconds it took (small when cached).
 
     The controller's kernels (the largest) compile in a second process while this one
-    compiles the fit's, when there is more than one core: numba caches each on disk, so both
-    processes fill the same cache (about half the wall time on two cores)."""
+    compiles the fit's, then the QP's, when there is more than one core: numba caches each on
+    disk, so both processes fill the same cache, and the controller's step, which reaches the
+    QP last, loads it from there (about half the wall time on two cores)."""
     import multiprocessing
     import os
     from concurrent.futures import ProcessPoolExecutor
@@ -91,8 +108,10 @@ def compile_kernels(robot: str = "katana", parallel: bool = True) -> float:
         with ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
             control = pool.submit(_control_part, robot)
             _fit_part()
+            _qp_part(robot)
             control.result()
     else:
+        _qp_part(robot)
         _control_part(robot)
         _fit_part()
     return time.perf_counter() - started

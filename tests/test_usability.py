@@ -197,6 +197,22 @@ def test_the_kernel_cache_is_found(tmp_path: Path) -> None:
     assert kernels_cached([tmp_path])
 
 
+def test_the_qp_compiled_apart_is_the_one_the_controller_step_calls() -> None:
+    """``dsmp compile`` compiles the QP in the fit's process while the other compiles the
+    controller: the controller's step loads it from the cache only if its signature is the
+    one the NumPy loop's IK gave (else it compiles a second one, on the critical path)."""
+    script = ("from dsmp import compile as c\n"
+              "from dsmp.control.box_qp import solve_box_qp\n"
+              "from dsmp.control.qp_kernel import qp_data\n"
+              "c._qp_part('katana')\n"
+              "c._control_part('katana')\n"
+              "print(len(qp_data.signatures), len(solve_box_qp.signatures))\n")
+    # a process of its own: another test in this worker may have called the QP otherwise
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.split() == ["1", "1"]
+
+
 def _tiny_png(path: Path) -> None:
     import matplotlib
 

@@ -204,11 +204,12 @@ def _normalised(q: Array) -> Array:
 
 
 @njit(cache=True)
-def _core(fl: Array, it: Array, st: Array, res: Array, nq: int, nv: int) -> bool:
-    """One control step from the state ``st`` (see :class:`StateLayout`): writes the command,
-    the pose, the twist, theta, ok and the QP's iterations into ``res``; updates the
-    relative quaternion, the orientation switch and the QP's warm start in ``st``.  Returns
-    whether the step is ok (a finite command from a solved QP)."""
+def control_step(fl: Array, it: Array, st: Array, res: Array, nq: int, nv: int) -> bool:
+    """Pose read to joint command, one compiled call: one control step of an arm with ``nq``
+    coordinates and ``nv`` joints from the state ``st`` (see :class:`StateLayout`). Writes
+    the command, the pose, the twist, theta, ok and the QP's iterations into ``res``; updates
+    the relative quaternion, the orientation switch and the QP's warm start in ``st``.
+    Returns whether the step is ok (a finite command from a solved QP)."""
     sc = _fblock(fl, it, _F_SCALARS)
     fg = _iblock(it, _I_FLAGS)
     base = nq + 2 * nv
@@ -303,13 +304,6 @@ def _core(fl: Array, it: Array, st: Array, res: Array, nq: int, nv: int) -> bool
     res[2 * nv + _THETA] = 1.0 if ok else 0.0
     res[2 * nv + _THETA + 1] = iterations
     return ok
-
-
-@njit(cache=True)
-def control_step(fl: Array, it: Array, st: Array, res: Array) -> bool:
-    """Pose read to joint command, one compiled call (see :func:`_core`)."""
-    fg = _iblock(it, _I_FLAGS)
-    return _core(fl, it, st, res, fg[_G_NQ], fg[_G_NV])
 
 
 # --- the stall monitor's window, shared by Python (dsmp.sim.recovery) and run_steps ----------
@@ -416,7 +410,7 @@ def run_steps(fl: Array, it: Array, st: Array, step0: int, n: int, last_step: in
     for k in range(n):
         step = step0 + k
         t = step * dt
-        ok = _core(fl, it, st, res, nq, nv)
+        ok = control_step(fl, it, st, res, nq, nv)
         applied = st[nq:nq + nv]
         if lag > 0:
             a = min(1.0, dt / lag)
@@ -528,7 +522,7 @@ class FastLoop:
         scratch[self.layout.tq] = scratch[self.layout.prev_rel_q] = (1.0, 0.0, 0.0, 0.0)
         if _is_ideal(kin):  # the ideal end effector's q = [p; quat]: a unit quaternion
             scratch[3] = 1.0
-        control_step(self.floats, self.ints, scratch, self.result.copy())
+        control_step(self.floats, self.ints, scratch, self.result.copy(), self.nq, self.nv)
         poses, asked, mst, constants = self._monitor_arrays()
         run_steps(self.floats, self.ints, scratch, 0, 0, 0, poses.copy(), asked.copy(),
                   mst.copy(), constants, recording(0, self.nq, self.nv))
@@ -577,14 +571,14 @@ class FastLoop:
     def step(self) -> tuple[Array, bool, Array, Array, Array, Array]:
         """One compiled control step from the loaded state: ``(command, ok, position,
         quaternion, twist, theta)``."""
-        ok = control_step(self.floats, self.ints, self.state, self.result)
+        ok = control_step(self.floats, self.ints, self.state, self.result, self.nq, self.nv)
         r, lay = self.result, self._res
         return (r[lay["velocity"]].copy(), bool(ok), r[lay["position"]].copy(),
                 r[lay["quaternion"]].copy(), r[lay["command"]].copy(), r[lay["theta"]].copy())
 
     def command(self) -> tuple[Array, bool]:
         """Only the joint command of one compiled step: ``(velocity, ok)``."""
-        ok = control_step(self.floats, self.ints, self.state, self.result)
+        ok = control_step(self.floats, self.ints, self.state, self.result, self.nq, self.nv)
         return self.result[:self.nv].copy(), bool(ok)
 
     def relative_quaternion(self) -> Array:

@@ -245,7 +245,7 @@ def _gmr_all(x: Array, fl: Array, it: Array) -> tuple[Array, Array, Array]:
     return mean, cov, jac
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _desired(x: Array, fl: Array, it: Array, params: Array) -> Array:
     r, _ = _ds_query(x, fl, it)
     return _capped_offset(r, params)
@@ -363,7 +363,7 @@ def _progress_phase(x: Array, pos_f: Array, pos_i: Array,
     return s, grad, rel
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _progress_desired(x: Array, fl: Array, it: Array, params: Array, pos_f: Array,
                       pos_i: Array) -> Array:
     s, _, _ = _progress_phase(x, pos_f, pos_i, params)
@@ -516,7 +516,7 @@ def _cross(a: Array, b: Array) -> Array:
                      a[0] * b[1] - a[1] * b[0]])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _position_query(x: Array, fl: Array, it: Array) -> tuple[Array, Array]:
     """:func:`_ds_query` at the 3-D position ``x``; a planar DS lifted as
     :meth:`dsmp.policy.DynamicalSystem.task_velocity_and_covariance`."""
