@@ -96,7 +96,22 @@ def compile_kernels(robot: str = "katana", parallel: bool = True) -> float:
     The controller's kernels (the largest) compile in a second process while this one
     compiles the fit's, then the QP's, when there is more than one core: numba caches each on
     disk, so both processes fill the same cache, and the controller's step, which reaches the
-    QP last, loads it from there (about half the wall time on two cores)."""
+    QP last, loads it from there (about half the wall time on two cores).
+
+    LLVM's loop vectorizer is off while they compile (about 10 % of the time): without
+    fastmath it may not reorder a floating-point sum, so the code computes the same bits (a
+    fit's model is identical), and most of the kernels' loops run over 3 to 7 coordinates."""
+    import numba
+
+    vectorize = numba.config.LOOP_VECTORIZE
+    numba.config.LOOP_VECTORIZE = 0
+    try:
+        return _compile_all(robot, parallel)
+    finally:
+        numba.config.LOOP_VECTORIZE = vectorize
+
+
+def _compile_all(robot: str, parallel: bool) -> float:
     import multiprocessing
     import os
     from concurrent.futures import ProcessPoolExecutor
