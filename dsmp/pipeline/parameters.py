@@ -208,8 +208,14 @@ class Spec:
         return out
 
 
+# the smallest tolerances: a nanometre, a micro-degree (below them a rollout only times
+# out: 1e-320 is a mistake, not a demand)
+TOLERANCE_FLOOR = {"m": 1e-9, "deg": 1e-6}
+
+
 def _tol(unit: str, what: str, high: float, default: float, of: str) -> Param:
-    return Param({"m": "pos_tol", "deg": "ori_tol"}[unit], default, positive(high, unit),
+    return Param({"m": "pos_tol", "deg": "ori_tol"}[unit], default,
+                 Real(Interval(TOLERANCE_FLOOR[unit], high, unit=unit)),
                  f"{what} tolerance of {of} ({'m' if unit == 'm' else 'degrees'}).")
 
 
