@@ -138,7 +138,7 @@ class Policy:
             p, p, quat, self.target_position, self.target_quaternion, tv, tw, self._prev,
             True, False, 0.0)
         self._prev = rel_q
-        if not (math.isfinite(linear.sum()) and math.isfinite(angular.sum())):
+        if not all(map(math.isfinite, linear.tolist() + angular.tolist())):  # 6 floats
             raise FloatingPointError("the DS gave a non-finite velocity (a damaged model?)")
         return Twist(linear, angular, w_x, w_w)
 

@@ -208,15 +208,21 @@ def check_choice(value: Any, name: str, choices: tuple[str, ...]) -> str:
     return value
 
 
+_FLOAT64 = np.dtype(np.float64)  # native byte order: numpy keeps one such object
+
+
 def check_vector(value: Any, name: str, size: int, limit: float | None = None,
                  what: str = "numbers") -> np.ndarray:
     """``value`` as ``size`` finite floats, their norm at most ``limit``."""
-    try:
-        if np.iscomplexobj(value):
-            raise TypeError("complex")
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise InvalidArgument(f"{name}: not an array of {size} {what}") from None
+    if type(value) is np.ndarray and value.dtype is _FLOAT64:  # a control loop's own arrays
+        array = value
+    else:
+        try:
+            if np.iscomplexobj(value):
+                raise TypeError("complex")
+            array = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidArgument(f"{name}: not an array of {size} {what}") from None
     if array.shape != (size,):
         raise InvalidArgument(f"{name}: has shape {array.shape}; give {size} {what}")
     entries = array.tolist()  # a few floats: Python's math is faster than numpy's calls
