@@ -86,6 +86,34 @@ def test_damaged_dataset_is_one_line(model_copy: Path, capsys: pytest.CaptureFix
     assert list(Path("out").iterdir()) == []
 
 
+@pytest.mark.parametrize(("key", "value", "error"), [
+    ("n_demos", 7, "its attribute n_demos says 7 demonstrations, but '/demos' holds {n}"),
+    ("n_demos", "three", "its attribute n_demos ('three') is not a number"),
+    ("derivative_window", -0.5, "its derivative settings (order 2, window -0.5 s) are not "
+     "ingest's (order 1 to 5, a window > 0)"),
+    ("derivative_order", 9, "its derivative settings (order 9, window 0.15 s) are not "
+     "ingest's (order 1 to 5, a window > 0)"),
+    ("derivative_window", np.nan, "its attribute derivative_window (nan) is not a number"),
+])
+def test_inconsistent_dataset_attributes_are_one_line(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+        key: str, value: object, error: str) -> None:
+    """A dataset's root attributes that ingest never writes: one line, and no model."""
+    shutil.copyfile(CORPUS / "good" / "dataset.h5", tmp_path / "d.h5")
+    (tmp_path / "out").mkdir()
+    monkeypatch.chdir(tmp_path)
+    with h5py.File("d.h5", "a") as f:
+        n = len(f["demos"])
+        f.attrs["derivative_window"] = 0.15
+        f.attrs["derivative_order"] = 2
+        f.attrs[key] = value
+    code, out, err = run(["fit", "d.h5", "-o", "out/model.h5"], capsys)
+    assert (code != 0, out) == (True, "")
+    assert err == (f"error: d.h5: {error.format(n=n)}; the file is damaged: ingest the CSVs "
+                   "again\n")
+    assert list(Path("out").iterdir()) == []
+
+
 def test_json_attribute_nested_without_end_is_one_line(
         model_copy: Path, capsys: pytest.CaptureFixture[str]) -> None:
     with h5py.File(model_copy, "a") as f:

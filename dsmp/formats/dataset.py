@@ -23,6 +23,7 @@ Layout::
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -185,12 +186,40 @@ def read_dataset(path: str | Path) -> Dataset:
                 raise DsmpError(f"'/demos/{name}/t' is not a strictly increasing time axis; the "
                                 "file is damaged: ingest the CSVs again", path)
             demos.append(demo)
+        declared = _number_attr(f, "n_demos", len(demos), path)
+        if declared != len(demos):
+            raise DsmpError(f"its attribute n_demos says {declared:g} demonstrations, but "
+                            f"'/demos' holds {len(demos)}; the file is damaged: ingest the CSVs "
+                            "again", path)
+        order = _number_attr(f, "derivative_order", 2, path)
+        window = _number_attr(f, "derivative_window", 0.15, path)
+        if order not in (1, 2, 3, 4, 5) or not 0.0 < window <= MAX_WINDOW:
+            raise DsmpError(f"its derivative settings (order {order:g}, window {window:g} s) are "
+                            "not ingest's (order 1 to 5, a window > 0); the file is damaged: "
+                            "ingest the CSVs again", path)
         return Dataset(
             demos=demos,
             position_dim=position_dim,
             has_orientation=has_orientation,
             provenance=provenance_of(f),
             path=str(path),
-            derivative_order=int(f.attrs.get("derivative_order", 2)),
-            derivative_window=float(f.attrs.get("derivative_window", 0.15)),
+            derivative_order=int(order),
+            derivative_window=window,
         )
+
+
+MAX_WINDOW = 1e5  # s: longer than any recording
+
+
+def _number_attr(f: Any, key: str, default: float, path: str | Path) -> float:
+    """A finite number-valued root attribute (``default`` when absent)."""
+    value = f.attrs.get(key, default)
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        number = math.nan
+    if isinstance(value, bool | np.bool_ | str | bytes) or not math.isfinite(number):
+        shown = value.item() if isinstance(value, np.generic) else value
+        raise DsmpError(f"its attribute {key} ({shown!r}) is not a number; the file is damaged: "
+                        "ingest the CSVs again", path)
+    return number
