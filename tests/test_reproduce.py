@@ -136,7 +136,7 @@ def bad_toml(tmp_path: Path) -> Path:
         (["--robot", "none", "--dt", "1e-300"], ["--dt", ">= 1e-05"]),
         (["--robot", "none", "--dt", "0.001", "--duration", "1e6"], ["1e+09 steps", "lower"]),
         (["--robot", "none", "--duration", "soon"], ["seconds or 'auto'", "soon"]),
-        (["--robot", "none", "--pos-tol", "0"], ["--pos-tol", "> 0"]),
+        (["--robot", "none", "--pos-tol", "0"], ["--pos-tol", ">= 1e-09"]),
         (["--robot", "none", "--ori-tol", "nan"], ["--ori-tol", "finite"]),
         (["--robot", "none", "--settle", "-1"], ["--settle"]),
         (["--robot", "none", "--recovery", "pray"], ["--recovery", "home"]),
