@@ -27,11 +27,13 @@ help:
 	@echo "make constraints  re-resolve the pinned versions ($(CONSTRAINTS)) in a fresh venv"
 	@echo "make clean   remove $(OUT)/ and the virtual environment"
 
-# the versions tested: every install of the project's environment is pinned by $(CONSTRAINTS)
+# the versions tested: every install of the project's environment is pinned by $(CONSTRAINTS);
+# --no-compile: Python compiles each module's bytecode when first imported (pip compiling every
+# file of every package took half the install, 54 of 119 s here)
 $(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e '.[dev,sim]'
+	$(BIN)/python -m pip install --quiet --no-compile -c $(CONSTRAINTS) -e '.[dev,sim]'
 	$(BIN)/dsmp compile
 	touch $@
 
@@ -137,7 +139,7 @@ test: $(STAMP) lint
 
 BENCH_STAMP := $(VENV)/.bench-stamp
 $(BENCH_STAMP): $(STAMP)
-	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e '.[dev,sim,bench]'
+	$(BIN)/python -m pip install --quiet --no-compile -c $(CONSTRAINTS) -e '.[dev,sim,bench]'
 	touch $@
 
 bench: $(BENCH_STAMP) $(OUT)/katana_brick/model.h5 $(OUT)/hoap3_grasp/model.h5
