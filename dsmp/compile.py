@@ -44,6 +44,12 @@ def run_loop(policy, kin, q0: np.ndarray) -> None:
         scenario)
 
 
+def _any_configuration(nq: int, nv: int) -> np.ndarray:
+    """A ``q`` to compile the kernels with: zeros, and a leading 1 when ``nq > nv`` (a
+    continuous joint's ``(cos, sin)`` pair, on the sample arms the first)."""
+    return np.zeros(nq) if nq == nv else np.r_[np.ones(1), np.zeros(nq - 1)]
+
+
 def _fit_part() -> None:
     """The fit's kernels (EM, the stable constructions, the selection's rollouts), the region
     study's and evaluate's imitation measure."""
@@ -66,8 +72,7 @@ def _control_part(robot: str) -> None:
     learner = MotionLearner(components=2, stability="global").fit(synthetic_demonstrations(),
                                                                   dt=0.01)
     controller = Controller(learner.policy_, robot=robot)
-    q = controller.integrate(np.zeros(controller.nq) if controller.nq == controller.nv
-                             else np.r_[np.ones(1), np.zeros(controller.nq - 1)],
+    q = controller.integrate(_any_configuration(controller.nq, controller.nv),
                              np.full(controller.nv, 0.1), 1.0)
     for _ in range(3):
         q = controller.integrate(q, controller.step(q))
@@ -83,7 +88,7 @@ def _qp_part(robot: str) -> None:
     from dsmp.sim.kinematics import ArmKinematics
 
     kin = ArmKinematics(load_robot(robot))
-    q = np.zeros(kin.nq) if kin.nq == kin.nv else np.r_[np.ones(1), np.zeros(kin.nq - 1)]
+    q = _any_configuration(kin.nq, kin.nv)
     _, _, jac = kin.pose_and_jacobian(q)
     weight = np.eye(3)
     make_ik("qp", kin.joints, 0.002).solve(IkTask(jac, np.full(3, 0.01), np.zeros(3), weight,

@@ -267,10 +267,13 @@ def check_ingest_setting(key: str, value: Any, name: str) -> float:
     return number
 
 
+DERIVATIVE_ORDERS = range(1, 6)  # the local polynomial's degrees ingest fits
+
+
 def check_order(value: Any, name: str) -> int:
-    """The local polynomial's degree, 1 to 5."""
+    """The local polynomial's degree, 1 to 5 (:data:`DERIVATIVE_ORDERS`)."""
     if isinstance(value, bool) or not (isinstance(value, int | np.integer) or (
-            isinstance(value, float) and value.is_integer())) or not 1 <= value <= 5:
+            isinstance(value, float) and value.is_integer())) or value not in DERIVATIVE_ORDERS:
         raise InvalidArgument(f"{name}: {value!r} is not from 1 to 5; give one such as 2 (the "
                               "default)")
     return int(value)

@@ -23,7 +23,6 @@ Layout::
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,6 +35,7 @@ from dsmp.errors import DsmpError
 from dsmp.formats.files import atomic_output, check_save_path
 from dsmp.formats.hdf5 import (
     create_hdf5,
+    finite_number,
     open_dsmp,
     provenance_of,
     read_array,
@@ -44,6 +44,7 @@ from dsmp.formats.hdf5 import (
     text_attr,
     write_array,
 )
+from dsmp.validation import DERIVATIVE_ORDERS
 
 FORMAT = "dsmp-dataset"
 FORMAT_VERSION = 1
@@ -193,7 +194,7 @@ def read_dataset(path: str | Path) -> Dataset:
                             "again", path)
         order = _number_attr(f, "derivative_order", 2, path)
         window = _number_attr(f, "derivative_window", 0.15, path)
-        if order not in (1, 2, 3, 4, 5) or not 0.0 < window <= MAX_WINDOW:
+        if order not in DERIVATIVE_ORDERS or not 0.0 < window <= MAX_WINDOW:
             raise DsmpError(f"its derivative settings (order {order:g}, window {window:g} s) are "
                             "not ingest's (order 1 to 5, a window > 0); the file is damaged: "
                             "ingest the CSVs again", path)
@@ -214,12 +215,8 @@ MAX_WINDOW = 1e5  # s: longer than any recording
 def _number_attr(f: Any, key: str, default: float, path: str | Path) -> float:
     """A finite number-valued root attribute (``default`` when absent)."""
     value = f.attrs.get(key, default)
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        number = math.nan
-    if isinstance(value, bool | np.bool_ | str | bytes) or not math.isfinite(number):
-        shown = value.item() if isinstance(value, np.generic) else value
-        raise DsmpError(f"its attribute {key} ({shown!r}) is not a number; the file is damaged: "
+    value = value.item() if isinstance(value, np.generic) else value
+    if not finite_number(value):
+        raise DsmpError(f"its attribute {key} ({value!r}) is not a number; the file is damaged: "
                         "ingest the CSVs again", path)
-    return number
+    return float(value)
