@@ -138,34 +138,41 @@ def study(records: list[dict[str, Any]], results: dict[tuple[Any, ...], dict[str
 # the selection score's weights (time, velocity; the path term's is 1), the default's first:
 # the score is linear in its terms' means over the left-out demonstrations, which the model
 # stores per candidate, so each weighting's choice is computed exactly from the default fit
-WEIGHTINGS = {
-    "path + 0.05 time + 0.2 velocity (default)": (0.05, 0.2),
-    "path + 0.05 time + 0.15 velocity": (0.05, 0.15),
-    "path + 0.05 time + 0.1 velocity": (0.05, 0.1),
-    "path + 0.05 time + 0.05 velocity": (0.05, 0.05),
-    "path + 0.05 time": (0.05, 0.0),
-    "path alone": (0.0, 0.0),
+WEIGHTINGS = {  # (time, velocity, direction) weights on top of the path term
+    "path + 0.05 time + 0.2 velocity (default)": (0.05, 0.2, 0.0),
+    "path + 0.05 time + 0.15 velocity": (0.05, 0.15, 0.0),
+    "path + 0.05 time + 0.1 velocity": (0.05, 0.1, 0.0),
+    "path + 0.05 time + 0.05 velocity": (0.05, 0.05, 0.0),
+    "path + 0.05 time": (0.05, 0.0, 0.0),
+    "path alone": (0.0, 0.0, 0.0),
+    # the field's direction error (mean |1 - cos|) instead of its relative velocity error
+    "path + 0.05 time + 0.2 direction": (0.05, 0.0, 0.2),
+    "path + 0.05 time + 0.5 direction": (0.05, 0.0, 0.5),
+    "path + 0.05 time + 1 direction": (0.05, 0.0, 1.0),
+    "path + 0.05 time + 0.1 velocity + 0.2 direction": (0.05, 0.1, 0.2),
 }
 
 
-def reweighted(parts: dict[str, float], time_weight: float, velocity_weight: float) -> float:
-    """The selection score of a candidate's stored term means under other weights."""
+def reweighted(parts: dict[str, float], time_weight: float, velocity_weight: float,
+               direction_weight: float = 0.0) -> float:
+    """The selection score of a candidate's stored term means under other weights (a model
+    that stored no direction term counts it as 0)."""
     return (parts["path"] + velocity_weight * parts["velocity"] + time_weight * parts["time"]
-            + (1.0 - parts["arrived"]))
+            + direction_weight * parts.get("direction", 0.0) + (1.0 - parts["arrived"]))
 
 
 def weighting_choices(rows: list[dict[str, Any]], keys: Sequence[str]) -> dict[str, Any]:
     """Per weighting: the mean over rows of the chosen candidate's ``keys`` (test measures),
     and the mean rank correlation of that score with ``keys[0]``."""
     out: dict[str, Any] = {}
-    for name, (tw, vw) in WEIGHTINGS.items():
+    for name, weights in WEIGHTINGS.items():
         picked: dict[str, list[float]] = {key: [] for key in keys}
         rho = []
         for r in rows:
             cands = [c for c in r["candidates"] if c.get("parts")]
             if not cands:
                 continue
-            scores = [reweighted(c["parts"], tw, vw) for c in cands]
+            scores = [reweighted(c["parts"], *weights) for c in cands]
             best = min(range(len(cands)), key=lambda i: (scores[i], i))
             for key in keys:
                 picked[key].append(float(cands[best][key]))

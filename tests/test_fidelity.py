@@ -229,6 +229,7 @@ def test_selection_records_every_candidate_and_its_choice() -> None:
         for c in scored:
             p = c["parts"]
             assert 0.0 <= p["arrived"] <= 1.0 and p["path"] >= 0 and p["velocity"] >= 0
+            assert 0.0 <= p["direction"] <= 2.0  # a mean |1 - cos|, stored, not scored
             assert c["score"] == pytest.approx(
                 p["path"] + VELOCITY_WEIGHT * p["velocity"] + TIME_WEIGHT * p["time"]
                 + 1.0 - p["arrived"], rel=1e-12, abs=1e-15)
@@ -240,6 +241,9 @@ def test_a_rollout_score_is_the_sum_of_its_terms() -> None:
     assert float(RolloutScore(0.1, 0.0, 0.3, False)) == pytest.approx(
         0.1 + VELOCITY_WEIGHT * 0.3 + 1.0)
     assert float(RolloutScore(math.inf, 0.0, 0.0, False)) == math.inf
+    # the direction error is kept beside the score, not in it
+    assert float(RolloutScore(0.1, 0.5, 0.3, True, 0.7)) == float(RolloutScore(0.1, 0.5, 0.3,
+                                                                              True))
 
 
 def test_fit_is_deterministic_given_the_seed() -> None:

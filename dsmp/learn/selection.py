@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from dsmp.metrics import resample
+from dsmp.metrics import direction_error, resample
 from dsmp.rotations import Array
 
 N_POINTS = 100
@@ -80,12 +80,15 @@ def dtw(a: Array, b: Array) -> float:
 class RolloutScore:
     """One held-out rollout's score (module doc), kept in its parts: ``path`` the DTW term,
     ``time`` ``|ln(T / T_demo)|`` (0 when it did not arrive), ``velocity`` the field's
-    relative velocity error; ``float()`` of it is the score."""
+    relative velocity error, ``direction`` its direction error alone (the mean ``|1 - cos|``
+    of :func:`dsmp.metrics.direction_error`, kept for studies of the score, not in it);
+    ``float()`` of it is the score."""
 
     path: float
     time: float
     velocity: float
     arrived: bool
+    direction: float = 0.0
 
     def __float__(self) -> float:
         if not math.isfinite(self.path):
@@ -115,14 +118,15 @@ def rollout_score(ds: Any, demo: Array, duration: float,
     scale = length if length > 0 else max(start, 1e-12)
     distance = dtw(np.ascontiguousarray(resample(path, N_POINTS)),
                    np.ascontiguousarray(resample(demo, N_POINTS))) / (N_POINTS * scale)
-    error = 0.0
+    error = turn = 0.0
     if velocity is not None and len(velocity):
         predicted = ds.velocity_batch(demo)
         speed = float(np.mean(np.linalg.norm(velocity, axis=1)))
         if speed > 0:
             error = float(np.mean(np.linalg.norm(predicted - velocity, axis=1))) / speed
+        turn = direction_error(predicted, velocity)
     late = abs(math.log(max((n - 1) * dt, dt) / duration)) if arrived else 0.0
-    return RolloutScore(distance, late, error, arrived)
+    return RolloutScore(distance, late, error, arrived, turn)
 
 
 def folds(n_demos: int) -> list[tuple[list[int], list[int]]]:
@@ -182,7 +186,8 @@ def tally(candidates: Sequence[tuple[int, str]], n_folds: int,
             if parts and len(parts) == len(scores) and entry["score"] is not None:
                 # the score's terms, each a mean over the left-out demonstrations
                 entry["parts"] = {name: float(np.mean([getattr(x, name) for x in parts]))
-                                  for name in ("path", "time", "velocity", "arrived")}
+                                  for name in ("path", "time", "velocity", "arrived",
+                                               "direction")}
             record.append(entry)
     valid = [r for r in record if r.get("score") is not None]
     if not valid:
