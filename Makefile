@@ -28,12 +28,15 @@ help:
 	@echo "make clean   remove $(OUT)/ and the virtual environment"
 
 # the versions tested: every install of the project's environment is pinned by $(CONSTRAINTS);
-# --no-compile: Python compiles each module's bytecode when first imported (pip compiling every
-# file of every package took half the install, 54 of 119 s here)
+# the bytecode is compiled on every core after pip (pip compiling every file one by one took
+# half the install, 54 of 119 s here; compileall -j 0 about 17 s), and compiled in any case:
+# where PYTHONDONTWRITEBYTECODE is set, Python never writes it at import, and every process
+# would compile its imports again (2.5 s of a 3.4 s `dsmp inspect`)
 $(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet --no-compile -c $(CONSTRAINTS) -e '.[dev,sim]'
+	$(BIN)/python -m compileall -q -j 0 $(VENV)/lib dsmp
 	$(BIN)/dsmp compile
 	touch $@
 
@@ -140,6 +143,7 @@ test: $(STAMP) lint
 BENCH_STAMP := $(VENV)/.bench-stamp
 $(BENCH_STAMP): $(STAMP)
 	$(BIN)/python -m pip install --quiet --no-compile -c $(CONSTRAINTS) -e '.[dev,sim,bench]'
+	$(BIN)/python -m compileall -q -j 0 $(VENV)/lib
 	touch $@
 
 bench: $(BENCH_STAMP) $(OUT)/katana_brick/model.h5 $(OUT)/hoap3_grasp/model.h5

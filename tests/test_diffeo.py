@@ -98,6 +98,62 @@ def test_the_map_keeps_its_stretch_bounded_on_a_winding_path() -> None:
     assert sv_free.min() < 1.0 / CONDITION or sv_free.max() > CONDITION
 
 
+def brute_force_guard_fit(path: np.ndarray, attractor: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The greedy fit with the stretch bound checked by decomposing every point's Jacobian
+    for every candidate width (no Weyl bound): the kernels' centres, shifts and widths."""
+    from dsmp.learn.diffeo import SAFETY, WIDTHS
+
+    points = np.array(path, float)
+    target = straight_line(points, attractor)
+    extent = float(np.max(np.linalg.norm(points - attractor, axis=1)))
+    watched, jac = points.copy(), np.broadcast_to(np.eye(points.shape[1]),
+                                                  (len(points),) + (points.shape[1],) * 2).copy()
+    out: list[tuple[np.ndarray, np.ndarray, float]] = []
+    for _ in range(150):
+        error = target - points
+        sq = np.einsum("ni,ni->n", error, error)
+        i = int(np.argmax(sq))
+        if sq[i] <= (1e-3 * extent) ** 2:
+            break
+        c, v = points[i].copy(), error[i].copy()
+        rho = SAFETY * INVERTIBLE / math.sqrt(float(sq[i])) * np.logspace(-2.0, 0.0, WIDTHS)
+        k = np.exp(-np.outer(rho * rho, np.einsum("ni,ni->n", points - c, points - c)))
+        cost = -2.0 * k @ (error @ v) + float(v @ v) * np.einsum("wn,wn->w", k, k)
+        offset = watched - c
+        g = np.einsum("na,nab->nb", offset, jac)
+        for best in np.argsort(cost, kind="stable"):
+            r2 = float(rho[best]) ** 2
+            kw = np.exp(-r2 * np.einsum("ni,ni->n", offset, offset))
+            new = jac - (2.0 * r2 * kw)[:, None, None] * v[None, :, None] * g[:, None, :]
+            sv = np.linalg.svd(new, compute_uv=False)
+            if sv.min() >= 1.0 / CONDITION and sv.max() <= CONDITION:
+                break
+        else:
+            break
+        points, watched, jac = points + k[best][:, None] * v, watched + kw[:, None] * v, new
+        out.append((c, v, float(rho[best])))
+    return tuple(np.array([o[j] for o in out]) for j in range(3))
+
+
+def test_the_stretch_guard_skips_only_what_it_may() -> None:
+    """The guard decomposes only the Jacobians whose Weyl bounds leave the range: the same
+    kernels as decomposing every point for every candidate, on a path the guard stops and
+    on one it does not."""
+    s = np.linspace(0.0, 1.0, 100)
+    winding = np.stack([0.3 * (1 - s) * np.cos(4 * np.pi * s),
+                        0.3 * (1 - s) * np.sin(4 * np.pi * s)], axis=1)
+    data = detour_dataset()
+    detour = mean_path([d.position for d in data.demos], [d.t / d.t[-1] for d in data.demos])
+    for path in (winding, detour):
+        attractor = np.zeros(path.shape[1])
+        phi = fit_diffeomorphism(path, attractor)
+        centres, shifts, rhos = brute_force_guard_fit(path, attractor)
+        assert phi.n_kernels == len(rhos) > 0
+        np.testing.assert_array_equal(phi.centres, centres)
+        np.testing.assert_array_equal(phi.shifts, shifts)
+        np.testing.assert_array_equal(phi.rhos, rhos)
+
+
 def random_states(seed: int) -> np.ndarray:
     """Near, inside and far from the detour's data."""
     rng = np.random.default_rng(seed)

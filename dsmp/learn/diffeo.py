@@ -256,7 +256,15 @@ def fit_diffeomorphism(path: Array, attractor: Array, max_kernels: int = MAX_KER
     that minimises ``sum_i |t_i - psi_j(p_i)|^2`` among those that keep every singular value
     of ``J_phi`` at the points ``guard`` (the path's own when None) within ``[1 / condition,
     condition]``; every point then moves by ``psi_j``.  Stops after ``max_kernels``, when
-    every point is within ``tol`` of the path's extent, or when no width keeps the bound."""
+    every point is within ``tol`` of the path's extent, or when no width keeps the bound.
+
+    The bound is checked by a singular value decomposition only where it may fail: a kernel
+    changes ``J_i`` by the rank-one ``E_i = -2 rho^2 k_i v g_i^T``, whose norm is ``|E_i|_2 =
+    2 rho^2 k_i |v| |g_i|``, and by Weyl's inequality every singular value moves by at most
+    that; each guard point keeps a lower bound of its smallest singular value and an upper
+    bound of its largest (exact where it was last decomposed), so a point whose bounds stay
+    within the range after the move needs no decomposition (most points: the kernels are
+    local)."""
     attractor = np.asarray(attractor, float)
     points = np.array(path, float)
     target = straight_line(points, attractor)
@@ -265,6 +273,8 @@ def fit_diffeomorphism(path: Array, attractor: Array, max_kernels: int = MAX_KER
     jac = np.broadcast_to(np.eye(points.shape[1]), (len(watched),) + (points.shape[1],) * 2
                           ).copy()
     lo, hi = 1.0 / condition, condition
+    sv_low = np.ones(len(watched))  # bounds of each J_i's smallest and largest singular value
+    sv_high = np.ones(len(watched))
     centres, shifts, rhos = [], [], []
     for _ in range(max_kernels if extent > 0 else 0):
         error = target - points
@@ -281,20 +291,28 @@ def fit_diffeomorphism(path: Array, attractor: Array, max_kernels: int = MAX_KER
         cost = -2.0 * k @ (error @ v) + float(v @ v) * np.einsum("wn,wn->w", k, k)
         offset = watched - c
         g = np.einsum("na,nab->nb", offset, jac)
+        g_norm = np.linalg.norm(g, axis=1) * math.sqrt(float(v @ v))
         chosen = None
         for best in np.argsort(cost, kind="stable"):
             r2 = float(rho[best]) ** 2
             kw = np.exp(-r2 * np.einsum("ni,ni->n", offset, offset))
-            new = jac - (2.0 * r2 * kw)[:, None, None] * v[None, :, None] * g[:, None, :]
-            sv = np.linalg.svd(new, compute_uv=False)
-            if sv.min(initial=hi) >= lo and sv.max(initial=lo) <= hi:
-                chosen = int(best)
-                break
+            move = 2.0 * r2 * kw * g_norm  # |E_i|_2, Weyl's bound on each singular value's move
+            low, high = sv_low - move, sv_high + move
+            doubt = np.flatnonzero((low < lo) | (high > hi))
+            if len(doubt):
+                sv = np.linalg.svd(jac[doubt] - (2.0 * r2 * kw[doubt])[:, None, None]
+                                   * v[None, :, None] * g[doubt, None, :], compute_uv=False)
+                if sv.min() < lo or sv.max() > hi:
+                    continue
+                low[doubt], high[doubt] = sv.min(axis=1), sv.max(axis=1)
+            chosen = int(best)
+            break
         if chosen is None:
             break
         points = points + k[chosen][:, None] * v
         watched = watched + kw[:, None] * v
-        jac = new
+        jac = jac - (2.0 * r2 * kw)[:, None, None] * v[None, :, None] * g[:, None, :]
+        sv_low, sv_high = low, high
         centres.append(c)
         shifts.append(v)
         rhos.append(float(rho[chosen]))
