@@ -363,32 +363,51 @@ def bench_black_box_step() -> dict:
 
 def bench_robottasks_fit(data: Path) -> list[dict]:
     """``dsmp fit``'s defaults on each RoboTasks9 task (demonstrations 0-5, as
-    ``make bench-robottasks``), wall time of one fit in this process; empty without the data."""
+    ``make bench-robottasks``): the median wall time of 3 fits in this process (after one to
+    warm up), and of 3 whole ``dsmp fit`` commands on the task's dataset file (a new
+    process each: start-up, imports, loading the compiled kernels, reading and writing the
+    files); empty without the data."""
+    import subprocess
+    import tempfile
+
     if not data.is_dir():
         print(f"  RoboTasks9 fit: no data folder {data}; skipped", file=sys.stderr)
         return []
     sys.path.insert(0, str(ROOT / "bench"))
     import robottasks
 
+    from dsmp.formats.dataset import write_dataset
     from dsmp.learn.fit import fit_options
 
     rows = []
-    for task in robottasks.TASKS:
-        path = data / f"{task}.npy"
-        if not path.exists():
-            continue
-        dataset = robottasks.make_dataset(robottasks.raw_demos(robottasks.load_task(path),
-                                                               robottasks.TRAIN, task))
-        times = []
-        for _ in range(3):
-            start = time.perf_counter()
-            policy = fit_policy(dataset, fit_options(seed=1))
-            times.append(time.perf_counter() - start)
-        rows.append({"task": task, "samples": dataset.n_samples,
-                     "fit_s": statistics.median(times),
-                     "position_K": policy.position.gmr.n_components,
-                     "orientation_K": policy.orientation.gmr.n_components})
-        print(f"  fit {task}: {rows[-1]['fit_s']:.2f} s", file=sys.stderr)
+    with tempfile.TemporaryDirectory() as tmp:
+        for task in robottasks.TASKS:
+            path = data / f"{task}.npy"
+            if not path.exists():
+                continue
+            dataset = robottasks.make_dataset(robottasks.raw_demos(robottasks.load_task(path),
+                                                                   robottasks.TRAIN, task))
+            times = []
+            for _ in range(4):
+                start = time.perf_counter()
+                policy = fit_policy(dataset, fit_options(seed=1))
+                times.append(time.perf_counter() - start)
+            file = Path(tmp) / f"{task}.h5"
+            write_dataset(file, dataset, 1, 0.05)
+            command = []
+            for _ in range(3):
+                start = time.perf_counter()
+                subprocess.run([sys.executable, "-m", "dsmp", "fit", str(file), "--seed", "1",
+                                "--force", "-o", str(Path(tmp) / "model.h5")], check=True,
+                               capture_output=True)
+                command.append(time.perf_counter() - start)
+            rows.append({"task": task, "samples": dataset.n_samples,
+                         "fit_s": statistics.median(times[1:]),
+                         "command_s": statistics.median(command),
+                         "position_K": policy.position.gmr.n_components,
+                         "orientation_K": policy.orientation.gmr.n_components})
+            print(f"  fit {task}: {rows[-1]['fit_s']:.2f} s in process, the whole command "
+                  f"{rows[-1]['command_s']:.2f} s", file=sys.stderr)
     return rows
 
 
@@ -551,7 +570,9 @@ def markdown(results: dict) -> str:
     if rf:
         lines += ["", "| RoboTasks9 fit, `dsmp fit` defaults | " + " | ".join(
             r["task"] for r in rf) + " |", "|---|" + "---|" * len(rf),
-            "| seconds | " + " | ".join(f"{r['fit_s']:.2f}" for r in rf) + " |"]
+            "| fit in process (s) | " + " | ".join(f"{r['fit_s']:.2f}" for r in rf) + " |",
+            "| whole `dsmp fit` command (s) | " + " | ".join(
+                f"{r['command_s']:.2f}" if "command_s" in r else "-" for r in rf) + " |"]
     lines += ["", "| time to reach 2 mm / 1 deg (simulated s) | robot | coupled | sequential |",
               "|---|---|---|---|"]
     for r in results.get("coupling", []):
