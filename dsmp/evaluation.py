@@ -335,10 +335,10 @@ def event_size(event: dict[str, Any]) -> dict[str, float]:
 
     push, target_shift: ``displacement_m = |displacement|``, ``rotation_deg = |rotation|``
     (a push given as an impulse adds ``impulse_Ns``, ``angular_impulse_Nms``, the norms);
-    joint_push: ``delta_rad = |delta|``; target_motion: ``speed_m_s = |velocity|``,
-    ``distance_m = |velocity| duration``, ``angular_speed_deg_s = |angular_velocity|``,
-    ``rotation_deg = |angular_velocity| duration``; hold: ``duration_s``; sensor_noise:
-    ``position_std_m``, ``angle_std_deg``.  Unknown types: ``{}``.
+    joint_push: ``delta_rad = |delta|`` (``delta_m`` for a prismatic joint); target_motion:
+    ``speed_m_s = |velocity|``, ``distance_m = |velocity| duration``,
+    ``angular_speed_deg_s = |angular_velocity|``, ``rotation_deg = |angular_velocity| duration``;
+    hold: ``duration_s``; sensor_noise: ``position_std_m``, ``angle_std_deg``.  Unknown: ``{}``.
     """
     kind = event.get("type")
     duration = float(event.get("duration", 0.0) or 0.0)
@@ -349,8 +349,9 @@ def event_size(event: dict[str, Any]) -> dict[str, float]:
             size["impulse_Ns"] = _norm(event.get("impulse_Ns"))
             size["angular_impulse_Nms"] = _norm(event.get("angular_impulse_Nms"))
         return size
-    if kind == "joint_push":
-        return {"delta_rad": abs(float(event.get("delta", 0.0)))}
+    if kind == "joint_push":  # in its joint's unit (recorded since this release; rad before)
+        unit = "m" if event.get("unit") == "m" else "rad"
+        return {f"delta_{unit}": abs(float(event.get("delta", 0.0)))}
     if kind == "target_motion":
         speed = _norm(event.get("velocity"))
         turn = _norm(event.get("angular_velocity"))

@@ -596,7 +596,7 @@ def event_size(event: Mapping[str, Any]) -> str:
     elif kind == "joint_push":
         delta = norm("delta")
         if delta is not None:
-            parts.append(f"{delta:.2g} rad")
+            parts.append(f"{delta:.2g} {'m' if event.get('unit') == 'm' else 'rad'}")
     elif kind == "target_motion":
         v = norm("velocity")
         if v:

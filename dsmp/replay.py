@@ -273,7 +273,7 @@ def _segment(start: Array, end: Array) -> Array | None:
 def link_geometry(robot: Robot) -> list[Part]:
     """An arm drawn from its kinematics: a cylinder from each joint to its children (and the
     end-effector frame), a drum along each joint axis; sizes from the arm's length."""
-    from dsmp.robots.registry import _pinocchio
+    from dsmp.robots.registry import _pinocchio, is_prismatic
 
     model = robot.model
     offsets = [np.asarray(model.jointPlacements[j].translation, dtype=float)
@@ -300,7 +300,7 @@ def link_geometry(robot: Robot) -> list[Part]:
         jdata = joint.createData()
         joint.calc(jdata, q0)
         motion = np.asarray(jdata.S, dtype=float).ravel()  # [linear; angular]
-        if joint.shortname().startswith("JointModelP"):  # prismatic: a block on the slide
+        if is_prismatic(joint):  # a block on the slide
             parts.append(Part(j, np.eye(4), joint_colour, primitive=("box", (1.6 * radius,) * 3)))
             continue
         axis = motion[3:] / max(float(np.linalg.norm(motion[3:])), 1e-12)

@@ -258,3 +258,15 @@ def test_joints_off_the_frames_path_are_locked_by_default(tree_urdf: Path) -> No
     moving = {whole.model.names[j] for j in range(1, whole.model.njoints) if j in on_path}
     kept = {locked.model.names[j] for j in range(1, locked.model.njoints)}
     assert kept == moving and locked.nv < whole.nv
+
+
+def test_each_joint_coordinate_has_its_unit_whatever_its_axis(tree_urdf: Path) -> None:
+    """A prismatic joint along a frame axis (Pinocchio's ``JointModelPX``) or along another
+    (``JointModelPrismaticUnaligned``) is a length, in m; revolute and continuous joints in
+    rad: the unit the margins, the joint figure and a joint push are reported in."""
+    robot = load_robot(tree_urdf, ee_frame="tool", lock_off_path=False)
+    kin = ArmKinematics(robot)
+    units = {name: kin.units[_v_index(robot, name)] for name in
+             ("j1", "j2", "j3", "j4", "j5", "j6", "b1", "b2")}
+    assert units == {"j1": "rad", "j2": "rad", "j3": "m", "j4": "rad", "j5": "rad", "j6": "m",
+                     "b1": "rad", "b2": "m"}

@@ -548,3 +548,28 @@ def test_a_urdf_path_in_a_rollout_is_opened_only_when_the_user_gives_it(rollouts
     assert limits["available"] is False and "--robot-urdf" in limits["note"]
     limits = evaluate_rollouts([crafted], robot_urdf=urdf)["rollouts"][0]["joint_limits"]
     assert limits["available"] is True and limits["min_margin_rad"] is not None
+
+
+def test_a_prismatic_joint_of_a_urdf_arm_is_reported_in_metres(sample_files, tmp_path) -> None:
+    """TIAGo's torso (a prismatic joint along z, Pinocchio's ``JointModelPZ``) from its URDF:
+    its margin in m, apart from the revolute joints' in rad, and a push of it sized in m."""
+    from dsmp.robots.registry import example_robot_data_file
+
+    urdf = example_robot_data_file("tiago_description/robots/tiago_no_hand.urdf")
+    scenario = tmp_path / "torso.toml"
+    scenario.write_text('[[event]]\ntype = "joint_push"\ntime = 0.2\n'
+                        'joint = "torso_lift_joint"\ndelta = 0.02\n')
+    out = tmp_path / "r.h5"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", urdf,
+                    "--ee-frame", "arm_tool_link", "--target-pose", "auto", "--scenario",
+                    scenario, "--duration", "0.5", "-o", out]) == 0
+    metrics = tmp_path / "metrics.json"
+    assert run_cli(["evaluate", out, "--robot-urdf", urdf, "-o", metrics]) == 0
+    entry = json.loads(metrics.read_text())["rollouts"][0]
+    limits = entry["joint_limits"]
+    units = {j["name"]: j["unit"] for j in limits["joints"]}
+    assert units["torso_lift_joint"] == "m" and units["arm_1_joint"] == "rad"
+    assert limits["min_margin_m_joint"] == "torso_lift_joint"
+    assert limits["min_margin_joint"] != "torso_lift_joint"
+    assert [e["size"] for e in entry["events"]] == [{"delta_m": 0.02}]
+    assert run_cli(["validate", out, metrics]) == 0

@@ -157,7 +157,7 @@ SUMMARY_COUNTS = ("steps", "qp_failures", "joint_limit_violations")
 def _check_attrs(attrs: dict[str, Any], path: str | Path) -> None:
     """The attributes later steps compute with: types, ranges, and the events and scenario
     parsed again by the scenario format's own checks."""
-    from dsmp.sim.scenario import scenario_from_dict
+    from dsmp.sim.scenario import APPLIED_KEYS, scenario_from_dict
 
     def damaged(what: str) -> DsmpError:
         return DsmpError(f"attribute {what}; the file is damaged", path)
@@ -200,7 +200,7 @@ def _check_attrs(attrs: dict[str, Any], path: str | Path) -> None:
             if not isinstance(scenario, dict):
                 raise damaged("'scenario' is not a scenario")
             scenario_from_dict(scenario)
-        scenario_from_dict({"event": [{k: v for k, v in e.items() if k != "applied_at"}
+        scenario_from_dict({"event": [{k: v for k, v in e.items() if k not in APPLIED_KEYS}
                                       for e in events]})
     except DsmpError as exc:
         raise damaged(f"'scenario' or 'events' does not parse ({exc.message})") from None

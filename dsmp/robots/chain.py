@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from dsmp.robots.registry import Robot, _pinocchio
+from dsmp.robots.registry import PRISMATIC_JOINTS, Robot, _pinocchio
 
 Array = np.ndarray
 
@@ -48,8 +48,7 @@ REVOLUTE, PRISMATIC, CONTINUOUS = 0, 1, 2
 _KINDS = {
     "JointModelRX": REVOLUTE, "JointModelRY": REVOLUTE, "JointModelRZ": REVOLUTE,
     "JointModelRevoluteUnaligned": REVOLUTE,
-    "JointModelPX": PRISMATIC, "JointModelPY": PRISMATIC, "JointModelPZ": PRISMATIC,
-    "JointModelPrismaticUnaligned": PRISMATIC,
+    **dict.fromkeys(PRISMATIC_JOINTS, PRISMATIC),
     "JointModelRUBX": CONTINUOUS, "JointModelRUBY": CONTINUOUS, "JointModelRUBZ": CONTINUOUS,
     "JointModelRevoluteUnboundedUnaligned": CONTINUOUS,
 }

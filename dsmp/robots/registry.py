@@ -74,6 +74,17 @@ _ERD_ROBOTS = "share/example-robot-data/robots"
 # largest example-robot-data URDF (tiago_dual) is 0.2 MB with 101 moving joints (a mobile
 # manipulator with hands); its arms have 6-9, limits within +-10 rad and +-0.35 m.
 MAX_URDF_BYTES = 10_000_000  # a larger file is not the kinematics of an arm
+# Pinocchio's prismatic joint models: along an axis of the joint frame, or along another
+PRISMATIC_JOINTS = frozenset({"JointModelPX", "JointModelPY", "JointModelPZ",
+                              "JointModelPrismaticUnaligned"})
+
+
+def is_prismatic(joint: Any) -> bool:
+    """Whether a Pinocchio joint model is prismatic: its coordinate is a length (m), not an
+    angle."""
+    return joint.shortname() in PRISMATIC_JOINTS
+
+
 MAX_MOVING_JOINTS = 64  # revolute, continuous and prismatic joints of one arm
 MAX_REVOLUTE_LIMIT = 4.0 * math.pi  # rad: |lower|, |upper| of a revolute joint (two turns)
 MAX_PRISMATIC_LIMIT = 10.0  # m: |lower|, |upper| of a prismatic joint
@@ -257,7 +268,7 @@ def describe_robot(name_or_path: str | os.PathLike[str]) -> dict[str, Any]:
     joints = []
     for j in range(1, model.njoints):
         iq, iv = int(model.idx_qs[j]), int(model.idx_vs[j])
-        prismatic = model.joints[j].shortname().startswith("JointModelP")
+        prismatic = is_prismatic(model.joints[j])
         kind = ("continuous" if model.nqs[j] == 2 else "prismatic" if prismatic
                 else "revolute")
         bounded = kind != "continuous" and bool(np.isfinite(robot.lower[iq]))
@@ -296,7 +307,7 @@ def suggest_ee_frame(model: pinocchio.Model) -> str:
     pin = _pinocchio()
     revolute = [0] * model.njoints
     for j in range(1, model.njoints):
-        turns = not model.joints[j].shortname().startswith("JointModelP")
+        turns = not is_prismatic(model.joints[j])
         revolute[j] = revolute[model.parents[j]] + int(turns)
     frames = [f for f in model.frames if f.type == pin.FrameType.BODY]
     if not frames:
@@ -480,7 +491,7 @@ def _check_limits(model: pinocchio.Model, j: int, path: Path) -> None:
     if not lo < hi:
         raise DsmpError(f"joint {name!r} has lower limit {lo:g} >= upper limit {hi:g}; fix its "
                         "<limit lower=... upper=...>", path)
-    prismatic = model.joints[j].shortname().startswith("JointModelP")
+    prismatic = is_prismatic(model.joints[j])
     top, unit = (MAX_PRISMATIC_LIMIT, "m") if prismatic else (MAX_REVOLUTE_LIMIT, "rad")
     if max(abs(lo), abs(hi)) > top:
         fix = ("give its travel in metres" if prismatic else

@@ -13,6 +13,7 @@ import numpy as np
 from dsmp.control.ik import JointSpace
 from dsmp.robots import Robot, difference, random_configuration
 from dsmp.robots.chain import _NPATH, chain_integrate, chain_pose_jacobian, pack_chain
+from dsmp.robots.registry import is_prismatic
 from dsmp.rotations import (
     Array,
     quat_conjugate,
@@ -75,7 +76,7 @@ class ArmKinematics:
         # the unit of each velocity coordinate's position: m for prismatic joints, else rad
         self.units = ["rad"] * self.nv
         for j in range(1, model.njoints):
-            if model.joints[j].shortname().startswith("JointModelPrismatic"):
+            if is_prismatic(model.joints[j]):
                 for k in range(model.nvs[j]):
                     self.units[model.idx_vs[j] + k] = "m"
 
@@ -195,6 +196,7 @@ class IdealEndEffector:
                                  velocity_limit=np.full(6, 1e3), middle=np.zeros(6),
                                  bounded=np.zeros(6, dtype=bool))
         self.joint_names = ("x", "y", "z", "wx", "wy", "wz")
+        self.units = ["m"] * 3 + ["rad"] * 3  # a "joint" push moves the hand or turns it
 
     def theta(self, q: Array) -> Array:
         return np.zeros(6)

@@ -402,7 +402,7 @@ def _scenario_inputs(loop: _Loop, state: _State, t: float, out: Rollout) -> _Inp
                                                    state.tq, loop.rng)
         if type(event).__name__ in ("Push", "JointPush"):
             state.v_applied = np.zeros(loop.kin.nv)  # displaced, and released at rest
-        out.events.append({"applied_at": t, **event.to_dict()})
+        out.events.append(applied_record(event, loop.kin, t))
     for event in active:
         kind = type(event).__name__
         if kind == "TargetMotion":
@@ -570,6 +570,17 @@ def _apply_event(event: Any, kin: ArmKinematics | IdealEndEffector, q: Array, tp
         tp, tq = displaced_pose(tp, tq, np.asarray(event.displacement, float),
                                 np.asarray(event.rotation, float))
     return q, tp, tq
+
+
+def applied_record(event: Any, kin: Any, t: float) -> dict[str, Any]:
+    """An event as the rollout records it: its scenario fields, ``applied_at`` (s) and, for a
+    joint push, its joint's ``unit`` (``rad``, or ``m`` for a prismatic joint) — the keys of
+    :data:`dsmp.sim.scenario.APPLIED_KEYS` beyond the scenario's."""
+    record = {"applied_at": t, **event.to_dict()}
+    if type(event).__name__ == "JointPush":
+        index = kin.joint_velocity_index(event.joint_index(list(kin.joint_names)))
+        record["unit"] = kin.units[index]
+    return record
 
 
 def summary(rollout: Rollout, options: LoopOptions) -> dict[str, Any]:

@@ -799,6 +799,7 @@ def run_mujoco(policy: Any, kin: Any, q0: Array, target_position: Array,
         CompiledTask,
         Rollout,
         _apply_event,
+        applied_record,
     )
     from dsmp.sim.recovery import Recovery
 
@@ -883,7 +884,7 @@ def run_mujoco(policy: Any, kin: Any, q0: Array, target_position: Array,
                     physics.show_obstacle(box_index[id(event)])
                 else:
                     _, tp, tq = _apply_event(event, kin, q, tp, tq, rng)
-                out.events.append({"applied_at": t, **event.to_dict()})
+                out.events.append(applied_record(event, kin, t))
             for event in active:
                 kind = type(event).__name__
                 if kind == "TargetMotion":

@@ -245,6 +245,9 @@ class Obstacle(_EventMixin):
 
 Event = Push | JointPush | TargetShift | TargetMotion | Hold | SensorNoise | Obstacle
 IntervalEvent = TargetMotion | Hold | SensorNoise
+# what a rollout's record of an applied event holds beyond its scenario fields: the time it
+# was applied (s) and a joint push's unit (its joint's: rad, or m for a prismatic joint)
+APPLIED_KEYS = frozenset({"applied_at", "unit"})
 
 EVENT_TYPES: dict[str, type[Event]] = {
     cls.type: cls for cls in (Push, JointPush, TargetShift, TargetMotion, Hold, SensorNoise,
