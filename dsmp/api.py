@@ -123,8 +123,10 @@ class Policy:
 
     def _target(self, position: Array, quaternion: Array, position_name: str,
                 quaternion_name: str) -> None:
-        self.target_position = check_vector(position, position_name, 3, MAX_POSITION)
+        # both checked before either is set: a refused target leaves the old one
+        checked_position = check_vector(position, position_name, 3, MAX_POSITION)
         self.target_quaternion = check_quaternion(quaternion, quaternion_name)
+        self.target_position = checked_position
 
     def twist(self, position: Array, quaternion: Array, target_velocity: Array | None = None,
               target_angular_velocity: Array | None = None) -> Twist:

@@ -69,8 +69,14 @@ def test_controller_with_a_motor_lag_keeps_the_joints_inside(katana) -> None:
 def test_api_refuses_what_it_cannot_do(katana) -> None:
     model, *_ = katana
     policy = dsmp.load_policy(model)
+    target = policy.target_position.copy(), policy.target_quaternion.copy()
     with pytest.raises(ValueError, match="quaternion: the quaternion is zero"):
-        policy.set_target([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0])
+        policy.set_target([0.3, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="position"):
+        policy.set_target([np.nan, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0])
+    # a refused target leaves the old one whole
+    np.testing.assert_array_equal(policy.target_position, target[0])
+    np.testing.assert_array_equal(policy.target_quaternion, target[1])
     with pytest.raises(ValueError, match="arm"):
         dsmp.Controller(policy, robot="none")
     with pytest.raises(ValueError, match="finite"):
