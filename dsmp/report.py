@@ -103,12 +103,17 @@ def metrics_table(report: dict[str, Any]) -> str:
 
 
 def region_table(report: dict[str, Any]) -> str:
-    """The region of applicability of each DS."""
-    rows = [[html.escape(str(r["system"])), html.escape(str(r["representation"])),
-             html.escape(str(r["stability"])), f"{_cell(r['factor'])}x", _cell(r["starts"]),
-             f"{_cell(r['reached_fraction'], 100.0, 4)} %",
-             _cell(r["final_distance"]["max"])]
-            for r in report.get("region", [])]
+    """The region of applicability of each DS, each distance in its DS's unit (mm or deg, as
+    ``evaluate --model`` prints it)."""
+    from dsmp.region import region_unit
+
+    rows = []
+    for r in report.get("region", []):
+        unit, scale = region_unit(str(r["representation"]))
+        rows.append([html.escape(str(r["system"])), html.escape(str(r["representation"])),
+                     html.escape(str(r["stability"])), f"{_cell(r['factor'])}x",
+                     _cell(r["starts"]), f"{_cell(r['reached_fraction'], 100.0, 4)} %",
+                     f"{_cell(r['final_distance']['max'], scale)} {html.escape(unit)}"])
     return _table(["system", "state", "stability", "region", "starts", "reached",
                    "max final distance"], rows)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -446,6 +447,13 @@ def test_plot_and_report_write_every_figure_into_one_page(sample_files, katana_r
     assert run_cli(["report", folder, "-o", page, "--force"]) == 0
     text = page.read_text()
     assert text.count("<pre>") == 2 and "<h3>Model</h3>" in text
+    # the region study's table: each distance with its DS's unit, as evaluate --model prints
+    assert run_cli(["evaluate", "--model", task["model"], "--region", "2.0", "--starts", "4",
+                    "-o", folder / "region.json"]) == 0
+    assert run_cli(["report", folder, "-o", page, "--force"]) == 0
+    rows = page.read_text().split("max final distance")[1].split("</table>")[0]
+    assert re.search(r"<td>[0-9.e+-]+ mm</td>", rows) and re.search(r"<td>[0-9.e+-]+ deg</td>",
+                                                                   rows), rows
     assert run_cli(["report", tmp_path / "missing", "-o", tmp_path / "r2.html"]) != 0
     assert not (tmp_path / "r2.html").exists()
 
