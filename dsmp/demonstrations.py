@@ -15,7 +15,7 @@ import numpy as np
 
 from dsmp.derivatives import local_polynomial_fit, window_samples
 from dsmp.errors import DsmpError
-from dsmp.formats.demo_csv import LENGTH_UNITS, RawDemonstration
+from dsmp.formats.demo_csv import ARRAYS, LENGTH_UNITS, RawDemonstration
 from dsmp.formats.hdf5 import MAX_ARRAY_MAGNITUDE
 from dsmp.frames import orientation_in_target_frame, position_in_target_frame
 from dsmp.rotations import (
@@ -384,8 +384,11 @@ def _distances(p: Array) -> Array:
     return top * np.sqrt(np.sum((p / safe[:, None]) ** 2, axis=1))
 
 
-def _line_of(raw: RawDemonstration, i: int) -> int:
-    return int(raw.line_numbers[i]) if raw.line_numbers is not None else raw.rows[0] + i
+def _line_of(raw: RawDemonstration, i: int) -> str:
+    """Where sample ``i`` of ``raw`` is: its CSV line, or its row of an array (from 0)."""
+    if raw.source == ARRAYS:
+        return f"sample {raw.rows[0] + i}"
+    return f"line {int(raw.line_numbers[i]) if raw.line_numbers is not None else raw.rows[0] + i}"
 
 
 def _check_size_mix(raws: list[RawDemonstration], limits: Plausibility) -> None:
@@ -408,8 +411,8 @@ def _check_size_mix(raws: list[RawDemonstration], limits: Plausibility) -> None:
     raise DsmpError(
         f"demo '{a.demo_id}' reaches {sizes[odd]:.3g} m from the origin, {other} "
         f"{sizes[ref]:.3g} m: {ratio}x apart, like a mix of {pair}; convert "
-        f"one of them, so that all are in one unit (--length-unit applies to every "
-        f"demonstration), {_OVERRIDE}", a.source)
+        f"one of them, so that all are in one unit (every demonstration is read in the one "
+        f"--length-unit), {_OVERRIDE}", a.source)
 
 
 def _check_one(raw: RawDemonstration, length_unit: str, angle_unit: str, time_unit: str,
@@ -433,7 +436,7 @@ def _check_one(raw: RawDemonstration, length_unit: str, angle_unit: str, time_un
             fix = (f"the positions are within {reach:.3g} m: give the target columns in their "
                    "unit" if label == "target position" and raw.position is not None
                    else _length_fix(distance[i], length_unit, typical=0.5))
-            raise DsmpError(f"{demo}, line {_line_of(raw, i)}: the {label} is {distance[i]:.3g} m "
+            raise DsmpError(f"{demo}, {_line_of(raw, i)}: the {label} is {distance[i]:.3g} m "
                             f"from the origin; an arm's end effector stays within "
                             f"{limits.max_distance:g} m: {fix}; {_OVERRIDE}", raw.source)
         if label == "position":
@@ -443,7 +446,7 @@ def _check_one(raw: RawDemonstration, length_unit: str, angle_unit: str, time_un
         if abs(raw.phi[i]) > limits.max_phi * (1 + 1e-9):
             fix = ("check the 'phi' column" if angle_unit == "deg"
                    else "if phi is in degrees, use --angle-unit deg")
-            raise DsmpError(f"{demo}, line {_line_of(raw, i)}: phi = {raw.phi[i]:.4g} rad, "
+            raise DsmpError(f"{demo}, {_line_of(raw, i)}: phi = {raw.phi[i]:.4g} rad, "
                             f"outside [-2pi, 2pi]: {fix}; {_OVERRIDE}", raw.source)
     n = len(raw.t)
     per_interval = limits.speed_interval / dt  # samples (inf for steps below 1e-308 s)
@@ -456,7 +459,7 @@ def _check_one(raw: RawDemonstration, length_unit: str, angle_unit: str, time_un
         if speed[i] > limits.max_speed:
             fix = time_fix or _length_fix(speed[i], length_unit, typical=0.5, reach=reach,
                                           otherwise="check that 't' is in seconds")
-            raise DsmpError(f"{demo}, line {_line_of(raw, i + k)}: speed {speed[i]:.3g} m/s; an "
+            raise DsmpError(f"{demo}, {_line_of(raw, i + k)}: speed {speed[i]:.3g} m/s; an "
                             f"arm's end effector moves slower than {limits.max_speed:g} m/s: "
                             f"{fix}; {_OVERRIDE}", raw.source)
     if raw.quaternion is not None:
@@ -467,7 +470,7 @@ def _check_one(raw: RawDemonstration, length_unit: str, angle_unit: str, time_un
             fix = time_fix or ("if phi is in degrees, use --angle-unit deg"
                                if raw.phi is not None and angle_unit == "rad"
                                else "check the 't' and orientation columns")
-            raise DsmpError(f"{demo}, line {_line_of(raw, i + k)}: angular speed {rate[i]:.3g} "
+            raise DsmpError(f"{demo}, {_line_of(raw, i + k)}: angular speed {rate[i]:.3g} "
                             f"rad/s; an arm's end effector turns slower than "
                             f"{limits.max_angular_speed:g} rad/s: {fix}; {_OVERRIDE}",
                             raw.source)

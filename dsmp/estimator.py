@@ -181,7 +181,7 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
 def _raw_demonstrations(X: Sequence[Array], t: Sequence[Array] | None,
                         dt: float | None) -> list[Any]:
     """The arrays as the raw demonstrations a CSV would give (checked, SI units)."""
-    from dsmp.formats.demo_csv import RawDemonstration
+    from dsmp.formats.demo_csv import ARRAYS, RawDemonstration
 
     if (t is None) == (dt is None):
         raise InvalidArgument("t, dt: give the sample times: t (one vector per demonstration) "
@@ -222,7 +222,7 @@ def _raw_demonstrations(X: Sequence[Array], t: Sequence[Array] | None,
                                       f"(norms {norms.min():.3g} to {norms.max():.3g})")
             quat = a[:, 3:] / norms[:, None]
         raws.append(RawDemonstration(
-            source="arrays", demo_id=str(i + 1), rows=(0, len(a) - 1), t=times - times[0],
+            source=ARRAYS, demo_id=str(i), rows=(0, len(a) - 1), t=times - times[0],
             position=a[:, :min(a.shape[1], 3)].copy(), quaternion=quat, target_position=None,
             target_quaternion=None, orientation_columns=None if quat is None else "quaternion"))
     return raws

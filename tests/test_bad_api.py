@@ -135,6 +135,31 @@ def test_millimetres_read_as_metres_are_refused_naming_length_unit() -> None:
         dsmp.MotionLearner(length_unit="furlong")
 
 
+def test_api_messages_number_demonstrations_as_python_indexes_them() -> None:
+    """Demonstration ``i`` of ``X`` is ``i`` in every message (from 0, as ``X[i]``), and a
+    sample of an array is a sample, not a CSV line; no option name is left half-translated."""
+    from dsmp.compile import synthetic_demonstrations
+
+    demos = synthetic_demonstrations(4, 60)
+    nan = [d.copy() for d in demos]
+    nan[2][5, 0] = np.nan
+    mixed = [d.copy() for d in demos]
+    mixed[3][:, :3] *= 1000
+    far = [d.copy() for d in demos]
+    for d in far:
+        d[7:, :3] *= 1000
+    messages = []
+    for X in (nan, mixed, far):
+        with pytest.raises(ValueError) as caught:
+            dsmp.MotionLearner(components=2, stability="global").fit(X, dt=0.01)
+        messages.append(str(caught.value))
+    assert "demonstration 2 " in messages[0]
+    assert messages[1].startswith("X: demo '3' reaches"), messages[1]
+    assert messages[2].startswith("X: demo '0', sample 7:"), messages[2]
+    for message in messages:
+        assert "line" not in message and "=applies" not in message and "--" not in message
+
+
 # What TOML cannot write: numpy scalars, complex numbers, generators, None, objects.
 PYTHON_CASES: dict[str, tuple[Any, str]] = {
     "fit-X-generator": (lambda: dsmp.MotionLearner(components=2).fit(

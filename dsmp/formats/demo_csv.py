@@ -56,6 +56,8 @@ TIME_UNITS = {"s": 1.0, "ms": 0.001}
 SCHEMA_HINT = "see schemas/demo-csv.schema.json"
 MIN_SAMPLES = 5
 
+ARRAYS = "arrays"  # the source of demonstrations given as arrays (dsmp.MotionLearner)
+
 
 @dataclass
 class RawDemonstration:
