@@ -204,6 +204,7 @@ class Controller:
                                   "drives an arm (for the end effector alone use Policy.twist)")
         self.kinematics, self.dt, self.motor_lag = kin, dt, motor_lag
         self._pairs = continuous_pairs(kin)  # checked in every call: found once
+        self._bands = _plausible_bands(kin)
         self._ik = make_ik(ik, kin.joints, dt, qp_solver)
         self.last_ok = True
         self._fast = None
@@ -232,10 +233,16 @@ class Controller:
         """``q``: ``nq`` finite values within :data:`MAX_STATE`, each continuous joint's
         ``(cos, sin)`` of unit norm (normalised within 1 %)."""
         q = check_vector(q, name, self.nq)
-        largest = max(map(abs, q.tolist()), default=0.0)  # a few floats: Python's math
+        values = q.tolist()  # a few floats: Python's math
+        largest = max(map(abs, values), default=0.0)
         if largest > MAX_STATE:
             raise InvalidArgument(f"{name}: holds {largest:g}, beyond +-{MAX_STATE:g} "
                                   "(not a joint configuration)")
+        for i, low, high, joint, unit in self._bands:
+            if not low <= values[i] <= high:
+                raise InvalidArgument(
+                    f"{name}: joint {joint!r} at {values[i]:.4g} {unit} is more than its whole "
+                    f"range outside its limits (not this arm's configuration, or in degrees?)")
         if not self._pairs:
             return q
         from dsmp.sim.reproduce import unit_pairs
@@ -279,6 +286,20 @@ class Controller:
 
 
 _PERIOD = Interval(1e-5, 1.0, unit="s")  # the control period, as reproduce's --dt
+
+
+def _plausible_bands(kin: Any) -> list[tuple[int, float, float, str, str]]:
+    """Per bounded joint ``(q index, lower - span, upper + span, name, unit)`` with ``span =
+    upper - lower``: a measured configuration may stray past a limit, not by a whole range."""
+    names = {kin.joint_velocity_index(j): n for j, n in enumerate(kin.joint_names)}
+    bands = []
+    for v in range(kin.nv):
+        iq = int(kin._q_index[v])
+        if kin.joints.bounded[v] and iq >= 0:
+            low, high = float(kin.joints.lower[v]), float(kin.joints.upper[v])
+            span = high - low
+            bands.append((iq, low - span, high + span, names.get(v, f"v{v}"), kin.units[v]))
+    return bands
 
 
 def _target_velocities(linear: Array | None, angular: Array | None) -> tuple[Array, Array]:
