@@ -99,9 +99,10 @@ def compile_kernels(robot: str = "katana", parallel: bool = True) -> float:
     """Run every compiled kernel once; return the seconds it took (small when cached).
 
     The controller's kernels (the largest) compile in a second process while this one
-    compiles the fit's, then the QP's, when there is more than one core: numba caches each on
+    compiles the QP's, then the fit's, when there is more than one core: numba caches each on
     disk, so both processes fill the same cache, and the controller's step, which reaches the
-    QP last, loads it from there (about half the wall time on two cores).
+    QP after its DS queries (about 35 s in), loads it from there (about half the wall time on
+    two cores).
 
     LLVM's loop vectorizer is off while they compile (about 10 % of the time): without
     fastmath it may not reorder a floating-point sum, so the code computes the same bits (a
@@ -127,8 +128,8 @@ def _compile_all(robot: str, parallel: bool) -> float:
         context = multiprocessing.get_context("fork")
         with ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
             control = pool.submit(_control_part, robot)
+            _qp_part(robot)  # first: cached before the controller's step reaches it
             _fit_part()
-            _qp_part(robot)
             control.result()
     else:
         _qp_part(robot)
