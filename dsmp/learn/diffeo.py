@@ -258,13 +258,13 @@ def fit_diffeomorphism(path: Array, attractor: Array, max_kernels: int = MAX_KER
     condition]``; every point then moves by ``psi_j``.  Stops after ``max_kernels``, when
     every point is within ``tol`` of the path's extent, or when no width keeps the bound.
 
-    The bound is checked by a singular value decomposition only where it may fail: a kernel
-    changes ``J_i`` by the rank-one ``E_i = -2 rho^2 k_i v g_i^T``, whose norm is ``|E_i|_2 =
-    2 rho^2 k_i |v| |g_i|``, and by Weyl's inequality every singular value moves by at most
-    that; each guard point keeps a lower bound of its smallest singular value and an upper
-    bound of its largest (exact where it was last decomposed), so a point whose bounds stay
-    within the range after the move needs no decomposition (most points: the kernels are
-    local)."""
+    The bound is checked only where it may fail: a kernel changes ``J_i`` by the rank-one
+    ``E_i = -2 rho^2 k_i v g_i^T``, whose norm is ``|E_i|_2 = 2 rho^2 k_i |v| |g_i|``, and by
+    Weyl's inequality every singular value moves by at most that; each guard point keeps a
+    lower bound of its smallest singular value and an upper bound of its largest (exact where
+    it was last computed, as the square roots of the eigenvalues of ``J_i^T J_i``), so a
+    point whose bounds stay within the range after the move needs no computation (most
+    points: the kernels are local)."""
     attractor = np.asarray(attractor, float)
     points = np.array(path, float)
     target = straight_line(points, attractor)
@@ -300,11 +300,14 @@ def fit_diffeomorphism(path: Array, attractor: Array, max_kernels: int = MAX_KER
             low, high = sv_low - move, sv_high + move
             doubt = np.flatnonzero((low < lo) | (high > hi))
             if len(doubt):
-                sv = np.linalg.svd(jac[doubt] - (2.0 * r2 * kw[doubt])[:, None, None]
-                                   * v[None, :, None] * g[doubt, None, :], compute_uv=False)
-                if sv.min() < lo or sv.max() > hi:
+                new = (jac[doubt] - (2.0 * r2 * kw[doubt])[:, None, None] * v[None, :, None]
+                       * g[doubt, None, :])
+                # the singular values squared: the eigenvalues of J^T J (ascending)
+                sq = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", new, new))
+                if sq[:, 0].min() < lo * lo or sq[:, -1].max() > hi * hi:
                     continue
-                low[doubt], high[doubt] = sv.min(axis=1), sv.max(axis=1)
+                low[doubt] = np.sqrt(np.maximum(sq[:, 0], 0.0))
+                high[doubt] = np.sqrt(sq[:, -1])
             chosen = int(best)
             break
         if chosen is None:
