@@ -71,3 +71,37 @@ def test_too_many_components_is_a_user_error() -> None:
         fit_gmm(data, 5)
     with pytest.raises(DsmpError, match="too few"):
         fit_gmm_bic(data[:5], range(1, 4))
+
+
+def test_lloyd_gives_scikit_learns_k_means_labels() -> None:
+    """The mesh initialisation's own Lloyd iterations (no scikit-learn import in a fit) label
+    every sample as ``KMeans(init=seeds, n_init=1)`` does, on clustered, elongated and
+    trajectory-like data; a cluster that empties is left to scikit-learn (``None``)."""
+    from sklearn.cluster import KMeans
+
+    from dsmp.learn.gmm import _mesh_centres, lloyd_labels
+
+    rng = np.random.default_rng(3)
+    s = np.linspace(0.0, 1.0, 600)
+    cases = [rng.normal(size=(500, 4)) + np.repeat(rng.normal(0, 4, (5, 4)), 100, axis=0),
+             rng.normal(size=(400, 6)) * np.array([10.0, 1, 1, 0.1, 0.1, 0.01]),
+             np.stack([np.cos(3 * s), np.sin(5 * s), s, -3 * np.sin(3 * s), 5 * np.cos(5 * s),
+                       np.ones_like(s)], axis=1) + 0.01 * rng.normal(size=(600, 6))]
+    for z in cases:
+        phase = np.linspace(0.0, 1.0, len(z))
+        for k in (2, 3, 5, 8):
+            seeds = _mesh_centres(z, phase, k)
+            ours = lloyd_labels(z, seeds)
+            theirs = KMeans(n_clusters=k, init=seeds, n_init=1).fit_predict(z)
+            assert ours is not None
+            np.testing.assert_array_equal(ours, theirs)
+    # two seeds at one point: the second cluster is empty from the start
+    z = cases[0]
+    assert lloyd_labels(z, np.vstack([z[:1], z[:1], z[100:101]])) is None
+    # a fit whose mesh seeds coincide (a held pose, then an empty phase slice) falls back
+    held = np.vstack([np.full((250, 4), 0.5), rng.normal(size=(250, 4)) + 5.0])
+    phase = np.r_[np.zeros(250), np.ones(250)]
+    assert lloyd_labels((held - held.mean(0)) / held.std(0), _mesh_centres(
+        (held - held.mean(0)) / held.std(0), phase, 3)) is None
+    fit = fit_gmm(held, 3, init="mesh", phase=phase)
+    assert np.all(np.isfinite(fit.gmm.means))

@@ -51,6 +51,7 @@ from dsmp.learn.coupling import (
 )
 from dsmp.learn.diffeo import fit_diffeomorphism, mean_path, speed_profile, speed_scale
 from dsmp.learn.gmm import (
+    KMEANS_FEWER_CLUSTERS,
     FitResult,
     GaussianMixture,
     fit_gmm_unlimited,
@@ -481,15 +482,17 @@ def _outcome(future: Future[Any]) -> _Outcome:
 
 
 @contextmanager
-def _fit_context(jobs: int) -> Iterator[_Workers]:
+def _fit_context(jobs: int, init: str) -> Iterator[_Workers]:
     """BLAS and OpenMP at one thread and k-means' convergence warnings silenced, set once
-    around all the fits (neither is safe to change from worker threads), and the workers."""
-    from sklearn.cluster import KMeans  # noqa: F401  (its OpenMP runtime, before the limits)
-    from sklearn.exceptions import ConvergenceWarning
+    around all the fits (neither is safe to change from worker threads), and the workers.
+    scikit-learn (its k-means, a second to import) is loaded only for ``kmeans++``: the mesh
+    initialisation runs its own Lloyd iterations (:func:`dsmp.learn.gmm.lloyd_labels`)."""
+    if init != "mesh":
+        from sklearn.cluster import KMeans  # noqa: F401  (its OpenMP runtime, before the limits)
 
     controller = ThreadpoolController()
     with controller.limit(limits=1), warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
+        warnings.filterwarnings("ignore", message=KMEANS_FEWER_CLUSTERS)
         with _Workers(jobs, controller) as workers:
             yield workers
 
@@ -916,7 +919,7 @@ def fit_policy(dataset: Dataset, options: FitOptions, jobs: int = 1) -> Policy:
     if (options.orientation_coupling == "position" and "position" in parts
             and "orientation" in parts and dataset.position_dim == 3):
         parts["coupling"] = _coupling_part(dataset, durations, options)
-    with _fit_context(jobs) as workers:
+    with _fit_context(jobs, options.init) as workers:
         models = dict(zip(parts, _fit_parts(list(parts.values()), workers), strict=True))
         position = models["position"].get() if "position" in models else None
         orientation = models["orientation"].get() if "orientation" in models else None

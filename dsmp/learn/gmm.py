@@ -13,7 +13,8 @@ Initialisations (``init``):
 
 * ``mesh`` (the paper): k-means seeded from a uniform mesh over the demonstrations' phase —
   centre ``k`` is the mean of the samples whose normalised time lies in ``[k/K, (k+1)/K)`` —
-  then Lloyd iterations, then EM.  Deterministic.
+  then Lloyd iterations (:func:`lloyd_labels`, scikit-learn's, without importing it), then
+  EM.  Deterministic.
 * ``kmeans++``: k-means++ seeding (``seed``), then Lloyd, then EM.
 
 EM (:func:`em_full`, compiled; it releases the GIL) starts from the k-means clusters'
@@ -156,6 +157,45 @@ def _mesh_centres(z: Array, phase: Array, k: int) -> Array:
     return centres
 
 
+# scikit-learn's k-means warning when the data hold fewer distinct points than clusters
+KMEANS_FEWER_CLUSTERS = "Number of distinct clusters"
+LLOYD_MAX_ITER = 300  # scikit-learn's KMeans defaults
+LLOYD_TOL = 1e-4
+
+
+def lloyd_labels(z: Array, centres: Array, max_iter: int = LLOYD_MAX_ITER,
+                 tol: float = LLOYD_TOL) -> Array | None:
+    """k-means (Lloyd) from ``centres``, as scikit-learn's ``KMeans(init=centres, n_init=1)``
+    runs it, without importing scikit-learn (a second of every ``dsmp fit``): each sample to
+    its nearest centre (``argmin_k |c_k|^2 - 2 z . c_k``, on data centred at their mean), each
+    centre to its samples' mean, until the labels repeat or the centres move by at most ``tol``
+    times the mean variance (squared shifts summed), then the labels of the last centres.
+    ``None`` when a cluster empties: scikit-learn's relocation of it is not reproduced here."""
+    x = z - z.mean(axis=0)
+    c = np.array(centres, float) - z.mean(axis=0)
+    limit = float(np.mean(np.var(z, axis=0))) * tol
+    k = len(c)
+    previous = None
+    labels = np.zeros(len(x), dtype=np.int64)
+    for _ in range(max_iter):
+        labels = np.argmin(np.einsum("kd,kd->k", c, c)[None, :] - 2.0 * (x @ c.T), axis=1)
+        counts = np.bincount(labels, minlength=k)
+        if np.any(counts == 0):
+            return None
+        new = np.zeros_like(c)
+        np.add.at(new, labels, x)
+        new /= counts[:, None]
+        shift = float(np.sum((new - c) ** 2))
+        c = new
+        if previous is not None and np.array_equal(labels, previous):
+            return labels  # strict convergence: the labels are the last centres' already
+        if shift <= limit:
+            break
+        previous = labels
+    labels = np.argmin(np.einsum("kd,kd->k", c, c)[None, :] - 2.0 * (x @ c.T), axis=1)
+    return labels if np.all(np.bincount(labels, minlength=k) > 0) else None
+
+
 def fit_gmm(*args: object, **kwargs: object) -> FitResult:
     """Fit a mixture (see :func:`fit_gmm_unlimited`), single-threaded, k-means' convergence
     warnings (fewer distinct clusters than asked) silenced.
@@ -163,11 +203,11 @@ def fit_gmm(*args: object, **kwargs: object) -> FitResult:
     The data of a DS are small (thousands of samples): one thread is as fast as several, and
     OpenMP worker threads spinning against other processes on a busy machine can be 10x slower.
     """
-    from sklearn.cluster import KMeans  # noqa: F401  (its OpenMP runtime, before the limits)
-    from sklearn.exceptions import ConvergenceWarning
+    if kwargs.get("init", "mesh") != "mesh":
+        from sklearn.cluster import KMeans  # noqa: F401  (its OpenMP runtime, before the limits)
 
     with threadpool_limits(limits=1), warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
+        warnings.filterwarnings("ignore", message=KMEANS_FEWER_CLUSTERS)
         return fit_gmm_unlimited(*args, **kwargs)  # type: ignore[arg-type]
 
 
@@ -367,8 +407,6 @@ def fit_gmm_unlimited(
         )
     if not np.all(np.isfinite(data)):
         raise DsmpError("training data hold NaN or infinite values")
-    from sklearn.cluster import KMeans  # scikit-learn takes 0.7 s to import: only to fit
-
     centre = data.mean(axis=0)
     scale = data.std(axis=0)
     # a (nearly) constant dimension — e.g. a fixed rotation axis — would get no regularisation
@@ -377,14 +415,20 @@ def fit_gmm_unlimited(
     scale = np.maximum(scale, floor) if floor > 0 else np.ones_like(scale)
     z = np.ascontiguousarray((data - centre) / scale)
 
+    labels, km = None, None
     if init == "mesh":
         if phase is None:
             phase = np.linspace(0.0, 1.0, n)
         seeds = _mesh_centres(z, np.asarray(phase, float), n_components)
-        km = KMeans(n_clusters=n_components, init=seeds, n_init=1, random_state=seed)
-    else:
-        km = KMeans(n_clusters=n_components, init="k-means++", n_init=4, random_state=seed)
-    labels = km.fit_predict(z)
+        labels = lloyd_labels(z, seeds)
+    if labels is None:  # k-means++, or a mesh cluster emptied: scikit-learn's k-means
+        from sklearn.cluster import KMeans  # a second to import: only when needed
+
+        km = (KMeans(n_clusters=n_components, init=seeds, n_init=1, random_state=seed)
+              if init == "mesh" else
+              KMeans(n_clusters=n_components, init="k-means++", n_init=4, random_state=seed))
+        with threadpool_limits(limits=1, user_api="openmp"):  # its runtime, loaded just now
+            labels = km.fit_predict(z)
     weights = np.empty(n_components)
     covs_init = np.empty((n_components, dim, dim))
     global_cov = np.cov(z.T) + reg_covar * np.eye(dim)
@@ -395,7 +439,8 @@ def fit_gmm_unlimited(
             else global_cov
     weights /= weights.sum()
     means_init = np.stack(
-        [z[labels == k].mean(axis=0) if (labels == k).any() else km.cluster_centers_[k]
+        [z[labels == k].mean(axis=0) if (labels == k).any() or km is None
+         else km.cluster_centers_[k]
          for k in range(n_components)]
     )
     em_weights, em_means, em_covs, n_iter, converged, ok = em_full(
