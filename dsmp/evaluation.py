@@ -134,6 +134,9 @@ PLANAR_EXTENT = 1e-9  # m: demonstrations with a z extent up to this are planar
 INSTANT_EVENTS = ("push", "joint_push", "target_shift")
 WORLD_JUMPS = ("push", "joint_push")  # events that move the end effector in the world
 RELATIVE_JUMPS = ("push", "joint_push", "target_shift")  # ... or relative to the target
+# events that constrain the motion without disturbing it (an obstacle stays to the end): no
+# recovery time, not counted among the unrecovered
+CONSTRAINTS = ("obstacle",)
 
 # (column, path in a rollout entry, worst direction, unit): every numeric scalar of a rollout
 # entry; drives aggregate() and format_csv().  "max": larger is worse (errors, times, counts,
@@ -366,11 +369,34 @@ def event_size(event: dict[str, Any]) -> dict[str, float]:
     return {}
 
 
-def _event_end(event: dict[str, Any]) -> float:
+def _event_end(event: dict[str, Any], spans: dict[tuple[float, str], float] | None = None
+               ) -> float:
+    """When an event ends: an instantaneous one where it was applied, unless the simulated
+    arm took time to make it (``spans``: a MuJoCo push carried out over ``duration_s``, an
+    impulse over ``pulse_s``, by ``(applied_at, type)``); an interval event after its
+    duration."""
     applied = float(event.get("applied_at", event.get("time", 0.0)))
     if event.get("type") in INSTANT_EVENTS:
-        return applied
+        return applied + (spans or {}).get((applied, str(event.get("type"))), 0.0)
     return applied + float(event.get("duration", 0.0) or 0.0)
+
+
+def _realised_spans(attrs: dict[str, Any]) -> dict[tuple[float, str], float]:
+    """How long the simulated arm took to make each push (``simulator_settings``'s
+    ``perturbations``, as the MuJoCo loop records them): ``{(applied_at, type): s}``."""
+    settings = attrs.get("simulator_settings")
+    spans: dict[tuple[float, str], float] = {}
+    if not isinstance(settings, dict):
+        return spans
+    for record in settings.get("perturbations") or []:
+        if not isinstance(record, dict):
+            continue
+        span = record.get("duration_s", record.get("pulse_s"))
+        applied = record.get("applied_at")
+        if (isinstance(span, int | float) and math.isfinite(span) and span > 0
+                and isinstance(applied, int | float) and math.isfinite(applied)):
+            spans[(float(applied), str(record.get("type", "")))] = float(span)
+    return spans
 
 
 def _jump_mask(time: np.ndarray, events: Sequence[dict[str, Any]],
@@ -620,13 +646,19 @@ def rollout_metrics(arrays: dict[str, np.ndarray], attrs: dict[str, Any],
     e_r_all = np.linalg.norm(np.asarray(arrays["rel_rotvec"], dtype=float), axis=1)
     e_r = None if position_only else e_r_all
     events = list(attrs.get("events") or [])
-    last_end = max((_event_end(e) for e in events), default=0.0)
+    spans = _realised_spans(attrs)
+    last_end = max((_event_end(e, spans) for e in events), default=0.0)
 
     entries = []
     for i, e in enumerate(events):
         applied = float(e.get("applied_at", e.get("time", 0.0)))
-        end = _event_end(e)
-        rec = recovery_time(time, e_p, e_r, applied, end, pos_tol, ori_tol)
+        end = _event_end(e, spans)
+        if e.get("type") in CONSTRAINTS:  # not a disturbance: nothing to recover from
+            rec = dict.fromkeys(("recovery_time_s", "recovered_at_s",
+                                 "reference_position_error_m", "reference_orientation_error_rad",
+                                 "peak_position_error_m", "peak_orientation_error_rad"))
+        else:
+            rec = recovery_time(time, e_p, e_r, applied, end, pos_tol, ori_tol)
         entry: dict[str, Any] = {
             "index": i, "type": str(e.get("type", "")), "time_s": float(e.get("time", applied)),
             "applied_at_s": applied, "end_s": end, "size": event_size(e),
@@ -640,6 +672,7 @@ def rollout_metrics(arrays: dict[str, np.ndarray], attrs: dict[str, Any],
             entry["joint"] = e["joint"]
         entries.append(entry)
     recovered = [x["recovery_time_s"] for x in entries if x["recovery_time_s"] is not None]
+    disturbances = sum(1 for x in entries if x["type"] not in CONSTRAINTS)
 
     final_p, final_r = float(e_p[-1]), float(e_r_all[-1])
     success = math.isfinite(final_p) and final_p <= pos_tol
@@ -667,7 +700,7 @@ def rollout_metrics(arrays: dict[str, np.ndarray], attrs: dict[str, Any],
         "joint_limits": _joint_block(arrays, joints, joints_note),
         "events": entries,
         "worst_recovery_time_s": max(recovered) if recovered else None,
-        "unrecovered_events": len(entries) - len(recovered),
+        "unrecovered_events": disturbances - len(recovered),
         "qp": _qp_block(arrays),
         "dataset": None,
     }

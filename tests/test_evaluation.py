@@ -67,6 +67,31 @@ def synthetic(time: np.ndarray, e_p: np.ndarray, e_r: np.ndarray | None = None,
 # hand-computed values
 # --------------------------------------------------------------------------------------------
 
+def test_a_simulated_push_ends_when_the_arm_made_it_and_an_obstacle_is_no_disturbance(
+) -> None:
+    """On the simulated arm a displacement push is carried out over ``duration_s`` (recorded
+    in ``simulator_settings``): its window, peak and recovery run from there, as for the
+    kinematic loop's instant push from its step; an obstacle constrains the motion from its
+    time to the end, so it has no recovery and is not an unrecovered event."""
+    dt, t0, tau = 1e-3, 1.0, 0.2
+    time, e = step_response(dt, t0, tau)
+    push = {"type": "push", "time": t0, "applied_at": t0, "displacement": [0.029, 0.0, 0.0],
+            "rotation": [0.0, 0.0, 0.0]}
+    box = {"type": "obstacle", "time": 0.0, "applied_at": 0.0, "position": [0.3, 0.0, 0.2],
+           "size": [0.1, 0.1, 0.1]}
+    arrays, attrs = synthetic(time, e, events=[box, push])
+    attrs["simulator_settings"] = {"perturbations": [
+        {"applied_at": t0, "type": "push", "time": t0, "given_as": "displacement",
+         "duration_s": 0.1}]}
+    m = rollout_metrics(arrays, attrs)
+    obstacle, pushed = m["events"]
+    assert pushed["end_s"] == pytest.approx(t0 + 0.1)
+    assert pushed["recovery_time_s"] == pytest.approx(tau * math.log(15) - 0.1, abs=dt)
+    assert obstacle["recovery_time_s"] is None and obstacle["reference_position_error_m"] is None
+    assert m["unrecovered_events"] == 0
+    assert m["worst_recovery_time_s"] == pushed["recovery_time_s"]
+
+
 def test_path_length_of_a_polyline() -> None:
     points = np.array([[0, 0, 0], [3, 0, 0], [3, 4, 0], [3, 4, 12]], float)
     assert path_length(points) == pytest.approx(19.0)
