@@ -105,14 +105,28 @@ def _style() -> Iterator[None]:
         yield
 
 
-def _plain_log_ticks(axis: Any) -> None:
+def _plain_log_ticks(axis: Any, label_2_and_5: bool = False) -> None:
     """Log-axis tick labels as plain numbers (``0.01``, ``10``): matplotlib's default ones
     are mathtext, which the figures do not parse (``text.parse_math`` off, so names holding
-    ``$`` are drawn as they are)."""
+    ``$`` are drawn as they are); ``label_2_and_5`` also labels the minor ticks at 2 and 5
+    times a power of ten (for an axis spanning a decade or two)."""
     from matplotlib.ticker import FuncFormatter, NullFormatter
 
+    def minor(value: float, _pos: int) -> str:
+        mantissa = value / 10.0 ** math.floor(math.log10(value) + 1e-9)
+        return f"{value:g}" if any(abs(mantissa - m) < 1e-6 for m in (2.0, 5.0)) else ""
+
     axis.set_major_formatter(FuncFormatter(lambda value, _pos: f"{value:g}"))
-    axis.set_minor_formatter(NullFormatter())
+    axis.set_minor_formatter(FuncFormatter(minor) if label_2_and_5 else NullFormatter())
+
+
+def _log_span(values: Sequence[float], tolerance: float) -> tuple[float, float]:
+    """Log-axis limits holding ``values`` and at least a third to three times ``tolerance``
+    (so that the axis shows where each value is against it, with ticks to read it by)."""
+    finite = [v for v in values if math.isfinite(v) and v > 0]
+    low = min([*finite, tolerance / 3.0])
+    high = max([*finite, tolerance * 3.0])
+    return low / 1.3, high * 1.3
 
 
 def rollout_label(index: int, attrs: Mapping[str, Any]) -> tuple[str, bool]:
@@ -741,8 +755,10 @@ def plot_sweep_summary(rollouts: Sequence[tuple[str, Mapping[str, Any]]],
         ax.axhline(tol_r, color="k", ls=":", lw=0.9, label=f"tolerance {tol_r:g} deg")
         ax.set_xscale("log")
         ax.set_yscale("log")
-        _plain_log_ticks(ax.xaxis)
-        _plain_log_ticks(ax.yaxis)
+        ax.set_xlim(*_log_span([max(1000.0 * r[2], floor) for r in rows], tol_p))
+        ax.set_ylim(*_log_span([max(r[3], floor) for r in rows], tol_r))
+        for axis, (low, high) in ((ax.xaxis, ax.get_xlim()), (ax.yaxis, ax.get_ylim())):
+            _plain_log_ticks(axis, label_2_and_5=high / low < 300.0)
         ax.set_xlabel("final position error (mm)")
         ax.set_ylabel("final orientation error (deg)")
         ax.grid(True, which="major", color="0.9", lw=0.6)

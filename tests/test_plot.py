@@ -283,3 +283,23 @@ def test_log_axes_label_their_ticks_as_plain_numbers() -> None:
         labels = [t.get_text() for t in ax.get_xticklabels() + ax.get_yticklabels()]
     assert "0.01" in labels and "100" in labels
     assert not any("$" in text for text in labels), labels
+
+
+def test_a_sweep_summary_axis_has_ticks_to_read_its_points_by() -> None:
+    """Final errors within a decade (1.3-2 mm against a 2 mm tolerance) still get labelled
+    ticks: the axis spans a third to three times the tolerance, and its 2s and 5s are labelled."""
+    import matplotlib.pyplot as plt
+
+    from dsmp.plot import _log_span, _plain_log_ticks
+
+    low, high = _log_span([1.28, 2.0], 2.0)
+    assert low <= 2.0 / 3.0 and high >= 6.0
+    fig, ax = plt.subplots()
+    ax.set_xscale("log")
+    ax.set_xlim(low, high)
+    _plain_log_ticks(ax.xaxis, label_2_and_5=True)
+    fig.canvas.draw()
+    shown = [t.get_text() for t in ax.xaxis.get_majorticklabels() + ax.xaxis.get_minorticklabels()
+             if t.get_text() and low <= t.get_position()[0] <= high]
+    plt.close(fig)
+    assert {"1", "2", "5"} <= set(shown), shown
