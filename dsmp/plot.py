@@ -635,7 +635,9 @@ def plot_timeline(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
     else the reproduction loop's defaults) are dashed lines, the convergence time (if any) a
     green line.  Each applied event is a labelled vertical line (instant events) or a shaded
     span (events with a duration) on both axes; the marks are returned with the path.
-    ``log`` puts the errors on a log scale (values floored at 1e-3).
+    ``log`` puts the errors on a log scale (values floored at 1e-3).  A position-only
+    rollout (``attrs["position_only"]``: its orientation never controlled) has the position
+    panel alone.
     """
     t = np.asarray(arrays["time"], float)
     pos_mm = 1000.0 * np.linalg.norm(np.asarray(arrays["rel_position"], float), axis=1)
@@ -650,9 +652,15 @@ def plot_timeline(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
     floor = 1e-3
     with _style():
         fig = new_figure()
-        ax_p, ax_r = fig.subplots(2, 1, sharex=True)
-        series = ((ax_p, pos_mm, 1000.0 * tol_p, "position error (mm)", "C0"),
-                  (ax_r, ori_deg, math.degrees(tol_r), "orientation error (deg)", "C1"))
+        position_only = bool(attrs.get("position_only", False))
+        if position_only:
+            ax_p = ax_r = fig.subplots(1, 1)
+            series: tuple[tuple[Any, ...], ...] = (
+                (ax_p, pos_mm, 1000.0 * tol_p, "position error (mm)", "C0"),)
+        else:
+            ax_p, ax_r = fig.subplots(2, 1, sharex=True)
+            series = ((ax_p, pos_mm, 1000.0 * tol_p, "position error (mm)", "C0"),
+                      (ax_r, ori_deg, math.degrees(tol_r), "orientation error (deg)", "C1"))
         for ax, values, tol, label, colour in series:
             ax.plot(t, np.maximum(values, floor) if log else values, color=colour, lw=1.3,
                     label=label.split(" (")[0])
@@ -668,7 +676,7 @@ def plot_timeline(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
             ax.grid(True, which="major", color="0.9", lw=0.6)
         for n, mark in enumerate(marks):
             colour = f"C{(n + 2) % 10}"
-            for ax in (ax_p, ax_r):
+            for ax in dict.fromkeys((ax_p, ax_r)):
                 if mark.end is not None:
                     ax.axvspan(mark.start, mark.end, color=colour, alpha=0.15, lw=0)
                 ax.axvline(mark.start, color=colour, lw=1.0,
@@ -677,8 +685,8 @@ def plot_timeline(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
                       va="top", ha="left",
                       fontsize=7, color=colour, clip_on=True,
                       transform=blended_transform_factory(ax_p.transData, ax_p.transAxes))
-        ax_p.legend(loc="upper right")
-        ax_r.legend(loc="upper right")
+        for ax in dict.fromkeys((ax_p, ax_r)):
+            ax.legend(loc="upper right")
         ax_r.set_xlabel("time (s)")
         if len(t):  # a little room after the end, where a converged line often falls
             span = max(float(t[-1]) - float(t[0]), 1e-9)

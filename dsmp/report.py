@@ -86,10 +86,13 @@ def metrics_table(report: dict[str, Any]) -> str:
             *extra, *imitation,
         ])
     agg = report.get("aggregate", {})
+    tolerances = report.get("tolerances", {})
+    # position-only rollouts never controlled their orientation: no orientation tolerance
+    oriented = any(not r.get("position_only") for r in report.get("rollouts", []))
     summary = (f"<p>{_cell(agg.get('successes', 0))} of {_cell(agg.get('count', 0))} "
-               f"rollouts within "
-               f"{_cell(report.get('tolerances', {}).get('position_m'), 1e3)} mm and "
-               f"{_cell(report.get('tolerances', {}).get('orientation_deg'))} deg.</p>")
+               f"rollouts within {_cell(tolerances.get('position_m'), 1e3)} mm"
+               + (f" and {_cell(tolerances.get('orientation_deg'))} deg" if oriented else "")
+               + ".</p>")
     heads = ["rollout", "robot", "scenario", "success", "final mm", "final deg",
              "converged (s)", "worst recovery (s)", "min limit margin (rad)",
              "limit violations", "QP p99 (us)"]
@@ -234,8 +237,8 @@ def section(folder: Path, page_path: Path | None = None) -> str:
 
 # The figures dsmp plot writes, in pipeline order, with what each shows.
 CAPTIONS = {
-    "paths.png": "The demonstrations (and rollouts) in 3-D, with orientation triads "
-                 "(paper Fig. 3, 7).",
+    "paths.png": "The demonstrations (and rollouts) where they go: in 3-D with orientation "
+                 "triads, or in the plane of a planar task (paper Fig. 3, 7).",
     "phase_position.png": "Position DS: each variable against its velocity, the GMM's "
                           "components and the GMR read-out over the demonstrations "
                           "(Fig. 4-6).",

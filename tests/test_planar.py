@@ -102,3 +102,28 @@ def test_motion_learner_takes_planar_arrays() -> None:
     assert v.shape == (2, 2) and v[0, 0] < 0  # towards the target at the origin
     with pytest.raises(ValueError, match="planar"):
         learner.predict(np.zeros((1, 3)))
+
+
+def test_a_position_only_rollout_is_shown_without_an_orientation(planar_model, capsys,
+                                                                  monkeypatch) -> None:
+    """Its orientation was never controlled: the timeline has the position panel alone and
+    the report states the position tolerance alone."""
+    from dsmp import plot
+
+    out = planar_model / "alone.h5"
+    assert run_captured(["reproduce", planar_model / "m.h5", "--robot", "none", "-o", out],
+                        capsys)[0] == 0
+    arrays, attrs = read_rollout(out)
+    assert attrs["position_only"] is True
+    figures = []
+    real = plot.save_figure
+    monkeypatch.setattr(plot, "save_figure",
+                        lambda fig, path: (figures.append(fig), real(fig, path))[1])
+    plot.plot_timeline(arrays, attrs, planar_model / "alone_timeline.png")
+    assert [ax.get_ylabel() for ax in figures[0].axes] == ["position error (mm)"]
+    folder = planar_model / "alone"
+    folder.mkdir()
+    assert run_captured(["evaluate", out, "-o", folder / "metrics.json"], capsys)[0] == 0
+    assert run_captured(["report", folder, "-o", planar_model / "alone.html"], capsys)[0] == 0
+    text = (planar_model / "alone.html").read_text()
+    assert "rollouts within 2 mm." in text and " deg." not in text.split("rollouts within")[1][:30]
