@@ -351,6 +351,9 @@ def event_size(event: dict[str, Any]) -> dict[str, float]:
         if "impulse_Ns" in event or "angular_impulse_Nms" in event:  # an impulse push
             size["impulse_Ns"] = _norm(event.get("impulse_Ns"))
             size["angular_impulse_Nms"] = _norm(event.get("angular_impulse_Nms"))
+        if "realised_displacement" in event:  # what the arm made of it (a stop may cut it)
+            size["realised_displacement_m"] = _norm(event.get("realised_displacement"))
+            size["realised_rotation_deg"] = math.degrees(_norm(event.get("realised_rotation")))
         return size
     if kind == "joint_push":  # in its joint's unit (recorded since this release; rad before)
         unit = "m" if event.get("unit") == "m" else "rad"

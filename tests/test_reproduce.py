@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -94,6 +96,12 @@ def test_reproduce_cli_records_a_scenario(sample_files, tmp_path: Path) -> None:
     assert attrs["summary"]["converged"], attrs["summary"]
     assert arrays["q"].shape[0] == arrays["time"].shape[0] == attrs["summary"]["steps"]
     assert np.all(np.isfinite(arrays["v"]))
+    # each push records what the hand underwent: on the ideal end effector, what was asked
+    for e in attrs["events"]:
+        if e["type"] == "push":
+            np.testing.assert_allclose(e["realised_displacement"], e["displacement"],
+                                       atol=1e-12)
+            np.testing.assert_allclose(e["realised_rotation"], e["rotation"], atol=1e-9)
     # deterministic: the same inputs give the same arrays (solver timings aside)
     again = tmp_path / "again.h5"
     assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "none",
@@ -281,3 +289,18 @@ def test_overlapping_interval_events_add_up(katana_policy) -> None:
     rollout = run(katana_policy, kin, q0, tp, tq, options, scenario)
     moved = rollout.arrays()["target_position"][-1] - tp
     np.testing.assert_allclose(moved, [0.05 * 0.2, 0.05 * 0.2, 0.0], atol=0.05 * 0.011)
+
+
+def test_a_push_the_arm_cannot_make_is_reported_as_made(sample_files, tmp_path: Path) -> None:
+    """A 34 deg turn of the 5-DOF KATANA's hand about an axis it cannot turn about alone: the
+    IK moves the hand as near as it can; evaluate reports the push asked and the push made."""
+    scenario = tmp_path / "turn.toml"
+    scenario.write_text('[[event]]\ntype = "push"\ntime = 1.8\nrotation = [0.0, 0.6, 0.0]\n')
+    out, metrics = tmp_path / "turn.h5", tmp_path / "turn.json"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "katana",
+                    "--scenario", scenario, "--duration", "2.5", "-o", out]) == 0
+    assert run_cli(["evaluate", out, "-o", metrics]) == 0
+    size = json.loads(metrics.read_text())["rollouts"][0]["events"][0]["size"]
+    assert size["rotation_deg"] == pytest.approx(math.degrees(0.6))
+    assert 1.0 < size["realised_rotation_deg"] < size["rotation_deg"] - 5.0, size
+    assert size["realised_displacement_m"] > 0.005, size  # and moved the hand to do it

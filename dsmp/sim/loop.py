@@ -398,11 +398,16 @@ def _scenario_inputs(loop: _Loop, state: _State, t: float, out: Rollout) -> _Inp
             continue
         loop.fired.add(id(event))
         inputs.fired_now = True
+        before = loop.kin.pose_and_jacobian(state.q)[:2] if type(event).__name__ == "Push" \
+            else None
         state.q, state.tp, state.tq = _apply_event(event, loop.kin, state.q, state.tp,
                                                    state.tq, loop.rng)
         if type(event).__name__ in ("Push", "JointPush"):
             state.v_applied = np.zeros(loop.kin.nv)  # displaced, and released at rest
-        out.events.append(applied_record(event, loop.kin, t))
+        record = applied_record(event, loop.kin, t)
+        if before is not None:  # what the arm's IK could make of it (a joint stop may cut it)
+            record.update(realised_push(before, loop.kin.pose_and_jacobian(state.q)[:2]))
+        out.events.append(record)
     for event in active:
         kind = type(event).__name__
         if kind == "TargetMotion":
@@ -570,6 +575,16 @@ def _apply_event(event: Any, kin: ArmKinematics | IdealEndEffector, q: Array, tp
         tp, tq = displaced_pose(tp, tq, np.asarray(event.displacement, float),
                                 np.asarray(event.rotation, float))
     return q, tp, tq
+
+
+def realised_push(before: tuple[Array, Array], after: tuple[Array, Array]) -> dict[str, Any]:
+    """The push the hand underwent, from its pose ``(p, quat)`` before and after: the world
+    displacement ``p1 - p0`` and rotation vector of ``quat1 quat0^-1`` (the scenario's
+    convention, :func:`dsmp.sim.kinematics.displaced_pose`)."""
+    q = quat_normalize(quat_multiply(after[1], quat_conjugate(before[1])))
+    turn = quat_to_rotvec(q if q[0] >= 0 else -q)  # the shorter way round
+    return {"realised_displacement": [float(v) for v in after[0] - before[0]],
+            "realised_rotation": [float(v) for v in turn]}
 
 
 def applied_record(event: Any, kin: Any, t: float) -> dict[str, Any]:

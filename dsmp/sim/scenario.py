@@ -246,8 +246,9 @@ class Obstacle(_EventMixin):
 Event = Push | JointPush | TargetShift | TargetMotion | Hold | SensorNoise | Obstacle
 IntervalEvent = TargetMotion | Hold | SensorNoise
 # what a rollout's record of an applied event holds beyond its scenario fields: the time it
-# was applied (s) and a joint push's unit (its joint's: rad, or m for a prismatic joint)
-APPLIED_KEYS = frozenset({"applied_at", "unit"})
+# was applied (s), a joint push's unit (its joint's: rad, or m for a prismatic joint), and
+# the push the hand underwent on the kinematic loop (m, rotation vector in rad, world)
+APPLIED_KEYS = frozenset({"applied_at", "unit", "realised_displacement", "realised_rotation"})
 
 EVENT_TYPES: dict[str, type[Event]] = {
     cls.type: cls for cls in (Push, JointPush, TargetShift, TargetMotion, Hold, SensorNoise,
