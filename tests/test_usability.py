@@ -75,11 +75,19 @@ def test_an_auto_target_is_printed_and_stored(sample_files, tmp_path: Path, caps
     out = tmp_path / "auto.h5"
     assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "ur5",
                     "--target-pose", "auto", "--duration", "0.2", "-o", out]) == 0
-    line = next(t for t in capsys.readouterr().err.splitlines()
-                if t.startswith("target pose (auto): "))
-    printed = [float(v) for v in line.removeprefix("target pose (auto): ").split(",")]
-    _, attrs = read_rollout(out)
+    err = capsys.readouterr().err.splitlines()
+    line = next(t for t in err if t.startswith("target pose (auto): "))
+    pose = line.removeprefix("target pose (auto): ")
+    printed = [float(v) for v in pose.split(",")]
+    arrays, attrs = read_rollout(out)
     assert np.allclose(printed, attrs["provenance"]["options"]["target_pose"], atol=1e-5)
+    # with the start posture it printed too, the same run again, bit for bit
+    start_q = next(t for t in err if t.startswith("start q: ")).removeprefix("start q: ")
+    again = tmp_path / "again.h5"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "ur5",
+                    "--target-pose", pose, "--start-q", start_q.split(" (")[0],
+                    "--duration", "0.2", "-o", again]) == 0
+    np.testing.assert_array_equal(read_rollout(again)[0]["q"], arrays["q"])
 
 
 def test_validate_accepts_every_json_dsmp_writes_and_checks_every_file(

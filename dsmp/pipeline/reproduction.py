@@ -252,7 +252,7 @@ def _reproduce(model: Model, o: dict[str, Any]) -> Rollout | Sweep:
     if target_pose == "auto":
         tp, tq, q_target = rp.place_target(kin, policy, seed, factor,
                                            use_orientation=use_orientation)
-        notes.append("target pose (auto): " + ",".join(f"{v:.6g}" for v in (*tp, *tq)))
+        notes.append("target pose (auto): " + ",".join(f"{v:.17g}" for v in (*tp, *tq)))
     else:
         q_target = rp.check_reachable(kin, tp, tq if use_orientation else None,
                                       "the target pose", rng,
@@ -281,6 +281,9 @@ def _reproduce(model: Model, o: dict[str, Any]) -> Rollout | Sweep:
                                      "the start pose", rp.search_rng(seed, rp.POSE_SEARCH),
                                      q_target, source=None if start_pose else model_file,
                                      **({"fix": fix} if fix else {}))]
+    if target_pose == "auto" and len(starts) == 1:  # both, so that the run can be repeated
+        notes.append("start q: " + ",".join(f"{v:.17g}" for v in starts[0])
+                     + f" (the same run: {arg('target_pose')} and {arg('start_q')} as printed)")
     loaded = _scenario(o, policy, auto_duration, duration)
     if loaded is not None:  # (the ideal end effector's joints are its 6 motion coordinates)
         loaded.check_joints(len(kin.joint_names), list(kin.joint_names))
