@@ -437,3 +437,26 @@ def test_a_push_is_applied_at_the_end_effector_point() -> None:
     physics.apply_wrench(np.concatenate([force, np.zeros(3)]))
     np.testing.assert_allclose(physics.data.xfrc_applied[body, 3:],
                                np.cross(point - physics.data.xipos[body], force), atol=1e-12)
+
+
+def test_a_start_posture_in_collision_is_found_and_said(sample_files, tmp_path: Path,
+                                                        capsys) -> None:
+    """The kinematic model has no collision geometry, so a start its IK finds may put the
+    UR5's wrist inside its forearm: on the simulated arm that is a contact a few cm deep, and
+    reproduce says so in one warning line; a free posture has none."""
+    from dsmp.sim.mujoco_sim import PhysicsSettings, physics_for
+
+    physics = physics_for(load_robot("ur5"), PhysicsSettings(), ())
+    physics.set_configuration(np.array([2.183, 0.395, -1.838, 1.793, 2.165, -0.653]))
+    touching = physics.penetrations()
+    assert touching and {"forearm_link", "wrist_3_link"} <= set(touching[0][:2])
+    assert touching[0][2] > 0.01
+    physics.set_configuration(np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0]))
+    assert physics.penetrations() == []
+    out = tmp_path / "collide.h5"
+    assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "ur5",
+                    "--target-pose", "0.4,0.1,0.4,1,0,0,0", "--start-q",
+                    "2.183,0.395,-1.838,1.793,2.165,-0.653", "--simulator", "mujoco",
+                    "--duration", "0.1", "-o", out]) == 0
+    err = capsys.readouterr().err
+    assert "warning: the start posture is in collision on the simulated arm" in err, err

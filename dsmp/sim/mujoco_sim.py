@@ -619,6 +619,19 @@ class ArmPhysics:
         """The servo torques of the last physics step (nv,)."""
         return self.data.actuator_force[self.map.actuator].copy()
 
+    def penetrations(self, depth: float = 1e-3) -> list[tuple[str, str, float]]:
+        """The contacts deeper than ``depth`` (m) now: ``(body, body, depth)``, deepest first
+        (at a start posture: the arm in collision with itself before it moves)."""
+        found = []
+        for i in range(self.data.ncon):
+            c = self.data.contact[i]
+            if -float(c.dist) > depth:
+                bodies = [self.mujoco.mj_id2name(self.model, self.mujoco.mjtObj.mjOBJ_BODY,
+                                                 int(self.model.geom_bodyid[g])) or f"body {g}"
+                          for g in (c.geom1, c.geom2)]
+                found.append((bodies[0], bodies[1], -float(c.dist)))
+        return sorted(found, key=lambda x: -x[2])
+
     def contact_force(self) -> float:
         """The sum of the contacts' normal forces (N)."""
         total = 0.0
@@ -833,6 +846,18 @@ def run_mujoco(policy: Any, kin: Any, q0: Array, target_position: Array,
     prev_rel_q = np.array([1.0, 0.0, 0.0, 0.0])
     orientation_on = options.coupling == "coupled"
     physics.set_configuration(np.asarray(q0, float))
+    touching = physics.penetrations()
+    if touching:  # the kinematic model has no collision geometry: the start was not checked
+        import warnings
+
+        from dsmp.errors import DsmpWarning
+
+        a, b, depth = touching[0]
+        more = f", {len(touching)} contacts" if len(touching) > 1 else ""
+        warnings.warn(f"the start posture is in collision on the simulated arm ({a} into {b} "
+                      f"by {1000.0 * depth:.0f} mm{more}): its first steps push the arm "
+                      "apart; give another --start-q or --start-pose", DsmpWarning,
+                      stacklevel=2)
     q_ref = np.array(q0, float)
     out = Rollout()
     extra: dict[str, list[Any]] = {"q_command": [], "v_command": [], "torque": [],
