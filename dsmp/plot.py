@@ -608,9 +608,9 @@ def event_size(event: Mapping[str, Any]) -> str:
         if angular:
             parts.append(f"{angular:.3g} N m s")
     elif kind == "joint_push":
-        delta = norm("delta")
-        if delta is not None:
-            parts.append(f"{delta:.2g} {'m' if event.get('unit') == 'm' else 'rad'}")
+        delta = event.get("delta")
+        if isinstance(delta, int | float) and math.isfinite(delta):  # signed: which way
+            parts.append(f"{delta:+.2g} {'m' if event.get('unit') == 'm' else 'rad'}")
     elif kind == "target_motion":
         v = norm("velocity")
         if v:

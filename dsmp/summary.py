@@ -164,6 +164,7 @@ def rollout_summary(path: str | Path) -> dict[str, Any]:
         "robot": attrs.get("robot"),
         "ik": attrs.get("ik"),
         "coupling": attrs.get("coupling"),
+        "position_only": bool(attrs.get("position_only", False)),
         "dt": attrs.get("dt"),
         "scenario": scenario.get("name") if scenario else None,
         "events": [e.get("type") for e in attrs.get("events", [])],
@@ -180,13 +181,17 @@ def render_text(summary: dict[str, Any]) -> str:
         s = summary["summary"]
         state = f"converged at {s['converged_time_s']:.2f} s" if s.get("converged") else \
             f"not converged after {s['duration_s']:.2f} s ({describe_outcome(s)})"
+        # a position-only rollout never controlled its orientation: neither coupling nor error
+        position_only = summary.get("position_only", False)
+        control = "position only" if position_only else summary["coupling"]
         lines.append(
-            f"  robot {summary['robot']}, IK {summary['ik']}, {summary['coupling']}, dt "
+            f"  robot {summary['robot']}, IK {summary['ik']}, {control}, dt "
             f"{summary['dt']} s, scenario {summary['scenario'] or 'none'} "
             f"({', '.join(summary['events']) or 'no events'})")
+        error = f"{s['final_position_error_m'] * 1000:.2f} mm" + (
+            "" if position_only else f", {s['final_orientation_error_deg']:.2f} deg")
         lines.append(
-            f"  {state}; final error {s['final_position_error_m'] * 1000:.2f} mm, "
-            f"{s['final_orientation_error_deg']:.2f} deg; {s['qp_failures']} QP fallbacks, "
+            f"  {state}; final error {error}; {s['qp_failures']} QP fallbacks, "
             f"{s['joint_limit_violations']} joint-limit violations; {_step_cost(s)}")
         return "\n".join(lines)
     if summary["format"] == dataset_format.FORMAT:

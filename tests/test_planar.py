@@ -127,3 +127,5 @@ def test_a_position_only_rollout_is_shown_without_an_orientation(planar_model, c
     assert run_captured(["report", folder, "-o", planar_model / "alone.html"], capsys)[0] == 0
     text = (planar_model / "alone.html").read_text()
     assert "rollouts within 2 mm." in text and " deg." not in text.split("rollouts within")[1][:30]
+    code, shown, _ = run_captured(["inspect", out], capsys)
+    assert code == 0 and "position only" in shown and " deg;" not in shown, shown

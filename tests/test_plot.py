@@ -235,7 +235,8 @@ def test_figures_explain_themselves() -> None:
 
     assert event_size({"type": "push", "displacement": [0.03, 0.0, -0.04],
                        "rotation": [0.0, 0.0, 0.3]}) == "50 mm 17 deg"
-    assert event_size({"type": "joint_push", "delta": 0.15}) == "0.15 rad"
+    assert event_size({"type": "joint_push", "delta": 0.15}) == "+0.15 rad"
+    assert event_size({"type": "joint_push", "delta": -0.3, "unit": "m"}) == "-0.3 m"  # its way
     assert event_size({"type": "hold", "duration": 0.4}) == "0.4 s"
     assert event_size({"type": "target_motion", "velocity": [0.02, 0, 0]}) == "20 mm/s"
     assert event_size({"type": "push"}) == ""
