@@ -21,7 +21,7 @@ from dsmp.rotations import (
 )
 from dsmp.sim.kinematics import ArmKinematics, IdealEndEffector
 from dsmp.sim.postures import UNREACHABLE_ANGLE, UNREACHABLE_POSITION, centred_solution
-from dsmp.validation import InvalidArgument, decimal
+from dsmp.validation import MAX_POSITION, InvalidArgument, decimal
 
 IDEAL_NAMES = ("none",)
 # streams of the seeded searches: each candidate, draw and posture search has its own
@@ -105,7 +105,6 @@ def parse_duration(text: str, policy: Policy | None) -> float:
 
 
 # What a pose or configuration given on the command line (or a model's reference target) may be.
-MAX_POSITION = 100.0  # m: |position| of a pose; beyond it a number is certainly a unit mistake
 # m: |reference target| a model may record: its arrays' bound (a dataset ingested with
 # --allow-implausible may be km-scale, and its model must still reproduce)
 MAX_MODEL_POSITION = 1e6
