@@ -294,7 +294,7 @@ def _plausible_bands(kin: Any) -> list[tuple[int, float, float, str, str]]:
     names = {kin.joint_velocity_index(j): n for j, n in enumerate(kin.joint_names)}
     bands = []
     for v in range(kin.nv):
-        iq = int(kin._q_index[v])
+        iq = kin.position_index(v)
         if kin.joints.bounded[v] and iq >= 0:
             low, high = float(kin.joints.lower[v]), float(kin.joints.upper[v])
             span = high - low

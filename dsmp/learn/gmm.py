@@ -171,14 +171,18 @@ def lloyd_labels(z: Array, centres: Array, max_iter: int = LLOYD_MAX_ITER,
     centre to its samples' mean, until the labels repeat or the centres move by at most ``tol``
     times the mean variance (squared shifts summed), then the labels of the last centres.
     ``None`` when a cluster empties: scikit-learn's relocation of it is not reproduced here."""
-    x = z - z.mean(axis=0)
-    c = np.array(centres, float) - z.mean(axis=0)
+    mean = z.mean(axis=0)
+    x = z - mean
+    c = np.array(centres, float) - mean
     limit = float(np.mean(np.var(z, axis=0))) * tol
     k = len(c)
+
+    def nearest(c: Array) -> Array:
+        return np.argmin(np.einsum("kd,kd->k", c, c)[None, :] - 2.0 * (x @ c.T), axis=1)
+
     previous = None
-    labels = np.zeros(len(x), dtype=np.int64)
     for _ in range(max_iter):
-        labels = np.argmin(np.einsum("kd,kd->k", c, c)[None, :] - 2.0 * (x @ c.T), axis=1)
+        labels = nearest(c)
         counts = np.bincount(labels, minlength=k)
         if np.any(counts == 0):
             return None
@@ -192,7 +196,7 @@ def lloyd_labels(z: Array, centres: Array, max_iter: int = LLOYD_MAX_ITER,
         if shift <= limit:
             break
         previous = labels
-    labels = np.argmin(np.einsum("kd,kd->k", c, c)[None, :] - 2.0 * (x @ c.T), axis=1)
+    labels = nearest(c)
     return labels if np.all(np.bincount(labels, minlength=k) > 0) else None
 
 

@@ -74,6 +74,9 @@ _ERD_ROBOTS = "share/example-robot-data/robots"
 # largest example-robot-data URDF (tiago_dual) is 0.2 MB with 101 moving joints (a mobile
 # manipulator with hands); its arms have 6-9, limits within +-10 rad and +-0.35 m.
 MAX_URDF_BYTES = 10_000_000  # a larger file is not the kinematics of an arm
+MAX_MOVING_JOINTS = 64  # revolute, continuous and prismatic joints of one arm
+MAX_REVOLUTE_LIMIT = 4.0 * math.pi  # rad: |lower|, |upper| of a revolute joint (two turns)
+MAX_PRISMATIC_LIMIT = 10.0  # m: |lower|, |upper| of a prismatic joint
 # Pinocchio's prismatic joint models: along an axis of the joint frame, or along another
 PRISMATIC_JOINTS = frozenset({"JointModelPX", "JointModelPY", "JointModelPZ",
                               "JointModelPrismaticUnaligned"})
@@ -83,11 +86,6 @@ def is_prismatic(joint: Any) -> bool:
     """Whether a Pinocchio joint model is prismatic: its coordinate is a length (m), not an
     angle."""
     return joint.shortname() in PRISMATIC_JOINTS
-
-
-MAX_MOVING_JOINTS = 64  # revolute, continuous and prismatic joints of one arm
-MAX_REVOLUTE_LIMIT = 4.0 * math.pi  # rad: |lower|, |upper| of a revolute joint (two turns)
-MAX_PRISMATIC_LIMIT = 10.0  # m: |lower|, |upper| of a prismatic joint
 
 
 @dataclass(frozen=True)

@@ -80,6 +80,11 @@ class ArmKinematics:
                 for k in range(model.nvs[j]):
                     self.units[model.idx_vs[j] + k] = "m"
 
+    def position_index(self, v: int) -> int:
+        """The entry of ``q`` holding velocity coordinate ``v``'s position (-1 for a
+        continuous joint, whose position is a ``(cos, sin)`` pair)."""
+        return int(self._q_index[v])
+
     def joint_velocity_index(self, joint: int) -> int:
         """The velocity coordinate of joint number ``joint`` (0-based, URDF order)."""
         return self._joint_v[joint]
