@@ -20,6 +20,33 @@ MODEL = CORPUS / "good" / "model.h5"
 STOP_S = 5.0
 
 
+def _running_workers(parent: psutil.Process) -> list[psutil.Process]:
+    """``parent``'s descendants that still run (not multiprocessing's resource tracker, not a
+    child that has exited and waits to be reaped, not one gone while we looked)."""
+    running = []
+    for child in parent.children(recursive=True):
+        try:
+            if child.status() == psutil.STATUS_ZOMBIE:
+                continue
+            if "resource_tracker" not in " ".join(child.cmdline()):
+                running.append(child)
+        except (psutil.NoSuchProcess, psutil.ZombieProcess):
+            continue
+    return running
+
+
+def _still_running(pids: list[int]) -> list[int]:
+    """The pids of ``pids`` that are still alive and not zombies."""
+    alive = []
+    for pid in pids:
+        try:
+            if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+                alive.append(pid)
+        except (psutil.NoSuchProcess, psutil.ZombieProcess):
+            continue
+    return alive
+
+
 def _interrupt_when_working(argv: list[str], cwd: Path, sig: int = signal.SIGINT,
                             group: bool = True) -> tuple[int, str, float, list[int]]:
     """Run ``dsmp argv``, send ``sig`` to its group (or to dsmp alone) once two workers run;
@@ -32,8 +59,7 @@ def _interrupt_when_working(argv: list[str], cwd: Path, sig: int = signal.SIGINT
         deadline = time.monotonic() + 120
         workers: list[psutil.Process] = []
         while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
-            workers = [c for c in parent.children(recursive=True)
-                       if "resource_tracker" not in " ".join(c.cmdline())]
+            workers = _running_workers(parent)
             time.sleep(0.2)
         assert proc.poll() is None and len(workers) >= 2, "the sweep never ran two workers"
         time.sleep(1.0)  # into the rollouts
@@ -71,8 +97,7 @@ def test_sigint_stops_a_two_process_sweep(argv: list[str], tmp_path: Path) -> No
     assert "Traceback" not in err
     assert list((tmp_path / "out").iterdir()) == [], "something was written"
     time.sleep(0.5)
-    assert not [p for p in workers if psutil.pid_exists(p)
-                and psutil.Process(p).status() != psutil.STATUS_ZOMBIE], "a worker still runs"
+    assert not _still_running(workers), "a worker still runs"
 
 
 @pytest.mark.parametrize(("sig", "words"), [(signal.SIGTERM, "terminated (SIGTERM)"),
@@ -94,5 +119,4 @@ def test_sigterm_and_sighup_to_dsmp_alone_stop_its_workers(argv: list[str], sig:
     assert err.count("\n") == 1 and err.startswith(f"error: {words}"), err
     assert list((tmp_path / "out").iterdir()) == [], "something was written"
     time.sleep(0.5)
-    assert not [p for p in workers if psutil.pid_exists(p)
-                and psutil.Process(p).status() != psutil.STATUS_ZOMBIE], "a worker still runs"
+    assert not _still_running(workers), "a worker still runs"
