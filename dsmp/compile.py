@@ -1,10 +1,11 @@
 """Compile the numba kernels ahead of the first real run (``dsmp compile``; ``make setup``
-runs it), so no command pays the one-off ~40 s: numba caches each compiled kernel on disk
+runs it), so no command pays the one-off compile: numba caches each compiled kernel on disk
 beside the package, and later processes load them in milliseconds.
 
 It fits a small synthetic task with the defaults (which runs the selection rollouts), takes
 controller steps on an arm (the Table I step and the QP data) and integrates the region of
-applicability: every kernel a command uses.
+applicability: every kernel a command uses. On two cores or more, two processes share the
+work (:func:`compile_kernels`).
 """
 
 from __future__ import annotations
@@ -63,14 +64,20 @@ def _fit_part() -> None:
     dtw_pairs(np.zeros((2, 3)), np.ones((3, 3)))
 
 
-def _control_part(robot: str) -> None:
-    """The controller's kernels: the one-call step, the loop's stretches and its monitor (on
-    a small model fitted without the selection)."""
-    from dsmp.api import Controller
+def _small_model():
+    """A small model fitted without the selection (the controller's kernels' data)."""
     from dsmp.estimator import MotionLearner
 
-    learner = MotionLearner(components=2, stability="global").fit(synthetic_demonstrations(),
-                                                                  dt=0.01)
+    return MotionLearner(components=2, stability="global").fit(synthetic_demonstrations(),
+                                                               dt=0.01)
+
+
+def _control_part(robot: str, learner=None) -> None:
+    """The controller's kernels: the one-call step, the loop's stretches and its monitor (on
+    ``learner``, default :func:`_small_model`)."""
+    from dsmp.api import Controller
+
+    learner = learner if learner is not None else _small_model()
     controller = Controller(learner.policy_, robot=robot)
     q = controller.integrate(_any_configuration(controller.nq, controller.nv),
                              np.full(controller.nv, 0.1), 1.0)
@@ -95,14 +102,46 @@ def _qp_part(robot: str) -> None:
                                                   weight), kin.theta(q))
 
 
+def _leaf_signatures() -> dict[str, tuple]:
+    """The signatures with which the controller's step calls its largest callees (every array
+    C-contiguous float64 or int64): compiled by name in the other process, so that the step,
+    typing its call, finds them in numba's disk cache instead of compiling them again.
+    ``tests/test_usability.py`` checks them against the packed arguments of a model."""
+    from numba import types
+
+    f1, f2, i1 = types.float64[::1], types.float64[:, ::1], types.int64[::1]
+    return {
+        "ds_query": (f1, f1, i1),  # x, the packed DS
+        "progress_rate": (f1, f1, f1, f2, f1, i1, f1, f1, i1),  # x, x_dot, r, cov_x, coupling, DS
+        "coupled_rate": (f1, f1, f1, f2, f1, i1, f1),  # x, x_dot, r, cov_x, coupling
+        "chain_pose_jacobian": (f1, f1, i1),  # q, the packed chain
+        "qmatrix": (f1,), "rotvec": (f1,), "left_jacobian": (f1,),  # the task's rotations
+        "weight": (f2, types.float64),  # the task's variance weight
+    }
+
+
+def _compile_leaf(name: str) -> None:
+    from dsmp.robots import chain
+    from dsmp.sim import kernel
+
+    function = {"ds_query": kernel._ds_query, "progress_rate": kernel.progress_rate,
+                "coupled_rate": kernel.coupled_rate, "qmatrix": kernel._qmatrix,
+                "rotvec": kernel._rotvec, "left_jacobian": kernel._left_jacobian,
+                "weight": kernel._weight, "chain_pose_jacobian": chain.chain_pose_jacobian}[name]
+    function.compile(_leaf_signatures()[name])
+
+
 def compile_kernels(robot: str = "katana", parallel: bool = True) -> float:
     """Run every compiled kernel once; return the seconds it took (small when cached).
 
-    The controller's kernels (the largest) compile in a second process while this one
-    compiles the QP's, then the fit's, when there is more than one core: numba caches each on
-    disk, so both processes fill the same cache, and the controller's step, which reaches the
-    QP after its DS queries (about 35 s in), loads it from there (about half the wall time on
-    two cores).
+    With more than one core the work is split between two processes that fill the same disk
+    cache (numba caches each kernel on its own, and a kernel that types a call to another
+    loads the callee from the cache when it is there). The controller's step is a chain of
+    kernels, each compiled after its callees: the DS query, the orientation's progress rate,
+    the task, the step, the compiled loop. A second process takes that chain; this one
+    compiles, meanwhile, the step's other large callees (the QP, the chain kinematics, the
+    coupled rate, each before the step reaches it), then the fit's kernels. Two events order
+    them, so no kernel is compiled twice.
 
     LLVM's loop vectorizer is off while they compile (about 10 % of the time): without
     fastmath it may not reorder a floating-point sum, so the code computes the same bits (a
@@ -117,24 +156,74 @@ def compile_kernels(robot: str = "katana", parallel: bool = True) -> float:
         numba.config.LOOP_VECTORIZE = vectorize
 
 
+WAIT_S = 900.0  # the most a process waits for the other's kernels before compiling them itself
+
+
+def _wait(event, other_alive) -> None:
+    """Wait for ``event`` while ``other_alive()``, at most :data:`WAIT_S`."""
+    deadline = time.monotonic() + WAIT_S
+    while not event.wait(0.5) and other_alive() and time.monotonic() < deadline:
+        pass
+
+
+def _chain_process(robot: str, query_done, leaves_done, parent: int, models,
+                   results) -> None:
+    """The second process: the DS query, the progress rate, then (once the other process has
+    cached the coupled rate and sent the small model) the controller's step and loop. Sends
+    ``None`` or the error's traceback."""
+    import traceback
+
+    try:
+        try:
+            _compile_leaf("ds_query")
+        finally:
+            query_done.set()
+        _compile_leaf("progress_rate")
+        _wait(leaves_done, lambda: os.getppid() == parent)
+        learner = models.get() if leaves_done.is_set() else None  # else fitted here
+        _control_part(robot, learner)
+        results.put(None)
+    except BaseException:  # reported to the parent, which raises it
+        results.put(traceback.format_exc()[-20000:])  # within a pipe's buffer
+
+
 def _compile_all(robot: str, parallel: bool) -> float:
     import multiprocessing
-    import os
-    from concurrent.futures import ProcessPoolExecutor
 
     started = time.perf_counter()
-    if parallel and (os.cpu_count() or 1) > 1:
-        # forked before this process compiles anything: the child starts from a clean slate
-        context = multiprocessing.get_context("fork")
-        with ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
-            control = pool.submit(_control_part, robot)
-            _qp_part(robot)  # first: cached before the controller's step reaches it
-            _fit_part()
-            control.result()
-    else:
+    if not (parallel and (os.cpu_count() or 1) > 1):
         _qp_part(robot)
         _control_part(robot)
         _fit_part()
+        return time.perf_counter() - started
+    # forked before this process compiles anything: the child starts from a clean slate
+    context = multiprocessing.get_context("fork")
+    query_done, leaves_done = context.Event(), context.Event()
+    models, results = context.SimpleQueue(), context.SimpleQueue()
+    child = context.Process(target=_chain_process, name="dsmp-compile",
+                            args=(robot, query_done, leaves_done, os.getpid(), models,
+                                  results))
+    child.start()
+    try:
+        _compile_leaf("chain_pose_jacobian")
+        _qp_part(robot)
+        _wait(query_done, child.is_alive)
+        _compile_leaf("coupled_rate")
+        learner = _small_model()  # its EM, compiled here, is the fit's too
+        leaves_done.set()  # first: the child reads the model as it arrives (a pipe's buffer
+        models.put(learner)  # holds less than a model)
+        for name in ("qmatrix", "rotvec", "left_jacobian", "weight"):  # before the task's
+            _compile_leaf(name)
+        _fit_part()
+        child.join()
+        error = results.get() if not results.empty() else \
+            f"the compiling process ended with exit code {child.exitcode}"
+    finally:
+        if child.is_alive():
+            child.terminate()
+            child.join()
+    if error is not None:
+        raise RuntimeError(f"compiling the controller's kernels failed:\n{error}")
     return time.perf_counter() - started
 
 
@@ -144,12 +233,12 @@ KERNELS = ("kernel.task-", "qp_kernel.qp_data-", "fast_loop.run_steps-")  # cach
 def kernels_cached(places: list[Path] | None = None) -> bool:
     """Whether numba's disk cache holds the control kernels (``kernel.task``,
     ``qp_kernel.qp_data`` and the compiled loop's ``fast_loop.run_steps``) in ``places``
-    (default: the package's ``__pycache__`` folders and ``NUMBA_CACHE_DIR``)."""
+    (default: ``NUMBA_CACHE_DIR`` if set, else the package's ``__pycache__`` folders)."""
     if places is None:
         package = Path(__file__).resolve().parent
-        places = [package / "sim" / "__pycache__", package / "control" / "__pycache__"]
-        if os.environ.get("NUMBA_CACHE_DIR"):
-            places.append(Path(os.environ["NUMBA_CACHE_DIR"]))
+        given = os.environ.get("NUMBA_CACHE_DIR")  # numba then caches there alone
+        places = [Path(given)] if given else [package / "sim" / "__pycache__",
+                                              package / "control" / "__pycache__"]
     found = {name for place in places if place.is_dir()
              for name in KERNELS if any(place.rglob(f"{name}*.nbi"))}
     return len(found) == len(KERNELS)

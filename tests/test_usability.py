@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 import zipfile
@@ -205,20 +206,56 @@ def test_the_kernel_cache_is_found(tmp_path: Path) -> None:
     assert kernels_cached([tmp_path])
 
 
-def test_the_qp_compiled_apart_is_the_one_the_controller_step_calls() -> None:
-    """``dsmp compile`` compiles the QP in the fit's process while the other compiles the
-    controller: the controller's step loads it from the cache only if its signature is the
-    one the NumPy loop's IK gave (else it compiles a second one, on the critical path)."""
+def _call_signatures(dispatcher, argtypes: tuple) -> dict[str, tuple]:
+    """The argument types with which a compiled kernel, typed for ``argtypes``, calls each
+    compiled kernel it calls (numba's type inference alone: no code generated)."""
+    from numba.core import compiler, registry, typed_passes, types
+
+    typing, target = registry.cpu_target.typing_context, registry.cpu_target.target_context
+    typing.refresh()
+    typed = typed_passes.type_inference_stage(
+        typing, target, compiler.run_frontend(dispatcher.py_func), argtypes, None)
+    calls: dict[str, tuple] = {}
+    for expr, signature in typed.calltypes.items():
+        if getattr(expr, "op", None) != "call":
+            continue
+        function = typed.typemap.get(expr.func.name)
+        if isinstance(function, types.Dispatcher):
+            calls[function.dispatcher.py_func.__name__] = tuple(signature.args)
+    return calls
+
+
+def test_the_kernels_compiled_apart_are_the_ones_the_controller_step_calls() -> None:
+    """``dsmp compile`` compiles the step's largest callees by name in one process while the
+    other compiles the step: the step loads them from the cache only if it calls them with
+    the very signatures compiled (else it compiles second ones, on the critical path). The
+    QP is compiled through the NumPy loop's IK, so its signature must be the IK's."""
+    from numba import types
+
+    from dsmp import compile as c
+    from dsmp.sim import fast_loop, kernel
+
+    f1, i1 = types.float64[::1], types.int64[::1]
+    step_calls = _call_signatures(fast_loop.control_step, (f1, i1, f1, f1, types.int64,
+                                                           types.int64))
+    task_calls = _call_signatures(kernel.task, step_calls["task"])
+    leaves = c._leaf_signatures()
+    assert step_calls["chain_pose_jacobian"] == leaves["chain_pose_jacobian"]
+    assert task_calls["_ds_query"] == leaves["ds_query"]
+    assert task_calls["progress_rate"] == leaves["progress_rate"]
+    assert task_calls["coupled_rate"] == leaves["coupled_rate"]
+    # a process of its own: another test in this worker may have called the QP otherwise
     script = ("from dsmp import compile as c\n"
               "from dsmp.control.box_qp import solve_box_qp\n"
               "from dsmp.control.qp_kernel import qp_data\n"
               "c._qp_part('katana')\n"
-              "c._control_part('katana')\n"
-              "print(len(qp_data.signatures), len(solve_box_qp.signatures))\n")
-    # a process of its own: another test in this worker may have called the QP otherwise
+              "print(repr([str(s) for s in qp_data.signatures]))\n"
+              "print(repr([str(s) for s in solve_box_qp.signatures]))\n")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           check=True)
-    assert done.stdout.split() == ["1", "1"]
+    qp, box = (eval(line) for line in done.stdout.splitlines())
+    assert qp == [str(step_calls["qp_data"])]
+    assert box == [str(step_calls["solve_box_qp"])]
 
 
 def _tiny_png(path: Path) -> None:
@@ -371,6 +408,42 @@ def test_dsmp_compile_runs_every_kernel(capsys) -> None:
     assert run_cli(["compile"]) == 0
     assert "later runs start without compiling" in capsys.readouterr().err
     assert kernels_cached()
+
+
+def _stub_compile_parts(monkeypatch, leaf) -> None:
+    """``dsmp compile``'s two processes with every part stubbed but the leaves (``leaf``)."""
+    from dsmp import compile as c
+
+    for part in ("_qp_part", "_fit_part", "_control_part"):
+        monkeypatch.setattr(c, part, lambda *args: None)
+    monkeypatch.setattr(c, "_small_model", lambda: {"a": "model"})
+    monkeypatch.setattr(c, "_compile_leaf", leaf)
+
+
+def test_dsmp_compile_reports_an_error_of_its_second_process(monkeypatch) -> None:
+    """An error in the process that compiles the controller's chain reaches the caller as one
+    error naming it, and neither process waits for the other forever."""
+    from dsmp import compile as c
+
+    def leaf(name: str) -> None:
+        if name == "progress_rate":
+            raise ValueError("boom in the chain")
+
+    _stub_compile_parts(monkeypatch, leaf)
+    with pytest.raises(RuntimeError, match="boom in the chain"):
+        c.compile_kernels(parallel=True)
+
+
+def test_dsmp_compile_does_not_wait_for_a_second_process_that_died(monkeypatch) -> None:
+    from dsmp import compile as c
+
+    def leaf(name: str) -> None:
+        if name == "ds_query":
+            os._exit(3)  # the child dies before it says the DS query is cached
+
+    _stub_compile_parts(monkeypatch, leaf)
+    with pytest.raises(RuntimeError, match="exit code 3"):
+        c.compile_kernels(parallel=True)
 
 
 def test_ingest_reads_a_csv_piped_to_dash(tmp_path: Path) -> None:

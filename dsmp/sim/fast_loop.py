@@ -279,7 +279,8 @@ def control_step(fl: Array, it: Array, st: Array, res: Array, nq: int, nv: int) 
                 finite = False
         if finite:
             warm = st[nq + nv:nq + 2 * nv]
-            x, status, iterations = solve_box_qp(p_mat, q_vec, lb, ub, warm, 0)  # default cap
+            # the default cap, an int64 (a literal 0 would compile a second QP: not the IK's)
+            x, status, iterations = solve_box_qp(p_mat, q_vec, lb, ub, warm, np.int64(0))
             ok = status <= 1
             if ok:
                 for i in range(nv):
