@@ -53,7 +53,8 @@ everywhere below):
   ``path_distance_m``, the mean distance between paired points, and
   ``orientation_distance_deg``, the same pairs' mean rotation angle, for the nearest
   demonstration (smallest path distance, ``closest_demo``; every one in ``per_demo``);
-  ``duration_ratio`` = ``converge_time_s`` / that demonstration's duration (1: on time).
+  ``duration_ratio`` = ``converge_time_s`` / that demonstration's own time to converge to
+  its last pose within the same tolerances (:func:`demo_arrival`; 1: on time).
   **Held out** (``--held-out DATASET.h5``, demonstrations kept out of the fit): the rollout
   against the held-out demonstration whose first position is nearest to the rollout's start,
   and that demonstration against its nearest training demonstration, the demo-to-demo floor
@@ -63,9 +64,9 @@ everywhere below):
   **Rollout-side velocity RMSE and e_dot**: the LASA
   benchmark evaluates the model's field at the demonstrated states; a rollout file holds no
   model, so here the rollout's own velocity in the target frame,
-  ``(x_{k+1} - x_k) / (t_{k+1} - t_k)`` at state ``x_k`` (kept intervals only), is compared with
-  the demonstrated velocity of the demonstration sample nearest to ``x_k`` in position (over
-  all demonstrations), by :func:`dsmp.metrics.velocity_rmse` and
+  ``(x_{k+1} - x_k) / (t_{k+1} - t_k)`` at state ``x_k`` (kept intervals up to the arrival),
+  is compared with the demonstrated velocity of the demonstration sample nearest to ``x_k``
+  in position (over all demonstrations), by :func:`dsmp.metrics.velocity_rmse` and
   :func:`dsmp.metrics.direction_error`.  It measures how closely the closed loop moves like
   the demonstrations where it goes, perturbations included (a hold counts as a zero velocity).
   The **swept error area** (:func:`dsmp.metrics.swept_area`, m^2) between the path,
@@ -490,8 +491,29 @@ def _compare_with(time: np.ndarray, rel: np.ndarray, quat: np.ndarray | None,
                               quat if q_demo is not None else None, q_demo)
 
 
-def _duration(demo: Demonstration) -> float:
-    return float(demo.t[-1] - demo.t[0]) if len(demo.t) > 1 else 0.0
+def demo_arrival(demo: Demonstration, pos_tol: float, ori_tol: float,
+                 orientation: bool = True) -> float:
+    """The demonstration's own time to converge: :func:`time_to_converge` of its distance to
+    its last position and (with ``orientation``) its angle to its last orientation, within
+    the rollout's tolerances, from its first sample; so a still tail kept by the trim does
+    not count (its whole duration if it moves to the end)."""
+    t = np.asarray(demo.t, dtype=float)
+    if len(t) < 2:
+        return 0.0
+    e_p = np.linalg.norm(demo.position - demo.position[-1], axis=1)
+    e_r = None
+    if orientation and demo.quaternion is not None:
+        dots = np.clip(np.abs(demo.quaternion @ demo.quaternion[-1]), 0.0, 1.0)
+        e_r = 2.0 * np.arccos(dots)
+    arrived = time_to_converge(t, e_p, e_r, pos_tol, ori_tol)
+    return float((t[-1] if arrived is None else arrived) - t[0])
+
+
+def _duration_ratio(arrival: float | None, demo: Demonstration, tolerances: tuple[float, float],
+                    orientation: bool) -> float | None:
+    """``arrival`` over the demonstration's own arrival (:func:`demo_arrival`)."""
+    demo_time = demo_arrival(demo, *tolerances, orientation=orientation)
+    return None if arrival is None or demo_time <= 0 else arrival / demo_time
 
 
 FLOOR_RESOLUTION = {"m": 1e-9, "rad": 1e-6}  # a floor below this: the demo is a training one
@@ -510,7 +532,8 @@ FloorCache = dict[tuple[str, bool], tuple[float, float | None]]
 
 def _held_out_block(start: np.ndarray, time: np.ndarray, rel: np.ndarray,
                     quat: np.ndarray | None, arrival: float | None, held_out: Dataset,
-                    training: list[Demonstration], floors: FloorCache) -> dict[str, Any]:
+                    training: list[Demonstration], floors: FloorCache,
+                    tolerances: tuple[float, float]) -> dict[str, Any]:
     """The rollout against the held-out demonstration that starts nearest to it, and that
     demonstration against its nearest training demonstration (the floor; computed once per
     held-out demonstration into ``floors``, shared by the rollouts of one report)."""
@@ -539,8 +562,7 @@ def _held_out_block(start: np.ndarray, time: np.ndarray, rel: np.ndarray,
         "start_gap_m": float(np.linalg.norm(test.position[0] - start)),
         "path_distance_m": own.path_distance,
         "orientation_distance_deg": _deg(own_r),
-        "duration_ratio": (None if arrival is None or _duration(test) <= 0
-                           else arrival / _duration(test)),
+        "duration_ratio": _duration_ratio(arrival, test, tolerances, quat is not None),
         "floor_path_distance_m": floor_p,
         "floor_orientation_distance_deg": _deg(floor_r),
         "path_distance_ratio": _ratio(own.path_distance, floor_p, "m"),
@@ -550,7 +572,7 @@ def _held_out_block(start: np.ndarray, time: np.ndarray, rel: np.ndarray,
 
 def _dataset_block(time: np.ndarray, rel: np.ndarray, rel_rotvec: np.ndarray | None,
                    keep: np.ndarray, arrival: float | None, dataset: Dataset,
-                   held_out: Dataset | None = None,
+                   tolerances: tuple[float, float], held_out: Dataset | None = None,
                    floors: FloorCache | None = None) -> dict[str, Any]:
     from scipy.spatial import cKDTree
 
@@ -580,10 +602,10 @@ def _dataset_block(time: np.ndarray, rel: np.ndarray, rel_rotvec: np.ndarray | N
     stride = 1
     if dt > 0 and len(periods):
         stride = max(1, round(float(np.median(periods)) / dt))
-    idx = np.arange(0, len(rel), stride)
-    if idx[-1] != len(rel) - 1:
-        idx = np.append(idx, len(rel) - 1)
-    path = rel[idx]
+    idx = np.arange(0, end, stride)
+    if idx[-1] != end - 1:
+        idx = np.append(idx, end - 1)
+    path = rel[idx]  # up to the arrival
     out: dict[str, Any] = {
         "demos": len(demos), "stride": stride,
         "compared_until_s": float(time[end - 1]),
@@ -593,15 +615,15 @@ def _dataset_block(time: np.ndarray, rel: np.ndarray, rel_rotvec: np.ndarray | N
         "closest_demo": demos[best].name,
         "path_distance_m": nearest.path_distance,
         "orientation_distance_deg": _deg(nearest.orientation_distance),
-        "duration_ratio": (None if arrival is None or _duration(demos[best]) <= 0
-                           else arrival / _duration(demos[best])),
+        "duration_ratio": _duration_ratio(arrival, demos[best], tolerances, quat is not None),
         "velocity_samples": 0, "velocity_rmse_m_s": None, "direction_error": None,
         "planar": False, "swept_area_m2": None, "held_out": None,
     }
     with_velocity = [d for d in demos if d.velocity is not None]
-    if len(rel) > 1 and keep.any() and with_velocity:
-        states = rel[:-1][keep]
-        vel = (np.diff(rel, axis=0) / np.diff(time)[:, None])[keep]
+    keep = keep[:end - 1]  # the intervals up to the arrival, as the path distance
+    if end > 1 and keep.any() and with_velocity:
+        states = rel[:end - 1][keep]
+        vel = (np.diff(rel[:end], axis=0) / np.diff(time[:end])[:, None])[keep]
         ref_x = np.concatenate([d.position for d in with_velocity])
         ref_v = np.concatenate([d.velocity for d in with_velocity])
         _, nearest_sample = cKDTree(ref_x).query(states)
@@ -615,7 +637,8 @@ def _dataset_block(time: np.ndarray, rel: np.ndarray, rel_rotvec: np.ndarray | N
         out["swept_area_m2"] = swept_area(path[:, :2], demos[best].position[:, :2])
     if held_out is not None:
         out["held_out"] = _held_out_block(rel[0], time[:end], rel[:end], quat, arrival,
-                                          held_out, demos, {} if floors is None else floors)
+                                          held_out, demos, {} if floors is None else floors,
+                                          tolerances)
     return out
 
 
@@ -716,7 +739,8 @@ def rollout_metrics(arrays: dict[str, np.ndarray], attrs: dict[str, Any],
         planar = bool(attrs.get("planar", False)) and rel.shape[1] == 3
         out["dataset"] = _dataset_block(time, rel[:, :2] if planar else rel, rotvec,
                                         _jump_mask(time, events, RELATIVE_JUMPS),
-                                        out["converge_time_s"], dataset, held_out, floors)
+                                        out["converge_time_s"], dataset, (pos_tol, ori_tol),
+                                        held_out, floors)
     return json_ready(out)
 
 

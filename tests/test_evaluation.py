@@ -339,6 +339,50 @@ def line_demo(name: str, offset: float = 0.0) -> Demonstration:
     return Demonstration(name, "line.csv", name, t, position=position, velocity=velocity)
 
 
+def test_waiting_at_the_target_changes_no_imitation_measure() -> None:
+    """A rollout that arrives and then waits at the target (``--settle``) is measured up to
+    its arrival: path distance, velocity RMSE, e_dot, swept area and the duration ratio are
+    those of the same motion without the wait (the wait once made the swept area 10x and the
+    RMSE half)."""
+    def rollout(wait_s: float) -> dict[str, Any]:
+        time = np.arange(round((1.0 + wait_s) / 0.002) + 1) * 0.002
+        moving = np.minimum(time, 1.0)  # 1 cm beside the line, then at the target
+        rel = np.column_stack([0.5 * moving - 0.5, 0.01 * (1.0 - moving) ** 0.5,
+                               np.zeros_like(time)])
+        arrays, attrs = synthetic(time, np.zeros(len(time)))
+        arrays["rel_position"] = rel
+        dataset = Dataset([line_demo("a"), line_demo("b", 0.05)], 3, False, {}, "line.h5")
+        return rollout_metrics(arrays, attrs, dataset)["dataset"]
+
+    quick, waited = rollout(0.0), rollout(3.0)
+    for key in ("path_distance_m", "velocity_rmse_m_s", "direction_error", "swept_area_m2",
+                "velocity_samples", "duration_ratio", "compared_until_s"):
+        assert waited[key] == pytest.approx(quick[key], rel=1e-9, abs=1e-12), key
+    assert quick["swept_area_m2"] > 0 and quick["velocity_samples"] > 100
+
+
+def test_the_duration_ratio_is_over_the_demonstrations_own_arrival() -> None:
+    """A demonstration that rests 0.5 s at its end (the trim keeps a still tail) arrives when
+    it comes within the tolerances of its last pose, not when its recording ends; without a
+    tail it is its duration."""
+    from dsmp.evaluation import demo_arrival
+
+    demo = line_demo("a")  # within 2 mm of its end from its last sample (5 mm a step)
+    assert demo_arrival(demo, 0.002, math.radians(1.0)) == pytest.approx(1.0)
+    t = np.arange(151) * 0.01
+    moving = np.minimum(t, 1.0)
+    resting = Demonstration("r", "r.csv", "r", t, position=np.column_stack(
+        [0.5 * moving - 0.5, np.zeros_like(t), np.zeros_like(t)]))
+    assert demo_arrival(resting, 0.002, math.radians(1.0)) == pytest.approx(1.0)  # not 1.5
+    # a turn that ends after the position: the orientation decides, unless it is left out
+    angle = np.minimum(t, 1.4) / 1.4 * 0.5
+    resting.quaternion = np.column_stack([np.cos(angle / 2), np.zeros_like(t),
+                                          np.zeros_like(t), np.sin(angle / 2)])
+    assert demo_arrival(resting, 0.002, math.radians(1.0)) == pytest.approx(1.36)
+    assert demo_arrival(resting, 0.002, math.radians(1.0),
+                        orientation=False) == pytest.approx(1.0)
+
+
 def test_dataset_comparison_on_a_planar_line() -> None:
     dataset = Dataset([line_demo("a"), line_demo("b", 0.05)], 3, False, {}, "line.h5")
     time = np.arange(501) * 0.002  # the same motion at 500 Hz, 1 cm beside demo "a"

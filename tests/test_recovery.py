@@ -204,14 +204,17 @@ def test_sweep_and_evaluate_count_outcomes_by_cause(sample_files, tmp_path: Path
     assert attrs["summary"]["outcome"] == "timeout" and attrs["recovery"] == "home"
 
 
-def test_resting_at_the_target_is_no_stall(sample_files, tmp_path) -> None:
+def test_resting_at_the_target_is_no_stall(sample_files, tmp_path, capsys) -> None:
     """--settle keeps the loop running at the target: the stall monitor must not take the
-    arm's rest there for a stall and home it away (it drove a UR5 257 mm off after arriving)."""
+    arm's rest there for a stall and home it away (it drove a UR5 257 mm off after arriving).
+    The line printed says when it converged, not how long it ran on."""
     out = tmp_path / "settled.h5"
     assert run_cli(["reproduce", sample_files["katana_brick"]["model"], "--robot", "ur5",
                     "--duration", "40", "--settle", "15", "-o", out]) == 0
     arrays, attrs = read_rollout(out)
     result = attrs["summary"]
+    printed = capsys.readouterr()
+    assert f"converged in {result['converged_time_s']:.2f} s" in printed.out + printed.err
     assert result["converged"]
     assert arrays["time"][-1] >= result["converged_time_s"] + 15 - 1e-9  # it did settle
     assert result["final_position_error_m"] <= 2e-3, result["stalls"]

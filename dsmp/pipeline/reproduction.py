@@ -25,6 +25,12 @@ MIN_DT = 1e-5  # s: reproduce's shortest control period
 MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arrays)
 
 
+def _arrival(summary: dict[str, Any]) -> float:
+    """The time of the first reach (a rollout run on with ``settle`` lasts longer)."""
+    arrived = summary.get("converged_time_s")
+    return float(summary["duration_s"] if arrived is None else arrived)
+
+
 @dataclass(repr=False)
 class Rollout:
     """One closed-loop reproduction: the recorded arrays, the settings and the summary
@@ -58,7 +64,7 @@ class Rollout:
         from dsmp.evaluation import describe_outcome
 
         s = self.summary
-        state = (f"converged in {s['duration_s']:.2f} s" if s["converged"] else
+        state = (f"converged in {_arrival(s):.2f} s" if s["converged"] else
                  f"did not converge in {s['duration_s']:.2f} s ({describe_outcome(s)})")
         angle = ("(position only)" if self.attrs["position_only"]
                  else f"/ {s['final_orientation_error_deg']:.2f} deg")
@@ -79,11 +85,12 @@ class Rollout:
 
     def __repr__(self) -> str:
         s = self.summary
-        state = "converged" if s["converged"] else "did not converge"
+        state = (f"converged in {_arrival(s):.2f} s" if s["converged"]
+                 else f"did not converge in {s['duration_s']:.2f} s")
         angle = s.get("final_orientation_error_deg")
         error = f"{s['final_position_error_m'] * 1000:.2f} mm" + (
             "" if angle is None else f" / {angle:.2f} deg")
-        return (f"Rollout({state} in {s['duration_s']:.2f} s, final error {error}, "
+        return (f"Rollout({state}, final error {error}, "
                 f"robot {self.attrs['robot']!r})")
 
 
