@@ -38,6 +38,7 @@ from dsmp.control.ik import JointSpace
 from dsmp.formats.dataset import Dataset
 from dsmp.formats.files import atomic_output
 from dsmp.policy import VARIABLES, DynamicalSystem, Policy
+from dsmp.robots.registry import robot_label
 from dsmp.rotations import Array, quat_to_matrix, rotvec_to_quat
 from dsmp.sim.loop import LoopOptions
 
@@ -143,12 +144,6 @@ def rollout_label(index: int, attrs: Mapping[str, Any]) -> tuple[str, bool]:
     if failed:
         label += f": {summary.get('outcome', 'did not converge')}"
     return label, failed
-
-
-def robot_label(robot: Any) -> str:
-    """A robot for a legend: its registry name, or a URDF path's file stem."""
-    text = str(robot or "?")
-    return Path(text).stem if text.endswith(".urdf") or "/" in text else text
 
 
 def new_figure() -> Figure:
@@ -557,7 +552,8 @@ def plot_joints(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
         for ax in axes[:n][-cols:]:
             ax.set_xlabel("time (s)")
         limits = "limits dashed" if joint_space is not None else "no limits given"
-        fig.suptitle(f"joints of {robot or 'the robot'} ({limits}; events dotted)")
+        fig.suptitle(f"joints of {robot_label(robot) if robot else 'the robot'} ({limits}; "
+                     "events dotted)")
         return save_figure(fig, path)
 
 
@@ -693,7 +689,7 @@ def plot_timeline(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
             ax_r.set_xlim(float(t[0]), float(t[-1]) + 0.03 * span)
         scenario = attrs.get("scenario")
         name = scenario.get("name") if isinstance(scenario, Mapping) else None
-        fig.suptitle(f"rollout of {attrs.get('robot', '?')}"
+        fig.suptitle(f"rollout of {robot_label(attrs.get('robot'))}"
                      + (f", scenario '{name}'" if name else "")
                      + f": {len(marks)} events")
         return PlotResult(path=save_figure(fig, path), marks=marks)

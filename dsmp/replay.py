@@ -48,6 +48,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dsmp.errors import DsmpError
+from dsmp.robots.registry import robot_label
 
 if TYPE_CHECKING:  # pragma: no cover
     from dsmp.formats.dataset import Dataset
@@ -619,7 +620,7 @@ def build_scene(rollouts: Sequence[ReplayRollout], dataset: Dataset | None = Non
         summary = r.attrs.get("summary") if isinstance(r.attrs.get("summary"), Mapping) else {}
         meta_rollouts.append({
             "label": r.label, "colour": colour, "path": root, "offset": offsets[i].tolist(),
-            "robot": str(r.attrs.get("robot", "")), "drawn": drawn,
+            "robot": robot_label(r.attrs.get("robot")), "drawn": drawn,
             "frames": len(idx), "samples": len(t), "duration": float(key_t[-1]), "t0": t0,
             "converged": summary.get("converged"), "outcome": summary.get("outcome"),
             "final_position_error_m": summary.get("final_position_error_m"),

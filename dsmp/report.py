@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from dsmp.errors import DsmpError
+from dsmp.robots.registry import robot_label
 
 STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1250px; color: #222; }
@@ -73,7 +74,7 @@ def metrics_table(report: dict[str, Any]) -> str:
                           _cell(h.get("orientation_distance_ratio"))]
         rows.append([
             html.escape(Path(str(r.get("file", ""))).name),
-            html.escape(str(r.get("robot", ""))),
+            html.escape(robot_label(r.get("robot"))),
             html.escape(str(r.get("scenario") or "-")),
             f'<span class="{"ok" if ok else "fail"}">{"yes" if ok else "NO"}</span>',
             _cell(r.get("final_position_error_m"), 1e3),
@@ -195,7 +196,7 @@ def replay_link(folder: Path, page_path: Path | None = None) -> str:
             meta = json.loads(found.group(1).replace("<\\/", "</")) if found else None
             if isinstance(meta, dict) and isinstance(meta.get("rollouts"), list):
                 rollouts = [r for r in meta["rollouts"] if isinstance(r, dict)]
-                robots = sorted({str(r.get("robot", "")) for r in rollouts})
+                robots = sorted({robot_label(r.get("robot")) for r in rollouts})
                 what = (f" {len(rollouts)} rollout{'s' * (len(rollouts) != 1)} on "
                         f"{', '.join(robots)}, {_cell(meta.get('duration'))} s at "
                         f"{_cell(meta.get('fps'))} frames/s.")

@@ -231,7 +231,8 @@ def test_importing_the_module_leaves_pyplot_alone() -> None:
 
 def test_figures_explain_themselves() -> None:
     """Axis labels carry units, events their size, legends short robot names."""
-    from dsmp.plot import STATE_UNITS, event_size, robot_label
+    from dsmp.plot import STATE_UNITS, event_size
+    from dsmp.robots.registry import robot_label
 
     assert event_size({"type": "push", "displacement": [0.03, 0.0, -0.04],
                        "rotation": [0.0, 0.0, 0.3]}) == "50 mm 17 deg"
@@ -304,3 +305,13 @@ def test_a_sweep_summary_axis_has_ticks_to_read_its_points_by() -> None:
              if t.get_text() and low <= t.get_position()[0] <= high]
     plt.close(fig)
     assert {"1", "2", "5"} <= set(shown), shown
+
+
+def test_a_urdf_path_is_shown_by_its_file_stem_in_the_report_table() -> None:
+    """Where people read it, a robot given as a URDF path is its file's stem: the whole path
+    would be cut off in a title and show the folders of the machine it ran on."""
+    from dsmp.report import metrics_table
+
+    table = metrics_table({"rollouts": [{"file": "r.h5", "robot": "/home/me/arms/tiago.urdf",
+                                         "success": True}]})
+    assert "tiago" in table and "/home/me" not in table
