@@ -1119,4 +1119,18 @@ def format_table(report: dict[str, Any]) -> str:
         out.append(f"  {head:<10} mean {_fmt(s['mean'], scale, digits)}, std "
                    f"{_fmt(s['std'], scale, digits)}, worst ({s['worst_is']}) "
                    f"{_fmt(s['worst'], scale, digits)}{where}{missing}")
+    out += _skipped_joint_notes(rollouts)
     return "\n".join(out) + "\n"
+
+
+def _skipped_joint_notes(rollouts: list[dict[str, Any]]) -> list[str]:
+    """Why the joint-limit margins are missing (``-`` in the table), once per reason: a URDF
+    path not opened, a robot that did not load (the ideal end effector has no joints: no
+    note)."""
+    notes: dict[str, int] = {}
+    for r in rollouts:
+        block = r.get("joint_limits") if isinstance(r.get("joint_limits"), dict) else {}
+        note = block.get("note")
+        if not block.get("available") and note and str(r.get("robot")) != "none":
+            notes[str(note)] = notes.get(str(note), 0) + 1
+    return [f"note: {n} rollout{'s' * (n != 1)}: {note}" for note, n in notes.items()]

@@ -642,3 +642,18 @@ def test_a_prismatic_joint_of_a_urdf_arm_is_reported_in_metres(sample_files, tmp
     assert limits["min_margin_joint"] != "torso_lift_joint"
     assert [e["size"] for e in entry["events"]] == [{"delta_m": 0.02}]
     assert run_cli(["validate", out, metrics]) == 0
+
+
+def test_the_table_says_why_joint_margins_are_missing_once_per_reason() -> None:
+    """A rollout on a URDF path evaluated without ``--robot-urdf`` shows ``-`` for its margin:
+    the table says why, once for all such rollouts; the ideal end effector needs no note."""
+    from dsmp.evaluation import evaluate_rollouts, format_table
+
+    time = np.arange(11) * 0.1
+    arrays, attrs = synthetic(time, np.linspace(0.1, 0.0, 11))
+    urdf = {**attrs, "robot": "arms/tiago.urdf"}
+    report = evaluate_rollouts([(f"r{i}.h5", arrays, urdf) for i in range(2)])
+    notes = [line for line in format_table(report).splitlines() if line.startswith("note:")]
+    assert len(notes) == 1 and notes[0].startswith("note: 2 rollouts: robot 'arms/tiago.urdf'")
+    assert "--robot-urdf" in notes[0]
+    assert "note:" not in format_table(evaluate_rollouts([("r.h5", arrays, attrs)]))
