@@ -12,7 +12,7 @@ from dsmp import numba_cache as _numba_cache
 
 _numba_cache.configure()  # before any compiled kernel is declared (numba reads it then)
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 # (not "plot", "report", "region", "replay": the names of modules of this package)
 _PIPELINE = ("Dataset", "Metrics", "Model", "Region", "Rollout", "Sweep", "draw_figures",
              "evaluate", "fit", "ingest", "load", "replay_page", "report_page", "reproduce")

@@ -19,7 +19,7 @@ from dsmp.compile import kernels_cached as kernels_cached
 from dsmp.errors import DsmpError, DsmpWarning
 from dsmp.jsontext import dumps
 from dsmp.pipeline import parameters as spec
-from dsmp.validation import cli_words, printable, printable_strings, shortened
+from dsmp.validation import cli_words, counted, printable, printable_strings, shortened
 
 FLAGS = {p.name: p.option for s in (spec.INGEST, spec.FIT, spec.REPRODUCE, spec.EVALUATE,
                                     spec.PLOT, spec.REPLAY) for p in s.params}
@@ -88,7 +88,8 @@ def ingest(csv_files: tuple[str, ...], output: str, force: bool, **options: Any)
         options["window"] = None
     dataset = ingest_csv(list(csv_files), **options)
     dataset.save(output, force)
-    say(f"wrote {output}: {len(dataset.demos)} demonstrations, {dataset.n_samples} samples")
+    say(f"wrote {output}: {counted(len(dataset.demos), 'demonstration')}, "
+        f"{counted(dataset.n_samples, 'sample')}")
 
 
 @cli.command()
@@ -263,7 +264,7 @@ def plot(rollout_files: tuple[str, ...], output_dir: str, force: bool, **options
                                 if options[k])]
     check_output_dir(Path(output_dir), inputs, [])
     written = draw_figures(output_dir, list(rollout_files), force=force, **options)
-    say(f"wrote {len(written)} figures to {Path(output_dir)}/: "
+    say(f"wrote {counted(len(written), 'figure')} to {Path(output_dir)}/: "
         + ", ".join(p.name for p in written))
 
 

@@ -41,6 +41,7 @@ from dsmp.policy import VARIABLES, DynamicalSystem, Policy
 from dsmp.robots.registry import robot_label
 from dsmp.rotations import Array, quat_to_matrix, rotvec_to_quat
 from dsmp.sim.loop import LoopOptions
+from dsmp.validation import counted
 
 FIGSIZE = (12.0, 7.0)  # inches, every figure
 DPI = 100
@@ -289,7 +290,8 @@ def plot_paths_3d(dataset: Dataset, rollouts: Sequence[RolloutData], path: str |
         ax.set_zlabel("z (m)")
         ax.set_aspect("equal")
         ax.view_init(elev=25.0, azim=-60.0)
-        ax.set_title(f"{len(demo_paths)} demonstrations, {len(roll_paths)} reproductions "
+        ax.set_title(f"{counted(len(demo_paths), 'demonstration')}, "
+                     f"{counted(len(roll_paths), 'reproduction')} "
                      "(target frame; triads: end-effector x y z = R G B)")
         ax.legend(loc="upper left")
         return save_figure(fig, path)
@@ -327,7 +329,8 @@ def _plot_paths_planar(dataset: Dataset, rollouts: Sequence[RolloutData],
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_aspect("equal", adjustable="datalim")
-        ax.set_title(f"{len(dataset.demos)} demonstrations, {len(rollouts)} reproductions "
+        ax.set_title(f"{counted(len(dataset.demos), 'demonstration')}, "
+                     f"{counted(len(rollouts), 'reproduction')} "
                      "(planar task, target frame)")
         ax.legend(loc="best")
         return save_figure(fig, path)

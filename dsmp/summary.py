@@ -14,6 +14,7 @@ from dsmp.formats import dataset as dataset_format
 from dsmp.formats import model as model_format
 from dsmp.formats import rollout as rollout_format
 from dsmp.formats.hdf5 import file_format, reader
+from dsmp.validation import counted
 
 BYTES_PER_FLOAT = 8
 
@@ -201,7 +202,8 @@ def render_text(summary: dict[str, Any]) -> str:
         if summary["has_orientation"]:
             dims.append("orientation")
         lines.append(
-            f"  {summary['n_demos']} demonstrations, {summary['n_samples']} samples, "
+            f"  {counted(summary['n_demos'], 'demonstration')}, "
+            f"{counted(summary['n_samples'], 'sample')}, "
             f"{' + '.join(dims)} in the target frame"
         )
         header = (f"  {'demo':<10} {'source':<22} {'samples':>7} {'dur s':>7} {'path m':>8} "

@@ -335,6 +335,11 @@ def printable(text: str) -> str:
     return "".join(out)
 
 
+def counted(n: int, noun: str) -> str:
+    """``n`` and the noun, plural unless one: ``1 demonstration``, ``3 figures``."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
 def shortened(text: str, limit: int = LINE_MAX) -> str:
     """``text`` cut in the middle to at most about ``limit`` characters (a name of megabytes
     in a message still makes a line a person can read)."""

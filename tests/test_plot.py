@@ -315,3 +315,10 @@ def test_a_urdf_path_is_shown_by_its_file_stem_in_the_report_table() -> None:
     table = metrics_table({"rollouts": [{"file": "r.h5", "robot": "/home/me/arms/tiago.urdf",
                                          "success": True}]})
     assert "tiago" in table and "/home/me" not in table
+
+
+def test_counts_read_as_english() -> None:
+    from dsmp.validation import counted
+
+    assert counted(1, "demonstration") == "1 demonstration"
+    assert counted(0, "figure") == "0 figures" and counted(3, "sample") == "3 samples"

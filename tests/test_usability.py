@@ -280,13 +280,14 @@ def test_report_escapes_values_and_refuses_what_is_not_its_input(sample_files, t
                     "--starts", "1", "-o", sweep]) == 0
     assert run_cli(["evaluate", sweep / "rollout_000.h5", "-o", folder / "metrics.json"]) == 0
     metrics = json.loads((folder / "metrics.json").read_text())
-    metrics["rollouts"][0]["robot"] = "<script>alert(1)</script>"
+    # no slash: a robot name holding one is a URDF path, shown by its file stem
+    metrics["rollouts"][0]["robot"] = "<script>alert(1)"
     (folder / "metrics.json").write_text(json.dumps(metrics))
     _tiny_png(folder / "fig.png")
     page = tmp_path / "report.html"
     assert run_cli(["report", folder, "-o", page]) == 0
     text = page.read_text()
-    assert "<script" not in text and "&lt;script&gt;alert(1)&lt;/script&gt;" in text
+    assert "<script" not in text and "&lt;script&gt;alert(1)" in text
     secret = tmp_path / "secret.txt"
     secret.write_text("password")
     for name, make, phrase in (
