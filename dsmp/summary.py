@@ -173,6 +173,11 @@ def rollout_summary(path: str | Path) -> dict[str, Any]:
     }
 
 
+def _trimmed(demo: dict[str, Any]) -> str:
+    """Samples the trim removed at the head and tail, ``head+tail``."""
+    return f"{demo.get('trimmed_head', 0)}+{demo.get('trimmed_tail', 0)}"
+
+
 def render_text(summary: dict[str, Any]) -> str:
     """The summary as a few readable lines."""
     lines = [f"{summary['file']}: {summary['format']}, {summary['file_bytes']} bytes on disk"]
@@ -208,7 +213,7 @@ def render_text(summary: dict[str, Any]) -> str:
         )
         header = (f"  {'demo':<10} {'source':<22} {'samples':>7} {'dur s':>7} {'path m':>8} "
                   f"{'start m':>8} {'end mm':>7} {'start deg':>9} {'end deg':>8} "
-                  f"{'target mm':>9} {'target deg':>9}")
+                  f"{'target mm':>9} {'target deg':>9} {'trimmed':>9}")
         lines.append(header)
         for d in summary["demos"]:
             def fmt(key: str, scale: float = 1.0, width: int = 8, prec: int = 3,
@@ -220,7 +225,8 @@ def render_text(summary: dict[str, Any]) -> str:
                 f"{fmt('path_length_m')} {fmt('start_distance_m')} "
                 f"{fmt('end_distance_m', 1000, 7, 2)} {fmt('start_angle_deg', 1, 9, 1)} "
                 f"{fmt('end_angle_deg', 1, 8, 2)} {fmt('target_offset_mm', 1, 9, 2)} "
-                f"{fmt('target_offset_deg', 1, 9, 2)}"
+                f"{fmt('target_offset_deg', 1, 9, 2)} "
+                f"{_trimmed(d):>9}"
             )
         lines.append(f"  demonstrations as [state; velocity] floats: "
                      f"{summary['demonstration_bytes']} bytes")
