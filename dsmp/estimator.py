@@ -165,12 +165,15 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
         rel = (x - policy.target_position) @ rotation
         return np.asarray(self.model_.position.velocity_batch(rel)) @ rotation.T
 
-    def save(self, path: str | Path) -> None:
-        """Write the model as ``dsmp fit`` would (HDF5, ``schemas/model.schema.json``)."""
+    def save(self, path: str | Path, force: bool = False) -> None:
+        """Write the model as ``dsmp fit`` would (HDF5, ``schemas/model.schema.json``); an
+        existing file only with ``force``, as every other ``save``."""
+        from dsmp.formats.files import check_save_path
         from dsmp.formats.model import write_model
 
         self._fitted()
-        write_model(path, self.model_)
+        check_save_path(path, force)
+        write_model(path, self.model_, replace=force)
 
     def _fitted(self) -> Any:
         if not hasattr(self, "policy_"):

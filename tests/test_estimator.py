@@ -73,6 +73,11 @@ def test_the_learner_is_ingest_plus_fit(tmp_path: Path) -> None:
         learner.predict(np.zeros((2, 5)))
     learner.save(tmp_path / "learned.h5")
     assert run_cli(["validate", tmp_path / "learned.h5"]) == 0
+    before = (tmp_path / "learned.h5").read_bytes()
+    with pytest.raises(DsmpError, match="exists"):  # as every other save: only with force
+        learner.save(tmp_path / "learned.h5")
+    assert (tmp_path / "learned.h5").read_bytes() == before
+    learner.save(tmp_path / "learned.h5", force=True)
 
 
 def test_the_learner_is_a_scikit_learn_estimator() -> None:
