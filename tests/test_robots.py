@@ -320,6 +320,11 @@ def test_robots_command_lists_every_robot(capsys: pytest.CaptureFixture[str]) ->
     listed = {e["name"]: e for e in json.loads(capsys.readouterr().out)}
     assert {"katana", "hoap3-arm", "ur5", "panda", "kinova", "none"} <= set(listed)
     assert len(listed["panda"]["joint_ranges_deg"]) == 7
+    # one range per joint, not per configuration slot (a continuous joint has two)
+    kinova = listed["kinova"]
+    assert kinova["nq"] == 9 and len(kinova["joint_ranges_deg"]) == kinova["nv"] == 6
+    assert kinova["joint_ranges_deg"][0] == [None, None]  # joint 1 is continuous
+    assert kinova["joint_ranges_deg"][1] == [47.0, 313.0]
     assert listed["none"]["nv"] is None
 
 

@@ -20,12 +20,19 @@ def robot_entries() -> list[dict[str, Any]]:
                                  "ee_frame": info.default_ee_frame, "source": info.source}
         if info.has_model:
             arm = load_robot(info.name)
-            entry["joint_ranges_deg"] = [
-                [round(math.degrees(lo), 1) if math.isfinite(lo) else None,
-                 round(math.degrees(hi), 1) if math.isfinite(hi) else None]
-                for lo, hi in zip(arm.lower, arm.upper, strict=True)]
+            entry["joint_ranges_deg"] = [_range_deg(arm, j) for j in range(1, arm.model.njoints)]
         entries.append(entry)
     return entries
+
+
+def _range_deg(arm: Any, joint: int) -> list[float | None]:
+    """A joint's range in degrees, ``[None, None]`` where free (a continuous joint: two ``q``
+    slots, one joint)."""
+    iq = int(arm.model.idx_qs[joint])
+    lo, hi = float(arm.lower[iq]), float(arm.upper[iq])
+    if arm.model.nqs[joint] != 1 or not (math.isfinite(lo) and math.isfinite(hi)):
+        return [None, None]
+    return [round(math.degrees(lo), 1), round(math.degrees(hi), 1)]
 
 
 def robots_text(entries: list[dict[str, Any]]) -> str:
@@ -77,6 +84,7 @@ def robot_text(d: dict[str, Any]) -> str:
         lines.append(f"  end-effector frame: {printable(d['ee_frame'])} (default; --ee-frame "
                      "to change)")
     else:
-        lines.append(f"  end-effector frame: give --ee-frame; the last link is "
-                     f"{printable(str(d['suggested_ee_frame']))}")
+        lines.append(f"  end-effector frame: give --ee-frame; the likeliest is "
+                     f"{printable(str(d['suggested_ee_frame']))} (a tool's name, or the end of "
+                     "the longest chain)")
     return "\n".join(lines)
