@@ -559,6 +559,7 @@ def _held_out_block(start: np.ndarray, time: np.ndarray, rel: np.ndarray,
     own_r = own.orientation_distance
     return {
         "demo": test.name,
+        "demo_source": f"{test.source}#{test.source_demo_id}",
         "start_gap_m": float(np.linalg.norm(test.position[0] - start)),
         "path_distance_m": own.path_distance,
         "orientation_distance_deg": _deg(own_r),
