@@ -124,6 +124,11 @@ def region_table(report: dict[str, Any]) -> str:
 
 MAX_JSON_BYTES = 64 * 1024 * 1024  # a metrics.json of 10^5 rollouts is well below this
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+MAX_PNG_BYTES = 64 * 1024 * 1024  # a figure is embedded whole (as base64) in the page
+MAX_PNG_SIDE = 32768  # pixels: dsmp plot's figures are a few thousand wide at most
+MAX_PNG_PIXELS = 2**28  # width x height: a page that embeds more is not one to open
+# colour type -> the bit depths the PNG specification allows for it
+PNG_DEPTHS = {0: (1, 2, 4, 8, 16), 2: (8, 16), 3: (1, 2, 4, 8), 4: (8, 16), 6: (8, 16)}
 
 
 def _read_json(path: Path, kind: str) -> dict[str, Any]:
@@ -151,26 +156,72 @@ def _read_json(path: Path, kind: str) -> dict[str, Any]:
     return data
 
 
+def png_problem(data: bytes) -> str | None:
+    """Why ``data`` is not a whole PNG image, or None: the signature, an IHDR chunk first with
+    sane dimensions, every chunk within the file with a valid CRC, and IEND last (the
+    structure, not the pixels: nothing is decompressed)."""
+    import struct
+    import zlib
+
+    if not data.startswith(PNG_SIGNATURE):
+        return "has no PNG signature"
+    at, first = len(PNG_SIGNATURE), True
+    while at < len(data):
+        if len(data) - at < 12:
+            return f"is cut short (a chunk header at byte {at} is incomplete)"
+        length, kind = struct.unpack(">I4s", data[at:at + 8])
+        end = at + 12 + length
+        if end > len(data):
+            return (f"is cut short (its '{kind.decode('latin-1')}' chunk runs past the end of "
+                    "the file)")
+        body = data[at + 8:end - 4]
+        if zlib.crc32(kind + body) != struct.unpack(">I", data[end - 4:end])[0]:
+            return f"is damaged (its {kind.decode('latin-1')!r} chunk fails its CRC)"
+        if first:
+            if kind != b"IHDR" or length != 13:
+                return "has no IHDR chunk first"
+            width, height, depth, colour = struct.unpack(">IIBB", body[:10])
+            if not (0 < width <= MAX_PNG_SIDE and 0 < height <= MAX_PNG_SIDE
+                    and width * height <= MAX_PNG_PIXELS):
+                return (f"claims {width} x {height} pixels (dsmp's figures are at most "
+                        f"{MAX_PNG_SIDE} on a side)")
+            if depth not in PNG_DEPTHS.get(colour, ()):
+                return f"has an invalid IHDR (bit depth {depth}, colour type {colour})"
+            first = False
+        elif kind == b"IEND":
+            return None if end == len(data) else "has data after its IEND chunk"
+        at = end
+    return "is cut short (no IEND chunk)" if not first else "is cut short (no IHDR chunk)"
+
+
 def _png(path: Path) -> bytes:
-    """The bytes of a figure: a regular file (not a link) that is a PNG."""
+    """The bytes of a figure: a regular file (not a link) that is a whole PNG image."""
     if path.is_symlink() or not path.is_file():
         raise DsmpError("is a symbolic link or not a regular file; the report embeds only the "
                         "PNG files dsmp plot wrote into the folder", path)
+    if path.stat().st_size > MAX_PNG_BYTES:
+        raise DsmpError(f"is larger than {MAX_PNG_BYTES // 2**20} MiB; not a figure dsmp plot "
+                        "wrote: remove it from the folder", path)
     data = path.read_bytes()
-    if not data.startswith(PNG_SIGNATURE):
-        raise DsmpError("is not a PNG image; remove it from the folder or re-run dsmp plot",
-                        path)
+    problem = png_problem(data)
+    if problem is not None:
+        raise DsmpError(f"is not a PNG image ({problem}); remove it from the folder or re-run "
+                        "dsmp plot", path)
     return data
+
+
+REPLAY_PAGE = "replay.html"
+# the files of a task folder the report reads (besides its PNG figures; the replay is linked)
+TASK_FILES = ("region.json", "metrics.json", "dataset.h5", "model.h5", REPLAY_PAGE)
 
 
 def report_inputs(folders: list[Path]) -> list[Path]:
     """The files :func:`build_report` reads from the task folders."""
     return [p for f in folders if f.is_dir()
-            for p in [f / "region.json", f / "metrics.json", f / "dataset.h5", f / "model.h5",
+            for p in [*(f / name for name in TASK_FILES if name != REPLAY_PAGE),
                       *sorted(f.glob("*.png"))]]
 
 
-REPLAY_PAGE = "replay.html"
 MAX_REPLAY_BYTES = 256 * 1024 * 1024  # read for its summary only
 
 
@@ -213,6 +264,11 @@ def section(folder: Path, page_path: Path | None = None) -> str:
     if not folder.is_dir():
         raise DsmpError("is not a folder; give the task output folders (e.g. out/katana_brick)",
                         folder)
+    pngs = sorted(folder.glob("*.png"), key=_figure_order)
+    if not pngs and not any((folder / name).exists() for name in TASK_FILES):
+        raise DsmpError(f"holds nothing dsmp wrote for a report (no {', '.join(TASK_FILES)} "
+                        "or PNG figures); give a task folder that dsmp evaluate or dsmp plot "
+                        "wrote into", folder)
     parts = [f"<h2>{html.escape(folder.name)}</h2>"]
     region = folder / "region.json"
     if region.exists():
@@ -227,7 +283,7 @@ def section(folder: Path, page_path: Path | None = None) -> str:
     link = replay_link(folder, page_path)
     if link:
         parts.append(link)
-    for png in sorted(folder.glob("*.png"), key=_figure_order):
+    for png in pngs:
         data = base64.b64encode(_png(png)).decode("ascii")
         parts.append(f'<figure><img alt="{html.escape(png.stem)}" '
                      f'src="data:image/png;base64,{data}"><figcaption>'

@@ -7,6 +7,7 @@ corpus copy):
 
 * ``["write", PATH, TEXT]`` / ``["repeat", PATH, HEAD, BODY, N, TAIL]``: a text file
   (``HEAD + BODY * N + TAIL``);
+* ``["bytes", PATH, HEX]``: a binary file of the bytes written in hexadecimal;
 * ``["copy", SRC, DST]``, ``["mkdir", PATH]``, ``["symlink", TARGET, PATH]``,
   ``["hardlink", TARGET, PATH]``, ``["fifo", PATH]``;
 * ``["h5attr", FILE, GROUP, NAME, VALUE]``: set an HDF5 attribute (``"/"`` is the root);
@@ -101,6 +102,8 @@ def apply(step: list[Any], root: Path, mounts: list[Path]) -> None:
             for _ in range(int(n)):
                 f.write(body)
             f.write(tail)
+    elif kind == "bytes":
+        (root / args[0]).write_bytes(bytes.fromhex(args[1]))
     elif kind == "copy":
         shutil.copyfile(root / args[0], root / args[1])
     elif kind == "mkdir":
