@@ -322,3 +322,17 @@ def test_counts_read_as_english() -> None:
 
     assert counted(1, "demonstration") == "1 demonstration"
     assert counted(0, "figure") == "0 figures" and counted(3, "sample") == "3 samples"
+
+
+def test_orientation_only_task_draws_its_phase_plot(tmp_path: Path) -> None:
+    """A task recorded as t,qw,qx,qy,qz: with the dataset and the model its orientation phase
+    plot is drawn (alone, either file is one error line: tests/bad_inputs/commands/plots.toml);
+    the report embeds it, and the page passes the PNG check."""
+    good = ROOT / "tests" / "bad_inputs" / "good"
+    out = tmp_path / "figs"
+    assert run_cli(["plot", "--dataset", good / "orientation_dataset.h5", "--model",
+                    good / "orientation_model.h5", "-o", out]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["phase_orientation.png"]
+    check_png(out / "phase_orientation.png")
+    assert run_cli(["report", out, "-o", tmp_path / "report.html"]) == 0
+    assert "phase_orientation.png" in (tmp_path / "report.html").read_text()

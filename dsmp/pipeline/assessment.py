@@ -241,6 +241,7 @@ def plan_figures(rollouts: Sequence[tuple[str, dict[str, Any], dict[str, Any]]],
     from dsmp.evaluation import rollout_kinematics
 
     policy = model.policy if model is not None else None
+    _check_every_input_draws(dataset, model)
     plan: list[Figure] = []
     if dataset is not None and dataset.position_dim:
         plan.append(("paths.png", lambda p: figures.plot_paths_3d(
@@ -266,6 +267,20 @@ def plan_figures(rollouts: Sequence[tuple[str, dict[str, Any], dict[str, Any]]],
                          figures.plot_joints(a, t, k.joints, p, joint_names=list(k.joint_names),
                                              theta=k.theta, units=k.units)))
     return plan
+
+
+def _check_every_input_draws(dataset: Dataset | None, model: Model | None) -> None:
+    """Refuse a dataset or model that would add no figure (an orientation-only model without
+    the demonstrations its phase plot needs, a dataset without positions and no model): one
+    line naming the file and what to add, not a silent empty (or partial) folder."""
+    if model is not None and model.policy.position is None and dataset is None:
+        raise DsmpError(f"has no position DS, so it draws no figure without the "
+                        f"demonstrations (its phase plot needs them): give {arg('dataset')} "
+                        "DATASET.h5 too", model.path or arg("model"))
+    if dataset is not None and not dataset.position_dim and model is None:
+        raise DsmpError(f"has no positions, so it draws no figure without a model (its phase "
+                        f"plot needs one): give {arg('model')} MODEL.h5 too",
+                        dataset.path or arg("dataset"))
 
 
 def figure_inputs(rollouts: Rollouts | None, **options: Any

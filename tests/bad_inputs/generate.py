@@ -239,6 +239,25 @@ def _delete_attr(path: Path, name: str) -> None:
         del f.attrs[name]
 
 
+def make_orientation_only(good: Path) -> None:
+    """A demonstration of the orientation alone (``t,qw,qx,qy,qz``), its dataset and model:
+    a dataset without positions and a model without a position DS."""
+    from dsmp.cli import main
+
+    header = "t,qw,qx,qy,qz"
+    rows = [[r[0], *r[4:]] for r in demo_rows()]
+    (good / "orientation.csv").write_text(table(rows, header), encoding="utf-8")
+    for argv in (["ingest", good / "orientation.csv", "-o", good / "orientation_dataset.h5",
+                  "--force"],
+                 ["fit", good / "orientation_dataset.h5", "-o", good / "orientation_model.h5",
+                  "--components", "2", "--force"]):
+        try:
+            main([str(a) for a in argv])
+        except SystemExit as exc:
+            if exc.code:
+                raise
+
+
 def make_good() -> None:
     """The valid files every case starts from, made by dsmp itself."""
     from dsmp.cli import main
@@ -257,6 +276,7 @@ def make_good() -> None:
         except SystemExit as exc:
             if exc.code:
                 raise
+    make_orientation_only(good)
     (good / "scenario.toml").write_text(
         '[[event]]\ntype = "push"\ntime = 0.1\ndisplacement = [0.01, 0.0, 0.0]\n',
         encoding="utf-8")
