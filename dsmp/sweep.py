@@ -77,9 +77,43 @@ def run_jobs(fn: Callable[[J], R], jobs: Sequence[J], n_jobs: int | None = None,
         bar.close()
 
 
-def _ignore_interrupts() -> None:
-    """In a worker: Ctrl-C is the parent's to handle (it stops the workers, with SIGTERM:
-    which ends a worker at once, not through the parent's handler)."""
+PR_SET_PDEATHSIG = 1  # prctl(2): the signal a process gets when its parent thread ends
+ORPHAN_POLL_S = 0.25  # without prctl: how often a worker checks that its parent lives
+
+
+def die_with_parent(parent: int) -> None:
+    """In a worker process: end it when the process ``parent`` dies, even by SIGKILL (no
+    handler of the parent runs then).  On Linux the kernel sends SIGKILL
+    (``PR_SET_PDEATHSIG``); elsewhere a daemon thread polls the parent's pid.  Pass it (or
+    :func:`worker_init`) as a process pool's initializer, with ``os.getpid()`` of the
+    parent."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0:
+                if os.getppid() != parent:  # it died before the call
+                    os._exit(1)
+                return
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(ORPHAN_POLL_S)
+        os._exit(1)
+
+    if os.getppid() != parent:
+        os._exit(1)
+    threading.Thread(target=watch, name="dsmp-orphan-watch", daemon=True).start()
+
+
+def worker_init(parent: int) -> None:
+    """A pool worker's start: it dies with its parent (:func:`die_with_parent`), and Ctrl-C is
+    the parent's to handle (it stops the workers, with SIGTERM: which ends a worker at once,
+    not through the parent's handler)."""
+    die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_DFL)
@@ -105,7 +139,8 @@ def _terminate(pool: ProcessPoolExecutor) -> None:
 def _on_processes(fn: Callable[[J], R], jobs: Sequence[J], workers: int, bar: Any) -> list[R]:
     """The jobs on ``workers`` local processes.  When the caller is interrupted (Ctrl-C) or a
     job fails, the workers are stopped at once, not after the jobs still queued."""
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_interrupts)
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=worker_init,
+                               initargs=(os.getpid(),))
     _running.append(pool)
     try:
         futures = [pool.submit(fn, job) for job in jobs]  # (map would cancel them on exit)

@@ -4,6 +4,7 @@ line, a non-zero exit, no worker left running, nothing written."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -120,3 +121,86 @@ def test_sigterm_and_sighup_to_dsmp_alone_stop_its_workers(argv: list[str], sig:
     assert list((tmp_path / "out").iterdir()) == [], "something was written"
     time.sleep(0.5)
     assert not _still_running(workers), "a worker still runs"
+
+
+def _gone_within(pids: list[int], seconds: float) -> list[int]:
+    """The pids of ``pids`` still running (zombies and vanished ones aside) after waiting up
+    to ``seconds`` for them to end."""
+    deadline = time.monotonic() + seconds
+    alive = _still_running(pids)
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.1)
+        alive = _still_running(alive)
+    return alive
+
+
+@pytest.mark.parametrize("argv", [
+    ["reproduce", str(MODEL), "--robot", "none", "--starts", "400", "--jobs", "2", "-o",
+     "out/sweep"],
+    ["evaluate", "--model", str(MODEL), "--starts", "20000", "--jobs", "2", "-o",
+     "out/region.json"],
+], ids=["reproduce-sweep", "evaluate-region"])
+def test_workers_end_when_their_parent_is_killed(argv: list[str], tmp_path: Path) -> None:
+    """SIGKILL leaves dsmp no handler to run: the workers see their parent die and end within
+    seconds (before, they were re-parented to init and stayed, idle, for minutes)."""
+    (tmp_path / "out").mkdir()
+    proc = subprocess.Popen([sys.executable, "-m", "dsmp", *argv], cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    workers: list[int] = []
+    try:
+        parent = psutil.Process(proc.pid)
+        deadline = time.monotonic() + 120
+        while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
+            workers = [w.pid for w in _running_workers(parent)]
+            time.sleep(0.2)
+        assert proc.poll() is None and len(workers) >= 2, "the sweep never ran two workers"
+        time.sleep(1.0)  # into the jobs
+        proc.kill()  # SIGKILL to dsmp alone, not to its group
+        proc.wait(timeout=30)
+        left = _gone_within(workers, STOP_S)
+        assert not left, f"workers {left} outlived their parent"
+    finally:
+        for pid in _still_running(workers):  # never leave them behind, whatever failed
+            with contextlib.suppress(psutil.Error):
+                psutil.Process(pid).kill()
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+ORPHAN_SCRIPT = """
+import os, sys, time
+from dsmp.sweep import die_with_parent
+parent = os.getpid()
+child = os.fork()
+if child == 0:
+    sys.platform = "other"  # not Linux: the polling thread, not prctl
+    die_with_parent(parent)
+    time.sleep(60)
+    os._exit(0)
+print(child, flush=True)
+time.sleep(60)
+"""
+
+
+def test_the_portable_fallback_ends_an_orphan_too() -> None:
+    """Without prctl (not Linux) a worker polls its parent's pid and ends once it has died."""
+    proc = subprocess.Popen([sys.executable, "-c", ORPHAN_SCRIPT], stdout=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    child = 0
+    try:
+        assert proc.stdout is not None
+        child = int(proc.stdout.readline())
+        time.sleep(0.5)
+        assert _still_running([child]), "the child did not start"
+        proc.kill()
+        proc.wait(timeout=30)
+        assert not _gone_within([child], STOP_S), "the orphan still runs"
+    finally:
+        if child and _still_running([child]):
+            with contextlib.suppress(psutil.Error):
+                psutil.Process(child).kill()
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
