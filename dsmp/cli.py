@@ -48,6 +48,14 @@ def note_first_compile() -> None:
                    "is cached for the next runs; 'dsmp compile' does it ahead)", err=True)
 
 
+def typed(options: dict[str, Any]) -> set[str]:
+    """The names of the options the user gave (on the command line or in the environment),
+    not those left at their defaults."""
+    ctx = click.get_current_context()
+    unset = (click.core.ParameterSource.DEFAULT, click.core.ParameterSource.DEFAULT_MAP, None)
+    return {k for k in options if ctx.get_parameter_source(k) not in unset}
+
+
 def say(*lines: str) -> None:
     """Lines for the user on stderr, each kept one line (names in them escaped)."""
     for line in lines:
@@ -106,6 +114,7 @@ def fit(dataset_file: str, output: str, force: bool, **options: Any) -> None:
     from dsmp.formats.files import check_output_path
     from dsmp.pipeline.learning import fit as fit_dataset
 
+    spec.FIT.check_needs(options, typed(options))
     check_output_path(output, [dataset_file], force)
     if options["selection"] == "rollout":
         note_first_compile()
@@ -167,6 +176,7 @@ def evaluate(rollout_files: tuple[str, ...], fmt: str, output: str | None,
         verb = "measures" if len(rollouts_only) == 1 else "measure"
         raise DsmpError(f"{', '.join(rollouts_only)} {verb} rollouts; the region study of "
                         "--model takes --region, --starts, --seed, --time-budget and --jobs")
+    spec.EVALUATE.check_needs(options, typed(options))
     given = [options[k] for k in ("dataset", "held_out", "robot_urdf", "model") if options[k]]
     if output == "-":
         output, fmt = None, "json"
@@ -212,6 +222,7 @@ def reproduce(model_file: str, output: str, require_success: bool, fmt: str, for
     from dsmp.pipeline.reproduction import Sweep
     from dsmp.pipeline.reproduction import reproduce as run
 
+    spec.REPRODUCE.check_needs(options, typed(options))
     sweep = options["starts"] is not None or options["starts_from"] is not None
     inputs = [model_file, *(options[k] for k in ("scenario", "robot", "starts_from")
                             if options[k])]
@@ -260,6 +271,7 @@ def plot(rollout_files: tuple[str, ...], output_dir: str, force: bool, **options
 
     if not (rollout_files or options["dataset"] or options["model"]):
         raise DsmpError("nothing to plot: give rollout files, --dataset and/or --model")
+    spec.PLOT.check_needs({**options, "rollouts": rollout_files}, typed(options))
     inputs = [*rollout_files, *(options[k] for k in ("dataset", "model", "robot_urdf")
                                 if options[k])]
     check_output_dir(Path(output_dir), inputs, [])

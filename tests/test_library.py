@@ -320,3 +320,38 @@ def test_the_region_study_is_the_same_on_one_or_two_processes(both: dict[str, An
     two = dsmp.evaluate(both["model"], starts=20, time_budget=2.0, jobs=2)
     assert one.json() == two.json()
     assert [r["system"] for r in one["region"]] == ["position", "orientation"]
+
+
+GOOD = Path(__file__).resolve().parent / "bad_inputs" / "good"
+
+
+@pytest.mark.parametrize(("call", "kwargs", "words"), [
+    ("reproduce", {"model": GOOD / "model.h5", "robot": "none",
+                   "start_pose": [0.3, 0, 0.15, 1, 0, 0, 0], "start_q": [0.3, 0, 0.15, 0, 0, 0]},
+     "start_pose and start_q both set the start"),
+    ("reproduce", {"model": GOOD / "model.h5", "robot": "none", "ee_frame": "tool0"},
+     "ee_frame picks an arm's end-effector frame; robot none"),
+    ("reproduce", {"model": GOOD / "model.h5", "robot": "none", "region": 3.0},
+     "region scales the box of starts N (or of target_pose auto)"),
+    ("fit", {"dataset": GOOD / "dataset.h5", "components": 2, "max_components": 4},
+     "max_components bounds the K that components auto tries"),
+    ("evaluate", {"rollouts": [GOOD / "rollout.h5"], "starts": 5},
+     "starts is the region study's (model MODEL.h5, no rollouts)"),
+    ("draw_figures", {"output_dir": "never-written", "dataset": GOOD / "dataset.h5",
+                      "region": 3.0},
+     "region sizes the box drawn on the streamlines of model"),
+])
+def test_options_without_effect_are_refused_in_python_too(call: str, kwargs: dict[str, Any],
+                                                          words: str) -> None:
+    """The CLI's rules for options that apply only with another (Spec.needs) hold for the
+    functions, in Python's words; the default value passed explicitly is not refused."""
+    fn = getattr(dsmp, call)
+    with pytest.raises(InvalidArgument, match=words.replace("(", r"\(").replace(")", r"\)")):
+        fn(**kwargs)
+
+
+def test_a_default_passed_explicitly_is_not_refused(tmp_path: Path) -> None:
+    """Python cannot tell a default typed from one left out: it passes (the command line
+    refuses ``--region 2`` without ``--starts``, as it sees what was typed)."""
+    rollout = dsmp.reproduce(GOOD / "model.h5", "none", region=2.0, duration=0.2)
+    assert rollout.summary["duration_s"] > 0

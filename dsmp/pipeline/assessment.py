@@ -182,6 +182,8 @@ def evaluate(rollouts: Rollouts | Model | Policy | None = None, **options: Any
     if o["model"] is not None:
         raise InvalidArgument(f"{arg('model')}: the region of applicability is "
                               "dsmp.region(model); evaluate measures rollouts")
+    EVALUATE.check_needs(o, EVALUATE.explicit({k: v for k, v in options.items()
+                                                 if k not in objects}))
     items = _items(rollouts)
     if o["dask"]:
         check_dask_address(o["dask"])
@@ -296,6 +298,9 @@ def figure_inputs(rollouts: Rollouts | None, **options: Any
     model = options.get("model")
     if not (rollouts or dataset is not None or model is not None):
         raise InvalidArgument("nothing to plot: give rollouts, dataset and/or model")
+    PLOT.check_needs({**o, "model": model, "rollouts": bool(rollouts)},
+                     PLOT.explicit({k: v for k, v in options.items()
+                                    if not isinstance(v, Dataset | Model | Policy)}))
     if o["robot_urdf"]:
         from dsmp.formats.files import regular_input
 

@@ -177,6 +177,7 @@ def fit(dataset: Dataset | str | Path, **options: Any) -> Model:
     from dsmp.learn.fit import fit_options, fit_policy
 
     given = {**FIT.defaults(), **FIT.check(options)}
+    FIT.check_needs(given, FIT.explicit(options))
     if not 1 <= given["min_components"] <= given["max_components"]:
         raise InvalidArgument(f"need 1 <= {arg('min_components')} <= {arg('max_components')}")
     if given["samples_per_demo"] == 1:

@@ -11,7 +11,7 @@ refuses too, with the same words (the argument's name as the caller spells it,
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -175,11 +175,33 @@ def non_negative(high: float, unit: str = "") -> Real:
 SEED = Whole(0, SEED_MAX)
 
 
+class _Spelt(dict):  # type: ignore[type-arg]
+    """Argument names as the caller spells them (:func:`dsmp.validation.arg`), for
+    ``str.format_map``."""
+
+    def __missing__(self, key: str) -> str:
+        return arg(key)
+
+
+@dataclass(frozen=True)
+class Needs:
+    """Argument ``name`` has an effect only when ``applies(values)`` holds (``values``: every
+    argument, defaults included, and ``rollouts``: whether rollouts are given); given when
+    it does not, it is refused with ``message`` (``{name}``: this argument, ``{other}``:
+    another, as the caller spells them), which names the argument it depends on."""
+
+    name: str
+    applies: Callable[[Mapping[str, Any]], bool]
+    message: str
+
+
 @dataclass(frozen=True)
 class Spec:
-    """The arguments of one step, in the order the CLI lists them."""
+    """The arguments of one step, in the order the CLI lists them, and the ones that apply
+    only with another (``needs``)."""
 
     params: tuple[Param, ...]
+    needs: tuple[Needs, ...] = ()
     flags: Mapping[str, str] = field(init=False)
 
     def __post_init__(self) -> None:
@@ -190,6 +212,22 @@ class Spec:
 
     def defaults(self) -> dict[str, Any]:
         return {p.name: p.default for p in self.params}
+
+    def explicit(self, values: Mapping[str, Any]) -> set[str]:
+        """The names of ``values`` a caller gave: not ``None`` and not the default (the
+        command line knows better: it asks click which options were typed)."""
+        defaults = self.defaults()
+        return {k for k, v in values.items()
+                if v is not None and (k not in defaults or not _same(v, defaults[k]))}
+
+    def check_needs(self, values: Mapping[str, Any], given: Iterable[str]) -> None:
+        """Refuse an argument of ``given`` that has no effect with the other ``values`` (one
+        line naming both, before any work) instead of ignoring it silently."""
+        given = set(given)
+        every = {**self.defaults(), **values}
+        for rule in self.needs:
+            if rule.name in given and not rule.applies(every):
+                raise InvalidArgument(rule.message.format_map(_Spelt(name=arg(rule.name))))
 
     def check(self, values: Mapping[str, Any], skip: Sequence[str] = ()) -> dict[str, Any]:
         """``values`` checked and converted by their rules (``None`` passes where the default
@@ -206,6 +244,25 @@ class Spec:
             else:
                 out[key] = p.rule.check(value, arg(key))
         return out
+
+
+def _same(value: Any, default: Any) -> bool:
+    try:
+        return bool(value == default)
+    except (TypeError, ValueError):  # an array
+        return False
+
+
+def _ideal(values: Mapping[str, Any]) -> bool:
+    """``robot`` is the ideal end effector (no joints, no IK)."""
+    from dsmp.sim.reproduce import IDEAL_NAMES
+
+    return values["robot"] in IDEAL_NAMES
+
+
+def _arm_qp(values: Mapping[str, Any]) -> bool:
+    """An arm driven by the QP IK (its solver and its homing recovery apply)."""
+    return not _ideal(values) and values["ik"] == "qp"
 
 
 # the smallest tolerances: a nanometre, a micro-degree (below them a rollout only times
@@ -299,7 +356,11 @@ FIT = Spec((
           Real(Interval(0.0, 0.5, open_high=True)),
           "Weight of the broad mixture component that heads for the target where the "
           "demonstrations thin out (0: none)."),
-))
+), needs=tuple(
+    Needs(name, lambda v: v["components"] in ("auto", None),
+          "{name} bounds the K that {components} auto tries; with {components} N it has no "
+          "effect: leave it out (or give {components} auto)")
+    for name in ("min_components", "max_components")))
 
 REPRODUCE = Spec((
     Param("robot", None, Name(), "Robot name (see dsmp robots), 'none', or a URDF.",
@@ -359,6 +420,25 @@ REPRODUCE = Spec((
           show_default=False),
     Param("dask", None, Name(), "With --starts: run the rollouts on this Dask scheduler "
           "(e.g. tcp://10.0.0.5:8786).", metavar="ADDRESS", show_default=False),
+), needs=(
+    Needs("start_pose", lambda v: v["start_q"] is None,
+          "{start_pose} and {start_q} both set the start (a pose solved by IK, a "
+          "configuration); give one of them"),
+    Needs("ee_frame", lambda v: not _ideal(v),
+          "{ee_frame} picks an arm's end-effector frame; {robot} none (the ideal end "
+          "effector) has none: leave {ee_frame} out"),
+    Needs("ik", lambda v: not _ideal(v),
+          "{ik} picks an arm's IK; {robot} none (the ideal end effector) follows the DS "
+          "without one: leave {ik} out"),
+    Needs("qp_solver", _arm_qp,
+          "{qp_solver} is the solver of {ik} qp on an arm (not of {robot} none, clip or "
+          "pinv): leave {qp_solver} out"),
+    Needs("recovery", _arm_qp,
+          "{recovery} (homing at a stall) is {ik} qp's on an arm (not {robot} none's, clip's "
+          "or pinv's): leave {recovery} out"),
+    Needs("region", lambda v: v["starts"] is not None or v["target_pose"] == "auto",
+          "{region} scales the box of {starts} N (or of {target_pose} auto); without "
+          "either it has no effect: give one or leave {region} out"),
 ))
 
 EVALUATE = Spec((
@@ -388,6 +468,15 @@ EVALUATE = Spec((
     Param("dask", None, Name(),
           "Evaluate on this Dask scheduler (the workers must see the files).",
           metavar="ADDRESS", show_default=False),
+), needs=(
+    *(Needs(name, lambda v: v["model"] is not None,
+            "{name} is the region study's ({model} MODEL.h5, no rollouts); measuring rollouts "
+            "it has no effect: leave it out")
+      for name in ("region", "starts", "seed", "time_budget")),
+    *(Needs(name, lambda v: v["model"] is None,
+            "{name} is the rollouts' tolerance; the region study of {model} has its own "
+            "(1 mm, 1 deg): leave it out")
+      for name in ("pos_tol", "ori_tol")),
 ))
 
 PLOT = Spec((
@@ -398,6 +487,13 @@ PLOT = Spec((
     Param("region", 2.0, positive(1000.0),
           "Region box drawn on the streamlines (x the demonstrations' extent)."),
     ROBOT_URDF,
+), needs=(
+    Needs("region", lambda v: v["model"] is not None,
+          "{region} sizes the box drawn on the streamlines of {model}; without {model} it "
+          "has no effect: give {model} MODEL.h5 or leave {region} out"),
+    Needs("robot_urdf", lambda v: bool(v.get("rollouts")),
+          "{robot_urdf} draws the joints of rollouts reproduced on that URDF; without "
+          "rollout files it has no effect: give them (ROLLOUT.h5...) or leave it out"),
 ))
 
 REPLAY = Spec((

@@ -189,6 +189,7 @@ def reproduce(model: Model | Policy | str | Path, robot: str, **options: Any) ->
                if isinstance(options.get(key), kind)}
     o = {**REPRODUCE.defaults(),
          **REPRODUCE.check({"robot": robot, **options}, skip=tuple(objects)), **objects}
+    REPRODUCE.check_needs(o, REPRODUCE.explicit(options))
     return _reproduce(as_model(model), o)
 
 
