@@ -29,6 +29,7 @@ def dsmp(argv: list[str | bytes], cwd: Path, **kwargs) -> subprocess.CompletedPr
 
 
 def test_a_non_utf8_title_is_shown_replaced(tmp_path: Path) -> None:
+    shutil.copyfile(GOOD / "dataset.h5", tmp_path / "dataset.h5")  # a folder dsmp wrote into
     done = dsmp(["report", str(tmp_path), "-o", str(tmp_path / "r.html"), "--title",
                  b"caf\xe9 \xff report"], tmp_path)
     assert done.returncode == 0, done.stderr.decode()

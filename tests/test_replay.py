@@ -399,6 +399,8 @@ def test_report_links_the_replay_of_each_task_folder(rollouts, tmp_path, capsys)
     # a folder without one: no link
     bare = tmp_path / "bare"
     bare.mkdir()
+    shutil.copyfile(Path(__file__).parent / "bad_inputs" / "good" / "dataset.h5",
+                    bare / "dataset.h5")
     assert run_cli(["report", bare, "-o", tmp_path / "bare.html"]) == 0
     assert "3-D replay" not in (tmp_path / "bare.html").read_text(encoding="utf-8")
 

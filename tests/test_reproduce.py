@@ -137,7 +137,7 @@ def bad_toml(tmp_path: Path) -> Path:
         (["--robot", "ur5", "--target-pose", "3,0,0,1,0,0,0"], ["out of reach", "mm"]),
         (["--robot", "none", "--scenario", "BAD"], ["bad.toml", "shove"]),
         (["--robot", "none", "--scenario", "BAD", "--perturb", "random"], ["not both"]),
-        (["--robot", "none", "--qp-solver", "magic"], ["magic", "osqp"]),
+        (["--robot", "katana", "--qp-solver", "magic"], ["magic", "osqp"]),
         (["--robot", "none", "--dt", "0"], ["--dt"]),
         (["--robot", "katana", "--motor-lag", "inf"], ["--motor-lag", "not a finite number"]),
         (["--robot", "none", "--duration", "inf"], ["--duration", "positive, finite", "auto"]),
