@@ -173,6 +173,9 @@ def _chain_process(robot: str, query_done, leaves_done, parent: int, models,
     ``None`` or the error's traceback."""
     import traceback
 
+    from dsmp.sweep import worker_init
+
+    worker_init(parent)  # it dies with this process, even by SIGKILL; Ctrl-C is the parent's
     try:
         try:
             _compile_leaf("ds_query")
