@@ -147,6 +147,46 @@ def test_stdin_is_read_in_bounded_chunks_under_a_memory_cap(tmp_path: Path,
         assert not (tmp_path / "dataset.h5").exists()
 
 
+def _ingest_file_capped(tmp_path: Path, cap_gib: float, csv: Path) -> subprocess.CompletedProcess:
+    cap = int(cap_gib * 2**30)
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
+
+    return subprocess.run([sys.executable, "-m", "dsmp", "ingest", str(csv), "-o",
+                           str(tmp_path / "dataset.h5")], cwd=tmp_path, capture_output=True,
+                          preexec_fn=limit, timeout=300)
+
+
+@pytest.mark.skipif(os.environ.get("DSMP_SKIP_MEMORY_CAPS") == "1", reason="asked to skip")
+def test_a_csv_file_is_capped_as_standard_input_is_and_read_in_bounded_memory(
+        tmp_path: Path) -> None:
+    """A CSV file has standard input's cap (1 GiB): a sparse 8 GiB file is refused by its size,
+    before a byte is read, under a 1 GiB address-space cap; one padded to 600 MiB under the
+    cap is read in one buffer (no second copy, no whole-file temporaries) and its padding,
+    one line of 600 MiB, is one error line under a 2 GiB cap.  Sparse files: nothing is
+    written to disk."""
+    from dsmp.formats.demo_csv import MAX_CSV_BYTES
+    from dsmp.formats.files import size_text
+
+    huge = tmp_path / "huge.csv"
+    shutil.copyfile(GOOD / "demo.csv", huge)
+    os.truncate(huge, 8 * 2**30)
+    done = _ingest_file_capped(tmp_path, 1.0, huge)
+    assert done.returncode == 1, done.stderr.decode()
+    assert done.stderr.decode() == (
+        f"error: {huge}: is larger than {size_text(MAX_CSV_BYTES)}, the most dsmp reads of one "
+        "CSV; split its demonstrations into several files (dsmp ingest reads several)\n")
+    padded = tmp_path / "padded.csv"
+    shutil.copyfile(GOOD / "demo.csv", padded)
+    os.truncate(padded, 600 * 2**20)
+    done = _ingest_file_capped(tmp_path, 2.0, padded)
+    err = done.stderr.decode()
+    assert done.returncode == 1 and err.count("\n") == 1 and "Traceback" not in err, err
+    assert err.startswith(f"error: {padded}: line 32: ") and "MiB long, more than any" in err
+    assert not (tmp_path / "dataset.h5").exists()
+
+
 def test_control_characters_in_file_names_are_escaped_in_tables(tmp_path: Path) -> None:
     """A rollout whose name holds an escape sequence and a line break: the evaluate and
     inspect tables show it escaped, one line per row."""

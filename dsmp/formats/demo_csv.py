@@ -32,7 +32,12 @@ from typing import Any
 import numpy as np
 
 from dsmp.errors import DsmpError
-from dsmp.formats.files import STDIN_NAME, read_input_bytes, read_stdin_bytes
+from dsmp.formats.files import (
+    STDIN_NAME,
+    read_input_bytes,
+    read_stdin_bytes,
+    size_text,
+)
 from dsmp.rotations import Array, axis_angle_to_quat
 from dsmp.validation import DECIMAL, NON_FINITE
 
@@ -55,6 +60,11 @@ TIME_UNITS = {"s": 1.0, "ms": 0.001}
 
 SCHEMA_HINT = "see schemas/demo-csv.schema.json"
 MIN_SAMPLES = 5
+# the largest CSV read, from a file or standard input alike (about 15 million samples; the
+# parse needs a few times the file's size in memory, so a larger file is split by the user)
+MAX_CSV_BYTES = 2**30
+TOO_LARGE = (f"is larger than {size_text(MAX_CSV_BYTES)}, the most dsmp reads of one CSV; "
+             "split its demonstrations into several files (dsmp ingest reads several)")
 
 ARRAYS = "arrays"  # the source of demonstrations given as arrays (dsmp.MotionLearner)
 
@@ -205,10 +215,16 @@ def header_columns(line: str) -> list[str]:
 def read_header(path: str | Path) -> list[str]:
     """The header row of a demonstration CSV (empty if the file has no non-blank line)."""
     path = str(path)
-    for line in _decode(read_input_bytes(path, "a CSV file"), path).splitlines():
-        if line.strip():
-            return header_columns(line)
-    return []
+    found = _find_header(_text_bytes(_read_csv_bytes(path), path))
+    return [] if found is None else header_columns(found[1])
+
+
+def _read_csv_bytes(path: str) -> bytes:
+    """The bytes of a CSV file, or of standard input for ``-`` (at most :data:`MAX_CSV_BYTES`
+    either way, read in bounded chunks)."""
+    if path == "-":
+        return read_stdin_bytes("a CSV file", MAX_CSV_BYTES, TOO_LARGE)
+    return read_input_bytes(path, "a CSV file", MAX_CSV_BYTES, TOO_LARGE)
 
 
 def read_demo_csv(
@@ -231,10 +247,9 @@ def read_demo_csv(
     ):
         if unit not in table:
             raise DsmpError(f"unknown unit '{unit}' for {option}; use one of {', '.join(table)}")
+    raw = _read_csv_bytes(path)  # read once
     if path == "-":  # the explicit stream: a CSV piped in
-        raw, path = read_stdin_bytes("a CSV file"), STDIN_NAME
-    else:
-        raw = read_input_bytes(path, "a CSV file")  # a regular file, read once
+        path = STDIN_NAME
     sha256 = hashlib.sha256(raw).hexdigest()
     data = _text_bytes(raw, path)
     found = _find_header(data)
@@ -366,7 +381,12 @@ _NON_FINITE = NON_FINITE
 _ODD_ASCII_BREAKS = (b"\x0b", b"\x0c", b"\x1c", b"\x1d", b"\x1e")
 _ODD_UTF8_BREAKS = (b"\xc2\x85", b"\xe2\x80\xa8", b"\xe2\x80\xa9")
 _BOM = b"\xef\xbb\xbf"
-BLOCK_LINES = 1 << 15  # lines parsed at once (bounds the temporaries)
+BLOCK_LINES = 1 << 15  # lines parsed at once, and at most BLOCK_BYTES (bound the temporaries)
+BLOCK_BYTES = 1 << 24
+# a sample line holds at most 17 numbers and a demo id: a longer line below the header is no
+# sample (padding, binary data) and is refused before it is decoded or split
+MAX_LINE_BYTES = 1 << 20
+_SCAN_BYTES = 1 << 24  # line breaks are found this many bytes at a time
 _MAX_FAST_ID = 64  # longer demo ids are read line by line
 
 
@@ -393,6 +413,19 @@ def _text_bytes(raw: bytes, path: str) -> bytes:
             text = data.decode("ascii")
         data = "\n".join(text.splitlines()).encode("utf-8")
     return data
+
+
+def _line_breaks(buf: np.ndarray) -> np.ndarray:
+    """Offsets of the ``\n`` bytes of ``buf``, found in slices (bounded temporaries)."""
+    parts = [np.flatnonzero(buf[i:i + _SCAN_BYTES] == 0x0A) + i
+             for i in range(0, len(buf), _SCAN_BYTES)]
+    return np.concatenate(parts) if parts else np.empty(0, dtype=np.int64)
+
+
+def _long_line(line_no: int, length: int, path: str) -> DsmpError:
+    return DsmpError(f"line {line_no}: {size_text(length)} long, more than any sample line "
+                     f"(at most {size_text(MAX_LINE_BYTES)}): binary data or padding, not "
+                     "samples; export the demonstrations as CSV again", path)
 
 
 def _line(data: bytes, start: int, end: int) -> str:
@@ -432,18 +465,24 @@ def _parse_body(data: bytes, start: int, header_line: int, header: list[str],
     demo_col = header.index(DEMO) if DEMO in header else None
     numeric = tuple(name for name in header if name != DEMO)
     buf = np.frombuffer(data, dtype=np.uint8)[start:]
-    breaks = np.flatnonzero(buf == 0x0A)
+    breaks = _line_breaks(buf)
     starts = np.concatenate([[0], breaks + 1])
     ends = np.concatenate([breaks, [len(buf)]])
     if buf.size:  # drop the carriage return of "\r\n"
         ends -= (ends > starts) & (buf[np.maximum(ends - 1, 0)] == 0x0D)
     del breaks
-    values = np.empty((len(starts), len(numeric)))
-    line_numbers = np.empty(len(starts), dtype=np.int64)
+    too_long = np.flatnonzero(ends - starts > MAX_LINE_BYTES)
+    first_long = int(too_long[0]) if too_long.size else len(starts)
+    values = np.empty((first_long, len(numeric)))
+    line_numbers = np.empty(first_long, dtype=np.int64)
     runs: list[tuple[int, str]] = []
     count = 0
-    for a in range(0, len(starts), BLOCK_LINES):
-        b = min(a + BLOCK_LINES, len(starts))
+    a = 0
+    while a < len(starts):
+        if a == first_long:  # every line before it is read (their defects come first)
+            raise _long_line(header_line + 1 + a, int(ends[a] - starts[a]), path)
+        by_size = int(np.searchsorted(starts, starts[a] + BLOCK_BYTES, side="left"))
+        b = min(a + BLOCK_LINES, max(by_size, a + 1), first_long)
         block = _fast_block(buf, starts[a:b], ends[a:b], len(header), demo_col)
         if block is None:
             block = _slow_block(data, start, starts[a:b], ends[a:b], header_line + 1 + a,
@@ -456,6 +495,7 @@ def _parse_body(data: bytes, start: int, header_line: int, header: list[str],
             if not runs or runs[-1][1] != demo_id:
                 runs.append((count + first, demo_id))
         count += n
+        a = b
     return _Table(numeric, values[:count], line_numbers[:count], runs)
 
 

@@ -77,17 +77,19 @@ def regular_input(path: str | Path, what: str = "a file") -> Path:
     return p
 
 
-def read_input_bytes(path: str | Path, what: str = "a file",
-                     max_bytes: int | None = None) -> bytes:
-    """The bytes of a regular input file, refusing one larger than ``max_bytes``."""
+def read_input_bytes(path: str | Path, what: str, max_bytes: int,
+                     too_large: str | None = None) -> bytearray:
+    """The bytes of a regular input file, read in :data:`STREAM_CHUNK` pieces; a file larger
+    than ``max_bytes`` is refused by its size before anything is read (and one that grows
+    while it is read, at the limit), with the line ``too_large``."""
     p = regular_input(path, what)
+    message = too_large or (f"is larger than {size_text(max_bytes)}, more than {what} dsmp "
+                            "reads holds; give the right file (or split it)")
     try:
         with open(p, "rb") as f:
-            if max_bytes is None:
-                return f.read()
-            return read_stream(f, str(path), max_bytes,
-                               f"is larger than {_size(max_bytes)}, more than {what} dsmp "
-                               "reads holds; give the right file (or split it)")
+            if os.fstat(f.fileno()).st_size > max_bytes:
+                raise DsmpError(message, path)
+            return read_stream(f, str(path), max_bytes, message)
     except OSError as exc:
         raise DsmpError(f"cannot read ({exc.strerror or exc})", path) from None
     except MemoryError:
@@ -96,48 +98,47 @@ def read_input_bytes(path: str | Path, what: str = "a file",
 
 
 STDIN_NAME = "<stdin>"  # how an input given as '-' is named in messages and provenance
-MAX_STDIN_BYTES = 1 * 2**30  # a CSV piped in; a larger one is a file's job
-STREAM_CHUNK = 1 << 20  # streams are read in bounded chunks, never the whole limit at once
+STREAM_CHUNK = 1 << 20  # inputs are read in bounded chunks, never the whole limit at once
 
 
-def read_stream(stream: BinaryIO, name: str, max_bytes: int, too_large: str) -> bytes:
-    """All of ``stream``, read in :data:`STREAM_CHUNK` pieces (memory grows with what
-    arrives, never with the limit); more than ``max_bytes`` is the line ``too_large``, and
-    so is running out of memory on the way."""
-    chunks: list[bytes] = []
-    size = 0
+def read_stream(stream: BinaryIO, name: str, max_bytes: int, too_large: str) -> bytearray:
+    """All of ``stream``, read in :data:`STREAM_CHUNK` pieces into one growing buffer (memory
+    grows with what arrives, never with the limit, and is never twice the data); more than
+    ``max_bytes`` is the line ``too_large``, and so is running out of memory on the way."""
+    data = bytearray()
     try:
         while True:
-            chunk = stream.read(min(STREAM_CHUNK, max_bytes + 1 - size))
+            chunk = stream.read(min(STREAM_CHUNK, max_bytes + 1 - len(data)))
             if not chunk:
-                return b"".join(chunks)
-            size += len(chunk)
-            if size > max_bytes:
+                return data
+            if len(data) + len(chunk) > max_bytes:
                 break
-            chunks.append(chunk)
+            data += chunk
     except MemoryError:
-        chunks.clear()
-        raise DsmpError(f"does not fit in the memory available ({_size(size)} read); give "
-                        "smaller data", name) from None
+        size = len(data)
+        del data
+        raise DsmpError(f"does not fit in the memory available ({size_text(size)} read); "
+                        "give smaller data", name) from None
     except OSError as exc:
         raise DsmpError(f"cannot read ({exc.strerror or exc})", name) from None
-    chunks.clear()
+    del data
     raise DsmpError(too_large, name)
 
 
-def read_stdin_bytes(what: str = "a file", max_bytes: int = MAX_STDIN_BYTES) -> bytes:
+def read_stdin_bytes(what: str, max_bytes: int, too_large: str | None = None) -> bytearray:
     """All of standard input (an input given as ``-``), refused when it is a terminal (it
-    would wait for typing) or larger than ``max_bytes``."""
+    would wait for typing) or larger than ``max_bytes`` (the line ``too_large``)."""
     import sys
 
     if sys.stdin is None or sys.stdin.isatty():
         raise DsmpError(f"'-' reads {what} from standard input, which is a terminal; pipe or "
                         "redirect one in (dsmp ingest - < demo.csv)", STDIN_NAME)
     return read_stream(sys.stdin.buffer, STDIN_NAME, max_bytes,
-                       f"is larger than {_size(max_bytes)}; give the data as a file")
+                       too_large or f"is larger than {size_text(max_bytes)}; give smaller data")
 
 
-def _size(n: int) -> str:
+def size_text(n: int) -> str:
+    """A byte count as people read it (``1 GiB``, ``8 MiB``)."""
     for unit, scale in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
         if n >= scale:
             return f"{n / scale:g} {unit}"
