@@ -298,17 +298,13 @@ def _poses(table: _Table, layout: dict[str, tuple[str, ...] | None], length_unit
         out["orientation_kind"] = "axis-angle"
         aa = cols(AXIS_ANGLE)
         assert aa is not None
-        with np.errstate(over="ignore"):
-            norms = np.linalg.norm(aa[:, :3], axis=1)
-        bad = np.flatnonzero(norms < 1e-9)
-        if bad.size:
-            raise DsmpError(
-                f"line {line_numbers[bad[0]]}: zero-norm rotation axis (sx,sy,sz); "
-                "give any unit axis when phi = 0",
-                path,
-            )
+        axes = _unit_rows(aa[:, :3], line_numbers, path,
+                          zero=("zero-norm rotation axis (sx,sy,sz); give any unit axis when "
+                                "phi = 0"),
+                          far=("rotation axis (sx,sy,sz) has norm {norm}, expected 1; give "
+                               "a unit axis (the angle is the 'phi' column)"))
         out["phi"] = aa[:, 3] * ANGLE_UNITS[angle_unit]
-        out["quaternion"] = axis_angle_to_quat(aa[:, :3], out["phi"])
+        out["quaternion"] = axis_angle_to_quat(axes, out["phi"])
     if layout["target_quaternion"] is not None:
         out["target_quaternion"] = _unit_quaternions(
             cols(TARGET_QUATERNION), line_numbers, "target_qw,...,target_qz", path
@@ -618,22 +614,26 @@ def _parse_row(line: str, line_no: int, header: list[str], demo_col: int | None,
     return row, demo_id
 
 
+UNIT_TOLERANCE = 0.1  # |norm - 1| of a quaternion or an axis in a CSV; within it, normalised
+
+
 def _unit_quaternions(q: Array | None, line_numbers: np.ndarray, label: str, path: str) -> Array:
     assert q is not None
+    return _unit_rows(q, line_numbers, path,
+                      zero=f"zero-norm quaternion ({label}); a rotation needs a unit quaternion",
+                      far=(f"quaternion ({label}) has norm {{norm}}, expected 1; check the "
+                           "column order (scalar first: qw,qx,qy,qz)"))
+
+
+def _unit_rows(rows: Array, line_numbers: np.ndarray, path: str, zero: str, far: str) -> Array:
+    """``rows`` (quaternions or rotation axes) normalised, each within :data:`UNIT_TOLERANCE`
+    of norm 1; the first row that is not is refused, naming its line: ``zero`` for a zero
+    norm, ``far`` (with ``{norm}``) otherwise."""
     with np.errstate(over="ignore"):  # a huge cell gives an infinite norm, refused below
-        norms = np.linalg.norm(q, axis=1)
-    bad = np.flatnonzero(norms < 1e-9)
+        norms = np.linalg.norm(rows, axis=1)
+    bad = np.flatnonzero((norms < 1e-9) | ~(np.abs(norms - 1.0) <= UNIT_TOLERANCE))
     if bad.size:
-        raise DsmpError(
-            f"line {line_numbers[bad[0]]}: zero-norm quaternion ({label}); "
-            "a rotation needs a unit quaternion",
-            path,
-        )
-    far = np.flatnonzero(np.abs(norms - 1.0) > 0.1)
-    if far.size:
-        raise DsmpError(
-            f"line {line_numbers[far[0]]}: quaternion ({label}) has norm {norms[far[0]]:.3g}, "
-            "expected 1; check the column order (scalar first: qw,qx,qy,qz)",
-            path,
-        )
-    return q / norms[:, None]
+        i = bad[0]
+        message = zero if norms[i] < 1e-9 else far.format(norm=f"{norms[i]:.3g}")
+        raise DsmpError(f"line {line_numbers[i]}: {message}", path)
+    return rows / norms[:, None]

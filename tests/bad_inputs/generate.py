@@ -45,12 +45,13 @@ def edited(line: int, column: str, value: str, header: str = HEADER) -> str:
     return table(rows, header)
 
 
-def axis_angle_table(zero_axis_line: int | None = None) -> str:
+def axis_angle_table(bad_axis_line: int | None = None,
+                     bad_axis: tuple[str, str, str] = ("0", "0", "0")) -> str:
     rows = []
     for i, r in enumerate(demo_rows()):
         w = float(r[4])
         phi = 2.0 * math.acos(min(1.0, w))
-        axis = ("0", "0.6", "0.8") if zero_axis_line != i + 2 else ("0", "0", "0")
+        axis = ("0", "0.6", "0.8") if bad_axis_line != i + 2 else bad_axis
         rows.append([*r[:4], *axis, f"{phi:.6f}"])
     return table(rows, "t,x,y,z,sx,sy,sz,phi")
 
@@ -86,7 +87,8 @@ def csv_files() -> dict[str, str | bytes]:
         "four_samples.csv": table(rows[:4]),
         "zero_quaternion.csv": table([r if i != 8 else [*r[:4], "0", "0", "0", "0"]
                                       for i, r in enumerate(rows)]),
-        "zero_axis.csv": axis_angle_table(zero_axis_line=11),
+        "zero_axis.csv": axis_angle_table(bad_axis_line=11),
+        "axis_not_unit.csv": axis_angle_table(bad_axis_line=9, bad_axis=("0", "0", "3")),
         "extra_field.csv": table([r if i != 5 else [*r, "0.5"] for i, r in enumerate(rows)]),
         "missing_field.csv": table([r if i != 10 else r[:-1] for i, r in enumerate(rows)]),
         "interleaved_demos.csv": interleaved(),
