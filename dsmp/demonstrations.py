@@ -337,7 +337,9 @@ class Plausibility:
       base.  Millimetres read as metres exceed it from 1 cm, centimetres from 10 cm.
     * ``max_speed = 10 m/s``: linear speed, measured over ``speed_interval`` (so a one-sample
       tracking glitch does not count).  Fast industrial arms move their tool at 2-7 m/s,
-      kinesthetic demonstrations below 2 m/s; mm read as m multiply speeds by 1000.
+      kinesthetic demonstrations below 2 m/s; mm read as m multiply speeds by 1000.  The
+      target's speed too (an object held or carried moves no faster than the end effector;
+      a jump of the tracked target exceeds it), and ``max_angular_speed`` its turning.
     * ``max_angular_speed = 50 rad/s``: the fastest wrist joints turn at ~20 rad/s (people's
       wrists similar); times 1000 too short (``--time-unit ms`` on seconds) exceed it.
     * ``max_sample_interval = 0.5 s``: the median step of 't'; recordings sample at 10 Hz or
@@ -454,7 +456,7 @@ def _check_one(raw: RawDemonstration, length_unit: str, angle_unit: str, time_un
     span = raw.t[k:] - raw.t[:-k]
     time_fix = "if 't' is in seconds, use --time-unit s" if time_unit == "ms" else None
     if raw.position is not None:
-        speed = np.linalg.norm(raw.position[k:] - raw.position[:-k], axis=1) / span
+        speed = _speeds(raw.position, k, span)
         i = int(np.argmax(speed))
         if speed[i] > limits.max_speed:
             fix = time_fix or _length_fix(speed[i], length_unit, typical=0.5, reach=reach,
@@ -463,8 +465,7 @@ def _check_one(raw: RawDemonstration, length_unit: str, angle_unit: str, time_un
                             f"arm's end effector moves slower than {limits.max_speed:g} m/s: "
                             f"{fix}; {_OVERRIDE}", raw.source)
     if raw.quaternion is not None:
-        dots = np.abs(np.einsum("ij,ij->i", raw.quaternion[k:], raw.quaternion[:-k]))
-        rate = 2.0 * np.arccos(np.clip(dots, 0.0, 1.0)) / span
+        rate = _angular_rates(raw.quaternion, k, span)
         i = int(np.argmax(rate))
         if rate[i] > limits.max_angular_speed:
             fix = time_fix or ("if phi is in degrees, use --angle-unit deg"
@@ -474,6 +475,35 @@ def _check_one(raw: RawDemonstration, length_unit: str, angle_unit: str, time_un
                             f"rad/s; an arm's end effector turns slower than "
                             f"{limits.max_angular_speed:g} rad/s: {fix}; {_OVERRIDE}",
                             raw.source)
+    # the target (the object) is held or carried: it moves no faster than the end effector
+    target_fix = time_fix or "check the target columns there (a jump in the tracking?)"
+    if raw.target_position is not None:
+        speed = _speeds(raw.target_position, k, span)
+        i = int(np.argmax(speed))
+        if speed[i] > limits.max_speed:
+            raise DsmpError(f"{demo}, {_line_of(raw, i + k)}: target speed {speed[i]:.3g} "
+                            f"m/s; a task's target moves slower than an arm's end effector "
+                            f"({limits.max_speed:g} m/s): {target_fix}; {_OVERRIDE}",
+                            raw.source)
+    if raw.target_quaternion is not None:
+        rate = _angular_rates(raw.target_quaternion, k, span)
+        i = int(np.argmax(rate))
+        if rate[i] > limits.max_angular_speed:
+            raise DsmpError(f"{demo}, {_line_of(raw, i + k)}: target angular speed "
+                            f"{rate[i]:.3g} rad/s; a task's target turns slower than an arm's "
+                            f"end effector ({limits.max_angular_speed:g} rad/s): {target_fix}; "
+                            f"{_OVERRIDE}", raw.source)
+
+
+def _speeds(p: Array, k: int, span: Array) -> Array:
+    """Speeds over ``k`` samples (``span`` seconds each) of the positions ``p``."""
+    return np.linalg.norm(p[k:] - p[:-k], axis=1) / span
+
+
+def _angular_rates(q: Array, k: int, span: Array) -> Array:
+    """Angular speeds over ``k`` samples of the unit quaternions ``q`` (either sign)."""
+    dots = np.abs(np.einsum("ij,ij->i", q[k:], q[:-k]))
+    return 2.0 * np.arccos(np.clip(dots, 0.0, 1.0)) / span
 
 
 def _length_fix(value: float, length_unit: str, typical: float, reach: float | None = None,

@@ -349,6 +349,32 @@ def test_allow_implausible_overrides_and_is_recorded(tmp_path: Path,
         assert json.loads(f.attrs["provenance"])["options"]["allow_implausible"] is False
 
 
+TARGET = ",target_x,target_y,target_z,target_qw,target_qx,target_qy,target_qz"
+
+
+@pytest.mark.parametrize(("jumped", "what"), [("5.1,0,0.05,1,0,0,0", "target speed 100 m/s"),
+                                              ("0.1,0,0.05,0,1,0,0", "target angular speed")])
+def test_a_jumping_target_is_refused_as_a_fast_end_effector_is(
+        jumped: str, what: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A target held still but 5 m (or half a turn) away at one line is refused like an end
+    effector that fast, overridden by the same --allow-implausible; a target carried at an
+    end effector's pace passes."""
+    held = "0.1,0,0.05,1,0,0,0"
+    rows = [[*r, jumped if i == 15 else held] for i, r in enumerate(good_rows())]
+    csv = write_table(tmp_path / "jump.csv", rows, HEADER + TARGET)
+    out = tmp_path / "out.h5"
+    line = fails(["ingest", csv, "-o", out], capsys, out)
+    assert line.startswith(f"{csv}: demo '1', line 17: {what}"), line
+    assert line.endswith("check the target columns there (a jump in the tracking?); or pass "
+                         "--allow-implausible"), line
+    code, _, err = run(["ingest", csv, "--allow-implausible", "-o", out], capsys)
+    assert code == 0, err
+    carried = [[*r, f"{0.1 + 0.01 * i:.3f},0,0.05,1,0,0,0"] for i, r in enumerate(good_rows())]
+    csv = write_table(tmp_path / "carried.csv", carried, HEADER + TARGET)
+    code, _, err = run(["ingest", csv, "-o", tmp_path / "carried.h5"], capsys)
+    assert code == 0, err
+
+
 def test_the_library_does_not_check_plausibility() -> None:
     """The Python API (and bench/lasa.py, bench/robottasks.py) process data in any unit."""
     raw = demo_csv.read_demo_csv(GOOD).demonstrations[0]

@@ -56,6 +56,14 @@ def axis_angle_table(bad_axis_line: int | None = None,
     return table(rows, "t,x,y,z,sx,sy,sz,phi")
 
 
+def target_table(jump_line: int, target: str = "0.1,0,0.05,1,0,0,0",
+                 jumped: str = "5.1,0,0.05,1,0,0,0") -> str:
+    """The valid table with a held target, which is ``jumped`` at one line only."""
+    header = HEADER + ",target_x,target_y,target_z,target_qw,target_qx,target_qy,target_qz"
+    return table([[*r, jumped if i + 2 == jump_line else target]
+                  for i, r in enumerate(demo_rows())], header)
+
+
 def interleaved() -> str:
     rows = []
     for demo in ("a", "b", "a"):
@@ -92,6 +100,8 @@ def csv_files() -> dict[str, str | bytes]:
         "extra_field.csv": table([r if i != 5 else [*r, "0.5"] for i, r in enumerate(rows)]),
         "missing_field.csv": table([r if i != 10 else r[:-1] for i, r in enumerate(rows)]),
         "interleaved_demos.csv": interleaved(),
+        "target_teleports.csv": target_table(jump_line=17),
+        "target_flips.csv": target_table(jump_line=17, jumped="0.1,0,0.05,0,1,0,0"),
         "semicolons.csv": table([[";".join(r)] for r in rows], HEADER.replace(",", ";")),
         "never_moves.csv": table(still),
         "binary.csv": bytes(range(256)) * 4,
