@@ -375,6 +375,24 @@ def test_a_jumping_target_is_refused_as_a_fast_end_effector_is(
     assert code == 0, err
 
 
+def test_the_time_step_limit_is_of_the_median_step_as_documented(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The 0.5 s limit finds a time column in another unit, so it bounds the median step (as
+    the README says): one 1.05 s pause in a recording passes, steps of 0.6 s do not."""
+    rows = good_rows()
+    paused = [[f"{float(r[0]) + (1.0 if i >= 15 else 0.0):.4f}", *r[1:]]
+              for i, r in enumerate(rows)]
+    csv = write_table(tmp_path / "paused.csv", paused)
+    code, _, err = run(["ingest", csv, "-o", tmp_path / "paused.h5"], capsys)
+    assert code == 0, err
+    slow = write_table(tmp_path / "slow.csv", scaled(rows, [0], 12.0))
+    out = tmp_path / "slow.h5"
+    assert "samples 0.6 s apart (median)" in fails(["ingest", slow, "-o", out], capsys, out)
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert "a median time step of at most 0.5 s" in readme
+    assert "samples at most 0.5 s apart" not in readme
+
+
 def test_the_library_does_not_check_plausibility() -> None:
     """The Python API (and bench/lasa.py, bench/robottasks.py) process data in any unit."""
     raw = demo_csv.read_demo_csv(GOOD).demonstrations[0]

@@ -303,9 +303,10 @@ INGEST = Spec((
           "Without target columns (the final pose is the target): express positions in one "
           "frame, the demos' mean final orientation, or each in its own."),
     Param("allow_implausible", False, Flag(),
-          "Skip the unit checks: ingest positions beyond 10 m from the origin, speeds beyond "
-          "10 m/s or 50 rad/s, samples over 0.5 s apart, |phi| beyond 2 pi or demos whose "
-          "sizes differ 50x (by default an error naming the unit option)."),
+          "Skip the unit checks: ingest positions beyond 10 m from the origin, speeds (the "
+          "target's too) beyond 10 m/s or 50 rad/s, a median sample step over 0.5 s, |phi| "
+          "beyond 2 pi or demos whose sizes differ 50x (by default an error naming the unit "
+          "option)."),
 ))
 
 _FIT_DEFAULTS = {"reg_covar": REG_COVAR, "coupling_gain": COUPLING_GAIN, **CLI_DEFAULTS}
