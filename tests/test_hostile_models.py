@@ -88,12 +88,21 @@ def test_damaged_dataset_is_one_line(model_copy: Path, capsys: pytest.CaptureFix
 
 @pytest.mark.parametrize(("key", "value", "error"), [
     ("n_demos", 7, "its attribute n_demos says 7 demonstrations, but '/demos' holds {n}"),
-    ("n_demos", "three", "its attribute n_demos ('three') is not a number"),
+    ("n_demos", "three", "its attribute n_demos ('three') is not a whole number"),
+    ("derivative_order", 2.0, "its attribute derivative_order (2.0) is not a whole number"),
+    ("has_orientation", "False", "its attribute has_orientation ('False') is not true or false"),
+    ("has_orientation", 1, "its attribute has_orientation (1) is not true or false"),
+    ("position_dim", "3", "its attribute position_dim ('3') is not a whole number"),
+    ("provenance", "{not json", "its attribute provenance is not a JSON object (what dsmp "
+     "writes: the inputs, options and seed)"),
+    ("provenance", "[1, 2]", "its attribute provenance is not a JSON object (what dsmp "
+     "writes: the inputs, options and seed)"),
     ("derivative_window", -0.5, "its derivative settings (order 2, window -0.5 s) are not "
      "ingest's (order 1 to 5, a window > 0)"),
     ("derivative_order", 9, "its derivative settings (order 9, window 0.15 s) are not "
      "ingest's (order 1 to 5, a window > 0)"),
-    ("derivative_window", np.nan, "its attribute derivative_window (nan) is not a number"),
+    ("derivative_window", np.nan, "its attribute derivative_window (nan) is not a finite "
+     "number"),
 ])
 def test_inconsistent_dataset_attributes_are_one_line(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
@@ -112,6 +121,60 @@ def test_inconsistent_dataset_attributes_are_one_line(
     assert err == (f"error: d.h5: {error.format(n=n)}; the file is damaged: ingest the CSVs "
                    "again\n")
     assert list(Path("out").iterdir()) == []
+
+
+@pytest.mark.parametrize(("group", "key", "value", "error"), [
+    ("/", "provenance", "{not json", "its attribute provenance is not a JSON object (what "
+     "dsmp writes: the inputs, options and seed)"),
+    ("/", "provenance", np.int64(3), "its attribute provenance (3) is not text"),
+    ("position", "converged", "True", "'/position' attribute converged ('True') is not true "
+     "or false"),
+    ("position", "representation", np.int64(1), "'/position' attribute representation (1) is "
+     "not text"),
+    ("position", "stability", np.bool_(True), "'/position' attribute stability (True) is not "
+     "text"),
+    ("position", "state_dim", "3", "'/position' attribute state_dim ('3') is not a whole "
+     "number"),
+    ("orientation", "init", 1.5, "'/orientation' attribute init (1.5) is not text"),
+    ("position/stability", "lyapunov_agreement", "0.9", "'/position/stability' attribute "
+     "lyapunov_agreement ('0.9') is not a finite number"),
+])
+def test_model_attributes_of_the_wrong_type_are_refused_by_validate_and_the_reader(
+        model_copy: Path, capsys: pytest.CaptureFixture[str], group: str, key: str,
+        value: object, error: str) -> None:
+    """Every attribute the model reader reads has the schema's type (text 'True' is not a
+    bool; a number is not text), and a provenance that is not JSON is refused where it is
+    read, not later for something else."""
+    with h5py.File(model_copy, "a") as f:
+        f[group].attrs[key] = value
+    for argv in (REPRODUCE, ["validate", "m.h5"]):
+        code, out, err = run(argv, capsys)
+        assert (code != 0, out) == (True, "")
+        assert err.count("\n") == 1 and err.startswith("error: m.h5: "), err
+    code, _, err = run(REPRODUCE, capsys)
+    assert err == f"error: m.h5: {error}{DAMAGED}\n"
+    assert list(Path("out").iterdir()) == []
+
+
+@pytest.mark.parametrize(("key", "value", "error"), [
+    ("provenance", "not json", "provenance is not a JSON object (what dsmp writes: the "
+     "inputs, options and seed)"),
+    ("position_only", "no", "position_only ('no') is not true or false"),
+    ("planar", np.int64(0), "planar (0) is not true or false"),
+    ("robot", np.float64(5.0), "robot (5.0) is not text"),
+])
+def test_rollout_attributes_of_the_wrong_type_are_one_line(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+        key: str, value: object, error: str) -> None:
+    shutil.copyfile(CORPUS / "good" / "rollout.h5", tmp_path / "r.h5")
+    monkeypatch.chdir(tmp_path)
+    with h5py.File("r.h5", "a") as f:
+        f.attrs[key] = value
+    code, out, err = run(["evaluate", "r.h5"], capsys)
+    assert (code != 0, out) == (True, "")
+    assert err == f"error: r.h5: attribute {error}; the file is damaged\n"
+    code, _, err = run(["validate", "r.h5"], capsys)
+    assert code != 0 and err.count("\n") == 1, err
 
 
 def test_json_attribute_nested_without_end_is_one_line(

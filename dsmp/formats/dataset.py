@@ -34,14 +34,14 @@ from dsmp.derivatives import METHOD_NAME
 from dsmp.errors import DsmpError
 from dsmp.formats.files import atomic_output, check_save_path
 from dsmp.formats.hdf5 import (
+    Damaged,
     create_hdf5,
-    finite_number,
     open_dsmp,
     provenance_of,
     read_array,
     reader,
     stamp_root,
-    text_attr,
+    typed_attr,
     write_array,
 )
 from dsmp.validation import DERIVATIVE_ORDERS
@@ -136,12 +136,14 @@ def write_dataset(path: str | Path, dataset: Dataset, derivative_order: int,
 @reader
 def read_dataset(path: str | Path) -> Dataset:
     """Load and check a dataset file; raise :class:`DsmpError` naming what is wrong."""
+    def damaged(what: str) -> DsmpError:
+        return DsmpError(f"its attribute {what}; the file is damaged: ingest the CSVs again",
+                         path)
+
     with open_dsmp(path, FORMAT, FORMAT_VERSION) as f:
-        try:
-            position_dim = int(f.attrs["position_dim"])
-            has_orientation = bool(f.attrs["has_orientation"])
-        except KeyError as exc:
-            raise DsmpError(f"missing root attribute {exc}; the file is damaged", path) from None
+        position_dim = typed_attr(f, "position_dim", "integer", damaged)
+        has_orientation = typed_attr(f, "has_orientation", "boolean", damaged)
+        provenance = provenance_of(f, damaged)
         if position_dim not in (0, 2, 3):
             raise DsmpError(f"position_dim {position_dim} is not 0, 2 or 3", path)
         if "demos" not in f or len(f["demos"]) == 0:
@@ -154,13 +156,18 @@ def read_dataset(path: str | Path) -> Dataset:
                 raise DsmpError(f"'/demos/{name}/t' has shape {t.shape}, not a time axis (N,); "
                                 "the file is damaged: ingest the CSVs again", path)
             n = len(t)
+
+            def damaged_demo(what: str, name: str = name) -> DsmpError:
+                return damaged(f"{what} (of '/demos/{name}')")
+
             demo = Demonstration(
                 name=name,
-                source=text_attr(g, "source"),
-                source_demo_id=text_attr(g, "source_demo_id"),
+                source=typed_attr(g, "source", "string", damaged_demo, ""),
+                source_demo_id=typed_attr(g, "source_demo_id", "string", damaged_demo, ""),
                 t=t,
-                window_samples=int(g.attrs.get("window_samples", 0)),
-                trimmed=(int(g.attrs.get("trimmed_head", 0)), int(g.attrs.get("trimmed_tail", 0))),
+                window_samples=_count(g, "window_samples", damaged_demo),
+                trimmed=(_count(g, "trimmed_head", damaged_demo),
+                         _count(g, "trimmed_tail", damaged_demo)),
             )
             for key in ARRAYS:
                 if key in g:
@@ -187,13 +194,12 @@ def read_dataset(path: str | Path) -> Dataset:
                 raise DsmpError(f"'/demos/{name}/t' is not a strictly increasing time axis; the "
                                 "file is damaged: ingest the CSVs again", path)
             demos.append(demo)
-        declared = _number_attr(f, "n_demos", len(demos), path)
+        declared = typed_attr(f, "n_demos", "integer", damaged, len(demos))
         if declared != len(demos):
-            raise DsmpError(f"its attribute n_demos says {declared:g} demonstrations, but "
-                            f"'/demos' holds {len(demos)}; the file is damaged: ingest the CSVs "
-                            "again", path)
-        order = _number_attr(f, "derivative_order", 2, path)
-        window = _number_attr(f, "derivative_window", 0.15, path)
+            raise damaged(f"n_demos says {declared:g} demonstrations, but '/demos' holds "
+                          f"{len(demos)}")
+        order = typed_attr(f, "derivative_order", "integer", damaged, 2)
+        window = float(typed_attr(f, "derivative_window", "number", damaged, 0.15))
         if order not in DERIVATIVE_ORDERS or not 0.0 < window <= MAX_WINDOW:
             raise DsmpError(f"its derivative settings (order {order:g}, window {window:g} s) are "
                             "not ingest's (order 1 to 5, a window > 0); the file is damaged: "
@@ -202,7 +208,7 @@ def read_dataset(path: str | Path) -> Dataset:
             demos=demos,
             position_dim=position_dim,
             has_orientation=has_orientation,
-            provenance=provenance_of(f),
+            provenance=provenance,
             path=str(path),
             derivative_order=int(order),
             derivative_window=window,
@@ -212,11 +218,9 @@ def read_dataset(path: str | Path) -> Dataset:
 MAX_WINDOW = 1e5  # s: longer than any recording
 
 
-def _number_attr(f: Any, key: str, default: float, path: str | Path) -> float:
-    """A finite number-valued root attribute (``default`` when absent)."""
-    value = f.attrs.get(key, default)
-    value = value.item() if isinstance(value, np.generic) else value
-    if not finite_number(value):
-        raise DsmpError(f"its attribute {key} ({value!r}) is not a number; the file is damaged: "
-                        "ingest the CSVs again", path)
-    return float(value)
+def _count(g: Any, key: str, damaged: Damaged) -> int:
+    """A count attribute of a demonstration: a whole number >= 0 (0 when absent)."""
+    value = typed_attr(g, key, "integer", damaged, 0)
+    if value < 0:
+        raise damaged(f"{key} ({value}) is not a count >= 0")
+    return int(value)

@@ -263,21 +263,69 @@ def finite_number(value: Any, minimum: float | None = None) -> bool:
 
 
 def text_attr(obj: h5py.HLObject, name: str, default: str = "") -> str:
-    """A text attribute, whether stored as a fixed- or variable-length string."""
+    """A text attribute, whether stored as a fixed- or variable-length string (any other
+    value shown as text: for display; readers check with :func:`typed_attr`)."""
     value = obj.attrs.get(name, default)
     if isinstance(value, bytes):
         return value.decode("utf-8", errors="replace")
     return str(value)
 
 
-def provenance_of(f: h5py.File) -> dict[str, Any]:
-    """The root ``provenance`` JSON attribute as a dict (empty if absent or unreadable)."""
-    raw = f.attrs.get("provenance", "{}")
+# The JSON-schema types of attributes (schemas/*.schema.json), as the readers check them.
+ATTRIBUTE_TYPES = {"boolean": "true or false", "integer": "a whole number",
+                   "number": "a finite number", "string": "text"}
+_ABSENT = object()
+Damaged = Callable[[str], DsmpError]  # words a reader's error line from what is wrong
+
+
+def plain_value(value: Any) -> Any:
+    """An attribute's value as Python: numpy scalars as numbers or bools, bytes as text."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, bytes):
+        value = value.decode("utf-8", errors="replace")
+    return value
+
+
+def typed_value(value: Any, name: str, kind: str, damaged: Damaged) -> Any:
+    """``value`` (of attribute ``name``, :func:`plain_value`) if it has the schema type
+    ``kind`` of :data:`ATTRIBUTE_TYPES`; else ``damaged("NAME (VALUE) is not ...")``.  A bool
+    is no number, and the text 'False' is no bool."""
+    ok = {"boolean": isinstance(value, bool),
+          "integer": isinstance(value, int) and not isinstance(value, bool),
+          "number": finite_number(value),
+          "string": isinstance(value, str)}[kind]
+    if not ok:
+        shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:40] + "..."
+        raise damaged(f"{name} ({shown}) is not {ATTRIBUTE_TYPES[kind]}")
+    return value
+
+
+def typed_attr(obj: h5py.HLObject, name: str, kind: str, damaged: Damaged,
+               default: Any = _ABSENT) -> Any:
+    """Attribute ``name`` of ``obj`` checked by :func:`typed_value`; ``default`` when absent
+    (without one, absence is ``damaged("NAME is missing")``)."""
+    if name not in obj.attrs:
+        if default is _ABSENT:
+            raise damaged(f"{name} is missing")
+        return default
+    return typed_value(plain_value(obj.attrs[name]), name, kind, damaged)
+
+
+def provenance_of(f: h5py.File, damaged: Damaged) -> dict[str, Any]:
+    """The root ``provenance`` JSON attribute as a dict (empty if absent); one that is not
+    text holding a JSON object is ``damaged(...)``."""
+    if "provenance" not in f.attrs:
+        return {}
+    raw = typed_attr(f, "provenance", "string", damaged)
     try:
         value = json.loads(raw)
-    except (TypeError, ValueError):
-        return {}
-    return value if isinstance(value, dict) else {}
+    except (ValueError, RecursionError):
+        value = None
+    if not isinstance(value, dict):
+        raise damaged("provenance is not a JSON object (what dsmp writes: the inputs, "
+                      "options and seed)")
+    return value
 
 
 def _attr_value(value: Any) -> Any:

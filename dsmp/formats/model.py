@@ -60,14 +60,17 @@ import numpy as np
 from dsmp.errors import DsmpError
 from dsmp.formats.files import atomic_output
 from dsmp.formats.hdf5 import (
+    Damaged,
     create_hdf5,
     finite_number,
     open_dsmp,
+    plain_value,
     provenance_of,
     read_array,
     reader,
     stamp_root,
-    text_attr,
+    typed_attr,
+    typed_value,
     write_array,
 )
 from dsmp.learn.coupling import (
@@ -192,7 +195,7 @@ def _write_coupling(g: h5py.Group, c: OrientationCoupling | ProgressCoupling) ->
 
 def _read_coupling(g: h5py.Group, path: str | Path,
                    position: DynamicalSystem) -> OrientationCoupling | ProgressCoupling:
-    kind = text_attr(g, "kind")
+    kind = typed_attr(g, "kind", "string", _damaged_in("/coupling", path), "")
     if kind not in ("position", *PROGRESS_KINDS):
         raise _damaged(f"'/coupling' has unknown kind {kind!r}", path)
     n = {"position": 3, "progress": 1, "hybrid": 4}[kind]
@@ -293,7 +296,7 @@ def _write_stability(g: h5py.Group, ds: DynamicalSystem) -> None:
 def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np.ndarray,
                     box: np.ndarray, info: dict[str, Any], where: str,
                     path: str | Path) -> StableField:
-    mode = text_attr(g, "mode")
+    mode = typed_attr(g, "mode", "string", _damaged_in(f"{where}/stability", path), "")
     if mode not in ("local", "global", "lpv", "diffeo"):
         raise _damaged(f"'{where}/stability' has unknown mode {mode!r}", path)
     d = len(attractor)
@@ -355,9 +358,12 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
             or eig.shape != (d, 2) or np.any(local.radius <= 0)):
         raise _damaged(f"'{where}/stability' arrays have the wrong shape or sign", path)
     if mode == "local":  # alpha, V_near and tau are not used: the stored 0, inf, 0
-        return StableField(gmr, local, decay_rate=float(g.attrs.get("decay_rate", 0.0)),
-                           v_near=float(g.attrs.get("v_near", np.inf)),
-                           step_margin=float(g.attrs.get("step_margin", 0.0)))
+        damaged = _damaged_in(here, path)
+        return StableField(gmr, local,
+                           decay_rate=float(typed_attr(g, "decay_rate", "number", damaged, 0.0)),
+                           v_near=_v_near_local(g, damaged),
+                           step_margin=float(typed_attr(g, "step_margin", "number", damaged,
+                                                        0.0)))
     alpha = _number_attr(g, "decay_rate", here, path, unit="1/s", what="the decay rate alpha")
     v_near = _number_attr(g, "v_near", here, path)
     tau = _number_attr(g, "step_margin", here, path, unit="s", default=0.0, minimum=0.0)
@@ -367,14 +373,15 @@ def _read_stability(g: h5py.Group, gmr: GaussianMixtureRegression, attractor: np
     far_rate, v_far = _far_law(g, alpha, tau, here, path)
     field = StableField(gmr, local, decay_rate=alpha, v_near=v_near, step_margin=tau,
                         far_rate=far_rate, v_far=v_far)
+    damaged = _damaged_in(here, path)
     field.lyapunov = Lyapunov(
-        kind=text_attr(g, "lyapunov_kind"),
+        kind=typed_attr(g, "lyapunov_kind", "string", damaged, ""),
         p0=_array(g, "lyapunov_p0", path),
         p=_array(g, "lyapunov_p", path).reshape(-1, d, d),
         mu=_array(g, "lyapunov_mu", path).reshape(-1, d),
         centre=_array(g, "lyapunov_centre", path),
         scale=scale,
-        agreement=float(g.attrs.get("lyapunov_agreement", float("nan"))),
+        agreement=float(typed_attr(g, "lyapunov_agreement", "number", damaged, float("nan"))),
     )
     if field.lyapunov.centre.shape != (d,) or not np.allclose(field.lyapunov.centre,
                                                                attractor):
@@ -504,10 +511,17 @@ _INFO_INTEGERS = ("n_components", "n_samples", "seed", "n_iter", "state_dim")
 _INFO_COUNTS = ("n_components", "n_samples", "state_dim")  # at least 1
 _INFO_FINITE = ("log_likelihood", "bic", "reg_covar", "arrival_tolerance", "arrival_time_bound")
 _INFO_POSITIVE = ("demo_duration", "demo_dt")
+_INFO_TYPED = {"converged": "boolean", "init": "string", "regularisation": "string"}
 
 
 def _check_info(info: dict[str, Any], box: np.ndarray, where: str, path: str | Path) -> None:
     d = box.shape[1]
+    for key, kind in _INFO_TYPED.items():
+        if key in info:
+            typed_value(info[key], key, kind, _damaged_in(where, path))
+    if "variables" in info and not (isinstance(info["variables"], list)
+                                    and all(isinstance(v, str) for v in info["variables"])):
+        raise _damaged(f"'{where}' attribute 'variables' is not a JSON list of names", path)
     for key in _INFO_INTEGERS:
         if key in info and not (isinstance(info[key], int) and not isinstance(info[key], bool)):
             raise _damaged(f"'{where}' attribute {key!r} is not an integer", path)
@@ -553,6 +567,20 @@ def _array(group: h5py.Group, name: str, path: str | Path,
     return value
 
 
+def _damaged_in(where: str, path: str | Path) -> Damaged:
+    """:func:`_damaged` for an attribute of the group ``where``."""
+    return lambda what: _damaged(f"'{where}' attribute {what}", path)
+
+
+def _v_near_local(g: h5py.Group, damaged: Damaged) -> float:
+    """A local fix's stored ``v_near``: unused, written as inf (the one non-finite number a
+    model file holds)."""
+    value = plain_value(g.attrs.get("v_near", math.inf))
+    if value == math.inf and not isinstance(value, bool):
+        return math.inf
+    return float(typed_value(value, "v_near", "number", damaged))
+
+
 def _damaged(message: str, path: str | Path) -> DsmpError:
     """A model that is damaged on disk (or was edited): the fix is to fit it again."""
     return DsmpError(f"{message}; the file is damaged: refit with dsmp fit", path)
@@ -576,14 +604,15 @@ def read_model(path: str | Path) -> Policy:
         return Policy(
             position=systems.get("position"),
             orientation=systems.get("orientation"),
-            provenance=provenance_of(f),
+            provenance=provenance_of(f, lambda what: _damaged(f"its attribute {what}", path)),
             coupling=coupling,
         )
 
 
 def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
     where = f"/{name}"
-    representation = text_attr(g, "representation")
+    damaged = _damaged_in(where, path)
+    representation = typed_attr(g, "representation", "string", damaged, "")
     if representation not in REPRESENTATIONS:
         raise _damaged(f"'{where}' has unknown representation {representation!r}", path)
     priors = _array(g, "priors", path)
@@ -613,7 +642,7 @@ def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
         except np.linalg.LinAlgError:
             raise _damaged(f"'{where}/covariances[{i}]' is not positive definite", path) from None
     d = dim // 2
-    state_dim = int(g.attrs.get("state_dim", d))
+    state_dim = typed_attr(g, "state_dim", "integer", damaged, d)
     if state_dim != d:
         raise _damaged(f"'{where}' state_dim {state_dim} does not match means ({d})", path)
     attractor = _array(g, "attractor", path) if "attractor" in g else np.zeros(d)
@@ -643,7 +672,7 @@ def _read_system(g: h5py.Group, name: str, path: str | Path) -> DynamicalSystem:
         raise _damaged(f"'{where}' attribute 'n_components' is {info['n_components']}, more than "
                        f"the {k} components its priors hold", path)
     gmr = GaussianMixtureRegression(priors, means, covs, in_dim=d)
-    stability = text_attr(g, "stability", "none")
+    stability = typed_attr(g, "stability", "string", damaged, "none")
     field = StableField(gmr)
     if stability != "none":
         if "stability" not in g:

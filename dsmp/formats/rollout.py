@@ -46,6 +46,7 @@ import numpy as np
 from dsmp.errors import DsmpError
 from dsmp.formats.files import atomic_output
 from dsmp.formats.hdf5 import (
+    Damaged,
     create_hdf5,
     finite_number,
     open_dsmp,
@@ -53,6 +54,7 @@ from dsmp.formats.hdf5 import (
     read_array,
     reader,
     stamp_root,
+    typed_value,
     write_array,
 )
 from dsmp.validation import IK_KINDS
@@ -144,7 +146,7 @@ def read_rollout(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any
                     raise DsmpError(f"attribute '{key}' is not valid JSON; the file is damaged",
                                     path) from None
             attrs[key] = value.item() if isinstance(value, np.generic) else value
-        attrs["provenance"] = provenance_of(f)
+        attrs["provenance"] = provenance_of(f, _damaged(path))
     _check_shapes(arrays, path)
     _check_attrs(attrs, path)
     return arrays, attrs
@@ -154,17 +156,19 @@ SUMMARY_NUMBERS = ("duration_s", "final_position_error_m", "final_orientation_er
 SUMMARY_COUNTS = ("steps", "qp_failures", "joint_limit_violations")
 
 
+def _damaged(path: str | Path) -> Damaged:
+    return lambda what: DsmpError(f"attribute {what}; the file is damaged", path)
+
+
 def _check_attrs(attrs: dict[str, Any], path: str | Path) -> None:
     """The attributes later steps compute with: types, ranges, and the events and scenario
     parsed again by the scenario format's own checks."""
     from dsmp.sim.scenario import APPLIED_KEYS, scenario_from_dict
 
-    def damaged(what: str) -> DsmpError:
-        return DsmpError(f"attribute {what}; the file is damaged", path)
-
+    damaged = _damaged(path)
     for key in ("robot", "ee_frame", "qp_solver"):
-        if key in attrs and not isinstance(attrs[key], str):
-            raise damaged(f"'{key}' is not text")
+        if key in attrs:
+            typed_value(attrs[key], key, "string", damaged)
     if attrs.get("simulator", "kinematic") not in SIMULATORS:
         raise damaged(f"'simulator' is {attrs.get('simulator')!r}, not one of "
                       f"{', '.join(SIMULATORS)}")
@@ -178,8 +182,8 @@ def _check_attrs(attrs: dict[str, Any], path: str | Path) -> None:
         if attrs.get(key) not in allowed:
             raise damaged(f"'{key}' is {attrs.get(key)!r}, not one of {', '.join(allowed)}")
     for key in ("position_only", "planar"):
-        if key in attrs and not isinstance(attrs[key], (bool, np.bool_)):
-            raise damaged(f"'{key}' is not true or false")
+        if key in attrs:
+            typed_value(attrs[key], key, "boolean", damaged)
     for key in ("position_tolerance", "orientation_tolerance"):
         if key in attrs and not (finite_number(attrs[key]) and attrs[key] > 0):
             raise damaged(f"'{key}' is not a positive number")
