@@ -32,6 +32,7 @@ from dsmp.formats.demo_csv import LENGTH_UNITS
 from dsmp.rotations import Array, quat_to_matrix
 from dsmp.validation import (
     MAX_STATE,
+    UNIT_TOLERANCE,
     Interval,
     InvalidArgument,
     check_number,
@@ -153,8 +154,7 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
             if self.model_.orientation is None:
                 raise InvalidArgument("X: this model has no orientation DS: predict positions "
                                       "(M, 3)")
-            if np.any(np.linalg.norm(x[:, 3:], axis=1) < 1e-9):
-                raise InvalidArgument("X: a pose's quaternion is zero")
+            _unit_quaternions(x[:, 3:], "X: a pose's quaternions")
             out = np.empty((len(x), 6))
             for i, row in enumerate(x):
                 policy.reset()  # each pose on its own: no quaternion-sign history
@@ -219,11 +219,7 @@ def _raw_demonstrations(X: Sequence[Array], t: Sequence[Array] | None,
                                   "values")
         quat = None
         if a.shape[1] == 7:
-            norms = np.linalg.norm(a[:, 3:], axis=1)
-            if np.any(np.abs(norms - 1.0) > 0.01):
-                raise InvalidArgument(f"X: demonstration {i}: the quaternions are not unit "
-                                      f"(norms {norms.min():.3g} to {norms.max():.3g})")
-            quat = a[:, 3:] / norms[:, None]
+            quat = _unit_quaternions(a[:, 3:], f"X: demonstration {i}: the quaternions")
         raws.append(RawDemonstration(
             source=ARRAYS, demo_id=str(i), rows=(0, len(a) - 1), t=times - times[0],
             position=a[:, :min(a.shape[1], 3)].copy(), quaternion=quat, target_position=None,
@@ -240,3 +236,13 @@ def _numbers(value: Any, name: str, i: int) -> np.ndarray:
     except (TypeError, ValueError):
         raise InvalidArgument(f"{name}: demonstration {i} is not an array of real numbers"
                               ) from None
+
+
+def _unit_quaternions(q: Array, what: str) -> Array:
+    """Rows ``q`` normalised, each of unit norm within ``UNIT_TOLERANCE`` (the rule of
+    every quaternion given to dsmp), else refused as ``what`` ... ``are not unit``."""
+    norms = np.linalg.norm(q, axis=1)
+    if not np.all(np.abs(norms - 1.0) <= UNIT_TOLERANCE):
+        raise InvalidArgument(f"{what} are not unit (norms {norms.min():.3g} to "
+                              f"{norms.max():.3g}; within {UNIT_TOLERANCE:g} of 1)")
+    return q / norms[:, None]

@@ -237,13 +237,30 @@ def check_vector(value: Any, name: str, size: int, limit: float | None = None,
     return array
 
 
+# |norm - 1| of a quaternion or a continuous joint's (cos, sin) pair given by a user (an
+# option, an argument): within it the values are normalised (typed with few digits), beyond it
+# refused (a zero or a non-unit rotation is no rotation)
+UNIT_TOLERANCE = 0.01
+
+
+def unit_norm(values: list[float]) -> float | None:
+    """The norm of a few numbers if it is within :data:`UNIT_TOLERANCE` of 1, else None (the
+    one rule for quaternions and (cos, sin) pairs; cheap: Python's math on a list)."""
+    norm = math.hypot(*values)
+    return norm if abs(norm - 1.0) <= UNIT_TOLERANCE else None
+
+
 def check_quaternion(value: Any, name: str) -> np.ndarray:
-    """A finite, non-zero quaternion ``[w, x, y, z]``, normalised."""
+    """A finite quaternion ``[w, x, y, z]`` of unit norm within :data:`UNIT_TOLERANCE`
+    (the command line's rule for ``--target-pose``), normalised."""
     q = check_vector(value, name, 4, what="numbers [w, x, y, z]")
-    norm = math.hypot(*q.tolist())
-    if norm < 1e-9:
-        raise InvalidArgument(f"{name}: the quaternion is zero; give a unit quaternion "
-                              "[w, x, y, z], e.g. [1, 0, 0, 0]")
+    entries = q.tolist()
+    norm = unit_norm(entries)
+    if norm is None:
+        shown = ", ".join(f"{v:g}" for v in entries)
+        raise InvalidArgument(f"{name}: the quaternion [{shown}] has norm "
+                              f"{math.hypot(*entries):.4g}, not 1 (within {UNIT_TOLERANCE:g}); "
+                              "give a unit quaternion [w, x, y, z], e.g. [1, 0, 0, 0]")
     return q / norm
 
 

@@ -70,7 +70,7 @@ def test_api_refuses_what_it_cannot_do(katana) -> None:
     model, *_ = katana
     policy = dsmp.load_policy(model)
     target = policy.target_position.copy(), policy.target_quaternion.copy()
-    with pytest.raises(ValueError, match="quaternion: the quaternion is zero"):
+    with pytest.raises(ValueError, match=r"quaternion: the quaternion \[0, 0, 0, 0\] has norm 0"):
         policy.set_target([0.3, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="position"):
         policy.set_target([np.nan, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0])

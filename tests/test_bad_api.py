@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import dsmp
+from dsmp.errors import DsmpError
 from tests.test_bad_inputs import CORPUS
 
 with open(CORPUS / "api.toml", "rb") as _f:
@@ -201,3 +202,29 @@ def test_a_policy_takes_a_model_path_or_a_fitted_model() -> None:
     from_path = dsmp.Policy(str(MODEL))
     from_model = dsmp.Policy(dsmp.load(MODEL))
     assert np.allclose(from_path.target_position, from_model.target_position)
+
+
+def test_api_quaternions_follow_the_command_lines_rule() -> None:
+    """Every quaternion argument has ``--target-pose``'s rule (one helper): unit norm within
+    0.01 is normalised, farther is refused with the same words, in the argument's name."""
+    from dsmp.sim.reproduce import parse_pose
+
+    policy = dsmp.load_policy(MODEL)
+    calls = {"quaternion": lambda q: policy.twist([0.3, 0.0, 0.1], q),
+             "target_quaternion": lambda q: dsmp.load_policy(MODEL, target_quaternion=q)}
+    for name, call in calls.items():
+        for q in ([5.0, 0.0, 0.0, 0.0], [0.001, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]):
+            with pytest.raises(ValueError) as caught:
+                call(q)
+            assert str(caught.value).startswith(f"{name}: the quaternion ["), caught.value
+        call([1.005, 0.0, 0.0, 0.0])  # typed with few digits: normalised
+    with pytest.raises(ValueError, match=r"^quaternion: the quaternion \[5, 0, 0, 0\] has norm "
+                       r"5, not 1 \(within 0.01\)"):
+        policy.set_target([0.3, 0.0, 0.1], [5.0, 0.0, 0.0, 0.0])
+    with pytest.raises(DsmpError, match=r"the quaternion 5,0,0,0 has norm 5, not 1 \(within "
+                       r"0.01\)"):
+        parse_pose("0.3,0,0.1,5,0,0,0", "--target-pose")
+    learner = _fitted()  # of poses (N, 7)
+    with pytest.raises(ValueError, match=r"^X: a pose's quaternions are not unit"):
+        learner.predict([[0.3, 0.0, 0.2, 2.0, 0.0, 0.0, 0.0]])
+    assert np.all(np.isfinite(learner.predict([[0.3, 0.0, 0.2, 1.0, 0.0, 0.0, 0.0]])))

@@ -21,7 +21,7 @@ from dsmp.rotations import (
 )
 from dsmp.sim.kinematics import ArmKinematics, IdealEndEffector
 from dsmp.sim.postures import UNREACHABLE_ANGLE, UNREACHABLE_POSITION, centred_solution
-from dsmp.validation import MAX_POSITION, InvalidArgument, decimal
+from dsmp.validation import MAX_POSITION, UNIT_TOLERANCE, InvalidArgument, decimal, unit_norm
 
 IDEAL_NAMES = ("none",)
 # streams of the seeded searches: each candidate, draw and posture search has its own
@@ -108,9 +108,6 @@ def parse_duration(text: str, policy: Policy | None) -> float:
 # m: |reference target| a model may record: its arrays' bound (a dataset ingested with
 # --allow-implausible may be km-scale, and its model must still reproduce)
 MAX_MODEL_POSITION = 1e6
-UNIT_TOLERANCE = 0.01  # |norm - 1| of a quaternion or a continuous joint's (cos, sin) pair:
-#                        within it the values are normalised (typed with few digits), beyond
-#                        it refused (a zero or a non-unit rotation is no rotation)
 
 
 def _numbers(text: str, option: str, form: str) -> list[float]:
@@ -139,12 +136,13 @@ def checked_position(position: Array, what: str, source: str | None = None,
 def unit_quaternion(quat: Array, what: str, source: str | None = None,
                     fix: str = "give a unit quaternion qw,qx,qy,qz, e.g. 1,0,0,0") -> Array:
     """``quat`` normalised if its norm is within :data:`UNIT_TOLERANCE` of 1, else refused."""
-    norm = math.hypot(*(float(v) for v in quat))
-    if not abs(norm - 1.0) <= UNIT_TOLERANCE:
-        shown = ",".join(f"{v:g}" for v in quat)
-        raise DsmpError(f"{what}: the quaternion {shown} has norm {norm:.4g}, not 1 (within "
-                        f"{UNIT_TOLERANCE:g}); {fix}", source)
-    return np.asarray(quat, float) / norm
+    values = [float(v) for v in quat]
+    norm = unit_norm(values)
+    if norm is None:
+        shown = ",".join(f"{v:g}" for v in values)
+        raise DsmpError(f"{what}: the quaternion {shown} has norm {math.hypot(*values):.4g}, "
+                        f"not 1 (within {UNIT_TOLERANCE:g}); {fix}", source)
+    return np.asarray(values) / norm
 
 
 def parse_pose(text: str, option: str) -> tuple[Array, Array]:
@@ -279,12 +277,13 @@ def unit_pairs(kin: ArmKinematics, q: Array, name: str,
     ``pairs``: :func:`continuous_pairs` of ``kin``, computed once by a caller in a loop."""
     for iq, joint in continuous_pairs(kin) if pairs is None else pairs:
         c, s = float(q[iq]), float(q[iq + 1])
-        norm = math.hypot(c, s)
-        if not abs(norm - 1.0) <= UNIT_TOLERANCE:
+        norm = unit_norm([c, s])
+        if norm is None:
             raise InvalidArgument(
                 f"{name}: joint {joint!r} is continuous, its values {iq + 1} "
                 f"and {iq + 2} are (cos, sin) of its angle; ({c:g}, {s:g}) has norm "
-                f"{norm:.4g}, not 1 (within {UNIT_TOLERANCE:g}): give cos a, sin a, e.g. 1,0")
+                f"{math.hypot(c, s):.4g}, not 1 (within {UNIT_TOLERANCE:g}): give cos a, "
+                "sin a, e.g. 1,0")
         q[iq], q[iq + 1] = c / norm, s / norm
     return q
 
