@@ -228,3 +228,19 @@ def test_api_quaternions_follow_the_command_lines_rule() -> None:
     with pytest.raises(ValueError, match=r"^X: a pose's quaternions are not unit"):
         learner.predict([[0.3, 0.0, 0.2, 2.0, 0.0, 0.0, 0.0]])
     assert np.all(np.isfinite(learner.predict([[0.3, 0.0, 0.2, 1.0, 0.0, 0.0, 0.0]])))
+
+
+def test_dataset_stacked_names_the_arrays_it_takes() -> None:
+    """``Dataset.stacked`` takes the names of the arrays a dataset holds: another name is a
+    ValueError listing them (not an AttributeError), an array the dataset lacks too."""
+    dataset = dsmp.load(CORPUS / "good" / "dataset.h5")
+    with pytest.raises(ValueError, match=r"^state: 'banana' is not one of position, velocity,"):
+        dataset.stacked("banana", "velocity")
+    with pytest.raises(ValueError, match=r"^velocity: 3 is not one of position"):
+        dataset.stacked("position", 3)
+    assert dataset.stacked("position", "velocity").shape[1] == 6
+    for demo in dataset.demos:
+        demo.quaternion = None
+    with pytest.raises(ValueError, match=r"^state: this dataset holds no 'quaternion' \(it has "
+                       r"position, velocity, rotvec"):
+        dataset.stacked("quaternion", "angular_velocity")

@@ -98,10 +98,23 @@ class Dataset:
                 f"{kind}{where})")
 
     def stacked(self, state: str, velocity: str) -> np.ndarray:
-        """``[state; velocity]`` rows of all demonstrations, shape ``(M, 2 d)``."""
+        """``[state; velocity]`` rows of all demonstrations, shape ``(M, 2 d)``; each name one
+        of :data:`ARRAYS` (``"position"``, ``"velocity"``, ``"rotvec"``, ...)."""
+        from dsmp.validation import InvalidArgument, check_choice
+
+        for name, value in (("state", state), ("velocity", velocity)):
+            check_choice(value, name, ARRAYS)
+            if any(getattr(d, value) is None for d in self.demos):
+                raise InvalidArgument(f"{name}: this dataset holds no {value!r} (it has "
+                                      f"{self._held()}); give one of those")
         return np.concatenate(
             [np.hstack([getattr(d, state), getattr(d, velocity)]) for d in self.demos]
         )
+
+    def _held(self) -> str:
+        """The arrays every demonstration holds, as text."""
+        held = [a for a in ARRAYS if all(getattr(d, a) is not None for d in self.demos)]
+        return ", ".join(held) or "none"
 
 
 def write_dataset(path: str | Path, dataset: Dataset, derivative_order: int,
