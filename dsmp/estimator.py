@@ -107,7 +107,9 @@ class MotionLearner(BaseEstimator):  # type: ignore[misc]
             check_consistent(raws)
             demos = process_demonstrations(raws, options)
         except DsmpError as exc:
-            raise InvalidArgument(f"X: {in_api_words(exc.message)}") from None
+            # the arrays have no time unit to set: their times are seconds
+            words = exc.message.replace("use --time-unit ms", "give t (or dt) in seconds")
+            raise InvalidArgument(f"X: {in_api_words(words)}") from None
         provenance = {"command": "MotionLearner.fit", "inputs": [{"file": "arrays",
                                                                    "demos": len(raws)}],
                       "options": {"window_s": options.window, "order": options.order,

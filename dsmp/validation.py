@@ -71,11 +71,14 @@ class InvalidArgument(DsmpError, ValueError):
 
 
 # the command line's words for what the Python API calls arguments, in messages that the
-# library's loaders and checks word for the CLI (longest first)
-CLI_TO_API = (("--ee-frame FRAME", "ee_frame='FRAME'"), ("--ee-frame", "ee_frame"),
-              ("--robot", "robot"), ("dsmp robots", "dsmp.robots.list_robots()"),
-              ("--length-unit ", "length_unit="), ("--allow-implausible", "allow_implausible=True"),
-              ("--time-unit ms", "t in milliseconds"), ("--time-unit s", "t in seconds"))
+# library's loaders and checks word for the CLI (longest first); then every option with a
+# value as the argument set to it (--time-unit ms: time_unit='ms'), every switch as the
+# argument set to True (--force: force=True), any other option by its argument's name
+CLI_TO_API = (("--ee-frame FRAME", "ee_frame='FRAME'"), ("dsmp robots",
+                                                         "dsmp.robots.list_robots()"))
+_VALUE_OPTION = re.compile(r"(?<![\w-])--((?:length|angle|time)-unit) ([a-z]+)")
+SWITCHES = ("force", "allow-implausible", "position-only")  # options without a value
+_SWITCH = re.compile(r"(?<![\w-])--(" + "|".join(SWITCHES) + r")(?![\w-])")
 
 
 # while the command line speaks (:func:`cli_words`): its spelling of each argument
@@ -103,10 +106,14 @@ def cli_words(flags: Mapping[str, str]) -> Iterator[None]:
 
 
 def in_api_words(message: str) -> str:
-    """``message`` with the CLI's option names replaced by the Python API's argument names."""
+    """``message`` with the CLI's options as the Python API's arguments: ``--time-unit ms``
+    as ``time_unit='ms'``, ``--force`` as ``force=True``, ``--min-components`` as
+    ``min_components``."""
     for flag, argument in CLI_TO_API:
         message = message.replace(flag, argument)
-    return message
+    message = _VALUE_OPTION.sub(lambda m: f"{m[1].replace('-', '_')}='{m[2]}'", message)
+    message = _SWITCH.sub(lambda m: f"{m[1].replace('-', '_')}=True", message)
+    return _FLAG.sub(lambda m: _RENAMED.get(m[1], m[1].replace("-", "_")), message)
 
 
 _FLAG = re.compile(r"(?<![\w-])--([a-z][a-z0-9]*(?:-[a-z0-9]+)*)")
@@ -124,8 +131,7 @@ def python_words(fn: F) -> F:
         except DsmpError as exc:
             if _FLAGS.get() is not None:
                 raise
-            words = _FLAG.sub(lambda m: _RENAMED.get(m[1], m[1].replace("-", "_")),
-                              in_api_words(exc.message))
+            words = in_api_words(exc.message)
             if words == exc.message and isinstance(exc, ValueError):
                 raise
             # a ValueError too, as Python callers expect of bad input (still a DsmpError)

@@ -4,8 +4,10 @@ numba or floating-point traceback, never a NaN returned."""
 
 from __future__ import annotations
 
+import shutil
 import tomllib
 from functools import cache
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -128,7 +130,7 @@ def test_millimetres_read_as_metres_are_refused_naming_length_unit() -> None:
     with pytest.raises(ValueError) as caught:
         dsmp.MotionLearner(components=2, stability="global").fit(demos, dt=0.02)
     message = str(caught.value)
-    assert message.startswith("X: ") and "length_unit=mm" in message and "--" not in message
+    assert message.startswith("X: ") and "length_unit='mm'" in message and "--" not in message
     learner = dsmp.MotionLearner(components=2, stability="global", length_unit="mm")
     learner.fit(demos, dt=0.02)
     assert np.abs(learner.dataset_.demos[0].position).max() < 0.5  # metres now
@@ -244,3 +246,35 @@ def test_dataset_stacked_names_the_arrays_it_takes() -> None:
     with pytest.raises(ValueError, match=r"^state: this dataset holds no 'quaternion' \(it has "
                        r"position, velocity, rotvec"):
         dataset.stacked("quaternion", "angular_velocity")
+
+
+def test_api_messages_name_arguments_not_command_line_options(tmp_path: Path) -> None:
+    """What the API raises names its arguments as a Python caller sets them (force=True,
+    time_unit='ms', length_unit='mm', allow_implausible=True), never a command-line option;
+    the command line keeps its own words (the corpus)."""
+    good = CORPUS / "good"
+    for name in ("dataset.h5", "model.h5", "rollout.h5"):
+        shutil.copyfile(good / name, tmp_path / name)
+    (tmp_path / "file").write_text("x", encoding="utf-8")
+    model = dsmp.load(tmp_path / "model.h5")
+    sweep = dsmp.reproduce(tmp_path / "model.h5", robot="none", starts=2, duration=0.2)
+    calls = {
+        "pass force=True to replace it": [
+            lambda: dsmp.load(tmp_path / "dataset.h5").save(tmp_path / "dataset.h5"),
+            lambda: model.save(tmp_path / "model.h5"),
+            lambda: dsmp.load(tmp_path / "rollout.h5").save(tmp_path / "rollout.h5")],
+        "a sweep is written as a folder of rollouts": [
+            lambda: sweep.save(tmp_path / "file", force=True)],
+        "use time_unit='ms'; or pass allow_implausible=True": [
+            lambda: dsmp.ingest(CORPUS / "csv" / "time_in_ms.csv")],
+        "use length_unit='mm' (in cm: length_unit='cm')": [
+            lambda: dsmp.ingest(CORPUS / "csv" / "positions_in_mm.csv")],
+        "give t (or dt) in seconds": [
+            lambda: dsmp.MotionLearner().fit(_demos(), dt=10.0)],
+    }
+    for words, failing in calls.items():
+        for call in failing:
+            with pytest.raises(ValueError) as caught:
+                call()
+            message = str(caught.value)
+            assert words in message and "--" not in message, message

@@ -44,7 +44,7 @@ from dsmp.formats.hdf5 import (
     typed_attr,
     write_array,
 )
-from dsmp.validation import DERIVATIVE_ORDERS
+from dsmp.validation import DERIVATIVE_ORDERS, python_words
 
 FORMAT = "dsmp-dataset"
 FORMAT_VERSION = 1
@@ -80,6 +80,7 @@ class Dataset:
     def n_samples(self) -> int:
         return sum(d.n_samples for d in self.demos)
 
+    @python_words
     def save(self, path: str | Path, force: bool = False) -> None:
         """Write the file ``dsmp ingest`` writes (an existing one only with ``force``); an
         ingest's provenance records the file's name."""

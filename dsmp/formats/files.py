@@ -266,7 +266,8 @@ def check_sweep_dir(path: str | Path, inputs: Iterable[str | Path], replace: boo
         raise DsmpError(f"output directory '{out.parent}' does not exist; create it first "
                         f"(mkdir -p {out.parent})", out)
     if out.exists() and not out.is_dir():
-        raise DsmpError("exists and is not a directory; --starts writes a directory", out)
+        raise DsmpError("exists and is not a directory; a sweep is written as a folder of "
+                        "rollouts: give a folder name", out)
     check_output_dir(out, inputs)
     if out.is_dir() and any(out.iterdir()) and not replace:
         raise DsmpError(f"exists; {REPLACE_HINT}", out)

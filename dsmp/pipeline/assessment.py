@@ -17,7 +17,7 @@ from dsmp.pipeline.learning import Model, as_dataset, as_model
 from dsmp.pipeline.parameters import EVALUATE, PLOT, REPLAY
 from dsmp.pipeline.reproduction import Rollout, Sweep
 from dsmp.policy import Policy
-from dsmp.validation import InvalidArgument, arg, check_paths
+from dsmp.validation import InvalidArgument, arg, check_paths, python_words
 
 Rollouts = Sweep | Rollout | str | Path | Sequence[Rollout | str | Path]
 
@@ -36,6 +36,7 @@ class Report:
         """Byte-stable JSON: sorted keys, 2-space indent, no NaN, final newline."""
         return dumps(self.data) + "\n"
 
+    @python_words
     def save(self, path: str | Path, force: bool = False) -> None:
         """Write the JSON file the command writes with ``-o`` (an existing one only with
         ``force``)."""

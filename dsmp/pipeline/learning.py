@@ -16,7 +16,7 @@ from dsmp.errors import DsmpError, DsmpWarning
 from dsmp.formats.dataset import Dataset
 from dsmp.pipeline.parameters import FIT, INGEST
 from dsmp.policy import Policy
-from dsmp.validation import InvalidArgument, arg, check_paths
+from dsmp.validation import InvalidArgument, arg, check_paths, python_words
 
 
 def sha256(path: str | Path) -> str:
@@ -121,6 +121,7 @@ class Model:
     path: str = ""
     notes: list[str] = field(default_factory=list)  # what the fit chose, in words
 
+    @python_words
     def save(self, path: str | Path, force: bool = False) -> None:
         """Write the file ``dsmp fit`` writes (an existing one only with ``force``)."""
         from dsmp.formats.files import check_save_path

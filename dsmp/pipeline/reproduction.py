@@ -19,7 +19,7 @@ from dsmp.jsontext import dumps
 from dsmp.pipeline.learning import Model, as_dataset, as_model, file_reference
 from dsmp.pipeline.parameters import REPRODUCE
 from dsmp.policy import Policy
-from dsmp.validation import InvalidArgument, arg
+from dsmp.validation import InvalidArgument, arg, python_words
 
 MIN_DT = 1e-5  # s: reproduce's shortest control period
 MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arrays)
@@ -50,6 +50,7 @@ class Rollout:
     def converged(self) -> bool:
         return bool(self.summary["converged"])
 
+    @python_words
     def save(self, path: str | Path, force: bool = False) -> None:
         """Write the file ``dsmp reproduce`` writes (an existing one only with ``force``)."""
         from dsmp.formats.files import check_save_path
@@ -107,6 +108,7 @@ class Sweep:
     def converged(self) -> int:
         return int(self.report["converged"])
 
+    @python_words
     def save(self, folder: str | Path, force: bool = False) -> None:
         """Write the folder ``dsmp reproduce --starts`` writes: every rollout and
         ``summary.json``, or nothing (an existing folder is replaced only with ``force``)."""
