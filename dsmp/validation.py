@@ -182,12 +182,31 @@ class Interval:
         return number, None
 
 
+AUTO = "auto"  # the one spelling of a value dsmp chooses (components, duration)
+
+
+def refuse_text(value: Any, name: str, expected: str) -> None:
+    """The one rule of number arguments: a number is given as a Python number; text (what the
+    command line's option types convert before any check) is refused, saying ``expected``."""
+    if isinstance(value, str | bytes):
+        raise InvalidArgument(f"{name}: {value!r} is text, not a number; give {expected}")
+
+
+def check_auto(value: Any, name: str, expected: str) -> bool:
+    """Whether ``value`` is :data:`AUTO`, spelt exactly so ('AUTO' is no more auto than
+    'Auto' is a number); other text from Python is refused by :func:`refuse_text` (the
+    command line's text goes on to its own parsing)."""
+    if value == AUTO and isinstance(value, str):
+        return True
+    if _FLAGS.get() is None:
+        refuse_text(value, name, f"{AUTO!r} or {expected}")
+    return False
+
+
 def check_number(value: Any, name: str, interval: Interval = Interval()) -> float:
     """``value`` as a finite float within ``interval`` (a Python number: text is the command
     line's, which its option types convert)."""
-    if isinstance(value, str | bytes):
-        raise InvalidArgument(f"{name}: {value!r} is text, not a number; give one "
-                              f"{interval.describe()}")
+    refuse_text(value, name, f"one {interval.describe()}")
     number, problem = interval.problem(value)
     if problem is not None:
         raise InvalidArgument(f"{name}: {problem}")
@@ -195,7 +214,9 @@ def check_number(value: Any, name: str, interval: Interval = Interval()) -> floa
 
 
 def check_int(value: Any, name: str, low: int, high: int) -> int:
-    """``value`` as an integer in ``[low, high]`` (a bool or a fractional number refused)."""
+    """``value`` as an integer in ``[low, high]`` (a bool, text or a fractional number
+    refused)."""
+    refuse_text(value, name, f"an integer from {low} to {high}")
     if isinstance(value, bool) or not isinstance(value, int | np.integer):
         if isinstance(value, float | np.floating) and float(value).is_integer():
             value = int(value)
@@ -282,6 +303,7 @@ _INGEST_RULES: dict[str, tuple[Any, str, str]] = {
 def check_ingest_setting(key: str, value: Any, name: str) -> float:
     """One of ingest's numeric settings (``window``, ``still_speed``, ...), named ``name``."""
     rule, what, default = _INGEST_RULES[key]
+    refuse_text(value, name, f"{what}, such as {default} (the default)")
     number, problem = Interval().problem(value)
     shown = repr(value) if problem and "not a number" in problem else f"{number:g}"
     if not (math.isfinite(number) and rule(number)):
@@ -295,6 +317,7 @@ DERIVATIVE_ORDERS = range(1, 6)  # the local polynomial's degrees ingest fits
 
 def check_order(value: Any, name: str) -> int:
     """The local polynomial's degree, 1 to 5 (:data:`DERIVATIVE_ORDERS`)."""
+    refuse_text(value, name, "an integer from 1 to 5, such as 2 (the default)")
     if isinstance(value, bool) or not (isinstance(value, int | np.integer) or (
             isinstance(value, float) and value.is_integer())) or value not in DERIVATIVE_ORDERS:
         raise InvalidArgument(f"{name}: {value!r} is not from 1 to 5; give one such as 2 (the "

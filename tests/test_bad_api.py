@@ -278,3 +278,32 @@ def test_api_messages_name_arguments_not_command_line_options(tmp_path: Path) ->
                 call()
             message = str(caught.value)
             assert words in message and "--" not in message, message
+
+
+def test_number_arguments_take_numbers_and_auto_one_spelling() -> None:
+    """One rule for every number argument of the pipeline: a Python number, never its text
+    (window='0.1' as reg_covar='1e-3'), and 'auto' spelt so (duration='AUTO' as
+    components='AUTO'), each refused with the same words."""
+    good = CORPUS / "good"
+    calls = {
+        "window": lambda v: dsmp.ingest(good / "demo.csv", window=v),
+        "still_speed": lambda v: dsmp.ingest(good / "demo.csv", still_speed=v),
+        "order": lambda v: dsmp.ingest(good / "demo.csv", order=v),
+        "reg_covar": lambda v: dsmp.fit(good / "dataset.h5", reg_covar=v),
+        "seed": lambda v: dsmp.fit(good / "dataset.h5", seed=v),
+        "dt": lambda v: dsmp.reproduce(good / "model.h5", robot="none", dt=v),
+    }
+    for name, call in calls.items():
+        with pytest.raises(ValueError, match=rf"^{name}: '2' is text, not a number; give "):
+            call("2")
+    for name, call in {
+            "components": lambda v: dsmp.fit(good / "dataset.h5", components=v),
+            "duration": lambda v: dsmp.reproduce(good / "model.h5", robot="none", duration=v),
+    }.items():
+        for text in ("AUTO", " auto", "2"):
+            with pytest.raises(ValueError, match=rf"^{name}: '{text}' is text, not a number; "
+                               "give 'auto' or "):
+                call(text)
+    with pytest.raises(ValueError, match=r"^duration: True; give 'auto' or a number"):
+        dsmp.reproduce(good / "model.h5", robot="none", duration=True)
+    assert dsmp.reproduce(good / "model.h5", robot="none", duration=0.2).attrs["dt"] > 0

@@ -36,6 +36,7 @@ from dsmp.validation import (
     Interval,
     InvalidArgument,
     arg,
+    check_auto,
     check_choice,
     check_ingest_setting,
     check_int,
@@ -127,7 +128,7 @@ class Components:
     data (an error naming how many the samples support)."""
 
     def check(self, value: Any, name: str) -> int | None:
-        if value == "auto" or value is None:
+        if value is None or check_auto(value, name, f"an integer from 1 to {MAX_COMPONENTS}"):
             return None
         if not name.startswith("--"):
             return check_int(value, name, 1, MAX_COMPONENTS)

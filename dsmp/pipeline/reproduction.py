@@ -19,7 +19,7 @@ from dsmp.jsontext import dumps
 from dsmp.pipeline.learning import Model, as_dataset, as_model, file_reference
 from dsmp.pipeline.parameters import REPRODUCE
 from dsmp.policy import Policy
-from dsmp.validation import InvalidArgument, arg, python_words
+from dsmp.validation import AUTO, InvalidArgument, arg, check_auto, python_words
 
 MIN_DT = 1e-5  # s: reproduce's shortest control period
 MAX_STEPS = 1_000_000  # control steps one rollout records (about 0.3 GB of arrays)
@@ -181,9 +181,15 @@ def reproduce(model: Model | Policy | str | Path, robot: str, **options: Any) ->
     (:data:`dsmp.pipeline.parameters.REPRODUCE`; its ``--help``)."""
     for key in ("target_pose", "start_pose", "start_q"):
         options[key] = _text(options.get(key), arg(key))
-    if isinstance(options.get("duration"), int | float) and not isinstance(
-            options["duration"], bool):
-        options["duration"] = repr(float(options["duration"]))
+    duration = options.get("duration")
+    if duration is not None and not check_auto(duration, arg("duration"),
+                                               "a number of seconds > 0"):
+        if isinstance(duration, bool | np.bool_) or not isinstance(
+                duration, str | int | float | np.integer | np.floating):
+            raise InvalidArgument(f"{arg('duration')}: {duration!r}; give 'auto' or a number "
+                                  "of seconds > 0")
+        if not isinstance(duration, str):
+            options["duration"] = repr(float(duration))
     from dsmp.sim.scenario import Scenario
 
     objects = {key: options[key] for key, kind in (("starts_from", Dataset),
@@ -217,7 +223,7 @@ def _reproduce(model: Model, o: dict[str, Any]) -> Rollout | Sweep:
 
         check_dask_address(o["dask"])
     duration_text, dt = o["duration"], o["dt"]
-    auto_duration = duration_text.strip().lower() == "auto"
+    auto_duration = duration_text == AUTO
     duration = 1.0 if auto_duration else rp.parse_duration(duration_text, None)
     if not (math.isfinite(duration) and duration > 0):
         raise InvalidArgument(f"{arg('duration')} must be a positive, finite number of seconds "

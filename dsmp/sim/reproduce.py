@@ -21,7 +21,14 @@ from dsmp.rotations import (
 )
 from dsmp.sim.kinematics import ArmKinematics, IdealEndEffector
 from dsmp.sim.postures import UNREACHABLE_ANGLE, UNREACHABLE_POSITION, centred_solution
-from dsmp.validation import MAX_POSITION, UNIT_TOLERANCE, InvalidArgument, decimal, unit_norm
+from dsmp.validation import (
+    AUTO,
+    MAX_POSITION,
+    UNIT_TOLERANCE,
+    InvalidArgument,
+    decimal,
+    unit_norm,
+)
 
 IDEAL_NAMES = ("none",)
 # streams of the seeded searches: each candidate, draw and posture search has its own
@@ -92,7 +99,7 @@ def parse_duration(text: str, policy: Policy | None) -> float:
     (:meth:`dsmp.policy.DynamicalSystem.arrival_bound`, the region study's budget), room for
     the arm's stalls and homing; a rollout that converges stops sooner, so a long budget
     costs only the rollouts that fail."""
-    if text.strip().lower() == "auto":
+    if text == AUTO:
         assert policy is not None
         bounds = [ds.arrival_bound() for ds in policy.systems]
         bound = max((b for b in bounds if b is not None and math.isfinite(b)), default=0.0)
