@@ -352,17 +352,35 @@ FIT = Spec((
           "progress (its Lyapunov value), tracked; hybrid: of position and progress; "
           "position: of position; none: the paper's independent orientation DS."),
     Param("coupling_gain", _FIT_DEFAULTS["coupling_gain"], positive(1000.0),
-          "Tracking gain of --orientation-coupling position, in e-folds of the tracking "
-          "error per demonstration duration."),
+          "Tracking gain of the orientation coupling (progress, hybrid or position), in "
+          "e-folds of the tracking error per demonstration duration."),
     Param("background", _FIT_DEFAULTS["background"],
           Real(Interval(0.0, 0.5, open_high=True)),
           "Weight of the broad mixture component that heads for the target where the "
           "demonstrations thin out (0: none)."),
-), needs=tuple(
-    Needs(name, lambda v: v["components"] in ("auto", None),
-          "{name} bounds the K that {components} auto tries; with {components} N it has no "
-          "effect: leave it out (or give {components} auto)")
-    for name in ("min_components", "max_components")))
+), needs=(
+    *(Needs(name, lambda v: v["components"] in ("auto", None),
+            "{name} bounds the K that {components} auto tries; with {components} N it has no "
+            "effect: leave it out (or give {components} auto)")
+      for name in ("min_components", "max_components")),
+    # the options of some constructions (dsmp.learn.fit); auto tries global among them
+    Needs("decay_rate", lambda v: v["stability"] != "none",
+          "{name} is the decay rate of a stable construction; with {stability} none (Eq. 7 "
+          "alone) it has no effect: leave it out"),
+    Needs("local_radius", lambda v: v["stability"] in ("local", "global", "auto"),
+          "{name} sizes the local repair of {stability} local or global (auto tries global); "
+          "with another it has no effect: leave it out"),
+    Needs("lyapunov", lambda v: v["stability"] in ("global", "auto"),
+          "{name} is the Lyapunov candidate of {stability} global (auto tries it); with "
+          "another it has no effect: leave it out"),
+    Needs("lyapunov_terms", lambda v: v["stability"] in ("global", "auto")
+          and v["lyapunov"] == "wsaqf",
+          "{name} counts the asymmetric terms of {lyapunov} wsaqf with {stability} global or "
+          "auto; otherwise it has no effect: leave it out"),
+    Needs("coupling_gain", lambda v: v["orientation_coupling"] != "none",
+          "{name} is the tracking gain of an orientation coupling; with {orientation_coupling} "
+          "none it has no effect: leave it out"),
+))
 
 REPRODUCE = Spec((
     Param("robot", None, Name(), "Robot name (see dsmp robots), 'none', or a URDF.",
