@@ -177,6 +177,29 @@ def test_rollout_attributes_of_the_wrong_type_are_one_line(
     assert code != 0 and err.count("\n") == 1, err
 
 
+@pytest.mark.parametrize(("name", "row", "value", "error"), [
+    ("ee_quaternion", 3, [0.0, 0.0, 0.0, 0.0], "'/ee_quaternion' row 3 has norm 0, not a unit "
+     "quaternion"),
+    ("target_quaternion", 0, [2.0, 0.0, 0.0, 0.0], "'/target_quaternion' row 0 has norm 2, not "
+     "a unit quaternion"),
+    ("qp_ok", 2, 2, "'/qp_ok' holds values other than 0 and 1 (one flag per step)"),
+])
+def test_rollout_arrays_dsmp_cannot_have_written_are_one_line(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+        name: str, row: int, value: object, error: str) -> None:
+    """A quaternion that is no rotation, a QP flag that is neither 0 nor 1: damage, said in
+    one line, not measured as if it were a rollout."""
+    shutil.copyfile(CORPUS / "good" / "rollout.h5", tmp_path / "r.h5")
+    monkeypatch.chdir(tmp_path)
+    with h5py.File("r.h5", "a") as f:
+        data = f[name][()]
+        data[row] = value
+        f[name][...] = data
+    code, out, err = run(["evaluate", "r.h5"], capsys)
+    assert (code != 0, out) == (True, "")
+    assert err == f"error: r.h5: {error}; the file is damaged\n"
+
+
 def test_json_attribute_nested_without_end_is_one_line(
         model_copy: Path, capsys: pytest.CaptureFixture[str]) -> None:
     with h5py.File(model_copy, "a") as f:

@@ -57,7 +57,7 @@ from dsmp.formats.hdf5 import (
     typed_value,
     write_array,
 )
-from dsmp.validation import IK_KINDS
+from dsmp.validation import IK_KINDS, UNIT_TOLERANCE
 
 FORMAT = "dsmp-rollout"
 FORMAT_VERSION = 1
@@ -225,6 +225,16 @@ def _check_shapes(arrays: dict[str, np.ndarray], path: str | Path) -> None:
             want = f"({len(t)},)" if width is None else f"({len(t)}, {width or 'n'})"
             raise DsmpError(f"'/{name}' has shape {shape}, expected {want} like '/time'; "
                             "the file is damaged", path)
+    for name in ("ee_quaternion", "target_quaternion"):  # dsmp writes unit quaternions
+        norms = np.linalg.norm(arrays[name], axis=1)
+        if len(norms) and not np.all(np.abs(norms - 1.0) <= UNIT_TOLERANCE):
+            row = int(np.argmax(np.abs(norms - 1.0)))
+            raise DsmpError(f"'/{name}' row {row} has norm {norms[row]:.4g}, not a unit "
+                            "quaternion; the file is damaged", path)
+    flags = arrays["qp_ok"]
+    if not np.all((flags == 0) | (flags == 1)):
+        raise DsmpError("'/qp_ok' holds values other than 0 and 1 (one flag per step); the file "
+                        "is damaged", path)
     for name, width in PHYSICS_COLUMNS.items():  # a simulated arm's, when present
         if name not in arrays:
             continue
