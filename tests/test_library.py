@@ -355,3 +355,14 @@ def test_a_default_passed_explicitly_is_not_refused(tmp_path: Path) -> None:
     refuses ``--region 2`` without ``--starts``, as it sees what was typed)."""
     rollout = dsmp.reproduce(GOOD / "model.h5", "none", region=2.0, duration=0.2)
     assert rollout.summary["duration_s"] > 0
+
+
+def test_load_reads_one_path_and_says_so_for_a_list(tmp_path: Path) -> None:
+    """``dsmp.load`` of a list read its first entry and dropped the rest without a word."""
+    from dsmp.validation import InvalidArgument
+
+    good = Path(__file__).parent / "bad_inputs" / "good"
+    for paths in ([good / "model.h5"], [good / "model.h5", good / "dataset.h5"]):
+        with pytest.raises(InvalidArgument, match="reads one file or folder"):
+            dsmp.load(paths)
+    assert dsmp.load(good / "model.h5").describe()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -11,7 +12,7 @@ from dsmp.formats.dataset import Dataset
 from dsmp.pipeline.assessment import Metrics, Region
 from dsmp.pipeline.learning import Model
 from dsmp.pipeline.reproduction import Rollout, Sweep
-from dsmp.validation import check_paths
+from dsmp.validation import InvalidArgument, check_paths
 
 STAMP = ("format", "format_version", "dsmp_version", "provenance")  # written by every save
 
@@ -29,7 +30,11 @@ def load_rollout(path: str | Path) -> Rollout:
 def load(path: str | Path) -> Dataset | Model | Rollout | Sweep | Metrics | Region:
     """The dataset, model or rollout of an HDF5 file, the sweep of a folder (with its
     ``summary.json``), or the metrics or region report of a JSON file, by its ``format``."""
-    p = Path(check_paths(path, "path")[0])
+    paths = check_paths(path, "path")
+    if len(paths) != 1 or not isinstance(path, str | os.PathLike):
+        raise InvalidArgument(f"path: a {type(path).__name__} of {len(paths)}; dsmp.load reads "
+                              "one file or folder: give its path (and call it for each)")
+    p = Path(paths[0])
     if p.is_dir():
         summary = p / "summary.json"
         if not summary.is_file():
