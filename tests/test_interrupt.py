@@ -19,6 +19,14 @@ from tests.test_bad_inputs import CORPUS
 
 MODEL = CORPUS / "good" / "model.h5"
 STOP_S = 5.0
+# two-process runs of each pool kind: a reproduce sweep and evaluate's region study
+SWEEPS = [
+    ["reproduce", str(MODEL), "--robot", "none", "--starts", "400", "--jobs", "2", "-o",
+     "out/sweep"],
+    ["evaluate", "--model", str(MODEL), "--starts", "20000", "--jobs", "2", "-o",
+     "out/region.json"],
+]
+SWEEP_IDS = ["reproduce-sweep", "evaluate-region"]
 
 
 def _running_workers(parent: psutil.Process) -> list[psutil.Process]:
@@ -103,12 +111,7 @@ def test_sigint_stops_a_two_process_sweep(argv: list[str], tmp_path: Path) -> No
 
 @pytest.mark.parametrize(("sig", "words"), [(signal.SIGTERM, "terminated (SIGTERM)"),
                                             (signal.SIGHUP, "hung up (SIGHUP)")])
-@pytest.mark.parametrize("argv", [
-    ["reproduce", str(MODEL), "--robot", "none", "--starts", "400", "--jobs", "2", "-o",
-     "out/sweep"],
-    ["evaluate", "--model", str(MODEL), "--starts", "20000", "--jobs", "2", "-o",
-     "out/region.json"],
-], ids=["reproduce-sweep", "evaluate-region"])
+@pytest.mark.parametrize("argv", SWEEPS, ids=SWEEP_IDS)
 def test_sigterm_and_sighup_to_dsmp_alone_stop_its_workers(argv: list[str], sig: int,
                                                           words: str, tmp_path: Path) -> None:
     """The workers get no signal of their own here: dsmp ends them (before, they ran on as
@@ -134,12 +137,7 @@ def _gone_within(pids: list[int], seconds: float) -> list[int]:
     return alive
 
 
-@pytest.mark.parametrize("argv", [
-    ["reproduce", str(MODEL), "--robot", "none", "--starts", "400", "--jobs", "2", "-o",
-     "out/sweep"],
-    ["evaluate", "--model", str(MODEL), "--starts", "20000", "--jobs", "2", "-o",
-     "out/region.json"],
-], ids=["reproduce-sweep", "evaluate-region"])
+@pytest.mark.parametrize("argv", SWEEPS, ids=SWEEP_IDS)
 def test_workers_end_when_their_parent_is_killed(argv: list[str], tmp_path: Path) -> None:
     """SIGKILL leaves dsmp no handler to run: the workers see their parent die and end within
     seconds (before, they were re-parented to init and stayed, idle, for minutes)."""

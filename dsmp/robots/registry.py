@@ -73,7 +73,9 @@ def robot_label(robot: Any) -> str:
     """A robot as people read it (legends, titles, tables, pages): its registry name, or a
     URDF path's file stem (the whole path, kept in the files, would show where it was run)."""
     text = str(robot or "?")
-    return Path(text).stem if text.endswith(".urdf") or "/" in text or "\\" in text else text
+    return Path(text).stem if text.endswith(".urdf") or "/" in text else text
+
+
 _ERD_DIST = "example-robot-data"
 _ERD_ROBOTS = "share/example-robot-data/robots"
 
